@@ -1,0 +1,78 @@
+"""Argument checks shared by the public API.
+
+Every public function validates its inputs before doing any work and raises a
+``ValueError`` that names the argument, what it got and what is allowed. Checks that
+need concrete values (NaN, ranges of array entries) are skipped for JAX tracers, so the
+same functions stay usable under ``jax.jit`` and ``jax.grad``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import jax
+import numpy as np
+
+
+def is_concrete(x) -> bool:
+    """True when ``x`` holds actual values (not a tracer inside jit/grad/vmap)."""
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_int(name: str, value, *, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
+    return int(value)
+
+
+def check_real(
+    name: str,
+    value,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """Check a real scalar lies in the interval given by ``low``/``high`` (closed by default)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    lo = "(" if low_open else "["
+    hi = ")" if high_open else "]"
+    allowed = f"{lo}{low:g}, {high:g}{hi}"
+    if math.isnan(value):
+        raise ValueError(f"{name} must be in {allowed}, got nan")
+    below = value <= low if low_open else value < low
+    above = value >= high if high_open else value > high
+    if below or above:
+        raise ValueError(f"{name} must be in {allowed}, got {value:g}")
+    return value
+
+
+def check_no_nan(name: str, x, where=None) -> None:
+    """Reject NaN (and +inf) entries of a concrete array, optionally only where ``where``."""
+    if not is_concrete(x) or (where is not None and not is_concrete(where)):
+        return
+    arr = np.asarray(x)
+    if where is not None:
+        arr = arr[np.broadcast_to(np.asarray(where, dtype=bool), arr.shape)]
+    bad = np.isnan(arr) | (arr == np.inf)
+    if bad.any():
+        kind = "NaN" if np.isnan(arr).any() else "+inf"
+        raise ValueError(f"{name} contains {kind} entries ({int(bad.sum())} of {arr.size})")
+
+
+def check_finite_array(name: str, x, where=None) -> None:
+    """Reject NaN and +-inf entries of a concrete array."""
+    check_no_nan(name, x, where)
+    if not is_concrete(x) or (where is not None and not is_concrete(where)):
+        return
+    arr = np.asarray(x)
+    if where is not None:
+        arr = arr[np.broadcast_to(np.asarray(where, dtype=bool), arr.shape)]
+    if np.isinf(arr).any():
+        raise ValueError(f"{name} contains -inf entries; it must be finite")

@@ -1,0 +1,236 @@
+"""Importance-sampling estimators of J(pi) from a replay buffer (paper Sec. 3, eq. 1).
+
+All estimators take per-step arrays of shape ``(n_trajectories, horizon)``:
+
+- ``target_logp[i, t]``   = log pi(a_t | s_t) of the policy being evaluated,
+- ``behavior_logp[i, t]`` = log pi_hat_i(a_t | s_t) of the policy that collected trajectory i
+  (one behaviour policy per trajectory is the paper's multi-behaviour form: it falls out
+  of storing the behaviour log-probability of every step),
+- ``rewards[i, t]``,
+
+and either a boolean ``mask`` of the same shape or integer ``lengths`` of shape
+``(n_trajectories,)`` for padded batches of unequal lengths. Padded entries are ignored,
+whatever they hold.
+
+Everything is computed in log space: a trajectory's weight
+``w_i = prod_t pi/pi_hat`` is kept as ``log w_i = sum_t (log pi - log pi_hat)`` and combined
+with log-sum-exp, so that ratios of hundreds of nats give finite self-normalised
+estimates and effective sample sizes. The ordinary (unnormalised) estimates can exceed
+the float range; ``log_ordinary_is`` and ``log_per_decision_is`` return them as
+``(log |J_hat|, sign)``, and the plain versions then return +-inf, never NaN.
+
+The functions are pure JAX: differentiable with ``jax.grad`` (they are training
+objectives), usable under ``jit``/``vmap``, and callable on numpy arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax.scipy.special import logsumexp
+
+from biris._checks import check_no_nan, check_real, is_concrete
+
+
+class OffPolicyBatch(NamedTuple):
+    """Validated, masked per-step arrays (padded entries zeroed)."""
+
+    log_ratio: jax.Array  # (n, T) log pi - log pi_hat, 0 where padded
+    rewards: jax.Array  # (n, T) discounted rewards gamma^t r_t, 0 where padded
+    mask: jax.Array  # (n, T) bool
+
+
+def step_mask(shape: tuple[int, int], mask=None, lengths=None) -> jax.Array:
+    """Boolean validity mask of shape ``(n, T)`` from ``mask`` or ``lengths`` (not both)."""
+    n, horizon = shape
+    if mask is not None and lengths is not None:
+        raise ValueError("give either mask or lengths, not both")
+    if mask is not None:
+        mask = jnp.asarray(mask)
+        if mask.shape != (n, horizon):
+            raise ValueError(f"mask must have shape {(n, horizon)}, got {tuple(mask.shape)}")
+        return mask.astype(bool)
+    if lengths is not None:
+        lengths = jnp.asarray(lengths)
+        if lengths.shape != (n,):
+            raise ValueError(f"lengths must have shape ({n},), got {tuple(lengths.shape)}")
+        if is_concrete(lengths):
+            lo, hi = int(lengths.min()), int(lengths.max())
+            if lo < 0 or hi > horizon:
+                raise ValueError(
+                    f"lengths must lie in [0, {horizon}] (the horizon), got values in [{lo}, {hi}]"
+                )
+        return jnp.arange(horizon)[None, :] < lengths[:, None]
+    return jnp.ones((n, horizon), dtype=bool)
+
+
+def prepare_log_ratio(target_logp, behavior_logp, mask=None, lengths=None):
+    """Check shapes and values; return ``(log_ratio, mask)`` with padded log-ratios set to 0."""
+    target_logp = jnp.asarray(target_logp)
+    behavior_logp = jnp.asarray(behavior_logp)
+    if target_logp.ndim != 2:
+        raise ValueError(
+            "target_logp must have shape (n_trajectories, horizon), "
+            f"got shape {tuple(target_logp.shape)}"
+        )
+    if behavior_logp.shape != target_logp.shape:
+        raise ValueError(
+            f"behavior_logp must have the shape of target_logp {tuple(target_logp.shape)}, "
+            f"got {tuple(behavior_logp.shape)}"
+        )
+    if target_logp.shape[0] == 0:
+        raise ValueError("empty batch: at least one trajectory is needed")
+    if target_logp.shape[1] == 0:
+        raise ValueError("empty batch: the horizon is 0")
+    valid = step_mask(target_logp.shape, mask, lengths)
+    # log pi = -inf (an action the target never takes) is a legitimate zero ratio;
+    # log pi_hat = -inf would mean the behaviour policy took an impossible action.
+    check_no_nan("target_logp", target_logp, valid)
+    check_no_nan("behavior_logp", behavior_logp, valid)
+    if is_concrete(behavior_logp) and is_concrete(valid):
+        if bool(jnp.any(jnp.where(valid, behavior_logp, 0.0) == -jnp.inf)):
+            raise ValueError(
+                "behavior_logp contains -inf: the behaviour policy cannot have taken an "
+                "action of probability 0"
+            )
+    log_ratio = jnp.where(valid, target_logp - behavior_logp, 0.0)
+    return log_ratio, valid
+
+
+def _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount) -> OffPolicyBatch:
+    log_ratio, valid = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
+    rewards = jnp.asarray(rewards)
+    if rewards.shape != log_ratio.shape:
+        raise ValueError(
+            f"rewards must have the shape of target_logp {tuple(log_ratio.shape)}, "
+            f"got {tuple(rewards.shape)}"
+        )
+    check_no_nan("rewards", rewards, valid)
+    if is_concrete(rewards) and is_concrete(valid):
+        if bool(jnp.any(jnp.isinf(jnp.where(valid, rewards, 0.0)))):
+            raise ValueError("rewards contains -inf entries; rewards must be finite")
+    discount = check_real("discount", discount, low=0.0, high=1.0, low_open=True)
+    gammas = discount ** jnp.arange(log_ratio.shape[1], dtype=log_ratio.dtype)
+    rewards = jnp.where(valid, rewards, 0.0) * gammas[None, :]
+    return OffPolicyBatch(log_ratio, rewards, valid)
+
+
+def trajectory_log_weights(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax.Array:
+    """``log w_i = sum_t log pi(a_t|s_t) - log pi_hat_i(a_t|s_t)``, shape ``(n,)``."""
+    log_ratio, _ = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
+    return log_ratio.sum(axis=1)
+
+
+def _signed_log_mean(log_terms: jax.Array, coeffs: jax.Array, count: int):
+    """``log |mean(exp(log_terms) * coeffs)|`` and its sign, over all entries."""
+    log_abs, sign = logsumexp(log_terms, b=coeffs, return_sign=True)
+    return log_abs - jnp.log(count), sign
+
+
+def _signed_exp(log_abs, sign):
+    # sign is 0 exactly when the sum is 0 (log_abs = -inf): exp gives 0, never NaN.
+    return sign * jnp.exp(log_abs)
+
+
+def _self_normalised(log_w: jax.Array, values: jax.Array, axis: int) -> jax.Array:
+    """``sum w * v / sum w`` along ``axis``; 0 where every weight is 0."""
+    peak = jnp.max(log_w, axis=axis, keepdims=True)
+    peak = jax.lax.stop_gradient(jnp.where(jnp.isfinite(peak), peak, 0.0))
+    w = jnp.exp(log_w - peak)  # the largest finite weight becomes 1: no under/overflow
+    total = jnp.sum(w, axis=axis)
+    safe = jnp.where(total > 0, total, 1.0)
+    return jnp.sum(w * values, axis=axis) / safe
+
+
+def log_ordinary_is(
+    target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
+):
+    """Trajectory-wise IS in the log domain: ``(log |J_hat|, sign)``.
+
+    ``J_hat = (1/n) sum_i w_i R_i`` with ``R_i = sum_t gamma^t r_{i,t}`` (eq. 1).
+    """
+    b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
+    return _signed_log_mean(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1), b.log_ratio.shape[0])
+
+
+def ordinary_is(
+    target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
+) -> jax.Array:
+    """Trajectory-wise importance sampling, eq. (1): ``(1/n) sum_i w_i R_i``.
+
+    Unbiased for a policy chosen independently of the buffer. Returns +-inf (never NaN)
+    when the value exceeds the float range; use ``log_ordinary_is`` there.
+    """
+    return _signed_exp(
+        *log_ordinary_is(
+            target_logp, behavior_logp, rewards, mask=mask, lengths=lengths, discount=discount
+        )
+    )
+
+
+def weighted_is(
+    target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
+) -> jax.Array:
+    """Weighted (self-normalised) IS: ``sum_i w_i R_i / sum_i w_i``.
+
+    The gradient flows through the denominator, as in the paper's code. Returns 0 when
+    every weight is 0.
+    """
+    b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
+    return _self_normalised(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1), axis=0)
+
+
+def log_per_decision_is(
+    target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
+):
+    """Per-decision IS in the log domain: ``(log |J_hat|, sign)``.
+
+    ``J_hat = (1/n) sum_i sum_t gamma^t rho_{i,0:t} r_{i,t}`` with
+    ``rho_{i,0:t} = prod_{k<=t} pi/pi_hat`` (Precup et al., 2000).
+    """
+    b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
+    cumulative = jnp.cumsum(b.log_ratio, axis=1)
+    return _signed_log_mean(cumulative, b.rewards, b.log_ratio.shape[0])
+
+
+def per_decision_is(
+    target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
+) -> jax.Array:
+    """Per-decision IS (see ``log_per_decision_is``); +-inf beyond the float range."""
+    return _signed_exp(
+        *log_per_decision_is(
+            target_logp, behavior_logp, rewards, mask=mask, lengths=lengths, discount=discount
+        )
+    )
+
+
+def weighted_per_decision_is(
+    target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
+) -> jax.Array:
+    """Weighted per-decision IS: ``sum_t gamma^t sum_i rho_{i,0:t} r_{i,t} / sum_i rho_{i,0:t}``.
+
+    A trajectory that has ended keeps its final cumulative weight in later normalisers
+    (its padding acts as an absorbing state where pi = pi_hat and the reward is 0), so
+    with all ratios 1 the estimate is the on-policy mean return.
+    """
+    b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
+    cumulative = jnp.cumsum(b.log_ratio, axis=1)  # padded log-ratios are 0: carried forward
+    return jnp.sum(_self_normalised(cumulative, b.rewards, axis=0))
+
+
+def effective_sample_size(log_weights) -> jax.Array:
+    """Kish's effective sample size ``(sum w)^2 / sum w^2`` from log-weights, in log space.
+
+    Takes trajectory log-weights of shape ``(n,)`` (see ``trajectory_log_weights``).
+    Between 1 and n; 0 when every weight is 0.
+    """
+    log_weights = jnp.asarray(log_weights)
+    if log_weights.ndim != 1:
+        raise ValueError(f"log_weights must have shape (n,), got {tuple(log_weights.shape)}")
+    if log_weights.shape[0] == 0:
+        raise ValueError("empty batch: log_weights has no entries")
+    check_no_nan("log_weights", log_weights)
+    log_ess = 2.0 * logsumexp(log_weights) - logsumexp(2.0 * log_weights)
+    return jnp.where(jnp.isfinite(log_ess), jnp.exp(log_ess), 0.0)

@@ -1,0 +1,142 @@
+"""Reuse error and reuse bias (paper Definition 1) over many independent buffers.
+
+For a run k (one buffer B_k, one trained policy pi_k = O(pi_0, B_k)):
+
+- reuse error  ``eps_RE,k = J_hat_{B_k}(pi_k) - J(pi_k)``,
+- reuse bias   ``eps_RB = E_B[eps_RE]``, estimated by the mean over runs,
+- relative reuse bias in two forms:
+  ``"ratio_of_means"``: ``(mean J_hat - mean J) / mean J`` (what the paper's code prints
+  for Table 1), and ``"mean_of_ratios"``: ``mean_k (J_hat_k - J_k) / J_k``.
+
+Confidence intervals are percentile bootstraps over runs (``scipy.stats.bootstrap``,
+paired: a run's J_hat and J are resampled together).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy import stats
+
+from biris._checks import check_finite_array, check_int, check_real
+
+RelativeForm = Literal["ratio_of_means", "mean_of_ratios"]
+RELATIVE_FORMS: tuple[str, ...] = ("ratio_of_means", "mean_of_ratios")
+
+
+@dataclass(frozen=True)
+class BiasEstimate:
+    """A point estimate over ``n_runs`` runs and its bootstrap CI (NaN when not asked)."""
+
+    value: float
+    ci_low: float
+    ci_high: float
+    n_runs: int
+    confidence: float | None
+
+
+def _runs(j_hat, j) -> tuple[np.ndarray, np.ndarray]:
+    j_hat = np.asarray(j_hat, dtype=np.float64)
+    j = np.asarray(j, dtype=np.float64)
+    if j_hat.ndim != 1:
+        raise ValueError(f"j_hat must be a 1-D array of runs, got shape {j_hat.shape}")
+    if j.shape != j_hat.shape:
+        raise ValueError(f"j must have the shape of j_hat {j_hat.shape}, got {j.shape}")
+    if j_hat.size == 0:
+        raise ValueError("empty batch: at least one run is needed")
+    check_finite_array("j_hat", j_hat)
+    check_finite_array("j", j)
+    return j_hat, j
+
+
+def reuse_error(j_hat, j) -> np.ndarray:
+    """Per-run reuse error ``J_hat(pi_k) - J(pi_k)`` (Definition 1)."""
+    j_hat, j = _runs(j_hat, j)
+    return j_hat - j
+
+
+def bootstrap_ci(
+    statistic,
+    *samples,
+    confidence: float = 0.95,
+    n_resamples: int = 9999,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Paired percentile bootstrap CI of ``statistic(*samples)`` over runs."""
+    check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
+    check_int("n_resamples", n_resamples, minimum=1)
+    n = len(samples[0])
+    if n < 2:
+        raise ValueError(f"a bootstrap CI needs at least 2 runs, got {n}")
+    res = stats.bootstrap(
+        samples,
+        statistic,
+        paired=True,
+        vectorized=True,
+        confidence_level=confidence,
+        n_resamples=n_resamples,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _estimate(statistic, samples, confidence, n_resamples, seed) -> BiasEstimate:
+    value = float(statistic(*samples, axis=-1))
+    if confidence is None:
+        lo = hi = float("nan")
+    else:
+        lo, hi = bootstrap_ci(
+            statistic, *samples, confidence=confidence, n_resamples=n_resamples, seed=seed
+        )
+    return BiasEstimate(value, lo, hi, len(samples[0]), confidence)
+
+
+def _mean_error(j_hat, j, axis=-1):
+    return np.mean(j_hat - j, axis=axis)
+
+
+def _ratio_of_means(j_hat, j, axis=-1):
+    mean_j = np.mean(j, axis=axis)
+    return (np.mean(j_hat, axis=axis) - mean_j) / mean_j
+
+
+def _mean_of_ratios(j_hat, j, axis=-1):
+    return np.mean((j_hat - j) / j, axis=axis)
+
+
+def reuse_bias(
+    j_hat, j, *, confidence: float | None = 0.95, n_resamples: int = 9999, seed: int = 0
+) -> BiasEstimate:
+    """Reuse bias ``E_B[J_hat(O(B)) - J(O(B))]`` estimated over runs, with a bootstrap CI."""
+    j_hat, j = _runs(j_hat, j)
+    return _estimate(_mean_error, (j_hat, j), confidence, n_resamples, seed)
+
+
+def relative_reuse_bias(
+    j_hat,
+    j,
+    *,
+    form: RelativeForm = "ratio_of_means",
+    confidence: float | None = 0.95,
+    n_resamples: int = 9999,
+    seed: int = 0,
+) -> BiasEstimate:
+    """Relative reuse bias; ``form="ratio_of_means"`` is the paper's Table 1 figure."""
+    j_hat, j = _runs(j_hat, j)
+    if form == "ratio_of_means":
+        if np.mean(j) == 0.0:
+            raise ValueError("relative reuse bias is undefined: the mean of j is 0")
+        statistic = _ratio_of_means
+    elif form == "mean_of_ratios":
+        zero = np.flatnonzero(j == 0.0)
+        if zero.size:
+            raise ValueError(
+                f"relative reuse bias (mean_of_ratios) is undefined: j == 0 in run {zero[0]}"
+            )
+        statistic = _mean_of_ratios
+    else:
+        raise ValueError(f"form must be one of {RELATIVE_FORMS}, got {form!r}")
+    return _estimate(statistic, (j_hat, j), confidence, n_resamples, seed)

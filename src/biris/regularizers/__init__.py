@@ -1,0 +1,118 @@
+"""The BIRIS regularizers (paper Sec. 4.2-4.3 and Appendix F).
+
+- ``biris_penalty``: the trajectory-level term ``L(pi, B) = mean_i |1 - prod_t pi/pi_hat|``
+  (Sec. 4.2); on the buffer that trained pi it is Theorem 4's ``eps_2``.
+- ``state_biris_penalty``: the state-level surrogate ``L_BR = mean_{(s,a)} |pi/pi_hat - 1|``
+  (Sec. 4.3) used by the actor-critic variants.
+- ``sac_log_ratio``: ``log pi(a|s) - clip(log pi_hat(a|s), beta, 0)`` of SAC+BIRIS.
+  The clip's upper end is 0: wherever ``log pi_hat > 0`` (common for continuous actions
+  once the policy narrows) the ratio becomes ``pi(a|s)`` itself, far from 1 even when
+  pi == pi_hat. That is the paper's formula; ``clip=False`` gives the plain ratio.
+- ``gaussian_log_ratio``: TD3+BIRIS, for a deterministic policy explored with
+  ``N(mu(s), sigma^2 I)`` noise. The paper's formula is the case sigma = 1.
+- ``biris_loss``: ``L_BIRIS = L_RL + alpha * L`` (Sec. 4.2).
+
+``|1 - exp(x)|`` is evaluated as ``|expm1(x)|``: exact near x = 0, +inf (not NaN) for
+ratios beyond the float range.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from biris._checks import check_no_nan, check_real, is_concrete
+from biris.ope.estimators import prepare_log_ratio
+
+
+def biris_penalty(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax.Array:
+    """``L(pi, B) = (1/m) sum_i |1 - prod_t pi(a_t|s_t) / pi_hat(a_t|s_t)|`` (Sec. 4.2).
+
+    Per-step log-probabilities of shape ``(m, horizon)`` with ``mask`` or ``lengths`` as
+    in ``biris.ope``. Zero exactly when pi == pi_hat on every stored step.
+    """
+    log_ratio, _ = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
+    return jnp.mean(jnp.abs(jnp.expm1(log_ratio.sum(axis=1))))
+
+
+def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
+    """``L_BR = mean_{(s,a) in B} |pi(a|s)/pi_hat(a|s) - 1|`` from per-pair log-ratios (Sec. 4.3).
+
+    ``log_ratio`` has any shape (a batch of transitions); ``mask`` (same shape) selects
+    the pairs that count.
+    """
+    log_ratio = jnp.asarray(log_ratio)
+    if log_ratio.size == 0:
+        raise ValueError("empty batch: log_ratio has no entries")
+    check_no_nan("log_ratio", log_ratio, mask)
+    terms = jnp.abs(jnp.expm1(log_ratio))
+    if mask is None:
+        return jnp.mean(terms)
+    mask = jnp.asarray(mask, dtype=bool)
+    if mask.shape != log_ratio.shape:
+        raise ValueError(
+            f"mask must have the shape of log_ratio {tuple(log_ratio.shape)}, "
+            f"got {tuple(mask.shape)}"
+        )
+    if is_concrete(mask) and not bool(mask.any()):
+        raise ValueError("empty batch: mask selects no entries")
+    return jnp.sum(jnp.where(mask, terms, 0.0)) / jnp.sum(mask)
+
+
+def sac_log_ratio(log_pi, log_pi_hat, *, beta: float = -1.0, clip: bool = True) -> jax.Array:
+    """SAC+BIRIS log-ratio ``log pi(a|s) - clip(log pi_hat(a|s), beta, 0)`` (Appendix F).
+
+    Both log-densities must be taken in the same action space (scaling Jacobians then
+    cancel). ``beta`` must be <= 0; ``clip=False`` returns ``log pi - log pi_hat``.
+    """
+    beta = check_real("beta", beta, high=0.0)
+    log_pi = jnp.asarray(log_pi)
+    log_pi_hat = jnp.asarray(log_pi_hat)
+    if log_pi.shape != log_pi_hat.shape:
+        raise ValueError(
+            f"log_pi_hat must have the shape of log_pi {tuple(log_pi.shape)}, "
+            f"got {tuple(log_pi_hat.shape)}"
+        )
+    check_no_nan("log_pi", log_pi)
+    check_no_nan("log_pi_hat", log_pi_hat)
+    if clip:
+        log_pi_hat = jnp.clip(log_pi_hat, beta, 0.0)
+    return log_pi - log_pi_hat
+
+
+def gaussian_log_ratio(action, mean, behavior_mean, *, sigma: float = 1.0) -> jax.Array:
+    """``log N(a; mu(s), sigma^2 I) - log N(a; mu_hat(s), sigma^2 I)`` (TD3+BIRIS, Appendix F).
+
+    ``= (||a - mu_hat(s)||^2 - ||a - mu(s)||^2) / (2 sigma^2)``, summed over the last
+    (action) axis. sigma = 1 is the paper's formula; the exploration noise's own sigma
+    (e.g. 0.1) is the true behaviour density.
+    """
+    sigma = check_real("sigma", sigma, low=0.0, low_open=True)
+    action = jnp.asarray(action)
+    mean = jnp.asarray(mean)
+    behavior_mean = jnp.asarray(behavior_mean)
+    if not (action.shape == mean.shape == behavior_mean.shape):
+        raise ValueError(
+            "action, mean and behavior_mean must have one shape, got "
+            f"{tuple(action.shape)}, {tuple(mean.shape)}, {tuple(behavior_mean.shape)}"
+        )
+    if action.ndim == 0:
+        raise ValueError("action must have an action axis (last axis), got a scalar")
+    sq_hat = jnp.sum((action - behavior_mean) ** 2, axis=-1)
+    sq = jnp.sum((action - mean) ** 2, axis=-1)
+    return (sq_hat - sq) / (2.0 * sigma**2)
+
+
+def biris_loss(nominal_loss, penalty, alpha: float) -> jax.Array:
+    """``L_BIRIS(pi, B) = L_RL(pi, B) + alpha * L(pi, B)`` with ``alpha >= 0`` (Sec. 4.2)."""
+    alpha = check_real("alpha", alpha, low=0.0)
+    return nominal_loss + alpha * penalty
+
+
+__all__ = [
+    "biris_loss",
+    "biris_penalty",
+    "gaussian_log_ratio",
+    "sac_log_ratio",
+    "state_biris_penalty",
+]
