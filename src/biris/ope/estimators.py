@@ -25,13 +25,15 @@ objectives), usable under ``jit``/``vmap``, and callable on numpy arrays.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.special import logsumexp
 
-from biris._checks import check_no_nan, check_real, is_concrete
+from biris._checks import check_finite_array, check_no_nan, check_real, is_concrete
 
 
 class OffPolicyBatch(NamedTuple):
@@ -47,29 +49,40 @@ def step_mask(shape: tuple[int, int], mask=None, lengths=None) -> jax.Array:
     n, horizon = shape
     if mask is not None and lengths is not None:
         raise ValueError("give either mask or lengths, not both")
+    # numpy for concrete inputs (no device dispatch), jnp for tracers
+    xp = np
     if mask is not None:
-        mask = jnp.asarray(mask)
+        xp = np if is_concrete(mask) else jnp
+        mask = xp.asarray(mask)
         if mask.shape != (n, horizon):
             raise ValueError(f"mask must have shape {(n, horizon)}, got {tuple(mask.shape)}")
         return mask.astype(bool)
     if lengths is not None:
-        lengths = jnp.asarray(lengths)
+        xp = np if is_concrete(lengths) else jnp
+        lengths = xp.asarray(lengths)
         if lengths.shape != (n,):
             raise ValueError(f"lengths must have shape ({n},), got {tuple(lengths.shape)}")
-        if is_concrete(lengths):
+        if xp is np:
             lo, hi = int(lengths.min()), int(lengths.max())
             if lo < 0 or hi > horizon:
                 raise ValueError(
                     f"lengths must lie in [0, {horizon}] (the horizon), got values in [{lo}, {hi}]"
                 )
-        return jnp.arange(horizon)[None, :] < lengths[:, None]
-    return jnp.ones((n, horizon), dtype=bool)
+        return xp.arange(horizon)[None, :] < lengths[:, None]
+    return np.ones((n, horizon), dtype=bool)
 
 
 def prepare_log_ratio(target_logp, behavior_logp, mask=None, lengths=None):
     """Check shapes and values; return ``(log_ratio, mask)`` with padded log-ratios set to 0."""
     target_logp = jnp.asarray(target_logp)
     behavior_logp = jnp.asarray(behavior_logp)
+    _check_pair(target_logp, behavior_logp)
+    valid = step_mask(target_logp.shape, mask, lengths)
+    _check_logp(target_logp, behavior_logp, valid)
+    return _masked_log_ratio(target_logp, behavior_logp, valid), valid
+
+
+def _check_pair(target_logp, behavior_logp) -> None:
     if target_logp.ndim != 2:
         raise ValueError(
             "target_logp must have shape (n_trajectories, horizon), "
@@ -84,19 +97,30 @@ def prepare_log_ratio(target_logp, behavior_logp, mask=None, lengths=None):
         raise ValueError("empty batch: at least one trajectory is needed")
     if target_logp.shape[1] == 0:
         raise ValueError("empty batch: the horizon is 0")
-    valid = step_mask(target_logp.shape, mask, lengths)
+
+
+def _check_logp(target_logp, behavior_logp, valid) -> None:
     # log pi = -inf (an action the target never takes) is a legitimate zero ratio;
     # log pi_hat = -inf would mean the behaviour policy took an impossible action.
     check_no_nan("target_logp", target_logp, valid)
     check_no_nan("behavior_logp", behavior_logp, valid)
     if is_concrete(behavior_logp) and is_concrete(valid):
-        if bool(jnp.any(jnp.where(valid, behavior_logp, 0.0) == -jnp.inf)):
+        if np.any(np.asarray(behavior_logp)[np.asarray(valid)] == -np.inf):
             raise ValueError(
                 "behavior_logp contains -inf: the behaviour policy cannot have taken an "
                 "action of probability 0"
             )
-    log_ratio = jnp.where(valid, target_logp - behavior_logp, 0.0)
-    return log_ratio, valid
+
+
+@jax.jit
+def _masked_log_ratio(target_logp, behavior_logp, valid):
+    return jnp.where(valid, target_logp - behavior_logp, 0.0)
+
+
+@jax.jit
+def _discounted_rewards(rewards, valid, discount):
+    gammas = discount ** jnp.arange(rewards.shape[1], dtype=rewards.dtype)
+    return jnp.where(valid, rewards, 0.0) * gammas[None, :]
 
 
 def _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount) -> OffPolicyBatch:
@@ -107,14 +131,9 @@ def _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount) -> Of
             f"rewards must have the shape of target_logp {tuple(log_ratio.shape)}, "
             f"got {tuple(rewards.shape)}"
         )
-    check_no_nan("rewards", rewards, valid)
-    if is_concrete(rewards) and is_concrete(valid):
-        if bool(jnp.any(jnp.isinf(jnp.where(valid, rewards, 0.0)))):
-            raise ValueError("rewards contains -inf entries; rewards must be finite")
+    check_finite_array("rewards", rewards, valid)
     discount = check_real("discount", discount, low=0.0, high=1.0, low_open=True)
-    gammas = discount ** jnp.arange(log_ratio.shape[1], dtype=log_ratio.dtype)
-    rewards = jnp.where(valid, rewards, 0.0) * gammas[None, :]
-    return OffPolicyBatch(log_ratio, rewards, valid)
+    return OffPolicyBatch(log_ratio, _discounted_rewards(rewards, valid, discount), valid)
 
 
 def trajectory_log_weights(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax.Array:
@@ -123,6 +142,7 @@ def trajectory_log_weights(target_logp, behavior_logp, *, mask=None, lengths=Non
     return log_ratio.sum(axis=1)
 
 
+@partial(jax.jit, static_argnames="count")
 def _signed_log_mean(log_terms: jax.Array, coeffs: jax.Array, count: int):
     """``log |mean(exp(log_terms) * coeffs)|`` and its sign, over all entries."""
     log_abs, sign = logsumexp(log_terms, b=coeffs, return_sign=True)
@@ -134,6 +154,7 @@ def _signed_exp(log_abs, sign):
     return sign * jnp.exp(log_abs)
 
 
+@partial(jax.jit, static_argnames="axis")
 def _self_normalised(log_w: jax.Array, values: jax.Array, axis: int) -> jax.Array:
     """``sum w * v / sum w`` along ``axis``; 0 where every weight is 0."""
     peak = jnp.max(log_w, axis=axis, keepdims=True)

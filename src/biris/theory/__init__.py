@@ -1,6 +1,13 @@
 """The paper's bounds and executable, measured versions of its theorems."""
 
-from biris.theory.bandit import Theorem1Result, Theorem2Row, simplex_grid, theorem1, theorem2
+from biris.theory.bandit import (
+    Theorem1Result,
+    Theorem2Row,
+    is_gradient,
+    simplex_grid,
+    theorem1,
+    theorem2,
+)
 from biris.theory.bounds import finite_class_bound, theorem4_bound
 from biris.theory.construction import (
     ExampleRow,
@@ -22,6 +29,7 @@ __all__ = [
     "appendix_e_example",
     "enumerate_buffers",
     "finite_class_bound",
+    "is_gradient",
     "n_buffers",
     "simplex_grid",
     "simulate_theorem3",

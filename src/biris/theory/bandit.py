@@ -92,6 +92,15 @@ def theorem1(
     )
 
 
+def is_gradient(theta: np.ndarray, weighted: np.ndarray) -> np.ndarray:
+    """grad_theta of J_hat_B(pi_theta) = weighted @ softmax(theta), per buffer row.
+
+    ``d pi_a / d theta = pi_a (e_a - pi)``, so the gradient is ``w * pi - (w . pi) pi``.
+    """
+    pi = softmax(theta)
+    return weighted * pi - (weighted @ pi)[:, None] * pi
+
+
 @dataclass(frozen=True)
 class Theorem2Row:
     step_size: float
@@ -129,9 +138,7 @@ def theorem2(
     behavior = softmax(theta0)
     counts, probs = enumerate_buffers(bandit.outcome_probs(behavior), m)
     weighted = counts[:, 1::2] / behavior / m  # (B, K): J_hat_B(pi) = weighted @ pi
-    # grad_theta J_hat_B at theta0: sum_a weighted_a * pi_a * (e_a - pi)
-    pi0 = behavior
-    grads = weighted * pi0 - (weighted @ pi0)[:, None] * pi0  # (B, K)
+    grads = is_gradient(theta0, weighted)
     mean_g = probs @ grads
     trace_cov = float(probs @ np.sum(grads**2, axis=1) - mean_g @ mean_g)
     out = []

@@ -69,9 +69,7 @@ class Theorem3Environment:
         for k in range(n):
             base = np.array([(1.0 / m1) ** i / math.factorial(i) for i in range(k + 1)])
             power = _truncated_power(base, m1, n)
-            p_le = sum(
-                binom[j] * min(1.0, math.factorial(j) * power[j]) for j in range(n + 1)
-            )
+            p_le = sum(binom[j] * min(1.0, math.factorial(j) * power[j]) for j in range(n + 1))
             expected += 1.0 - p_le
         return expected
 
@@ -140,12 +138,16 @@ def simulate_theorem3(env: Theorem3Environment, n_buffers: int = 20_000, seed: i
     target = np.where(found[:, None], target, log_uniform)
     behavior = np.full((n_buffers, n), log_uniform)
     estimate = jax.vmap(ordinary_is)(
-        jnp.asarray(target[..., None]), jnp.asarray(behavior[..., None]), jnp.asarray(rewards[..., None])
+        jnp.asarray(target[..., None]),
+        jnp.asarray(behavior[..., None]),
+        jnp.asarray(rewards[..., None]),
     )
     j_hat = np.asarray(estimate, dtype=np.float64)
     j_true = np.where(found, 1.0, env.m1 / big_n)
     se = lambda v: float(v.std(ddof=1) / math.sqrt(len(v)))  # noqa: E731
-    return Theorem3Simulation(n_buffers, float(j_true.mean()), se(j_true), float(j_hat.mean()), se(j_hat))
+    return Theorem3Simulation(
+        n_buffers, float(j_true.mean()), se(j_true), float(j_hat.mean()), se(j_hat)
+    )
 
 
 @dataclass(frozen=True)

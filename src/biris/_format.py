@@ -1,0 +1,32 @@
+"""Plain-text tables for the command line (Markdown pipe tables, readable as is)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+
+def format_value(v, digits: int = 4) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if v != 0 and (abs(v) < 10 ** (-digits) or abs(v) >= 10 ** (digits + 2)):
+            return f"{v:.{digits - 1}e}"
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def markdown_table(rows: Sequence[dict], digits: int = 4) -> str:
+    """Rows (dicts with the same keys) as a Markdown table with aligned columns."""
+    if not rows:
+        return "(no rows)"
+    keys = list(rows[0])
+    cells = [[format_value(r[k], digits) for k in keys] for r in rows]
+    widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
+    line = lambda items: "| " + " | ".join(s.ljust(w) for s, w in zip(items, widths)) + " |"  # noqa: E731
+    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+    return "\n".join([line(keys), sep, *(line(c) for c in cells)])

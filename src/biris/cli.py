@@ -1,0 +1,41 @@
+"""The ``biris`` command line: one typed config per subcommand, parsed by tyro.
+
+Errors in the arguments (a ``ValueError`` from the library, raised before any work
+starts) are printed as one line and exit with status 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated
+
+import tyro
+
+from biris.theory.commands import Bound, Theory
+
+Command = (
+    Annotated[Theory, tyro.conf.subcommand("theory")]
+    | Annotated[Bound, tyro.conf.subcommand("bound")]
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    cmd = tyro.cli(
+        Command,
+        args=argv,
+        prog="biris",
+        description="Measure and control the Reuse Bias of off-policy RL (BIRIS, IJCAI 2023).",
+        config=(tyro.conf.OmitSubcommandPrefixes,),
+    )
+    try:
+        out = cmd.run()
+    except ValueError as err:
+        print(f"biris: error: {err}", file=sys.stderr)
+        return 2
+    if out:
+        print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,190 @@
+"""``biris theory ...``: each theorem as a typed command that prints a small table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+import tyro
+
+from biris._format import markdown_table
+from biris.theory.bandit import theorem1, theorem2
+from biris.theory.bounds import finite_class_bound, theorem4_bound
+from biris.theory.construction import appendix_e_example, simulate_theorem3, theorem3_environment
+
+
+@dataclass
+class Theorem1Command:
+    """Theorem 1: the buffer-optimal policy of a finite class is overestimated (exact, bandit)."""
+
+    m: int = 5
+    """Buffer size (trajectories per buffer); every buffer of this size is enumerated."""
+    arm_means: tuple[float, ...] = (0.2, 0.5, 0.8)
+    """Bernoulli reward mean of each arm, each in [0, 1]."""
+    resolution: int = 4
+    """H = every policy whose probabilities are multiples of 1/resolution."""
+
+    def run(self) -> str:
+        r = theorem1(m=self.m, arm_means=self.arm_means, resolution=self.resolution)
+        head = (
+            f"Theorem 1 on a {len(self.arm_means)}-armed Bernoulli bandit, uniform behaviour, "
+            f"m = {self.m}, O*(B) = argmax over H of J_hat_B (IS). Exact over all buffers."
+        )
+        verdict = "holds" if r.reuse_bias >= 0 else "VIOLATED"
+        return f"{head}\n\n{markdown_table(r.rows())}\n\nE[J_hat(O*)] >= E[J(O*)]: {verdict}"
+
+
+@dataclass
+class Theorem2Command:
+    """Theorem 2: one off-policy PG step already makes J_hat optimistic (exact, softmax bandit)."""
+
+    m: int = 4
+    """Buffer size; every buffer of this size is enumerated."""
+    arm_means: tuple[float, ...] = (0.2, 0.5, 0.8)
+    """Bernoulli reward mean of each arm, each in [0, 1]."""
+    step_sizes: tuple[float, ...] = (0.0, 1e-3, 1e-2, 1e-1, 1.0)
+    """Learning rates eta of theta' = theta + eta grad J_hat_B (each >= 0)."""
+
+    def run(self) -> str:
+        rows, n_buffers = theorem2(m=self.m, arm_means=self.arm_means, step_sizes=self.step_sizes)
+        table = [
+            {
+                "step size": r.step_size,
+                "E[J_hat(theta')]": r.expected_j_hat,
+                "E[J(theta')]": r.expected_j,
+                "reuse bias": r.reuse_bias,
+                "first-order term": r.first_order,
+            }
+            for r in rows
+        ]
+        head = (
+            f"Theorem 2: one PG step from the uniform softmax policy (= behaviour), "
+            f"m = {self.m}, exact over {n_buffers} buffers. First-order term = "
+            "eta * tr Cov_B(grad J_hat), the proof's leading term."
+        )
+        return f"{head}\n\n{markdown_table(table, digits=6)}"
+
+
+@dataclass
+class Theorem3Command:
+    """Theorem 3: an environment where E[J(O*)] <= eps while E[J_hat(O*)] >= M."""
+
+    n: int = 5
+    """Replay buffer size n (>= 1)."""
+    M: float = 10.0
+    """Target for the estimated return E[J_hat(O*)] (>= 1)."""
+    eps: float = 0.1
+    """Target for the true return E[J(O*)], in (0, 1)."""
+    buffers: int = 20_000
+    """Buffers sampled to simulate O*."""
+    seed: int = 0
+    """Seed of the buffer sampling."""
+
+    def run(self) -> str:
+        env = theorem3_environment(self.n, self.M, self.eps)
+        sim = simulate_theorem3(env, n_buffers=self.buffers, seed=self.seed)
+        rows = [
+            {
+                "quantity": "E[J(O*)]",
+                "closed form": env.expected_j(),
+                "paper's form": env.expected_j(),
+                "simulated": sim.mean_j,
+                "sim. s.e.": sim.se_j,
+                "target": f"<= {self.eps:g}",
+            },
+            {
+                "quantity": "E[J_hat(O*)]",
+                "closed form": env.expected_j_hat(),
+                "paper's form": env.expected_j_hat_paper(),
+                "simulated": sim.mean_j_hat,
+                "sim. s.e.": sim.se_j_hat,
+                "target": f">= {self.M:g}",
+            },
+        ]
+        head = (
+            f"Theorem 3 construction: a = {env.a}, b = {env.b}, x = {env.x}, "
+            f"M1 = {env.m1} rewarding and M2 = {env.m2} unrewarding actions, buffer n = {env.n}, "
+            f"{sim.n_buffers} simulated buffers (seed {self.seed})."
+        )
+        note = (
+            "The paper's form of E[J_hat] assumes the rewarded entries of a buffer are distinct "
+            "actions; the closed form counts repeats exactly (O* then scores higher)."
+        )
+        ok = env.expected_j() <= self.eps and env.expected_j_hat() >= self.M
+        return (
+            f"{head}\n\n{markdown_table(rows)}\n\n{note}\n"
+            f"E[J] <= eps and E[J_hat] >= M: {'holds' if ok else 'VIOLATED'}"
+        )
+
+
+@dataclass
+class ExampleCommand:
+    """Appendix E: |reuse error| = 1 for every buffer size (J = 1, J_hat = 0)."""
+
+    buffer_sizes: tuple[int, ...] = (1, 10, 100, 1000, 10000)
+    """Buffer sizes m to try (each >= 1)."""
+    seed: int = 0
+    """Seed of the buffer sampling."""
+
+    def run(self) -> str:
+        rows = appendix_e_example(self.buffer_sizes, seed=self.seed)
+        table = [
+            {"m": r.m, "J(O(B))": r.j, "J_hat(O(B))": r.j_hat, "reuse error": r.reuse_error}
+            for r in rows
+        ]
+        head = (
+            "Appendix E: reward 1 for every action, pi_hat = N(0, 1), O(B) zeroes the density "
+            "at the buffer's actions. J by numerical integration, J_hat by IS."
+        )
+        return f"{head}\n\n{markdown_table(table)}"
+
+
+TheoryCommand = (
+    Annotated[Theorem1Command, tyro.conf.subcommand("theorem1")]
+    | Annotated[Theorem2Command, tyro.conf.subcommand("theorem2")]
+    | Annotated[Theorem3Command, tyro.conf.subcommand("theorem3")]
+    | Annotated[ExampleCommand, tyro.conf.subcommand("example")]
+)
+
+
+@dataclass
+class Theory:
+    """Executable theorems of the paper, each printed as a small table."""
+
+    which: tyro.conf.OmitArgPrefixes[TheoryCommand]
+
+    def run(self) -> str:
+        return self.which.run()
+
+
+@dataclass
+class Bound:
+    """High-probability bounds on |reuse error|: Theorem 4 and (given |H|) Appendix C."""
+
+    m: int
+    """Buffer size (trajectories, >= 2)."""
+    eps1: float
+    """Trajectory KL[p^pi || p^pi_hat] of the trained policy (>= 0)."""
+    eps2: float
+    """Buffer term mean_i |1 - p^pi(tau_i)/p^pi_hat(tau_i)| (>= 0)."""
+    delta: float = 0.05
+    """Failure probability, in (0, 1)."""
+    max_ratio: float | None = None
+    """Appendix C: max over H and trajectories of p^pi/p^pi_hat (needs --n-hypotheses)."""
+    n_hypotheses: int | None = None
+    """Appendix C: size of the finite hypothesis class H."""
+
+    def run(self) -> str:
+        rows = [
+            {
+                "bound": "Theorem 4",
+                "value": theorem4_bound(self.m, self.eps1, self.eps2, self.delta),
+            }
+        ]
+        if (self.max_ratio is None) != (self.n_hypotheses is None):
+            raise ValueError("give both --max-ratio and --n-hypotheses for the Appendix C bound")
+        if self.max_ratio is not None:
+            value = finite_class_bound(self.m, self.max_ratio, self.n_hypotheses, self.delta)
+            rows.append({"bound": "Appendix C (finite H)", "value": value})
+        head = f"With probability >= {1 - self.delta:g} over buffers of m = {self.m} trajectories:"
+        return f"{head}\n\n{markdown_table(rows)}"

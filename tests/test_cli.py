@@ -1,0 +1,72 @@
+"""The command line: help for every subcommand, results, and one-line errors with exit 2."""
+
+import subprocess
+import sys
+
+import pytest
+
+from biris.cli import main
+
+THEORY = ["theorem1", "theorem2", "theorem3", "example"]
+
+
+@pytest.mark.parametrize("argv", [[], ["theory"], ["bound"], *[["theory", t] for t in THEORY]])
+def test_help_for_every_subcommand(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--help"])
+    assert exc.value.code == 0
+    assert "usage: biris" in capsys.readouterr().out
+
+
+def test_top_level_help_lists_subcommands(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "theory" in out and "bound" in out
+
+
+@pytest.mark.parametrize(
+    "argv, expect",
+    [
+        (["theory", "theorem1", "--m", "4"], "E[J_hat(O*)] >= E[J(O*)]: holds"),
+        (["theory", "theorem2", "--step-sizes", "0", "0.01"], "first-order term"),
+        (
+            ["theory", "theorem3", "--n", "3", "--buffers", "2000"],
+            "E[J] <= eps and E[J_hat] >= M: holds",
+        ),
+        (["theory", "example", "--buffer-sizes", "5", "50"], "reuse error"),
+        (["bound", "--m", "30", "--eps1", "0.1", "--eps2", "0.2"], "Theorem 4"),
+    ],
+)
+def test_commands_print_tables(argv, expect, capsys):
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert expect in out and "|" in out
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["theory", "theorem3", "--eps", "2"], "eps must be in (0, 1), got 2"),
+        (["theory", "theorem1", "--m", "0"], "m must be an integer >= 1"),
+        (["theory", "theorem2", "--step-sizes", "-1"], "step size must be in"),
+        (["bound", "--m", "1", "--eps1", "0", "--eps2", "0"], "m must be an integer >= 2"),
+        (["bound", "--m", "5", "--eps1", "0", "--eps2", "0", "--delta", "1.5"], "delta must be in"),
+        (["bound", "--m", "5", "--eps1", "0", "--eps2", "0", "--max-ratio", "2"], "give both"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, match, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("biris: error:") and match in err and "\n" not in err
+
+
+def test_console_script_exit_code_and_no_traceback():
+    proc = subprocess.run(
+        [sys.executable, "-m", "biris.cli", "theory", "theorem3", "--eps", "-1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and "eps must be in" in proc.stderr
