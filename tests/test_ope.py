@@ -287,3 +287,27 @@ def test_ess_bad_input():
         effective_sample_size(np.zeros((2, 2)))
     with pytest.raises(ValueError, match="NaN"):
         effective_sample_size(np.array([0.0, np.nan]))
+
+
+def test_from_weights_forms_agree_with_per_step_forms():
+    from biris.ope import (
+        log_ordinary_is_from_weights,
+        ordinary_is_from_weights,
+        weighted_is_from_weights,
+    )
+
+    t, b, r, lengths = hand_case()
+    log_w = trajectory_log_weights(t, b, lengths=lengths)
+    returns = (r * (np.arange(2)[None, :] < lengths[:, None])).sum(1)
+    assert float(ordinary_is_from_weights(log_w, returns)) == pytest.approx(
+        float(ordinary_is(t, b, r, lengths=lengths)), rel=1e-6
+    )
+    assert float(weighted_is_from_weights(log_w, returns)) == pytest.approx(
+        float(weighted_is(t, b, r, lengths=lengths)), rel=1e-6
+    )
+    la, sg = log_ordinary_is_from_weights(log_w, returns)
+    assert float(sg) == 1.0
+    with pytest.raises(ValueError, match="returns must have the shape"):
+        ordinary_is_from_weights(log_w, returns[:1])
+    with pytest.raises(ValueError, match="returns contains NaN"):
+        weighted_is_from_weights(log_w, np.array([np.nan, 1.0]))

@@ -96,3 +96,16 @@ def test_bad_input(call, match):
 def test_biris_loss():
     assert float(biris_loss(1.0, 0.5, alpha=0.1)) == pytest.approx(1.05)
     assert float(biris_loss(1.0, 0.5, alpha=0.0)) == 1.0
+
+
+def test_penalty_from_weights_matches():
+    from biris.regularizers import biris_penalty_from_weights
+
+    target = np.log([[0.4, 0.1], [0.6, 0.9]])
+    behavior = np.log([[0.2, 0.2], [0.2, 0.9]])
+    log_w = np.log([1.0, 3.0])
+    assert float(biris_penalty_from_weights(log_w)) == pytest.approx(
+        float(biris_penalty(target, behavior, lengths=[2, 1])), rel=1e-6
+    )
+    with pytest.raises(ValueError, match="log_weights must have shape"):
+        biris_penalty_from_weights(np.zeros((2, 2)))

@@ -3,13 +3,16 @@
 from biris.ope.estimators import (
     effective_sample_size,
     log_ordinary_is,
+    log_ordinary_is_from_weights,
     log_per_decision_is,
     ordinary_is,
+    ordinary_is_from_weights,
     per_decision_is,
     prepare_log_ratio,
     step_mask,
     trajectory_log_weights,
     weighted_is,
+    weighted_is_from_weights,
     weighted_per_decision_is,
 )
 from biris.ope.reuse import (
@@ -27,8 +30,10 @@ __all__ = [
     "bootstrap_ci",
     "effective_sample_size",
     "log_ordinary_is",
+    "log_ordinary_is_from_weights",
     "log_per_decision_is",
     "ordinary_is",
+    "ordinary_is_from_weights",
     "per_decision_is",
     "prepare_log_ratio",
     "relative_reuse_bias",
@@ -37,5 +42,6 @@ __all__ = [
     "step_mask",
     "trajectory_log_weights",
     "weighted_is",
+    "weighted_is_from_weights",
     "weighted_per_decision_is",
 ]

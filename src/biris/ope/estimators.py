@@ -165,6 +165,46 @@ def _self_normalised(log_w: jax.Array, values: jax.Array, axis: int) -> jax.Arra
     return jnp.sum(w * values, axis=axis) / safe
 
 
+def _check_weights(log_weights, returns=None):
+    log_weights = jnp.asarray(log_weights)
+    if log_weights.ndim != 1:
+        raise ValueError(f"log_weights must have shape (n,), got {tuple(log_weights.shape)}")
+    if log_weights.shape[0] == 0:
+        raise ValueError("empty batch: log_weights has no entries")
+    check_no_nan("log_weights", log_weights)
+    if returns is None:
+        return log_weights
+    returns = jnp.asarray(returns)
+    if returns.shape != log_weights.shape:
+        raise ValueError(
+            f"returns must have the shape of log_weights {tuple(log_weights.shape)}, "
+            f"got {tuple(returns.shape)}"
+        )
+    check_finite_array("returns", returns)
+    return log_weights, returns
+
+
+def log_ordinary_is_from_weights(log_weights, returns):
+    """Trajectory-wise IS from log-weights ``log w_i`` and returns ``R_i``: ``(log |J_hat|, sign)``.
+
+    For callers that hold sufficient statistics (e.g. visit counts) instead of per-step
+    arrays; ``log_ordinary_is`` is this applied to ``trajectory_log_weights``.
+    """
+    log_weights, returns = _check_weights(log_weights, returns)
+    return _signed_log_mean(log_weights, returns, log_weights.shape[0])
+
+
+def ordinary_is_from_weights(log_weights, returns) -> jax.Array:
+    """``(1/n) sum_i w_i R_i`` from log-weights; +-inf (never NaN) beyond the float range."""
+    return _signed_exp(*log_ordinary_is_from_weights(log_weights, returns))
+
+
+def weighted_is_from_weights(log_weights, returns) -> jax.Array:
+    """``sum_i w_i R_i / sum_i w_i`` from log-weights; 0 when every weight is 0."""
+    log_weights, returns = _check_weights(log_weights, returns)
+    return _self_normalised(log_weights, returns, axis=0)
+
+
 def log_ordinary_is(
     target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
 ):
@@ -173,7 +213,7 @@ def log_ordinary_is(
     ``J_hat = (1/n) sum_i w_i R_i`` with ``R_i = sum_t gamma^t r_{i,t}`` (eq. 1).
     """
     b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
-    return _signed_log_mean(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1), b.log_ratio.shape[0])
+    return log_ordinary_is_from_weights(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1))
 
 
 def ordinary_is(
@@ -200,7 +240,7 @@ def weighted_is(
     every weight is 0.
     """
     b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
-    return _self_normalised(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1), axis=0)
+    return weighted_is_from_weights(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1))
 
 
 def log_per_decision_is(
@@ -247,11 +287,6 @@ def effective_sample_size(log_weights) -> jax.Array:
     Takes trajectory log-weights of shape ``(n,)`` (see ``trajectory_log_weights``).
     Between 1 and n; 0 when every weight is 0.
     """
-    log_weights = jnp.asarray(log_weights)
-    if log_weights.ndim != 1:
-        raise ValueError(f"log_weights must have shape (n,), got {tuple(log_weights.shape)}")
-    if log_weights.shape[0] == 0:
-        raise ValueError("empty batch: log_weights has no entries")
-    check_no_nan("log_weights", log_weights)
+    log_weights = _check_weights(log_weights)
     log_ess = 2.0 * logsumexp(log_weights) - logsumexp(2.0 * log_weights)
     return jnp.where(jnp.isfinite(log_ess), jnp.exp(log_ess), 0.0)

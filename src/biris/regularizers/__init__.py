@@ -32,7 +32,23 @@ def biris_penalty(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax
     in ``biris.ope``. Zero exactly when pi == pi_hat on every stored step.
     """
     log_ratio, _ = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
-    return jnp.mean(jnp.abs(jnp.expm1(log_ratio.sum(axis=1))))
+    return _mean_abs_expm1(log_ratio.sum(axis=1))
+
+
+def biris_penalty_from_weights(log_weights) -> jax.Array:
+    """``L(pi, B) = mean_i |1 - w_i|`` from trajectory log-weights ``log w_i``, shape (m,)."""
+    log_weights = jnp.asarray(log_weights)
+    if log_weights.ndim != 1 or log_weights.shape[0] == 0:
+        raise ValueError(
+            f"log_weights must have shape (m,) with m >= 1, got {tuple(log_weights.shape)}"
+        )
+    check_no_nan("log_weights", log_weights)
+    return _mean_abs_expm1(log_weights)
+
+
+@jax.jit
+def _mean_abs_expm1(x):
+    return jnp.mean(jnp.abs(jnp.expm1(x)))
 
 
 def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
@@ -112,6 +128,7 @@ def biris_loss(nominal_loss, penalty, alpha: float) -> jax.Array:
 __all__ = [
     "biris_loss",
     "biris_penalty",
+    "biris_penalty_from_weights",
     "gaussian_log_ratio",
     "sac_log_ratio",
     "state_biris_penalty",
