@@ -1,0 +1,119 @@
+"""Proportional prioritized replay (Schaul et al., 2016) on a sum tree.
+
+``P(i) = p_i / sum_j p_j`` with ``p_i = (|delta_i| + eps)^alpha``; a new transition gets the
+largest priority seen so far. The importance weight of a sampled ``i`` is
+``w_i = (N P(i))^-beta / max_j (N P(j))^-beta = (p_i / min_j p_j)^-beta`` (N = stored
+transitions), so the largest possible weight is 1. Sampling and updates are O(log N)
+and vectorised over the batch; a min tree alongside gives ``min_j p_j``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from biris._checks import check_int, check_real
+from biris.buffers.uniform import ReplayBuffer, Transition
+
+
+class SumTree:
+    """A binary tree over ``capacity`` leaves whose nodes hold the sum (and min) below them.
+
+    Leaves beyond the filled part hold 0 (sum) and +inf (min). ``find(u)`` returns the
+    first leaf whose cumulative sum exceeds ``u``: a leaf of priority 0 is never returned.
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = check_int("capacity", capacity, minimum=1)
+        self.n_leaves = 1 << max(0, (capacity - 1).bit_length())
+        self.sums = np.zeros(2 * self.n_leaves, np.float64)
+        self.mins = np.full(2 * self.n_leaves, np.inf, np.float64)
+
+    @property
+    def total(self) -> float:
+        return float(self.sums[1])
+
+    @property
+    def min(self) -> float:
+        return float(self.mins[1])
+
+    def __getitem__(self, indices) -> np.ndarray:
+        return self.sums[self.n_leaves + np.asarray(indices)]
+
+    def update(self, indices, values) -> None:
+        """Set leaves ``indices`` to ``values`` (each >= 0) and refresh their ancestors."""
+        node = self.n_leaves + np.asarray(indices, np.int64).reshape(-1)
+        values = np.asarray(values, np.float64).reshape(-1)
+        if node.size == 0:
+            return
+        if (values < 0).any() or not np.isfinite(values).all():
+            raise ValueError("priorities must be finite and >= 0")
+        self.sums[node] = values
+        self.mins[node] = values
+        while node[0] > 1:
+            node = node >> 1
+            self.sums[node] = self.sums[2 * node] + self.sums[2 * node + 1]
+            self.mins[node] = np.minimum(self.mins[2 * node], self.mins[2 * node + 1])
+
+    def find(self, u) -> np.ndarray:
+        """Leaf index for each prefix-sum query ``u`` in ``[0, total)``."""
+        u = np.array(u, np.float64).reshape(-1)
+        node = np.ones(u.shape, np.int64)
+        while node[0] < self.n_leaves:
+            left = self.sums[2 * node]
+            right = u >= left
+            u = np.where(right, u - left, u)
+            node = 2 * node + right
+        return node - self.n_leaves
+
+
+class PrioritizedReplayBuffer(ReplayBuffer):
+    """Proportional PER: ``sample`` draws i with probability ``p_i / sum p`` (i.i.d.).
+
+    ``alpha`` is the priority exponent; ``beta`` the importance-weight exponent, which
+    the training loop anneals (set the attribute); ``eps`` keeps priorities positive.
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        rng: np.random.Generator,
+        *,
+        alpha: float = 0.6,
+        beta: float = 0.4,
+        eps: float = 1e-6,
+    ):
+        super().__init__(capacity, obs_dim, act_dim, rng)
+        self.alpha = check_real("alpha", alpha, low=0.0)
+        self.beta = check_real("beta", beta, low=0.0, high=1.0)
+        self.eps = check_real("eps", eps, low=0.0, low_open=True)
+        self.tree = SumTree(capacity)
+        self.max_priority = 1.0
+
+    def add(self, obs, action, reward, next_obs, terminated, behavior_logp) -> int:
+        i = super().add(obs, action, reward, next_obs, terminated, behavior_logp)
+        self.tree.update([i], [self.max_priority])
+        return i
+
+    def probabilities(self) -> np.ndarray:
+        """``P(i)`` of every stored transition (for tests and diagnostics)."""
+        p = self.tree[np.arange(self.size)]
+        return p / p.sum()
+
+    def sample(self, batch_size: int) -> tuple[Transition, np.ndarray, np.ndarray]:
+        """``(batch, indices, weights)`` with ``weights = (p_i / min_j p_j)^-beta``."""
+        batch_size = self._check_batch(batch_size)
+        u = self.rng.random(batch_size) * self.tree.total
+        idx = np.minimum(self.tree.find(u), self.size - 1)
+        weights = (self.tree[idx] / self.tree.min) ** (-self.beta)
+        return self.gather(idx), idx, weights.astype(np.float32)
+
+    def update_priorities(self, indices, td_errors) -> None:
+        """``p_i = (|delta_i| + eps)^alpha`` for the sampled ``indices``."""
+        td = np.abs(np.asarray(td_errors, np.float64)).reshape(-1)
+        if not np.isfinite(td).all():
+            raise ValueError("td_errors contain non-finite entries")
+        p = (td + self.eps) ** self.alpha
+        self.tree.update(indices, p)
+        self.max_priority = max(self.max_priority, float(p.max()))
