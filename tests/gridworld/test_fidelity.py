@@ -109,3 +109,29 @@ def test_fixed_start(task):
         starts.add(_agent(env.unwrapped))
     assert starts == {(1, 1, 0)}
     assert mdp.init_dist[mdp.state_of(1, 1, 0)] == 1.0
+
+
+def test_fixed_seed_four_rooms_follows_the_table():
+    """The generic builder on a task with a random layout, fixed by the seed."""
+    task = "MiniGrid-FourRooms-v0"
+    mdp = build_mdp(task, seed=3, fixed_seed=True)
+    assert mdp.init_dist.max() == 1.0 and mdp.enters_goal.sum() >= 1
+    rng = np.random.default_rng(2)
+    env = gym.make(task)
+    u = env.unwrapped
+    for _ in range(3):
+        obs, _ = env.reset(seed=3)
+        np.testing.assert_array_equal(u.grid.encode(), mdp.grid)
+        s = mdp.state_of(*_agent(u))
+        assert mdp.init_dist[s] == 1.0
+        for t in range(mdp.max_steps):
+            a = int(rng.choice([0, 1, 2, 2, 3, 5, 6]))
+            obs, r, term, trunc, _ = env.step(a)
+            assert term == mdp.enters_goal[s, a]
+            assert r == pytest.approx(mdp.goal_reward(t) if term else 0.0, abs=1e-12)
+            if term:
+                break
+            s = mdp.next_state[s, a]
+            assert _agent(u) == tuple(mdp.cells_dirs[s])
+            np.testing.assert_array_equal(obs["image"], mdp.obs[s])
+    env.close()
