@@ -1,0 +1,59 @@
+"""What SAC and TD3 share: the batch a learner sees and the agent interface."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+
+
+class Batch(NamedTuple):
+    """Sampled transitions plus their importance weights (all ones for uniform replay).
+
+    Shapes: ``obs``/``next_obs`` (B, obs_dim), ``action`` (B, act_dim) in [-1, 1], the rest (B,).
+    """
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array
+    terminated: jax.Array
+    behavior_logp: jax.Array
+    weight: jax.Array
+
+
+class Agent(NamedTuple):
+    """Pure functions of one agent; the training loop vmaps them over seeds.
+
+    - ``init(key) -> state``: networks and optimiser states, one pytree.
+    - ``update(state, batch, key, actor_step) -> (state, metrics)``: one gradient step of
+      the critics (and, when the static ``actor_step`` is true, of the actor and the
+      target networks). ``metrics["td_error"]`` (B,) feeds the priorities.
+    - ``explore(state, obs, key) -> (action, behavior_logp)``: the behaviour action and
+      its log-density, stored with the transition.
+    - ``greedy(state, obs) -> action``: the deterministic test-time action.
+    - ``q_value(state, obs, action) -> (B,)``: the mean of the twin critics.
+    - ``is_actor_step(update_index) -> bool``: TD3's delayed actor (always true for SAC).
+    """
+
+    init: Callable[[jax.Array], Any]
+    update: Callable[..., tuple[Any, dict]]
+    explore: Callable[..., tuple[jax.Array, jax.Array]]
+    greedy: Callable[..., jax.Array]
+    q_value: Callable[..., jax.Array]
+    is_actor_step: Callable[[int], bool]
+
+
+def fast_compile() -> bool:
+    """``BIRIS_FAST_COMPILE=1``: compile at XLA optimisation level 0 (about 5x faster to
+    compile, slower to run at full size). Meant for tests and smoke runs."""
+    return os.environ.get("BIRIS_FAST_COMPILE", "") not in ("", "0")
+
+
+def jit(fn, **kwargs):
+    """``jax.jit`` with the compile options chosen by ``fast_compile()``."""
+    if fast_compile():
+        kwargs["compiler_options"] = {"xla_backend_optimization_level": 0}
+    return jax.jit(fn, **kwargs)

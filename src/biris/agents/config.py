@@ -1,0 +1,210 @@
+"""One typed config per experiment: algorithm x replay x BIRIS, task, budget and seeds.
+
+Defaults are those of Tianshou's MuJoCo examples, which the paper built on: 256x256 MLPs,
+batch 256, buffer 1M, gamma 0.99, tau 0.005, one update per environment step; SAC with
+lr 1e-3, a fixed entropy coefficient 0.2 and 10k random warm-up steps; TD3 with lr 3e-4,
+25k warm-up steps, exploration noise 0.1, target policy noise 0.2 clipped at 0.5 and an
+actor delay of 2 (noises in units of the action half-range). Fields left ``None`` take
+the algorithm's default (see ``resolve``).
+
+BIRIS is on when ``biris_alpha > 0``. ``DEFAULT_BIRIS_ALPHA = 0.05`` is what
+``table2_configs`` uses: the paper found 0.01, 0.05 and 0.1 alike (TD3 on HalfCheetah).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Literal
+
+from biris._checks import check_int, check_real
+
+DEFAULT_BIRIS_ALPHA = 0.05
+PAPER_TASKS = (
+    "Ant-v5",
+    "HalfCheetah-v5",
+    "Humanoid-v5",
+    "Walker2d-v5",
+    "InvertedPendulum-v5",
+    "Hopper-v5",
+)
+"""Gymnasium MuJoCo v5 tasks (Table 2 has the first five; Hopper is extra)."""
+
+_ALGO_DEFAULTS = {
+    "sac": {"actor_lr": 1e-3, "critic_lr": 1e-3, "warmup": 10_000},
+    "td3": {"actor_lr": 3e-4, "critic_lr": 3e-4, "warmup": 25_000},
+}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A training run of one algorithm x replay x BIRIS setting on one task, N seeds."""
+
+    algo: Literal["sac", "td3"] = "sac"
+    """Off-policy algorithm."""
+    replay: Literal["uniform", "per"] = "uniform"
+    """Uniform replay or proportional prioritized replay (sum tree)."""
+    biris_alpha: float = 0.0
+    """BIRIS weight alpha of the L_BR term in the actor loss (0 = BIRIS off; >= 0)."""
+    env: str = "HalfCheetah-v5"
+    """Gymnasium task id (needs Box observation and action spaces)."""
+    steps: int = 1_000_000
+    """Environment steps per seed (warm-up included)."""
+    seeds: int = 1
+    """Number of seeds trained together in this process (one vmapped update)."""
+    seed: int = 0
+    """First seed; the run trains seeds seed, seed+1, ..., seed+seeds-1."""
+
+    # shared by SAC and TD3
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of actor and critics."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    buffer_size: int = 1_000_000
+    """Replay capacity per seed."""
+    gamma: float = 0.99
+    """Discount factor, in [0, 1]."""
+    tau: float = 0.005
+    """Polyak rate of the target networks, in (0, 1]."""
+    actor_lr: float | None = None
+    """Actor learning rate (None: 1e-3 for SAC, 3e-4 for TD3)."""
+    critic_lr: float | None = None
+    """Critic learning rate (None: 1e-3 for SAC, 3e-4 for TD3)."""
+    warmup: int | None = None
+    """Uniform random steps before learning starts (None: 10k for SAC, 25k for TD3)."""
+
+    # SAC
+    entropy_coef: float = 0.2
+    """SAC entropy coefficient (the initial value when --auto-entropy)."""
+    auto_entropy: bool = False
+    """SAC: tune the entropy coefficient towards entropy -act_dim."""
+    alpha_lr: float = 3e-4
+    """SAC: learning rate of log(entropy coefficient) when --auto-entropy."""
+    biris_beta: float = -1.0
+    """SAC+BIRIS: log pi_hat is clipped to [beta, 0] (beta <= 0; the paper's default -1)."""
+    biris_clip: bool = True
+    """SAC+BIRIS: apply the [beta, 0] clip (the paper's formula); off gives the plain ratio."""
+
+    # TD3
+    exploration_noise: float = 0.1
+    """TD3: std of the Gaussian exploration noise."""
+    policy_noise: float = 0.2
+    """TD3: std of the target policy smoothing noise."""
+    noise_clip: float = 0.5
+    """TD3: the smoothing noise is clipped to +-noise_clip."""
+    actor_delay: int = 2
+    """TD3: one actor (and target) update every actor_delay critic updates."""
+    biris_sigma: float = 1.0
+    """TD3+BIRIS: sigma of the Gaussian ratio (1 = the paper's formula; 0.1 = the true noise)."""
+
+    # prioritized replay
+    per_alpha: float = 0.6
+    """PER priority exponent (p = (|TD| + eps)^alpha)."""
+    per_beta: float = 0.4
+    """PER importance-weight exponent at the first update, annealed linearly ..."""
+    per_beta_final: float = 1.0
+    """... to this value at the last step."""
+    per_eps: float = 1e-6
+    """PER: added to |TD| so every priority is positive."""
+
+    # evaluation and checkpoints
+    eval_every: int = 5_000
+    """Evaluate every this many steps (and at the last step)."""
+    eval_episodes: int = 10
+    """Deterministic test episodes per evaluation."""
+    reuse_states: int = 1_000
+    """Buffer states (evenly spaced) for mean Q(s, pi(s)) in the reuse error (Sec. 4.3)."""
+    checkpoint_every: int | None = None
+    """Write a checkpoint every this many steps (None: only with a checkpoint directory, at
+    the evaluations)."""
+
+    def resolve(self) -> ExperimentConfig:
+        """The config with algorithm defaults filled in (the form saved with results)."""
+        if self.algo not in _ALGO_DEFAULTS:
+            raise ValueError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
+        fill = {k: v for k, v in _ALGO_DEFAULTS[self.algo].items() if getattr(self, k) is None}
+        return dataclasses.replace(self, **fill)
+
+    @property
+    def name(self) -> str:
+        """``sac``, ``sac+per``, ``td3+biris``, ... (``+biris`` when biris_alpha > 0)."""
+        parts = [self.algo] + (["per"] if self.replay == "per" else [])
+        return "+".join(parts + (["biris"] if self.biris_alpha > 0 else []))
+
+    def agent_key(self) -> ExperimentConfig:
+        """The config with every field the agent's computation does not read reset to its
+        default: runs with equal keys share compiled programs."""
+        c = self.resolve()
+        loop_only = (
+            "replay", "env", "steps", "seeds", "seed", "batch_size", "buffer_size", "warmup",
+            "per_alpha", "per_beta", "per_beta_final", "per_eps", "eval_every",
+            "eval_episodes", "reuse_states", "checkpoint_every",
+        )  # fmt: skip
+        defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in loop_only}
+        return dataclasses.replace(c, **defaults)
+
+    def validate(self) -> ExperimentConfig:
+        """Check every field (raising ValueError naming it); returns the resolved config."""
+        c = self.resolve()
+        if c.replay not in ("uniform", "per"):
+            raise ValueError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
+        check_real("biris_alpha", c.biris_alpha, low=0.0)
+        check_real("biris_beta", c.biris_beta, high=0.0)
+        check_real("biris_sigma", c.biris_sigma, low=0.0, low_open=True)
+        check_int("steps", c.steps, minimum=1)
+        check_int("seeds", c.seeds, minimum=1)
+        check_int("seed", c.seed, minimum=0)
+        if not c.hidden or any(isinstance(h, bool) or int(h) < 1 for h in c.hidden):
+            raise ValueError(f"hidden must be one or more widths >= 1, got {c.hidden}")
+        check_int("batch_size", c.batch_size, minimum=1)
+        check_int("buffer_size", c.buffer_size, minimum=1)
+        check_int("warmup", c.warmup, minimum=0)
+        check_real("gamma", c.gamma, low=0.0, high=1.0)
+        check_real("tau", c.tau, low=0.0, high=1.0, low_open=True)
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "per_eps"):
+            check_real(name, getattr(c, name), low=0.0, low_open=True)
+        check_real("entropy_coef", c.entropy_coef, low=0.0, low_open=c.auto_entropy)
+        check_real("exploration_noise", c.exploration_noise, low=0.0)
+        check_real("policy_noise", c.policy_noise, low=0.0)
+        check_real("noise_clip", c.noise_clip, low=0.0)
+        check_int("actor_delay", c.actor_delay, minimum=1)
+        check_real("per_alpha", c.per_alpha, low=0.0)
+        check_real("per_beta", c.per_beta, low=0.0, high=1.0)
+        check_real("per_beta_final", c.per_beta_final, low=0.0, high=1.0)
+        check_int("eval_every", c.eval_every, minimum=1)
+        check_int("eval_episodes", c.eval_episodes, minimum=1)
+        check_int("reuse_states", c.reuse_states, minimum=1)
+        if c.checkpoint_every is not None:
+            check_int("checkpoint_every", c.checkpoint_every, minimum=1)
+        filled = min(c.warmup, c.buffer_size, c.steps)
+        if c.batch_size > filled:
+            raise ValueError(
+                f"batch_size must be <= the transitions stored when learning starts "
+                f"(min(warmup, buffer_size, steps) = {filled}), got {c.batch_size}"
+            )
+        return c
+
+
+def make_config(algo: str, replay: str = "uniform", biris_alpha: float = 0.0, **fields):
+    """The config of one {sac, td3} x {uniform, per} x {BIRIS alpha or off} combination."""
+    return ExperimentConfig(algo=algo, replay=replay, biris_alpha=biris_alpha, **fields)
+
+
+def table2_configs(biris_alpha: float = DEFAULT_BIRIS_ALPHA, **fields) -> list[ExperimentConfig]:
+    """Table 2's six rows: SAC, SAC+PER, SAC+BIRIS, TD3, TD3+PER, TD3+BIRIS."""
+    rows = []
+    for algo in ("sac", "td3"):
+        rows.append(make_config(algo, "uniform", 0.0, **fields))
+        rows.append(make_config(algo, "per", 0.0, **fields))
+        rows.append(make_config(algo, "uniform", biris_alpha, **fields))
+    return rows
+
+
+def all_combinations(biris_alpha: float = DEFAULT_BIRIS_ALPHA, **fields):
+    """All eight {sac, td3} x {uniform, per} x {off, BIRIS} configs."""
+    return [
+        make_config(a, r, b, **fields)
+        for a in ("sac", "td3")
+        for r in ("uniform", "per")
+        for b in (0.0, biris_alpha)
+    ]

@@ -1,0 +1,166 @@
+"""Soft Actor-Critic (Haarnoja et al., 2018) with optional BIRIS on the actor (Sec. 4.3).
+
+Critic (each of the twins, importance-weighted for PER):
+    L_Q = mean_B w (Q_k(s, a) - y)^2,
+    y = r + gamma (1 - d) (min_k Q'_k(s', a') - alpha log pi(a'|s'))
+with ``a' ~ pi(.|s')``; the current and target twin passes run as one 4-member ensemble call.
+Actor:
+    L_pi = mean_B (alpha log pi(a~|s) - min_k Q_k(s, a~)) + alpha_BIRIS * L_BR,
+    L_BR = mean_B |pi(a|s) / pi_hat(a|s) - 1|
+where ``a`` is the *stored* action, ``log pi_hat(a|s)`` its stored behaviour log-density and
+the ratio is ``sac_log_ratio`` (``log pi_hat`` clipped to [beta, 0], Appendix F).
+Entropy coefficient (with ``auto_entropy``): L_alpha = -mean log_alpha (log pi(a~|s) - d).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from biris.agents.common import Agent, Batch
+from biris.agents.config import ExperimentConfig
+from biris.agents.networks import (
+    Critic,
+    GaussianActor,
+    init_ensemble,
+    polyak,
+    tanh_gaussian_log_prob,
+    tanh_gaussian_sample,
+)
+from biris.regularizers import biris_loss, sac_log_ratio, state_biris_penalty
+
+
+@struct.dataclass
+class SACState:
+    actor: dict
+    critic: dict  # twin critics, stacked on axis 0
+    target_critic: dict
+    log_alpha: jax.Array
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    alpha_opt: optax.OptState
+
+
+def make_sac_losses(actor_apply, critic_apply, cfg: ExperimentConfig, act_dim: int):
+    """The three pure SAC losses ``(critic_loss, actor_loss, alpha_loss)``.
+
+    ``actor_apply(params, obs) -> (mean, log_std)``; ``critic_apply(params, obs, action) -> (B,)``
+    for one critic (ensembles are vmapped here). Each loss returns ``(loss, aux)``.
+    """
+    gamma, biris_alpha = cfg.gamma, cfg.biris_alpha
+    target_entropy = -float(act_dim)
+    ensemble = jax.vmap(critic_apply)
+
+    def critic_loss(critic, target_critic, actor, log_alpha, batch: Batch, key):
+        mean, log_std = actor_apply(actor, batch.next_obs)
+        next_action, next_logp = tanh_gaussian_sample(mean, log_std, key)
+        params = jax.tree.map(
+            lambda c, t: jnp.concatenate([c, jax.lax.stop_gradient(t)]), critic, target_critic
+        )
+        obs = jnp.stack([batch.obs, batch.obs, batch.next_obs, batch.next_obs])
+        act = jnp.stack([batch.action, batch.action, next_action, next_action])
+        q_all = ensemble(params, obs, act)
+        q, q_next = q_all[:2], jnp.min(q_all[2:], axis=0)
+        soft_v = q_next - jnp.exp(log_alpha) * next_logp
+        y = jax.lax.stop_gradient(batch.reward + gamma * (1.0 - batch.terminated) * soft_v)
+        td = q - y
+        loss = jnp.sum(jnp.mean(batch.weight * td**2, axis=1))
+        return loss, {"critic_loss": loss, "q": jnp.mean(q), "td_error": jnp.mean(td, axis=0)}
+
+    def actor_loss(actor, critic, log_alpha, batch: Batch, key):
+        mean, log_std = actor_apply(actor, batch.obs)
+        action, logp = tanh_gaussian_sample(mean, log_std, key)
+        q = jnp.min(jax.vmap(critic_apply, (0, None, None))(critic, batch.obs, action), axis=0)
+        loss = jnp.mean(jnp.exp(log_alpha) * logp - q)
+        aux = {"entropy": -jnp.mean(logp), "logp": logp}
+        if biris_alpha > 0:
+            log_pi = tanh_gaussian_log_prob(mean, log_std, batch.action)
+            log_ratio = sac_log_ratio(
+                log_pi, batch.behavior_logp, beta=cfg.biris_beta, clip=cfg.biris_clip
+            )
+            penalty = state_biris_penalty(log_ratio)
+            aux["biris_penalty"] = penalty
+            loss = biris_loss(loss, penalty, biris_alpha)
+        aux["actor_loss"] = loss
+        return loss, aux
+
+    def alpha_loss(log_alpha, logp):
+        return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+
+    return critic_loss, actor_loss, alpha_loss
+
+
+def make_sac(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
+    """SAC as pure functions of one ``SACState`` (see ``biris.agents.common.Agent``)."""
+    cfg = cfg.resolve()
+    actor_net = GaussianActor(cfg.hidden, act_dim)
+    critic_net = Critic(cfg.hidden)
+    critic_loss, actor_loss, alpha_loss = make_sac_losses(
+        actor_net.apply, critic_net.apply, cfg, act_dim
+    )
+    actor_tx = optax.adam(cfg.actor_lr)
+    critic_tx = optax.adam(cfg.critic_lr)
+    alpha_tx = optax.adam(cfg.alpha_lr)
+
+    def init(key) -> SACState:
+        k_actor, k_critic = jax.random.split(key)
+        obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+        actor = actor_net.init(k_actor, obs)
+        critic = init_ensemble(critic_net, k_critic, 2, obs, act)
+        log_alpha = jnp.log(jnp.asarray(cfg.entropy_coef, jnp.float32))
+        return SACState(
+            actor=actor,
+            critic=critic,
+            target_critic=critic,
+            log_alpha=log_alpha,
+            actor_opt=actor_tx.init(actor),
+            critic_opt=critic_tx.init(critic),
+            alpha_opt=alpha_tx.init(log_alpha),
+        )
+
+    def update(state: SACState, batch: Batch, key, actor_step: bool = True):
+        k_critic, k_actor = jax.random.split(key)
+        grads, m_critic = jax.grad(critic_loss, has_aux=True)(
+            state.critic, state.target_critic, state.actor, state.log_alpha, batch, k_critic
+        )
+        updates, critic_opt = critic_tx.update(grads, state.critic_opt)
+        critic = optax.apply_updates(state.critic, updates)
+
+        grads, m_actor = jax.grad(actor_loss, has_aux=True)(
+            state.actor, critic, state.log_alpha, batch, k_actor
+        )
+        updates, actor_opt = actor_tx.update(grads, state.actor_opt)
+        actor = optax.apply_updates(state.actor, updates)
+
+        log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
+        if cfg.auto_entropy:
+            g = jax.grad(alpha_loss)(log_alpha, m_actor["logp"])
+            updates, alpha_opt = alpha_tx.update(g, alpha_opt)
+            log_alpha = optax.apply_updates(log_alpha, updates)
+
+        state = state.replace(
+            actor=actor,
+            critic=critic,
+            target_critic=polyak(state.target_critic, critic, cfg.tau),
+            log_alpha=log_alpha,
+            actor_opt=actor_opt,
+            critic_opt=critic_opt,
+            alpha_opt=alpha_opt,
+        )
+        metrics = {k: v for k, v in {**m_critic, **m_actor}.items() if k != "logp"}
+        metrics["entropy_coef"] = jnp.exp(log_alpha)
+        return state, metrics
+
+    def explore(state: SACState, obs, key):
+        mean, log_std = actor_net.apply(state.actor, obs)
+        return tanh_gaussian_sample(mean, log_std, key)
+
+    def greedy(state: SACState, obs):
+        return jnp.tanh(actor_net.apply(state.actor, obs)[0])
+
+    def q_value(state: SACState, obs, action):
+        return jnp.mean(jax.vmap(critic_net.apply, (0, None, None))(state.critic, obs, action), 0)
+
+    return Agent(init, update, explore, greedy, q_value, lambda i: True)
