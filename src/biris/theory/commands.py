@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated
 
 import tyro
@@ -11,6 +12,7 @@ from biris._format import markdown_table
 from biris.theory.bandit import theorem1, theorem2
 from biris.theory.bounds import finite_class_bound, theorem4_bound
 from biris.theory.construction import appendix_e_example, simulate_theorem3, theorem3_environment
+from biris.theory.stability import DEFAULT_M_VALUES, check_png_path, plot_stability, stability
 
 
 @dataclass
@@ -139,11 +141,85 @@ class ExampleCommand:
         return f"{head}\n\n{markdown_table(table)}"
 
 
+@dataclass
+class StabilityCommand:
+    """Definition 2, Theorems 5-6: stability and reuse bias of off-policy SPG with L(pi, B) <= M."""
+
+    m: int = 5
+    """Buffer size; every buffer of this size is enumerated."""
+    arm_means: tuple[float, ...] = (0.2, 0.5, 0.8)
+    """Bernoulli reward mean of each arm, each in [0, 1]; the behaviour policy is uniform."""
+    steps: int = 8
+    """T, the number of SPG steps (>= 1); every sequence of the T draws is enumerated."""
+    step_sizes: tuple[float, ...] = (1.0,)
+    """Step sizes alpha_k, each > 0: one value for every step, or T values alpha_0..alpha_T-1."""
+    M: tuple[float, ...] = DEFAULT_M_VALUES
+    """Bounds M >= 0 on L(pi_theta_k, B), kept by step truncation; inf = unconstrained."""
+    plot: Path = Path("out/stability.png")
+    """PNG written with reuse bias and beta_emp against M (its folder is created)."""
+
+    def run(self) -> str:
+        plot = check_png_path(self.plot)
+        r = stability(
+            m=self.m,
+            arm_means=self.arm_means,
+            step_sizes=self.step_sizes,
+            steps=self.steps,
+            M_values=self.M,
+        )
+        stated, proved, thm6 = r.theorem5_as_stated(), r.theorem5_as_proved(), r.theorem6_holds()
+        table = [
+            {
+                "M": f"{row.M:g}",
+                "max L reached": row.max_l,
+                "beta_emp": row.beta_emp,
+                "E[J_hat]": row.expected_j_hat,
+                "E[J]": row.expected_j,
+                "reuse bias": row.reuse_bias,
+                "Thm 5 as stated": ok,
+                f"{r.reward_mass:g} beta_emp": r.reward_mass * row.beta_emp,
+                "Thm 6 bound": row.theorem6,
+            }
+            for row, ok in zip(r.rows, stated)
+        ]
+        plot_stability(r, plot)
+        k, t = r.bandit.n_arms, r.step_sizes.size
+        alphas = r.step_sizes
+        alpha_text = f"{alphas[0]:g}" if (alphas == alphas[0]).all() else "given per step"
+        means = ", ".join(f"{a:g}" for a in r.bandit.arm_means)
+        head = (
+            f"Off-policy SPG (Appendix A.7) on a {k}-armed Bernoulli bandit (means {means}), "
+            "uniform behaviour = initial softmax policy,\n"
+            f"m = {r.m}, T = {t}, alpha_k = {alpha_text} (sum {alphas.sum():g}); "
+            "L(pi, B) <= M kept by truncating each step along its direction.\n"
+            f"Exact over {r.n_buffers} buffers and, for each, all {r.m}^{t} draw sequences "
+            f"(summed as {k + 1}^{t} = {r.n_sequences} outcome sequences).\n"
+            f"L1 = {r.l1:.4f}, L2 = {r.l2:.4f}; Thm 6 bound = (sum alpha)(2 + 2M) L1 L2 with "
+            "M = min(M, max L reached); Thm 5 as stated: |reuse bias| <= beta_emp."
+        )
+
+        def verdict(oks: list[bool]) -> str:
+            bad = [f"{row.M:g}" for row, ok in zip(r.rows, oks) if not ok]
+            return f"VIOLATED at M = {', '.join(bad)}" if bad else "holds for every M"
+
+        lines = [
+            f"Theorem 5 as stated, |reuse bias| <= beta_emp: {verdict(stated)}",
+            f"Theorem 5 as its proof gives it, |reuse bias| <= sum_tau R(tau) beta_emp = "
+            f"{r.reward_mass:g} beta_emp: {verdict(proved)}",
+            f"Theorem 6, beta_emp <= (sum alpha)(2 + 2M) L1 L2: {verdict(thm6)}",
+            "beta_emp and |reuse bias| never grow as M falls: "
+            + ("yes" if r.falls_with_M() else "no"),
+            f"plot: {plot}",
+        ]
+        return f"{head}\n\n{markdown_table(table)}\n\n" + "\n".join(lines)
+
+
 TheoryCommand = (
     Annotated[Theorem1Command, tyro.conf.subcommand("theorem1")]
     | Annotated[Theorem2Command, tyro.conf.subcommand("theorem2")]
     | Annotated[Theorem3Command, tyro.conf.subcommand("theorem3")]
     | Annotated[ExampleCommand, tyro.conf.subcommand("example")]
+    | Annotated[StabilityCommand, tyro.conf.subcommand("stability")]
 )
 
 
