@@ -1,0 +1,388 @@
+"""The paper's Sec. 5.2 experiment: PG on a replay buffer, judged on that same buffer.
+
+One *cell* is (task, buffer size m, a list of methods, a list of seeds). For every seed:
+
+1. the behaviour policy pi_hat is the freshly initialised CNN (the seed fixes its init);
+2. m trajectories are sampled from pi_hat (the seed fixes the buffer); every method of
+   the cell trains on the same network and the same buffer (a paired comparison);
+3. each method maximises J_hat_B (IS or WIS) minus alpha * L(pi, B) with Adam for a
+   number of full-batch gradient steps;
+4. for the trained policy we record J_hat on the same buffer, the exact J (forward DP
+   over the enumerated MDP), the reuse error, eps1 (exact trajectory KL), eps2 = L(pi, B),
+   the Theorem 4 bound at ``delta`` and whether it held.
+
+Speed comes from sufficient statistics (DESIGN.md section 3): a trajectory enters the
+estimate only through its visit counts, and the CNN only sees each *distinct* state
+image once per gradient step (the image aliases states), so
+``log w_i = sum_{u,a} N_i[u, a] (log pi(a|u) - log pi_hat(a|u))`` over distinct images u.
+Seeds and the methods that share an estimator are batched with ``jax.vmap``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from biris._checks import check_int, check_real
+from biris.gridworld.exact import exact_evaluation
+from biris.gridworld.mdp import GridMDP, build_mdp
+from biris.gridworld.policy import INITS, init_params, make_policy
+from biris.gridworld.sampling import sample_visit_counts, sample_visit_counts_env
+from biris.ope import ordinary_is_from_weights, weighted_is_from_weights
+from biris.regularizers import biris_penalty_from_weights
+from biris.theory import theorem4_bound
+
+Estimator = Literal["is", "wis"]
+ESTIMATORS: tuple[str, ...] = ("is", "wis")
+SAMPLERS: tuple[str, ...] = ("tables", "env")
+
+
+@dataclass(frozen=True)
+class Method:
+    """One training recipe: estimator, BIRIS weight alpha (0 = off), Adam lr, steps."""
+
+    name: str
+    estimator: Estimator = "is"
+    alpha: float = 0.0
+    lr: float = 1e-4
+    steps: int = 20
+
+    def __post_init__(self):
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+        check_real("alpha", self.alpha, low=0.0)
+        check_real("lr", self.lr, low=0.0)
+        check_int("steps", self.steps, minimum=0)
+
+
+def paper_methods(alpha: float = 0.1, lr: float = 1e-4, steps: int = 20) -> tuple[Method, ...]:
+    """PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS with the paper's code defaults."""
+    check_real("alpha", alpha, low=0.0)
+    return (
+        Method("PG+IS", "is", 0.0, lr, steps),
+        Method("PG+WIS", "wis", 0.0, lr, steps),
+        Method("PG+IS+BIRIS", "is", alpha, lr, steps),
+        Method("PG+WIS+BIRIS", "wis", alpha, lr, steps),
+    )
+
+
+@dataclass
+class CellResult:
+    """Per-run records of one cell; arrays are (n_methods, n_seeds) unless noted."""
+
+    task: str
+    m: int
+    seeds: tuple[int, ...]
+    methods: tuple[Method, ...]
+    delta: float
+    j: np.ndarray  # exact J of the trained policy
+    j_hat: np.ndarray  # J_hat on the training buffer with the method's own estimator
+    j_hat_is: np.ndarray  # ... with IS (Theorem 4 is stated for IS)
+    j_hat_wis: np.ndarray
+    p_goal: np.ndarray
+    eps1: np.ndarray  # exact KL[p^pi || p^pi_hat]
+    eps2: np.ndarray  # L(pi, B) = mean_i |1 - w_i|
+    ess: np.ndarray  # effective sample size of the buffer weights
+    j_behavior: np.ndarray  # (n_seeds,) exact J(pi_hat)
+    buffer_return: np.ndarray  # (n_seeds,) mean return in the buffer
+    bound: np.ndarray = field(init=False)
+    bound_held: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        eps1 = np.where(np.isfinite(self.eps1), self.eps1, np.inf)
+        bound = np.full(self.j.shape, np.inf)
+        for idx in np.ndindex(self.j.shape):
+            if np.isfinite(eps1[idx]) and np.isfinite(self.eps2[idx]):
+                bound[idx] = theorem4_bound(
+                    self.m, float(max(eps1[idx], 0.0)), float(self.eps2[idx]), self.delta
+                )
+        self.bound = bound
+        self.bound_held = np.abs(self.j_hat_is - self.j) <= bound
+
+    @property
+    def reuse_error(self) -> np.ndarray:
+        return self.j_hat - self.j
+
+    @property
+    def improvement(self) -> np.ndarray:
+        """True improvement J(trained) - J(pi_hat), per method and seed."""
+        return self.j - self.j_behavior[None, :]
+
+    def method_index(self, name: str) -> int:
+        names = [m.name for m in self.methods]
+        if name not in names:
+            raise KeyError(f"no method {name!r} in this cell; methods: {names}")
+        return names.index(name)
+
+
+@dataclass(frozen=True)
+class _Tables:
+    """Device arrays of one task: distinct images and the state -> image map."""
+
+    mdp: GridMDP
+    images: jax.Array  # (U, 7, 7, 3)
+    image_of_state: jax.Array  # (S,)
+    state_to_image: jax.Array  # (S, U) one-hot, to aggregate counts
+
+
+def _tables(mdp: GridMDP) -> _Tables:
+    flat = mdp.obs.reshape(mdp.n_states, -1)
+    unique, inverse = np.unique(flat, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    one_hot = np.zeros((mdp.n_states, len(unique)), np.float32)
+    one_hot[np.arange(mdp.n_states), inverse] = 1.0
+    return _Tables(
+        mdp,
+        jnp.asarray(unique.reshape(-1, *mdp.obs.shape[1:])),
+        jnp.asarray(inverse),
+        jnp.asarray(one_hot),
+    )
+
+
+def buffer_keys(seeds: Sequence[int], m: int) -> jax.Array:
+    """The buffer-sampling key of each seed for buffer size m (network init uses numpy)."""
+    return _buffer_keys(jnp.asarray(seeds, jnp.uint32), m)
+
+
+@jax.jit
+def _buffer_keys(seeds, m):
+    return jax.vmap(lambda s: jax.random.fold_in(jax.random.key(s), m))(seeds)
+
+
+def _log_weights(counts_u, logp_u, logp_hat_u):
+    # counts_u (m, U, A); logp (U, A): log w_i = sum N_i[u,a] (log pi - log pi_hat)[u,a]
+    return jnp.einsum("mua,ua->m", counts_u, logp_u - logp_hat_u)
+
+
+def _objective(estimator: str):
+    estimate = ordinary_is_from_weights if estimator == "is" else weighted_is_from_weights
+
+    def loss(logp_u, counts_u, returns, logp_hat_u, alpha):
+        log_w = _log_weights(counts_u, logp_u, logp_hat_u)
+        j_hat = estimate(log_w, returns)
+        penalty = biris_penalty_from_weights(log_w)
+        return -j_hat + alpha * penalty
+
+    return loss
+
+
+def _train(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_hat_u, images,
+           alpha, lr):  # fmt: skip
+    """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller."""
+    loss_fn = _objective(estimator)
+    adam = optax.scale_by_adam()
+
+    def step(carry, _):
+        params, opt_state = carry
+
+        def total(p):
+            logp_u = jax.nn.log_softmax(net.apply(p, images))
+            return loss_fn(logp_u, counts_u, returns, logp_hat_u, alpha)
+
+        grads = jax.grad(total)(params)
+        updates, opt_state = adam.update(grads, opt_state, params)
+        params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+        return (params, opt_state), None
+
+    (params, opt_state), _ = jax.lax.scan(step, (params, opt_state), None, length=n_steps)
+    return params, opt_state
+
+
+@partial(jax.jit, static_argnames="net")
+def _behavior(net, images, image_of_state, params0):
+    """Per seed: log pi_hat per image and pi_hat per state of the initial network."""
+    logp_hat_u = jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images)))(params0)
+    return logp_hat_u, jnp.exp(logp_hat_u)[:, image_of_state]
+
+
+@partial(jax.jit, static_argnames=("mdp", "m"))
+def _sample(mdp, m, pi_hat, keys):
+    return jax.vmap(lambda p, k: sample_visit_counts(mdp, p, m, k))(pi_hat, keys)
+
+
+@jax.jit
+def _adam_init(params):
+    return jax.vmap(jax.vmap(optax.scale_by_adam().init))(params)
+
+
+@partial(jax.jit, static_argnames=("net", "estimator", "n_steps"))
+def _train_batch(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_hat_u,
+                 images, alphas, lrs):  # fmt: skip
+    """Train (method, seed) pairs: params have leading axes (k methods, N seeds)."""
+    train = jax.vmap(
+        jax.vmap(
+            partial(_train, net, estimator, n_steps), in_axes=(0, 0, 0, 0, 0, None, None, None)
+        ),
+        in_axes=(0, 0, None, None, None, None, 0, 0),
+    )
+    params, opt_state = train(params, opt_state, counts_u, returns, logp_hat_u, images, alphas, lrs)
+    logp = jax.vmap(jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images))))(params)
+    return params, opt_state, logp
+
+
+@dataclass
+class _Group:
+    """Methods that share an estimator: trained together, vmapped over (method, seed)."""
+
+    estimator: str
+    idx: list[int]
+
+
+def run_cell(
+    task: str,
+    m: int,
+    seeds: Sequence[int],
+    methods: Sequence[Method],
+    *,
+    init: str = "torch",
+    sampler: str = "tables",
+    delta: float = 0.05,
+    checkpoints: Sequence[int] | None = None,
+) -> CellResult | list[CellResult]:
+    """Run every method on every seed of one (task, m) cell.
+
+    ``checkpoints`` (optional, increasing step counts) returns one CellResult per
+    checkpoint instead, evaluating the same training runs after that many steps; the
+    methods' own ``steps`` are then ignored.
+    """
+    m = check_int("m", m, minimum=2)
+    seeds = tuple(check_int("seed", s, minimum=0) for s in seeds)
+    if not seeds:
+        raise ValueError("seeds must list at least one seed")
+    if max(seeds) >= 2**31:
+        raise ValueError(f"seeds must be < 2**31, got {max(seeds)}")
+    methods = tuple(methods)
+    if not methods:
+        raise ValueError("methods must list at least one method")
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+    delta = check_real("delta", delta, low=0.0, high=1.0, low_open=True, high_open=True)
+    if checkpoints is not None:
+        checkpoints = [check_int("checkpoint", c, minimum=0) for c in checkpoints]
+        if checkpoints != sorted(set(checkpoints)) or not checkpoints:
+            raise ValueError(f"checkpoints must be increasing, got {checkpoints}")
+    tables = _tables(build_mdp(task))
+    mdp = tables.mdp
+    net = make_policy(init, mdp.n_actions)
+    params0 = init_params(net, seeds)
+    logp_hat_u, pi_hat = _behavior(net, tables.images, tables.image_of_state, params0)
+    if sampler == "tables":
+        buf = _sample(mdp, m, pi_hat, buffer_keys(seeds, m))
+    else:
+        env_seeds = np.random.SeedSequence(list(seeds) + [m]).generate_state(len(seeds))
+        parts = [
+            sample_visit_counts_env(task, np.asarray(pi_hat[i], np.float64), m, int(s), mdp=mdp)
+            for i, s in enumerate(env_seeds)
+        ]
+        buf = jax.tree.map(lambda *x: jnp.stack(x), *parts)
+    counts_u = jnp.einsum("nmsa,su->nmua", buf.counts, tables.state_to_image)
+    returns = buf.returns
+    base = exact_evaluation(mdp, pi_hat)
+
+    groups = [
+        _Group(e, [i for i, mt in enumerate(methods) if mt.estimator == e]) for e in ESTIMATORS
+    ]
+    groups = [g for g in groups if g.idx]
+    stops = checkpoints if checkpoints is not None else [None]
+    n_meth, n_seed = len(methods), len(seeds)
+    # logp per (checkpoint, method, seed)
+    logp_all = np.zeros((len(stops), n_meth, n_seed, *logp_hat_u.shape[1:]), np.float32)
+    for g in groups:
+        alphas = jnp.asarray([methods[i].alpha for i in g.idx], jnp.float32)
+        lrs = jnp.asarray([methods[i].lr for i in g.idx], jnp.float32)
+        k = len(g.idx)
+        # broadcast seeds' data over the methods of the group: leading axes (k, N)
+        params = jax.tree.map(lambda x, k=k: jnp.broadcast_to(x, (k, *x.shape)), params0)
+        opt_state = _adam_init(params)
+        done = 0
+        for c, stop in enumerate(stops):
+            if stop is None:
+                per_method = {methods[i].steps for i in g.idx}
+                if len(per_method) != 1:
+                    raise ValueError("methods sharing an estimator must share steps in one cell")
+                stop = per_method.pop()
+            params, opt_state, logp = _train_batch(net, g.estimator, stop - done, params,
+                                                   opt_state, counts_u, returns, logp_hat_u,
+                                                   tables.images, alphas, lrs)  # fmt: skip
+            done = stop
+            logp_all[c, g.idx] = np.asarray(logp)
+    results = [
+        _evaluate(
+            tables,
+            task,
+            m,
+            seeds,
+            methods,
+            delta,
+            jnp.asarray(lp),
+            logp_hat_u,
+            pi_hat,
+            counts_u,
+            returns,
+            base,
+        )  # fmt: skip
+        for lp in logp_all
+    ]
+    return results if checkpoints is not None else results[0]
+
+
+@partial(jax.jit, static_argnames="mdp")
+def _metrics(mdp, image_of_state, logp_u, logp_hat_u, pi_hat, counts_u, returns):
+    """Exact and buffer metrics of trained policies ``logp_u`` (M, N, U, A)."""
+    pi = jnp.exp(logp_u)[:, :, image_of_state]  # (M, N, S, A)
+    ev = exact_evaluation(mdp, pi, pi_hat[None])
+    per_run = jax.vmap(jax.vmap(_log_weights), in_axes=(None, 0, None))
+    log_w = per_run(counts_u, logp_u, logp_hat_u)  # (M, N, m)
+    both = jax.vmap(jax.vmap(lambda lw, r: (ordinary_is_from_weights(lw, r),
+                                            weighted_is_from_weights(lw, r))),
+                    in_axes=(0, None))  # fmt: skip
+    j_is, j_wis = both(log_w, returns)
+    eps2 = jax.vmap(jax.vmap(biris_penalty_from_weights))(log_w)
+    lse = jax.scipy.special.logsumexp
+    ess = jnp.exp(2 * lse(log_w, axis=-1) - lse(2 * log_w, axis=-1))
+    return ev, j_is, j_wis, eps2, ess
+
+
+def _evaluate(tables, task, m, seeds, methods, delta, logp_u, logp_hat_u, pi_hat, counts_u,
+              returns, base) -> CellResult:  # fmt: skip
+    ev, j_is, j_wis, eps2, ess = _metrics(
+        tables.mdp, tables.image_of_state, logp_u, logp_hat_u, pi_hat, counts_u, returns
+    )
+    is_wis = np.array([mt.estimator == "wis" for mt in methods])[:, None]
+    f64 = lambda x: np.asarray(x, np.float64)  # noqa: E731
+    return CellResult(
+        task=task,
+        m=m,
+        seeds=seeds,
+        methods=methods,
+        delta=delta,
+        j=f64(ev.expected_return),
+        j_hat=np.where(is_wis, f64(j_wis), f64(j_is)),
+        j_hat_is=f64(j_is),
+        j_hat_wis=f64(j_wis),
+        p_goal=f64(ev.goal_probability),
+        eps1=f64(ev.trajectory_kl),
+        eps2=f64(eps2),
+        ess=f64(ess),
+        j_behavior=f64(base.expected_return),
+        buffer_return=f64(returns.mean(axis=-1)),
+    )
+
+
+def relative_reuse_bias_table(cell: CellResult) -> dict[str, float]:
+    """Ratio-of-means relative reuse bias per method (the paper's Table 1 figure)."""
+    out = {}
+    for i, mt in enumerate(cell.methods):
+        mean_j = cell.j[i].mean()
+        out[mt.name] = (cell.j_hat[i].mean() - mean_j) / mean_j if mean_j else math.nan
+    return out
