@@ -217,6 +217,7 @@ class Trainer:
         self.eval_steps: list[int] = []
         self.curves: dict[str, list] = {k: [] for k in EVAL_FIELDS}
         self.wall_s = 0.0
+        self.last_metrics: dict = {}
 
     # ---- construction ------------------------------------------------------------------
 
@@ -315,6 +316,7 @@ class Trainer:
             self.state, batch, jnp.asarray(self.obs), self.keys
         )
         self.pending = (action, logp)
+        self.last_metrics = metrics  # device arrays, (n_seeds, ...) each
         self.updates += 1
         for name in ("critic_loss", "actor_loss"):
             if name in metrics:

@@ -1,0 +1,140 @@
+"""The training loop through the public API: every combination, determinism, seeds batched,
+checkpoint/resume, non-finite losses and bad input."""
+
+import gymnasium as gym
+import jax
+import numpy as np
+import pytest
+
+from biris.agents import NonFiniteLossError, Trainer, all_combinations, make_config, train
+from biris.agents.training import CHECKPOINT_FILE
+
+TINY = dict(
+    env="InvertedPendulum-v5",
+    steps=240,
+    warmup=64,
+    batch_size=32,
+    hidden=(16, 16),
+    buffer_size=500,
+    eval_every=120,
+    eval_episodes=2,
+    reuse_states=50,
+)
+
+
+def params_equal(a, b):
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+@pytest.mark.parametrize("cfg", all_combinations(**TINY), ids=lambda c: c.name)
+def test_every_combination_trains_and_evaluates(cfg):
+    trainer = Trainer(cfg)
+    init_actor = jax.device_get(trainer.state.actor)
+    result = trainer.run()
+    assert result.eval_steps == [120, 240]
+    for name, curve in result.curves.items():
+        assert curve.shape == (1, 2) and np.isfinite(curve).all(), name
+    np.testing.assert_allclose(
+        result.curves["reuse_error"], result.curves["q_buffer"] - result.curves["mc_return"]
+    )
+    assert trainer.updates == 240 - 64 + 1
+    assert not params_equal(init_actor, jax.device_get(trainer.state.actor))
+    m = trainer.last_metrics
+    assert ("biris_penalty" in m) == (cfg.biris_alpha > 0)
+    if cfg.replay == "per":  # priorities came from TD errors, not just the initial max
+        p = trainer.buffers[0].tree[np.arange(len(trainer.buffers[0]))]
+        assert len(np.unique(p)) > 100
+    mean, std = result.table2_figure()
+    assert mean == result.curves["return_mean"].mean(0).max() and std >= 0
+
+
+def test_same_seed_repeats_exactly_and_different_seeds_differ():
+    cfg = make_config("sac", "per", 0.05, **TINY)
+    a, b = Trainer(cfg), Trainer(cfg)
+    ra, rb = a.run(), b.run()
+    for k in ra.curves:
+        np.testing.assert_array_equal(ra.curves[k], rb.curves[k])
+    assert params_equal(jax.device_get(a.state), jax.device_get(b.state))
+    rc = train(make_config("sac", "per", 0.05, **{**TINY, "seed": 1}))
+    assert not np.array_equal(ra.curves["q_buffer"], rc.curves["q_buffer"])
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_seed_alone_equals_seed_in_a_batch(algo):
+    """Equal up to float rounding: XLA orders some reductions differently for a vmapped axis
+    of 1 and of 2 (ULP-level differences, which training amplifies over many steps)."""
+    short = {**TINY, "steps": 120, "eval_every": 60}
+    batched = Trainer(make_config(algo, "per", 0.05, **{**short, "seeds": 2}))
+    alone = Trainer(make_config(algo, "per", 0.05, **{**short, "seed": 1}))
+    rb, ra = batched.run(), alone.run()
+    assert rb.seeds == [0, 1] and ra.seeds == [1]
+    for k in ra.curves:
+        np.testing.assert_allclose(rb.curves[k][1], ra.curves[k][0], rtol=1e-4, atol=1e-4)
+    # the two seeds of the batch differ from each other (keys are not shared under vmap)
+    assert not np.array_equal(rb.curves["q_buffer"][0], rb.curves["q_buffer"][1])
+    actor_b = jax.tree.map(lambda x: x[1], jax.device_get(batched.state.actor))
+    actor_a = jax.tree.map(lambda x: x[0], jax.device_get(alone.state.actor))
+    for x, y in zip(jax.tree.leaves(actor_b), jax.tree.leaves(actor_a)):
+        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-6)
+
+
+def test_resume_gives_the_uninterrupted_result(tmp_path):
+    cfg = make_config("td3", "per", 0.05, **{**TINY, "seeds": 2, "checkpoint_every": 75})
+    full = Trainer(cfg)
+    r_full = full.run()
+    killed = Trainer(cfg, checkpoint_dir=tmp_path)
+    killed.run(until=160)  # "killed" at step 160: the last checkpoint is at step 150
+    resumed = Trainer.resume(tmp_path)
+    assert resumed.step == 150
+    r_res = resumed.run()
+    assert r_res.eval_steps == r_full.eval_steps
+    for k in r_full.curves:
+        np.testing.assert_array_equal(r_full.curves[k], r_res.curves[k])
+    assert params_equal(jax.device_get(full.state), jax.device_get(resumed.state))
+    assert (tmp_path / CHECKPOINT_FILE).is_file()
+
+
+class NaNRewardAfter(gym.Wrapper):
+    def __init__(self, env, after=100):
+        super().__init__(env)
+        self.t, self.after = 0, after
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self.t += 1
+        return obs, (np.nan if self.t > self.after else r), term, trunc, info
+
+
+gym.register(
+    "BirisTestNaNReward-v0",
+    entry_point=lambda **kw: NaNRewardAfter(gym.make("InvertedPendulum-v5").unwrapped),
+    max_episode_steps=1000,
+)
+
+
+def test_non_finite_loss_names_seed_and_step(tmp_path):
+    cfg = make_config("sac", **{**TINY, "env": "BirisTestNaNReward-v0", "checkpoint_every": 50})
+    trainer = Trainer(cfg, checkpoint_dir=tmp_path)
+    with pytest.raises(NonFiniteLossError, match=r"seed 0: critic_loss became nan at step \d+"):
+        trainer.run()
+    assert trainer.step > 100
+    assert (tmp_path / CHECKPOINT_FILE).is_file()  # the last good checkpoint stays
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"algo": "ppo"}, "algo must be one of"),
+        ({"replay": "rank"}, "replay must be one of"),
+        ({"biris_alpha": -0.1}, r"biris_alpha must be in \[0, inf\]"),
+        ({"biris_beta": 0.5}, r"biris_beta must be in \[-inf, 0\]"),
+        ({"biris_sigma": 0.0}, r"biris_sigma must be in \(0, inf\]"),
+        ({"batch_size": 65}, "batch_size must be <= the transitions stored when learning"),
+        ({"env": "NoSuchTask-v5"}, "env must be a registered Gymnasium task id"),
+        ({"env": "CartPole-v1"}, "must have a Box"),
+        ({"seeds": 0}, "seeds must be an integer >= 1"),
+    ],
+)
+def test_bad_input_fails_before_training(fields, message):
+    with pytest.raises(ValueError, match=message):
+        Trainer(make_config(**{"algo": "sac", **TINY, **fields}))
