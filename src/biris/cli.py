@@ -11,11 +11,15 @@ from typing import Annotated
 
 import tyro
 
+from biris.agents.commands import Ablate, Table2, Train
 from biris.theory.commands import Bound, Theory
 
 Command = (
     Annotated[Theory, tyro.conf.subcommand("theory")]
     | Annotated[Bound, tyro.conf.subcommand("bound")]
+    | Annotated[Train, tyro.conf.subcommand("train")]
+    | Annotated[Table2, tyro.conf.subcommand("table2")]
+    | Annotated[Ablate, tyro.conf.subcommand("ablate")]
 )
 
 

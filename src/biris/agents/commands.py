@@ -1,0 +1,238 @@
+"""``biris train``, ``biris table2`` and ``biris ablate ...``: typed commands (tyro)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+from biris._format import markdown_table
+from biris.agents.config import DEFAULT_BIRIS_ALPHA, ExperimentConfig, make_config, table2_configs
+from biris.agents.training import NonFiniteLossError, RunResult, Trainer
+
+TABLE2_TASKS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "Walker2d-v5", "InvertedPendulum-v5")
+
+
+def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=True):
+    try:
+        if resume:
+            if checkpoint_dir is None:
+                raise ValueError("--resume needs --checkpoint-dir")
+            trainer = Trainer.resume(checkpoint_dir, progress=progress)
+        else:
+            trainer = Trainer(cfg, checkpoint_dir=checkpoint_dir, progress=progress)
+        return trainer.run()
+    except NonFiniteLossError as err:  # one line and exit 2, like bad arguments
+        raise ValueError(str(err)) from None
+
+
+def _pm(mean_std) -> str:
+    return f"{mean_std[0]:.1f} ± {mean_std[1]:.1f}"
+
+
+def curve_table(result: RunResult) -> str:
+    c = result.curves
+    rows = [
+        {
+            "step": step,
+            "return (mean over seeds)": float(c["return_mean"][:, k].mean()),
+            "std over seeds": float(c["return_mean"][:, k].std()),
+            "mean Q(s,pi(s)) buffer": float(c["q_buffer"][:, k].mean()),
+            "MC return (disc.)": float(c["mc_return"][:, k].mean()),
+            "reuse error": float(c["reuse_error"][:, k].mean()),
+            "reuse error (s0)": float(c["reuse_error_init"][:, k].mean()),
+        }
+        for k, step in enumerate(result.eval_steps)
+    ]
+    return markdown_table(rows, digits=2)
+
+
+@dataclass
+class Train:
+    """Train one algorithm x replay x BIRIS config on one task, N seeds in one process."""
+
+    config: tyro.conf.OmitArgPrefixes[ExperimentConfig]
+    out: Path | None = None
+    """Write the result (config, git revision, curves) as JSON to this file."""
+    checkpoint_dir: Path | None = None
+    """Write checkpoint.pkl here (every --checkpoint-every steps, else at each evaluation)."""
+    resume: bool = False
+    """Continue the run saved in --checkpoint-dir (its config is used; other options ignored)."""
+    progress: bool = True
+    """Print a progress line (steps/s, ETA, last evaluation) to stderr."""
+
+    def run(self) -> str:
+        cfg = self.config.validate() if not self.resume else self.config
+        result = _run(
+            cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume, progress=self.progress
+        )
+        if self.out is not None:
+            result.save(self.out)
+        c = result.config
+        head = (
+            f"{c.name} on {c.env}, seeds {result.seeds[0]}..{result.seeds[-1]}, {c.steps} steps "
+            f"({result.steps_per_s:.0f} steps/s per seed), {c.eval_episodes} test episodes "
+            "per evaluation. Reuse error = mean Q(s, pi(s)) over buffer states - discounted "
+            "MC return of the test episodes (Sec. 4.3); (s0): Q at the test start states."
+        )
+        t2, best = result.table2_figure(), result.best_per_seed()
+        tail = (
+            f"Table 2 figure (max over evaluations of the across-seed mean, std at that "
+            f"point): {_pm(t2)}; mean of each seed's best: {_pm(best)}"
+        )
+        return f"{head}\n\n{curve_table(result)}\n\n{tail}"
+
+
+@dataclass
+class Budget:
+    """Budget and size of every run of a grid (the rest are the paper's defaults)."""
+
+    steps: int = 1_000_000
+    """Environment steps per seed."""
+    seeds: int = 10
+    """Seeds per config (trained together in one process)."""
+    warmup: int | None = None
+    """Random warm-up steps (None: 10k for SAC, 25k for TD3)."""
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    hidden: tuple[int, ...] = (256, 256)
+    eval_every: int = 5_000
+    eval_episodes: int = 10
+    out_dir: Path | None = None
+    """Write each run's result JSON into this folder."""
+    progress: bool = True
+    """Print a progress line per run to stderr."""
+
+    def fields(self) -> dict:
+        d = dataclasses.asdict(self)
+        d.pop("out_dir")
+        d.pop("progress")
+        return d
+
+
+def _run_grid(cfgs: list[ExperimentConfig], budget: Budget) -> list[RunResult]:
+    cfgs = [c.validate() for c in cfgs]  # every config checked before any training
+    results = []
+    for c in cfgs:
+        r = _run(c, progress=budget.progress)
+        if budget.out_dir is not None:
+            budget.out_dir.mkdir(parents=True, exist_ok=True)
+            r.save(budget.out_dir / f"{c.name}_{c.env}_{c.biris_beta:g}_{c.biris_alpha:g}.json")
+        results.append(r)
+    return results
+
+
+@dataclass
+class Table2:
+    """Table 2: SAC, SAC+PER, SAC+BIRIS, TD3, TD3+PER, TD3+BIRIS on the MuJoCo tasks."""
+
+    budget: tyro.conf.OmitArgPrefixes[Budget]
+    envs: tuple[str, ...] = TABLE2_TASKS
+    """Tasks (columns)."""
+    biris_alpha: float = DEFAULT_BIRIS_ALPHA
+    """alpha of the +BIRIS rows."""
+
+    def run(self) -> str:
+        cfgs = [
+            dataclasses.replace(c, env=env)
+            for env in self.envs
+            for c in table2_configs(self.biris_alpha, **self.budget.fields())
+        ]
+        results = _run_grid(cfgs, self.budget)
+        rows, best_rows = {}, {}
+        for r in results:
+            rows.setdefault(r.config.name, {"method": r.config.name})[r.config.env] = _pm(
+                r.table2_figure()
+            )
+            best_rows.setdefault(r.config.name, {"method": r.config.name})[r.config.env] = _pm(
+                r.best_per_seed()
+            )
+        head = (
+            f"Table 2 at {self.budget.steps} steps, {self.budget.seeds} seeds, "
+            f"BIRIS alpha {self.biris_alpha:g}: max over evaluations of the across-seed mean "
+            "return (std over seeds at that evaluation), as Tianshou computes it."
+        )
+        return (
+            f"{head}\n\n{markdown_table(list(rows.values()))}\n\n"
+            f"Alternative: mean ± std over seeds of each seed's best evaluation.\n\n"
+            f"{markdown_table(list(best_rows.values()))}"
+        )
+
+
+def _ablation(label: str, key: str, cfgs: list[ExperimentConfig], budget: Budget) -> str:
+    results = _run_grid(cfgs, budget)
+    rows = []
+    for r in results:
+        final = r.curves["return_mean"][:, -1]
+        rows.append(
+            {
+                key: getattr(r.config, key),
+                "Table 2 figure": _pm(r.table2_figure()),
+                "best per seed": _pm(r.best_per_seed()),
+                "final return": _pm((float(np.mean(final)), float(np.std(final)))),
+                "final reuse error": float(r.curves["reuse_error"][:, -1].mean()),
+            }
+        )
+    head = f"{label}, {budget.steps} steps, {budget.seeds} seeds."
+    return f"{head}\n\n{markdown_table(rows, digits=3)}"
+
+
+@dataclass
+class AblateClip:
+    """Appendix D: SAC+BIRIS with log pi_hat clipped to [beta, 0], beta in {-0.5, -1, -2, -10}."""
+
+    budget: tyro.conf.OmitArgPrefixes[Budget]
+    betas: tuple[float, ...] = (-0.5, -1.0, -2.0, -10.0)
+    """Clip lower ends beta (each <= 0)."""
+    env: str = "Ant-v5"
+    biris_alpha: float = DEFAULT_BIRIS_ALPHA
+
+    def run(self) -> str:
+        cfgs = [
+            make_config("sac", "uniform", self.biris_alpha, env=self.env, biris_beta=b,
+                        **self.budget.fields())
+            for b in self.betas
+        ]  # fmt: skip
+        label = f"SAC+BIRIS (alpha {self.biris_alpha:g}) on {self.env}, clip ablation"
+        return _ablation(label, "biris_beta", cfgs, self.budget)
+
+
+@dataclass
+class AblateAlpha:
+    """Appendix D: TD3+BIRIS with alpha in {0.01, 0.05, 0.1}."""
+
+    budget: tyro.conf.OmitArgPrefixes[Budget]
+    alphas: tuple[float, ...] = (0.01, 0.05, 0.1)
+    """BIRIS weights alpha (each >= 0)."""
+    env: str = "HalfCheetah-v5"
+    biris_sigma: float = 1.0
+    """Sigma of the Gaussian ratio (1 = the paper's formula)."""
+
+    def run(self) -> str:
+        cfgs = [
+            make_config("td3", "uniform", a, env=self.env, biris_sigma=self.biris_sigma,
+                        **self.budget.fields())
+            for a in self.alphas
+        ]  # fmt: skip
+        label = f"TD3+BIRIS (sigma {self.biris_sigma:g}) on {self.env}, alpha ablation"
+        return _ablation(label, "biris_alpha", cfgs, self.budget)
+
+
+AblateCommand = (
+    Annotated[AblateClip, tyro.conf.subcommand("clip")]
+    | Annotated[AblateAlpha, tyro.conf.subcommand("alpha")]
+)
+
+
+@dataclass
+class Ablate:
+    """The MuJoCo ablations of Appendix D (clip of SAC+BIRIS, alpha of TD3+BIRIS)."""
+
+    which: tyro.conf.OmitArgPrefixes[AblateCommand]
+
+    def run(self) -> str:
+        return self.which.run()

@@ -1,0 +1,73 @@
+"""``biris train``, ``biris table2`` and ``biris ablate`` at tiny budgets, and their errors."""
+
+import json
+
+import pytest
+
+from biris.cli import main
+
+TINY = [
+    "--steps", "120", "--warmup", "64", "--batch-size", "32", "--hidden", "16", "16",
+    "--buffer-size", "500", "--eval-every", "60", "--eval-episodes", "2", "--no-progress",
+]  # fmt: skip
+
+
+def test_train_prints_curve_and_saves_result(capsys, tmp_path):
+    out = tmp_path / "run.json"
+    argv = ["train", "--algo", "td3", "--replay", "per", "--biris-alpha", "0.05"]
+    argv += ["--env", "InvertedPendulum-v5", "--seeds", "2", "--out", str(out), *TINY]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "td3+per+biris on InvertedPendulum-v5, seeds 0..1" in text
+    assert "reuse error" in text and "Table 2 figure" in text
+    saved = json.loads(out.read_text())
+    assert saved["config"]["biris_alpha"] == 0.05 and saved["eval_steps"] == [60, 120]
+    assert len(saved["curves"]["return_mean"]) == 2
+
+
+def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
+    argv = ["train", "--env", "InvertedPendulum-v5", "--checkpoint-dir", str(tmp_path), *TINY]
+    assert main(argv) == 0
+    first = capsys.readouterr().out
+    assert main(["train", "--resume", "--checkpoint-dir", str(tmp_path), "--no-progress"]) == 0
+    assert "sac on InvertedPendulum-v5" in capsys.readouterr().out and first
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--biris-alpha", "-1"], "biris_alpha must be in [0, inf]"),
+        (["--biris-beta", "0.5"], "biris_beta must be in [-inf, 0]"),
+        (["--env", "Nope-v5"], "env must be a registered Gymnasium task id"),
+        (["--env", "CartPole-v1"], "Box (continuous) action space"),
+        (["--batch-size", "100"], "batch_size must be <= the transitions stored"),
+        (["--resume"], "no checkpoint to resume"),
+    ],
+)
+def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message):
+    argv = ["train", "--env", "InvertedPendulum-v5", *TINY, *args]
+    if "--resume" in args:
+        argv += ["--checkpoint-dir", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("biris: error: ") and message in err[-1]
+
+
+def test_table2_tiny_grid(capsys, tmp_path):
+    argv = ["table2", "--envs", "InvertedPendulum-v5", "--seeds", "1", *TINY]
+    assert main([*argv, "--out-dir", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    for name in ("sac", "sac+per", "sac+biris", "td3", "td3+per", "td3+biris"):
+        assert f"| {name} " in text
+    assert len(list(tmp_path.glob("*.json"))) == 6
+
+
+def test_ablations_tiny(capsys):
+    base = ["--env", "InvertedPendulum-v5", "--seeds", "1", *TINY]
+    assert main(["ablate", "clip", "--betas", "-10", *base]) == 0
+    text = capsys.readouterr().out
+    assert "clip ablation" in text and "-10" in text
+    assert main(["ablate", "alpha", "--alphas", "0.05", *base]) == 0
+    assert "alpha ablation" in capsys.readouterr().out
+    assert main(["ablate", "clip", "--betas", "1.0", *base]) == 2
+    assert "biris_beta must be in" in capsys.readouterr().err
