@@ -12,10 +12,14 @@ from typing import Annotated
 import tyro
 
 from biris.agents.commands import Ablate, Table2, Train
+from biris.gridworld.commands import GradStepsCommand, Table1Command, TradeoffCommand
 from biris.theory.commands import Bound, Theory
 
 Command = (
-    Annotated[Theory, tyro.conf.subcommand("theory")]
+    Annotated[Table1Command, tyro.conf.subcommand("table1")]
+    | Annotated[TradeoffCommand, tyro.conf.subcommand("tradeoff")]
+    | Annotated[GradStepsCommand, tyro.conf.subcommand("grad-steps")]
+    | Annotated[Theory, tyro.conf.subcommand("theory")]
     | Annotated[Bound, tyro.conf.subcommand("bound")]
     | Annotated[Train, tyro.conf.subcommand("train")]
     | Annotated[Table2, tyro.conf.subcommand("table2")]

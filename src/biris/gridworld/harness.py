@@ -162,25 +162,41 @@ def _log_weights(counts_u, logp_u, logp_hat_u):
     return jnp.einsum("mua,ua->m", counts_u, logp_u - logp_hat_u)
 
 
+# Log-weights this close to 0 (relative to the trajectory's log-likelihood) count as 0
+# in the penalty: at pi = pi_hat they are float noise (log pi and log pi_hat computed in
+# batches of different shapes), and the subgradient of |1 - w| would turn that noise
+# into a full Adam step. The paper's PyTorch code gets exact zeros there.
+_SNAP = 1e-5
+
+
+def _penalty_log_weights(log_w, counts_u, logp_hat_u):
+    scale = jnp.einsum("mua,ua->m", counts_u, jnp.abs(logp_hat_u))
+    return jnp.where(jnp.abs(log_w) <= _SNAP * scale, 0.0, log_w)
+
+
 def _objective(estimator: str):
     estimate = ordinary_is_from_weights if estimator == "is" else weighted_is_from_weights
 
     def loss(logp_u, counts_u, returns, logp_hat_u, alpha):
         log_w = _log_weights(counts_u, logp_u, logp_hat_u)
         j_hat = estimate(log_w, returns)
-        penalty = biris_penalty_from_weights(log_w)
+        penalty = biris_penalty_from_weights(_penalty_log_weights(log_w, counts_u, logp_hat_u))
         return -j_hat + alpha * penalty
 
     return loss
 
 
 def _train(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_hat_u, images,
-           alpha, lr):  # fmt: skip
-    """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller."""
+           alpha, lr, limit):  # fmt: skip
+    """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller.
+
+    Steps from ``limit`` on leave the parameters unchanged (a method that takes fewer
+    steps than others of its batch).
+    """
     loss_fn = _objective(estimator)
     adam = optax.scale_by_adam()
 
-    def step(carry, _):
+    def step(carry, t):
         params, opt_state = carry
 
         def total(p):
@@ -189,10 +205,11 @@ def _train(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_h
 
         grads = jax.grad(total)(params)
         updates, opt_state = adam.update(grads, opt_state, params)
-        params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+        rate = jnp.where(t < limit, lr, 0.0)
+        params = jax.tree.map(lambda p, u: p - rate * u, params, updates)
         return (params, opt_state), None
 
-    (params, opt_state), _ = jax.lax.scan(step, (params, opt_state), None, length=n_steps)
+    (params, opt_state), _ = jax.lax.scan(step, (params, opt_state), jnp.arange(n_steps))
     return params, opt_state
 
 
@@ -215,15 +232,18 @@ def _adam_init(params):
 
 @partial(jax.jit, static_argnames=("net", "estimator", "n_steps"))
 def _train_batch(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_hat_u,
-                 images, alphas, lrs):  # fmt: skip
+                 images, alphas, lrs, limits):  # fmt: skip
     """Train (method, seed) pairs: params have leading axes (k methods, N seeds)."""
     train = jax.vmap(
         jax.vmap(
-            partial(_train, net, estimator, n_steps), in_axes=(0, 0, 0, 0, 0, None, None, None)
+            partial(_train, net, estimator, n_steps),
+            in_axes=(0, 0, 0, 0, 0, None, None, None, None),
         ),
-        in_axes=(0, 0, None, None, None, None, 0, 0),
+        in_axes=(0, 0, None, None, None, None, 0, 0, 0),
     )
-    params, opt_state = train(params, opt_state, counts_u, returns, logp_hat_u, images, alphas, lrs)
+    params, opt_state = train(
+        params, opt_state, counts_u, returns, logp_hat_u, images, alphas, lrs, limits
+    )
     logp = jax.vmap(jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images))))(params)
     return params, opt_state, logp
 
@@ -304,16 +324,19 @@ def run_cell(
         # broadcast seeds' data over the methods of the group: leading axes (k, N)
         params = jax.tree.map(lambda x, k=k: jnp.broadcast_to(x, (k, *x.shape)), params0)
         opt_state = _adam_init(params)
+        if checkpoints is None:
+            limits = jnp.asarray([methods[i].steps for i in g.idx], jnp.int32)
+            group_stops = [max(methods[i].steps for i in g.idx)]
+        else:
+            limits = jnp.full(k, checkpoints[-1], jnp.int32)
+            group_stops = checkpoints
         done = 0
-        for c, stop in enumerate(stops):
-            if stop is None:
-                per_method = {methods[i].steps for i in g.idx}
-                if len(per_method) != 1:
-                    raise ValueError("methods sharing an estimator must share steps in one cell")
-                stop = per_method.pop()
+        for c, stop in enumerate(group_stops):
+            # step counter t restarts per segment: shift the limits by what is done
             params, opt_state, logp = _train_batch(net, g.estimator, stop - done, params,
                                                    opt_state, counts_u, returns, logp_hat_u,
-                                                   tables.images, alphas, lrs)  # fmt: skip
+                                                   tables.images, alphas, lrs,
+                                                   limits - done)  # fmt: skip
             done = stop
             logp_all[c, g.idx] = np.asarray(logp)
     results = [

@@ -1,0 +1,286 @@
+"""Table 1, Figure 1(b) and the appendix box plots, from ``run_cell`` results.
+
+Per cell (task, m) and method: the relative reuse bias as the paper computes it
+(``(mean J_hat - mean J) / mean J`` over the runs, with a paired bootstrap CI), the mean
+of per-run ratios, the true improvement ``J(trained) - J(pi_hat)`` and Theorem 4's
+coverage (the fraction of runs with ``|J_hat_IS - J| <= bound`` at ``delta``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from biris._format import format_value
+from biris.gridworld.harness import CellResult, Method, run_cell
+from biris.ope import relative_reuse_bias, reuse_bias
+
+TASK_LABELS = {
+    "MiniGrid-Empty-5x5-v0": "5x5",
+    "MiniGrid-Empty-Random-5x5-v0": "5x5-random",
+    "MiniGrid-Empty-6x6-v0": "6x6",
+    "MiniGrid-Empty-Random-6x6-v0": "6x6-random",
+    "MiniGrid-Empty-8x8-v0": "8x8",
+    "MiniGrid-Empty-16x16-v0": "16x16",
+}
+PAPER_METHODS = ("PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS")
+
+# The paper's Table 1 (relative reuse bias), columns in TASK_LABELS order.
+_PAPER_ROWS = {
+    30: [
+        [0.57, 0.26, 0.86, 0.55, 2.04, 19.04],
+        [0.36, 0.24, 0.72, 0.43, 1.50, 5.75],
+        [0.19, 0.08, 0.11, 0.25, 0.47, 0.43],
+        [0.16, 0.12, 0.17, 0.28, 0.23, 0.05],
+    ],
+    40: [
+        [0.38, 0.24, 0.67, 0.29, 1.99, 80.62],
+        [0.20, 0.21, 0.49, 0.32, 1.20, 4.75],
+        [0.23, 0.18, 0.29, 0.25, 0.39, 0.44],
+        [0.21, 0.14, 0.25, 0.24, 0.26, 0.51],
+    ],
+    50: [
+        [0.44, 0.21, 0.60, 0.42, 2.01, 13.40],
+        [0.26, 0.22, 0.51, 0.31, 1.22, 4.65],
+        [0.23, 0.20, 0.17, 0.11, 0.23, 0.26],
+        [0.14, 0.18, 0.25, 0.16, 0.24, 0.21],
+    ],
+}
+PAPER_TABLE1: dict[tuple[str, int, str], float] = {
+    (task, m, method): rows[i][j]
+    for m, rows in _PAPER_ROWS.items()
+    for i, method in enumerate(PAPER_METHODS)
+    for j, task in enumerate(TASK_LABELS)
+}
+
+CSV_FIELDS = (
+    "task", "m", "method", "estimator", "alpha", "lr", "steps", "seeds",
+    "rel_bias", "rel_bias_lo", "rel_bias_hi", "rel_bias_mean_of_ratios", "paper_rel_bias",
+    "reuse_bias", "reuse_bias_lo", "reuse_bias_hi", "mean_j", "mean_j_hat", "mean_j_behavior",
+    "improvement", "improvement_lo", "improvement_hi", "mean_eps1", "mean_eps2",
+    "bound_coverage", "delta",
+)  # fmt: skip
+
+
+def _mean_ci(x: np.ndarray, confidence: float, seed: int) -> tuple[float, float, float]:
+    """Mean and its percentile-bootstrap CI (the paired reuse_bias against zeros)."""
+    est = reuse_bias(x, np.zeros_like(x), confidence=confidence, seed=seed)
+    return est.value, est.ci_low, est.ci_high
+
+
+def summarise(cell: CellResult, confidence: float = 0.95, seed: int = 0) -> list[dict]:
+    """One row per method of a cell (the CSV_FIELDS)."""
+    rows = []
+    label = TASK_LABELS.get(cell.task, cell.task)
+    for i, mt in enumerate(cell.methods):
+        j_hat, j = cell.j_hat[i], cell.j[i]
+        conf = confidence if len(j) >= 2 else None
+        finite = bool(np.isfinite(j_hat).all())
+        if finite and j.mean() > 0:
+            rel = relative_reuse_bias(j_hat, j, confidence=conf, seed=seed)
+            mor = relative_reuse_bias(j_hat, j, form="mean_of_ratios", confidence=None).value
+            bias = reuse_bias(j_hat, j, confidence=conf, seed=seed)
+            rel_v, rel_lo, rel_hi = rel.value, rel.ci_low, rel.ci_high
+            b_v, b_lo, b_hi = bias.value, bias.ci_low, bias.ci_high
+        else:  # an estimate overflowed: report it as such rather than drop the run
+            rel_v = rel_lo = rel_hi = mor = b_v = b_lo = b_hi = math.inf
+        impr = cell.improvement[i]
+        if conf is None:
+            im_v, im_lo, im_hi = float(impr.mean()), math.nan, math.nan
+        else:
+            im_v, im_lo, im_hi = _mean_ci(impr, confidence, seed)
+        rows.append(
+            dict(
+                task=label, m=cell.m, method=mt.name, estimator=mt.estimator, alpha=mt.alpha,
+                lr=mt.lr, steps=mt.steps, seeds=len(cell.seeds), rel_bias=rel_v,
+                rel_bias_lo=rel_lo, rel_bias_hi=rel_hi, rel_bias_mean_of_ratios=mor,
+                paper_rel_bias=PAPER_TABLE1.get((cell.task, cell.m, mt.name), math.nan),
+                reuse_bias=b_v, reuse_bias_lo=b_lo, reuse_bias_hi=b_hi,
+                mean_j=float(j.mean()), mean_j_hat=float(j_hat.mean()),
+                mean_j_behavior=float(cell.j_behavior.mean()), improvement=im_v,
+                improvement_lo=im_lo, improvement_hi=im_hi, mean_eps1=float(cell.eps1[i].mean()),
+                mean_eps2=float(cell.eps2[i].mean()),
+                bound_coverage=float(cell.bound_held[i].mean()), delta=cell.delta,
+            )
+        )  # fmt: skip
+    return rows
+
+
+def run_grid(
+    tasks: Sequence[str],
+    sizes: Sequence[int],
+    seeds: Sequence[int],
+    methods: Sequence[Method],
+    *,
+    init: str = "torch",
+    sampler: str = "tables",
+    delta: float = 0.05,
+    log: Callable[[str], None] | None = None,
+) -> list[CellResult]:
+    """Every (task, m) cell, with one progress line per cell."""
+    cells = []
+    total = len(tasks) * len(sizes)
+    start = time.perf_counter()
+    for task in tasks:
+        for m in sizes:
+            t0 = time.perf_counter()
+            cell = run_cell(task, m, seeds, methods, init=init, sampler=sampler, delta=delta)
+            cells.append(cell)
+            if log is not None:
+                done = len(cells)
+                elapsed = time.perf_counter() - start
+                eta = elapsed / done * (total - done)
+                log(
+                    f"[{done}/{total}] {TASK_LABELS.get(task, task)} m={m}: "
+                    f"{len(methods)} methods x {len(seeds)} seeds in "
+                    f"{time.perf_counter() - t0:.1f} s (elapsed {elapsed:.0f} s, ETA {eta:.0f} s)"
+                )
+    return cells
+
+
+def write_csv(rows: Sequence[dict], path: Path) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    tmp.replace(path)  # never leave a half-written file behind
+
+
+def write_runs_csv(cells: Sequence[CellResult], path: Path) -> None:
+    """Every run: task, m, method, seed, J, J_hat (own, IS, WIS), eps1, eps2, bound, held."""
+    rows = []
+    for c in cells:
+        for i, mt in enumerate(c.methods):
+            for k, seed in enumerate(c.seeds):
+                rows.append(
+                    dict(
+                        task=TASK_LABELS.get(c.task, c.task), m=c.m, method=mt.name, seed=seed,
+                        j=c.j[i, k], j_hat=c.j_hat[i, k], j_hat_is=c.j_hat_is[i, k],
+                        j_hat_wis=c.j_hat_wis[i, k], j_behavior=c.j_behavior[k],
+                        p_goal=c.p_goal[i, k], eps1=c.eps1[i, k], eps2=c.eps2[i, k],
+                        ess=c.ess[i, k], bound=c.bound[i, k], bound_held=bool(c.bound_held[i, k]),
+                    )
+                )  # fmt: skip
+    write_csv(rows, path)
+
+
+def _cell_text(row: dict) -> str:
+    ours = format_value(row["rel_bias"], 2)
+    paper = row["paper_rel_bias"]
+    return ours if math.isnan(paper) else f"{ours} ({paper:.2f})"
+
+
+def markdown(rows: Sequence[dict], header: str = "") -> str:
+    """Table 1 in the paper's layout ("ours (paper)"), then per-cell details."""
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    sizes = list(dict.fromkeys(r["m"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    by_key = {(r["task"], r["m"], r["method"]): r for r in rows}
+    lines = [header] if header else []
+    lines.append(
+        "Relative reuse bias (mean J_hat - mean J) / mean J, ours (paper). "
+        "Lowest of each column in bold."
+    )
+    lines.append("")
+    lines.append("| m | method | " + " | ".join(tasks) + " |")
+    lines.append("|---|---|" + "---|" * len(tasks))
+    for m in sizes:
+        best = {
+            t: min(
+                (by_key[(t, m, me)]["rel_bias"] for me in methods if (t, m, me) in by_key),
+                key=abs,
+            )
+            for t in tasks
+        }
+        for me in methods:
+            cells = []
+            for t in tasks:
+                r = by_key.get((t, m, me))
+                if r is None:
+                    cells.append("")
+                    continue
+                text = _cell_text(r)
+                cells.append(f"**{text}**" if r["rel_bias"] == best[t] else text)
+            lines.append(f"| {m} | {me} | " + " | ".join(cells) + " |")
+    lines += ["", "Per cell: 95% bootstrap CI of the relative reuse bias, true improvement "
+              "J(trained) - J(pi_hat) with its CI, and Theorem 4 coverage "
+              "(fraction of runs with |J_hat_IS - J| <= bound).", ""]  # fmt: skip
+    lines.append(
+        "| task | m | method | rel. bias [CI] | mean of ratios | J | J_hat | "
+        "improvement [CI] | eps1 | eps2 | coverage |"
+    )
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        f = lambda key, d=3, r=r: format_value(float(r[key]), d)  # noqa: E731
+        lines.append(
+            f"| {r['task']} | {r['m']} | {r['method']} | {f('rel_bias', 2)} "
+            f"[{f('rel_bias_lo', 2)}, {f('rel_bias_hi', 2)}] | "
+            f"{f('rel_bias_mean_of_ratios', 2)} | {f('mean_j', 4)} | {f('mean_j_hat', 4)} | "
+            f"{f('improvement', 4)} [{f('improvement_lo', 4)}, {f('improvement_hi', 4)}] | "
+            f"{f('mean_eps1')} | {f('mean_eps2')} | {f('bound_coverage', 2)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def box_plots(cells: Sequence[CellResult], path: Path, methods: Sequence[str] | None = None):
+    """J (blue) and J_hat (green) per method for every cell, like Fig. 1(b) and the appendix.
+
+    Whiskers span min to max, the box the quartiles; orange dotted line: median;
+    green plus: mean.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(c.task for c in cells))
+    sizes = list(dict.fromkeys(c.m for c in cells))
+    fig, axes = plt.subplots(
+        len(sizes), len(tasks), figsize=(3.2 * len(tasks), 2.8 * len(sizes)), squeeze=False
+    )
+    for c in cells:
+        ax = axes[sizes.index(c.m)][tasks.index(c.task)]
+        names = [mt.name for mt in c.methods if methods is None or mt.name in methods]
+        data, colors = [], []
+        for name in names:
+            i = c.method_index(name)
+            data += [c.j[i], np.where(np.isfinite(c.j_hat[i]), c.j_hat[i], np.nan)]
+            colors += ["tab:blue", "tab:green"]
+        bp = ax.boxplot(
+            [d[np.isfinite(d)] for d in data],
+            whis=(0, 100),
+            patch_artist=True,
+            showmeans=True,
+            meanprops=dict(marker="+", markeredgecolor="green", markersize=7),
+            medianprops=dict(color="orange", linestyle=":"),
+            widths=0.7,
+        )
+        for patch, col in zip(bp["boxes"], colors):
+            patch.set_facecolor(col)
+            patch.set_alpha(0.55)
+        ax.set_xticks([2 * k + 1.5 for k in range(len(names))])
+        ax.set_xticklabels([n.replace("PG+", "") for n in names], fontsize=7)
+        ax.set_title(f"{TASK_LABELS.get(c.task, c.task)}, m={c.m}", fontsize=9)
+        ax.tick_params(axis="y", labelsize=7)
+    fig.legend(
+        handles=[
+            plt.Rectangle((0, 0), 1, 1, color="tab:blue", alpha=0.55),
+            plt.Rectangle((0, 0), 1, 1, color="tab:green", alpha=0.55),
+        ],
+        labels=["J (exact)", "J_hat (same buffer)"],
+        loc="lower center",
+        ncol=2,
+        fontsize=8,
+    )
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
