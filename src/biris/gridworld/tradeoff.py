@@ -5,7 +5,7 @@ bias alone says little. ``run_tradeoff`` puts, per task and estimator, three cur
 the (true improvement, relative reuse bias) plane: BIRIS over alpha, and the simpler
 remedies without BIRIS, fewer gradient steps and a smaller learning rate. A BIRIS point
 *beats* the simple remedies when, at the same true improvement (linear interpolation
-along the remedies' curve), its relative reuse bias is lower.
+along the remedies' curve), its relative reuse bias is smaller in absolute value.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def verdicts(rows: list[dict]) -> list[dict]:
             if math.isnan(ref):
                 verdict = "outside the remedies' range"
             else:
-                verdict = "BIRIS lower" if r["rel_bias"] < ref else "remedies lower"
+                verdict = "BIRIS lower" if abs(r["rel_bias"]) < abs(ref) else "remedies lower"
             out.append(
                 {
                     "task": r["task"],
@@ -117,7 +117,7 @@ def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
         f"# Reuse bias vs true improvement (m = {m}, {len(seeds)} seeds, base: lr {cfg.lr:g}, "
         f"{cfg.steps} steps; {time.perf_counter() - start:.0f} s)\n\n"
         "A BIRIS point is compared with the no-BIRIS remedies (fewer steps, smaller lr) "
-        "at the same true improvement J(trained) - J(pi_hat).\n\n"
+        "at the same true improvement J(trained) - J(pi_hat); lower = smaller |bias|.\n\n"
         f"{markdown_table(table)}\n\nBIRIS has the lower bias in {wins} of {comparable} "
         "comparable points.\n"
     )
