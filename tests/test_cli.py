@@ -7,10 +7,11 @@ import pytest
 
 from biris.cli import main
 
-THEORY = ["theorem1", "theorem2", "theorem3", "example"]
+THEORY = ["theorem1", "theorem2", "theorem3", "example", "stability"]
+TOP = ["theory", "bound", "table1", "tradeoff", "grad-steps"]
 
 
-@pytest.mark.parametrize("argv", [[], ["theory"], ["bound"], *[["theory", t] for t in THEORY]])
+@pytest.mark.parametrize("argv", [[], *[[t] for t in TOP], *[["theory", t] for t in THEORY]])
 def test_help_for_every_subcommand(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         main([*argv, "--help"])
@@ -22,7 +23,7 @@ def test_top_level_help_lists_subcommands(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
-    assert "theory" in out and "bound" in out
+    assert all(t in out for t in TOP)
 
 
 @pytest.mark.parametrize(

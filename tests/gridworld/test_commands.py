@@ -1,0 +1,69 @@
+"""``biris table1`` / ``tradeoff`` / ``grad-steps`` end to end, and their bad input."""
+
+from __future__ import annotations
+
+import csv
+
+import matplotlib.image as mpimg
+import pytest
+
+from biris.cli import main
+
+T5 = "MiniGrid-Empty-5x5-v0"
+
+
+def _png_ok(path, min_px=200):
+    img = mpimg.imread(path)
+    assert img.ndim == 3 and img.shape[0] >= min_px and img.shape[1] >= min_px
+
+
+def test_table1_quick_writes_every_output(tmp_path, capsys):
+    assert main(["table1", "--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr()
+    assert "[2/2] 8x8 m=30" in out.err  # progress lines
+    md = (tmp_path / "table1.md").read_text()
+    assert "PG+WIS+BIRIS" in md and "(0.57)" in md and "(2.04)" in md
+    rows = list(csv.DictReader((tmp_path / "table1.csv").open()))
+    assert len(rows) == 8 and {r["task"] for r in rows} == {"5x5", "8x8"}
+    for r in rows:
+        assert 0.0 <= float(r["bound_coverage"]) <= 1.0 and float(r["mean_j"]) > 0
+    runs = list(csv.DictReader((tmp_path / "runs.csv").open()))
+    assert len(runs) == 2 * 4 * 20
+    _png_ok(tmp_path / "boxplots.png")
+    _png_ok(tmp_path / "fig1b.png")
+    assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_tradeoff_and_grad_steps_small(tmp_path):
+    argv = ["tradeoff", "--tasks", T5, "--seeds", "3", "--alphas", "0.1", "1",
+            "--step-counts", "5", "--lrs", "5e-5", "--out", str(tmp_path / "t")]  # fmt: skip
+    assert main(argv) == 0
+    text = (tmp_path / "t" / "tradeoff.md").read_text()
+    assert "verdict" in text
+    _png_ok(tmp_path / "t" / "tradeoff.png")
+    argv = ["grad-steps", "--tasks", T5, "--seeds", "3", "--checkpoints", "5", "15",
+            "--out", str(tmp_path / "g")]  # fmt: skip
+    assert main(argv) == 0
+    rows = list(csv.DictReader((tmp_path / "g" / "grad_steps.csv").open()))
+    assert sorted({int(r["steps"]) for r in rows}) == [5, 15] and len(rows) == 8
+    _png_ok(tmp_path / "g" / "grad_steps.png")
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["table1", "--tasks", "MiniGrid-Nope-v0"], "Supported task ids"),
+        (["table1", "--tasks", "MiniGrid-DoorKey-5x5-v0"], "DoorKey"),
+        (["table1", "--sizes", "1"], "m (buffer size) must be an integer >= 2"),
+        (["table1", "--seeds", "0"], "seeds must be an integer >= 1"),
+        (["table1", "--alpha", "-1"], "alpha must be in"),
+        (["table1", "--delta", "0"], "delta must be in"),
+        (["tradeoff", "--m", "1"], "m must be an integer >= 2"),
+        (["grad-steps", "--checkpoints", "0"], "checkpoint must be an integer >= 1"),
+    ],
+)
+def test_bad_input_fails_before_work(argv, match, tmp_path, capsys):
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("biris: error:") and match in err[-1]
+    assert not (tmp_path / "o").exists()  # nothing written
