@@ -8,7 +8,7 @@ import pytest
 from biris.cli import main
 
 THEORY = ["theorem1", "theorem2", "theorem3", "example", "stability"]
-TOP = ["theory", "bound", "table1", "tradeoff", "grad-steps"]
+TOP = ["theory", "bound", "table1", "tradeoff", "grad-steps", "train", "table2", "ablate"]
 
 
 @pytest.mark.parametrize("argv", [[], *[[t] for t in TOP], *[["theory", t] for t in THEORY]])

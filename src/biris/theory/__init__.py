@@ -18,9 +18,27 @@ from biris.theory.construction import (
     theorem3_environment,
 )
 from biris.theory.enumeration import Bandit, enumerate_buffers, n_buffers
+from biris.theory.stability import (
+    OffPolicySPG,
+    StabilityResult,
+    StabilityRow,
+    plot_stability,
+    stability,
+    stability_constant,
+    theorem6_bound,
+    theorem6_constants,
+)
 
 __all__ = [
     "Bandit",
+    "OffPolicySPG",
+    "StabilityResult",
+    "StabilityRow",
+    "plot_stability",
+    "stability",
+    "stability_constant",
+    "theorem6_bound",
+    "theorem6_constants",
     "ExampleRow",
     "Theorem1Result",
     "Theorem2Row",
