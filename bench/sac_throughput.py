@@ -3,8 +3,9 @@
 Runs, in one process and for the same number of environment steps after the same random
 warm-up (HalfCheetah-v5, batch 256, 256x256 MLPs, one update per step):
 
-- ``bare``: one compiled update of our networks on a fixed batch, looped with
-  ``lax.scan`` (no environment, no buffer): the limit of these networks on this CPU;
+- ``bare``: the training loop's own compiled step (update + next action) on a fixed
+  batch, called back to back (no environment, no buffer): the limit of these networks
+  and programs on this CPU;
 - ``ours``: the full training loop (environment, buffer, update, action) for SAC, TD3,
   each with BIRIS and with PER, and SAC with 2 seeds batched;
 - ``sbx`` / ``sb3``: the same algorithms and hyperparameters in SBX and Stable-Baselines3
@@ -23,44 +24,33 @@ import time
 import jax
 import numpy as np
 
-from biris.agents import Batch, Trainer, make_agent, make_config
-from biris.agents.envs import task_spec
+from biris.agents import Batch, Trainer, make_config
 from biris.buffers import ReplayBuffer
 
 
 def bare_update_ms(cfg, n_updates: int) -> float:
-    """Milliseconds per update: ``n_updates`` updates in one compiled ``lax.scan``."""
-    cfg = cfg.validate()
-    spec = task_spec(cfg.env)
-    agent = make_agent(cfg, spec.obs_dim, spec.act_dim)
-    rng = np.random.default_rng(0)
-    b = cfg.batch_size
-    batch = Batch(
-        obs=rng.normal(size=(b, spec.obs_dim)).astype(np.float32),
-        action=rng.uniform(-1, 1, (b, spec.act_dim)).astype(np.float32),
-        reward=rng.normal(size=b).astype(np.float32),
-        next_obs=rng.normal(size=(b, spec.obs_dim)).astype(np.float32),
-        terminated=np.zeros(b, np.float32),
-        behavior_logp=rng.normal(size=b).astype(np.float32) - 3.0,
-        weight=np.ones(b, np.float32),
+    """Milliseconds per step of the loop's own compiled programs (update + next action) on a
+    fixed device-resident batch, called back to back: no environment, no buffer."""
+    trainer = Trainer(cfg)
+    trainer.run(until=cfg.resolve().warmup + 2)  # compiles the programs
+    samples = [buf.sample(cfg.batch_size) for buf in trainer.buffers]
+    batch = jax.device_put(
+        Batch(
+            *(np.stack([s[0][k] for s in samples]) for k in range(6)),
+            weight=np.stack([s[2] for s in samples]),
+        )
     )
-    delay = cfg.actor_delay if cfg.algo == "td3" else 1
-
-    @jax.jit
-    def many(state, key):
-        def body(carry, k):
-            state = carry
-            for j in range(delay):  # TD3: one actor step per `delay` critic steps
-                state, m = agent.update(state, batch, jax.random.fold_in(k, j), j == 0)
-            return state, m["critic_loss"]
-
-        return jax.lax.scan(body, state, jax.random.split(key, n_updates // delay))
-
-    state = agent.init(jax.random.key(0))
-    jax.block_until_ready(many(state, jax.random.key(1)))
+    state, keys, obs = trainer.state, trainer.keys, jax.device_put(trainer.obs)
+    for u in range(4):  # both TD3 programs warm
+        step = trainer._steps[trainer.agent.is_actor_step(u)]
+        state, keys, action, _, _ = step(state, batch, obs, keys)
+    np.asarray(action)
     t = time.perf_counter()
-    jax.block_until_ready(many(state, jax.random.key(2)))
-    return (time.perf_counter() - t) / (n_updates // delay * delay) * 1e3
+    for u in range(n_updates):
+        step = trainer._steps[trainer.agent.is_actor_step(u)]
+        state, keys, action, _, _ = step(state, batch, obs, keys)
+        np.asarray(action)  # the loop needs the action every step
+    return (time.perf_counter() - t) / n_updates * 1e3
 
 
 def ours_steps_per_s(cfg) -> float:

@@ -55,11 +55,13 @@ def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message)
 
 def test_table2_tiny_grid(capsys, tmp_path):
     argv = ["table2", "--envs", "InvertedPendulum-v5", "--seeds", "1", *TINY]
-    assert main([*argv, "--out-dir", str(tmp_path)]) == 0
+    png = tmp_path / "fig2.png"
+    assert main([*argv, "--out-dir", str(tmp_path), "--plot", str(png)]) == 0
     text = capsys.readouterr().out
     for name in ("sac", "sac+per", "sac+biris", "td3", "td3+per", "td3+biris"):
         assert f"| {name} " in text
     assert len(list(tmp_path.glob("*.json"))) == 6
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_ablations_tiny(capsys):

@@ -12,6 +12,7 @@ import tyro
 
 from biris._format import markdown_table
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, ExperimentConfig, make_config, table2_configs
+from biris.agents.plots import plot_curves
 from biris.agents.training import NonFiniteLossError, RunResult, Trainer
 
 TABLE2_TASKS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "Walker2d-v5", "InvertedPendulum-v5")
@@ -135,6 +136,8 @@ class Table2:
     """Tasks (columns)."""
     biris_alpha: float = DEFAULT_BIRIS_ALPHA
     """alpha of the +BIRIS rows."""
+    plot: Path | None = None
+    """Write Figure 2 (return curves, mean +- std over seeds, one panel per task) as a PNG."""
 
     def run(self) -> str:
         cfgs = [
@@ -143,6 +146,8 @@ class Table2:
             for c in table2_configs(self.biris_alpha, **self.budget.fields())
         ]
         results = _run_grid(cfgs, self.budget)
+        if self.plot is not None:
+            plot_curves(results, self.plot)
         rows, best_rows = {}, {}
         for r in results:
             rows.setdefault(r.config.name, {"method": r.config.name})[r.config.env] = _pm(

@@ -1,0 +1,34 @@
+"""Figure 2: evaluation curves (mean over seeds with a +-1 std band), one panel per task."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from biris.agents.training import RunResult
+
+
+def plot_curves(results: list[RunResult], path: str | os.PathLike, metric: str = "return_mean"):
+    """Write a PNG with one panel per task and one line (+-1 std over seeds) per config."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = list(dict.fromkeys(r.config.env for r in results))
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
+    for ax, env in zip(axes[0], envs):
+        for r in (r for r in results if r.config.env == env):
+            x = np.asarray(r.eval_steps)
+            y = np.asarray(r.curves[metric])
+            mean, std = y.mean(axis=0), y.std(axis=0)
+            (line,) = ax.plot(x, mean, label=r.config.name)
+            ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        ax.set_title(env)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(metric.replace("_", " "))
+    axes[0][0].legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
