@@ -157,3 +157,19 @@ def test_method_bad_input():
         Method("x", "dr")
     with pytest.raises(ValueError, match="alpha must be in"):
         paper_methods(alpha=-1)
+
+
+def test_buffers_are_prefixes_so_a_cell_alone_equals_it_in_a_grid():
+    from biris.gridworld.harness import prepare_cell
+
+    seeds = (0, 1)
+    prepared = prepare_cell(TASK, seeds, 60)  # two sampling chunks
+    alone = run_cell(TASK, 6, seeds, paper_methods())
+    shared = run_cell(TASK, 6, seeds, paper_methods(), prepared=prepared)
+    np.testing.assert_array_equal(alone.j_hat, shared.j_hat)
+    np.testing.assert_array_equal(alone.j, shared.j)
+    small = prepare_cell(TASK, seeds, 6)
+    np.testing.assert_array_equal(small.counts_u, prepared.counts_u[:, :6])
+    assert not np.array_equal(prepared.counts_u[:, 50:56], prepared.counts_u[:, :6])
+    with pytest.raises(ValueError, match="fewer than m"):
+        run_cell(TASK, 8, seeds, paper_methods(), prepared=small)

@@ -20,6 +20,7 @@ Seeds and the methods that share an estimator are batched with ``jax.vmap``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -147,14 +148,17 @@ def _tables(mdp: GridMDP) -> _Tables:
     )
 
 
-def buffer_keys(seeds: Sequence[int], m: int) -> jax.Array:
-    """The buffer-sampling key of each seed for buffer size m (network init uses numpy)."""
-    return _buffer_keys(jnp.asarray(seeds, jnp.uint32), m)
+def buffer_keys(seeds: Sequence[int], chunk: int) -> jax.Array:
+    """Each seed's key for its chunk ``chunk`` of trajectories (network init uses numpy)."""
+    return _buffer_keys(jnp.asarray(seeds, jnp.uint32), chunk)
 
 
 @jax.jit
-def _buffer_keys(seeds, m):
-    return jax.vmap(lambda s: jax.random.fold_in(jax.random.key(s), m))(seeds)
+def _buffer_keys(seeds, chunk):
+    def one(seed):
+        return jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), 1), chunk)
+
+    return jax.vmap(one)(seeds)
 
 
 def _log_weights(counts_u, logp_u, logp_hat_u):
@@ -248,6 +252,74 @@ def _train_batch(net, estimator, n_steps, params, opt_state, counts_u, returns, 
     return params, opt_state, logp
 
 
+SAMPLE_CHUNK = 50  # trajectories per sampling call: buffers are prefixes of one stream
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_tables(mdp: GridMDP) -> _Tables:
+    return _tables(mdp)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedCell:
+    """Behaviour networks, their exact returns and m trajectories per seed, for one task."""
+
+    task: str
+    seeds: tuple[int, ...]
+    m: int
+    init: str
+    tables: _Tables
+    net: object
+    params0: object
+    logp_hat_u: jax.Array  # (N, U, A)
+    pi_hat: jax.Array  # (N, S, A)
+    base: object  # ExactEvaluation of pi_hat
+    counts_u: jax.Array  # (N, m, U, A) visit counts per distinct image
+    returns: jax.Array  # (N, m)
+
+
+def prepare_cell(
+    task: str, seeds: Sequence[int], m: int, *, init: str = "torch", sampler: str = "tables"
+) -> PreparedCell:
+    """The seeds' behaviour networks (numpy init) and their first m trajectories.
+
+    Trajectories come in chunks of ``SAMPLE_CHUNK`` per seed, chunk c with the key
+    ``fold_in(fold_in(key(seed), 1), c)``: the buffer of size m is the first m
+    trajectories of the seed's stream, so buffers of different sizes are nested and a
+    cell gives the same numbers alone or inside a grid.
+    """
+    seeds = tuple(seeds)
+    tables = _cached_tables(build_mdp(task))
+    mdp = tables.mdp
+    net = make_policy(init, mdp.n_actions)
+    params0 = init_params(net, seeds)
+    logp_hat_u, pi_hat = _behavior(net, tables.images, tables.image_of_state, params0)
+    if sampler == "tables":
+        chunks = [
+            _sample(mdp, SAMPLE_CHUNK, pi_hat, buffer_keys(seeds, c))
+            for c in range(-(-m // SAMPLE_CHUNK))
+        ]
+        counts = jnp.concatenate([b.counts for b in chunks], axis=1)[:, :m]
+        returns = jnp.concatenate([b.returns for b in chunks], axis=1)[:, :m]
+    else:
+        env_seeds = np.random.SeedSequence(list(seeds)).generate_state(len(seeds))
+        parts = [
+            sample_visit_counts_env(task, np.asarray(pi_hat[i], np.float64), m, int(s), mdp=mdp)
+            for i, s in enumerate(env_seeds)
+        ]
+        counts = jnp.stack([p.counts for p in parts])
+        returns = jnp.stack([p.returns for p in parts])
+    counts_u = _aggregate(counts, tables.state_to_image)
+    base = exact_evaluation(mdp, pi_hat)
+    return PreparedCell(task, seeds, m, init, tables, net, params0, logp_hat_u, pi_hat, base,
+                        counts_u, returns)  # fmt: skip
+
+
+@jax.jit
+def _aggregate(counts, state_to_image):
+    return jnp.einsum("nmsa,su->nmua", counts, state_to_image)
+
+
 @dataclass
 class _Group:
     """Methods that share an estimator: trained together, vmapped over (method, seed)."""
@@ -266,8 +338,13 @@ def run_cell(
     sampler: str = "tables",
     delta: float = 0.05,
     checkpoints: Sequence[int] | None = None,
+    prepared: PreparedCell | None = None,
 ) -> CellResult | list[CellResult]:
     """Run every method on every seed of one (task, m) cell.
+
+    ``prepared`` (from ``prepare_cell`` with at least m trajectories per seed) reuses
+    behaviour networks and buffers across cells of one task: the buffer of size m is the
+    first m trajectories of each seed's stream either way, so the results are the same.
 
     ``checkpoints`` (optional, increasing step counts) returns one CellResult per
     checkpoint instead, evaluating the same training runs after that many steps; the
@@ -291,23 +368,17 @@ def run_cell(
         checkpoints = [check_int("checkpoint", c, minimum=0) for c in checkpoints]
         if checkpoints != sorted(set(checkpoints)) or not checkpoints:
             raise ValueError(f"checkpoints must be increasing, got {checkpoints}")
-    tables = _tables(build_mdp(task))
-    mdp = tables.mdp
-    net = make_policy(init, mdp.n_actions)
-    params0 = init_params(net, seeds)
-    logp_hat_u, pi_hat = _behavior(net, tables.images, tables.image_of_state, params0)
-    if sampler == "tables":
-        buf = _sample(mdp, m, pi_hat, buffer_keys(seeds, m))
-    else:
-        env_seeds = np.random.SeedSequence(list(seeds) + [m]).generate_state(len(seeds))
-        parts = [
-            sample_visit_counts_env(task, np.asarray(pi_hat[i], np.float64), m, int(s), mdp=mdp)
-            for i, s in enumerate(env_seeds)
-        ]
-        buf = jax.tree.map(lambda *x: jnp.stack(x), *parts)
-    counts_u = jnp.einsum("nmsa,su->nmua", buf.counts, tables.state_to_image)
-    returns = buf.returns
-    base = exact_evaluation(mdp, pi_hat)
+    if prepared is None:
+        prepared = prepare_cell(task, seeds, m, init=init, sampler=sampler)
+    elif (prepared.task, prepared.seeds, prepared.init) != (task, seeds, init):
+        raise ValueError("prepared was built for another task, seeds or init")
+    elif prepared.m < m:
+        raise ValueError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
+    tables, net = prepared.tables, prepared.net
+    params0, logp_hat_u, pi_hat, base = (
+        prepared.params0, prepared.logp_hat_u, prepared.pi_hat, prepared.base
+    )  # fmt: skip
+    counts_u, returns = prepared.counts_u[:, :m], prepared.returns[:, :m]
 
     groups = [
         _Group(e, [i for i, mt in enumerate(methods) if mt.estimator == e]) for e in ESTIMATORS

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from biris._format import format_value
-from biris.gridworld.harness import CellResult, Method, run_cell
+from biris.gridworld.harness import CellResult, Method, prepare_cell, run_cell
 from biris.ope import relative_reuse_bias, reuse_bias
 
 TASK_LABELS = {
@@ -126,10 +126,13 @@ def run_grid(
     cells = []
     total = len(tasks) * len(sizes)
     start = time.perf_counter()
+    seeds = tuple(seeds)
     for task in tasks:
+        prepared = prepare_cell(task, seeds, max(sizes), init=init, sampler=sampler)
         for m in sizes:
             t0 = time.perf_counter()
-            cell = run_cell(task, m, seeds, methods, init=init, sampler=sampler, delta=delta)
+            cell = run_cell(task, m, seeds, methods, init=init, sampler=sampler, delta=delta,
+                            prepared=prepared)  # fmt: skip
             cells.append(cell)
             if log is not None:
                 done = len(cells)
