@@ -311,3 +311,26 @@ def test_from_weights_forms_agree_with_per_step_forms():
         ordinary_is_from_weights(log_w, returns[:1])
     with pytest.raises(ValueError, match="returns contains NaN"):
         weighted_is_from_weights(log_w, np.array([np.nan, 1.0]))
+
+
+def test_masked_from_weights_equal_the_subset():
+    from biris.ope import ordinary_is_from_weights, weighted_is_from_weights
+    from biris.regularizers import biris_penalty_from_weights
+
+    rng = np.random.default_rng(5)
+    log_w = rng.normal(0, 2, 8)
+    returns = rng.uniform(0, 1, 8)
+    mask = np.array([True] * 5 + [False] * 3)
+    garbage_w, garbage_r = log_w.copy(), returns.copy()
+    garbage_w[5:], garbage_r[5:] = np.nan, np.nan  # padding may hold anything
+    for fn in (ordinary_is_from_weights, weighted_is_from_weights):
+        assert float(fn(garbage_w, garbage_r, mask=mask)) == pytest.approx(
+            float(fn(log_w[:5], returns[:5])), rel=1e-5
+        )
+    assert float(biris_penalty_from_weights(garbage_w, mask=mask)) == pytest.approx(
+        float(biris_penalty_from_weights(log_w[:5])), rel=1e-5
+    )
+    with pytest.raises(ValueError, match="mask selects no trajectory"):
+        ordinary_is_from_weights(log_w, returns, mask=np.zeros(8, bool))
+    with pytest.raises(ValueError, match="mask must have the shape"):
+        weighted_is_from_weights(log_w, returns, mask=mask[:3])

@@ -169,7 +169,8 @@ def test_buffers_are_prefixes_so_a_cell_alone_equals_it_in_a_grid():
     np.testing.assert_array_equal(alone.j_hat, shared.j_hat)
     np.testing.assert_array_equal(alone.j, shared.j)
     small = prepare_cell(TASK, seeds, 6)
-    np.testing.assert_array_equal(small.counts_u, prepared.counts_u[:, :6])
+    assert small.m == 50 and prepared.m == 100
+    np.testing.assert_array_equal(small.counts_u, prepared.counts_u[:, :50])
     assert not np.array_equal(prepared.counts_u[:, 50:56], prepared.counts_u[:, :6])
     with pytest.raises(ValueError, match="fewer than m"):
-        run_cell(TASK, 8, seeds, paper_methods(), prepared=small)
+        run_cell(TASK, 60, seeds, paper_methods(), prepared=small)

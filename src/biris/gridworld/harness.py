@@ -25,7 +25,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -135,17 +135,20 @@ class _Tables:
 
 
 def _tables(mdp: GridMDP) -> _Tables:
+    """Distinct images, padded with blank ones to a power of two (>= 32).
+
+    Tasks whose image counts fall in one bucket share every compiled training function;
+    padded images have no visits, so they change no estimate.
+    """
     flat = mdp.obs.reshape(mdp.n_states, -1)
     unique, inverse = np.unique(flat, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
-    one_hot = np.zeros((mdp.n_states, len(unique)), np.float32)
+    padded = max(32, 1 << (len(unique) - 1).bit_length())
+    images = np.zeros((padded, *mdp.obs.shape[1:]), mdp.obs.dtype)
+    images[: len(unique)] = unique.reshape(-1, *mdp.obs.shape[1:])
+    one_hot = np.zeros((mdp.n_states, padded), np.float32)
     one_hot[np.arange(mdp.n_states), inverse] = 1.0
-    return _Tables(
-        mdp,
-        jnp.asarray(unique.reshape(-1, *mdp.obs.shape[1:])),
-        jnp.asarray(inverse),
-        jnp.asarray(one_hot),
-    )
+    return _Tables(mdp, jnp.asarray(images), jnp.asarray(inverse), jnp.asarray(one_hot))
 
 
 def buffer_keys(seeds: Sequence[int], chunk: int) -> jax.Array:
@@ -159,6 +162,14 @@ def _buffer_keys(seeds, chunk):
         return jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), 1), chunk)
 
     return jax.vmap(one)(seeds)
+
+
+class Buffer(NamedTuple):
+    """A seed's buffer as sufficient statistics, padded to the stream length."""
+
+    counts_u: jax.Array  # (m_stream, U, A) visit counts per distinct image
+    returns: jax.Array  # (m_stream,)
+    mask: jax.Array  # (m_stream,) True for the first m trajectories: the buffer
 
 
 def _log_weights(counts_u, logp_u, logp_hat_u):
@@ -181,17 +192,17 @@ def _penalty_log_weights(log_w, counts_u, logp_hat_u):
 def _objective(estimator: str):
     estimate = ordinary_is_from_weights if estimator == "is" else weighted_is_from_weights
 
-    def loss(logp_u, counts_u, returns, logp_hat_u, alpha):
-        log_w = _log_weights(counts_u, logp_u, logp_hat_u)
-        j_hat = estimate(log_w, returns)
-        penalty = biris_penalty_from_weights(_penalty_log_weights(log_w, counts_u, logp_hat_u))
+    def loss(logp_u, buf: Buffer, logp_hat_u, alpha):
+        log_w = _log_weights(buf.counts_u, logp_u, logp_hat_u)
+        j_hat = estimate(log_w, buf.returns, mask=buf.mask)
+        snapped = _penalty_log_weights(log_w, buf.counts_u, logp_hat_u)
+        penalty = biris_penalty_from_weights(snapped, mask=buf.mask)
         return -j_hat + alpha * penalty
 
     return loss
 
 
-def _train(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_hat_u, images,
-           alpha, lr, limit):  # fmt: skip
+def _train(net, estimator, n_steps, params, opt_state, buf, logp_hat_u, images, alpha, lr, limit):
     """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller.
 
     Steps from ``limit`` on leave the parameters unchanged (a method that takes fewer
@@ -205,7 +216,7 @@ def _train(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_h
 
         def total(p):
             logp_u = jax.nn.log_softmax(net.apply(p, images))
-            return loss_fn(logp_u, counts_u, returns, logp_hat_u, alpha)
+            return loss_fn(logp_u, buf, logp_hat_u, alpha)
 
         grads = jax.grad(total)(params)
         updates, opt_state = adam.update(grads, opt_state, params)
@@ -235,19 +246,17 @@ def _adam_init(params):
 
 
 @partial(jax.jit, static_argnames=("net", "estimator", "n_steps"))
-def _train_batch(net, estimator, n_steps, params, opt_state, counts_u, returns, logp_hat_u,
-                 images, alphas, lrs, limits):  # fmt: skip
+def _train_batch(net, estimator, n_steps, params, opt_state, buf, logp_hat_u, images, alphas,
+                 lrs, limits):  # fmt: skip
     """Train (method, seed) pairs: params have leading axes (k methods, N seeds)."""
     train = jax.vmap(
         jax.vmap(
             partial(_train, net, estimator, n_steps),
-            in_axes=(0, 0, 0, 0, 0, None, None, None, None),
+            in_axes=(0, 0, 0, 0, None, None, None, None),
         ),
-        in_axes=(0, 0, None, None, None, None, 0, 0, 0),
+        in_axes=(0, 0, None, None, None, 0, 0, 0),
     )
-    params, opt_state = train(
-        params, opt_state, counts_u, returns, logp_hat_u, images, alphas, lrs, limits
-    )
+    params, opt_state = train(params, opt_state, buf, logp_hat_u, images, alphas, lrs, limits)
     logp = jax.vmap(jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images))))(params)
     return params, opt_state, logp
 
@@ -262,11 +271,11 @@ def _cached_tables(mdp: GridMDP) -> _Tables:
 
 @dataclass(frozen=True, eq=False)
 class PreparedCell:
-    """Behaviour networks, their exact returns and m trajectories per seed, for one task."""
+    """Behaviour networks, their exact returns and the trajectory streams of one task."""
 
     task: str
     seeds: tuple[int, ...]
-    m: int
+    m: int  # trajectories held per seed: a multiple of SAMPLE_CHUNK
     init: str
     tables: _Tables
     net: object
@@ -281,7 +290,7 @@ class PreparedCell:
 def prepare_cell(
     task: str, seeds: Sequence[int], m: int, *, init: str = "torch", sampler: str = "tables"
 ) -> PreparedCell:
-    """The seeds' behaviour networks (numpy init) and their first m trajectories.
+    """The seeds' behaviour networks (numpy init) and at least m trajectories each.
 
     Trajectories come in chunks of ``SAMPLE_CHUNK`` per seed, chunk c with the key
     ``fold_in(fold_in(key(seed), 1), c)``: the buffer of size m is the first m
@@ -289,6 +298,7 @@ def prepare_cell(
     cell gives the same numbers alone or inside a grid.
     """
     seeds = tuple(seeds)
+    m_stream = -(-m // SAMPLE_CHUNK) * SAMPLE_CHUNK
     tables = _cached_tables(build_mdp(task))
     mdp = tables.mdp
     net = make_policy(init, mdp.n_actions)
@@ -297,22 +307,24 @@ def prepare_cell(
     if sampler == "tables":
         chunks = [
             _sample(mdp, SAMPLE_CHUNK, pi_hat, buffer_keys(seeds, c))
-            for c in range(-(-m // SAMPLE_CHUNK))
+            for c in range(m_stream // SAMPLE_CHUNK)
         ]
-        counts = jnp.concatenate([b.counts for b in chunks], axis=1)[:, :m]
-        returns = jnp.concatenate([b.returns for b in chunks], axis=1)[:, :m]
+        counts = jnp.concatenate([b.counts for b in chunks], axis=1)
+        returns = jnp.concatenate([b.returns for b in chunks], axis=1)
     else:
         env_seeds = np.random.SeedSequence(list(seeds)).generate_state(len(seeds))
         parts = [
-            sample_visit_counts_env(task, np.asarray(pi_hat[i], np.float64), m, int(s), mdp=mdp)
+            sample_visit_counts_env(
+                task, np.asarray(pi_hat[i], np.float64), m_stream, int(s), mdp=mdp
+            )
             for i, s in enumerate(env_seeds)
         ]
         counts = jnp.stack([p.counts for p in parts])
         returns = jnp.stack([p.returns for p in parts])
     counts_u = _aggregate(counts, tables.state_to_image)
     base = exact_evaluation(mdp, pi_hat)
-    return PreparedCell(task, seeds, m, init, tables, net, params0, logp_hat_u, pi_hat, base,
-                        counts_u, returns)  # fmt: skip
+    return PreparedCell(task, seeds, m_stream, init, tables, net, params0, logp_hat_u, pi_hat,
+                        base, counts_u, returns)  # fmt: skip
 
 
 @jax.jit
@@ -378,7 +390,9 @@ def run_cell(
     params0, logp_hat_u, pi_hat, base = (
         prepared.params0, prepared.logp_hat_u, prepared.pi_hat, prepared.base
     )  # fmt: skip
-    counts_u, returns = prepared.counts_u[:, :m], prepared.returns[:, :m]
+    # pad every buffer to the stream length, masked: one compile serves every m <= it
+    mask = jnp.broadcast_to(jnp.arange(prepared.m) < m, prepared.returns.shape)
+    buf = Buffer(prepared.counts_u, prepared.returns, mask)
 
     groups = [
         _Group(e, [i for i, mt in enumerate(methods) if mt.estimator == e]) for e in ESTIMATORS
@@ -405,72 +419,64 @@ def run_cell(
         for c, stop in enumerate(group_stops):
             # step counter t restarts per segment: shift the limits by what is done
             params, opt_state, logp = _train_batch(net, g.estimator, stop - done, params,
-                                                   opt_state, counts_u, returns, logp_hat_u,
-                                                   tables.images, alphas, lrs,
-                                                   limits - done)  # fmt: skip
+                                                   opt_state, buf, logp_hat_u, tables.images,
+                                                   alphas, lrs, limits - done)  # fmt: skip
             done = stop
             logp_all[c, g.idx] = np.asarray(logp)
-    results = [
-        _evaluate(
-            tables,
-            task,
-            m,
-            seeds,
-            methods,
-            delta,
-            jnp.asarray(lp),
-            logp_hat_u,
-            pi_hat,
-            counts_u,
-            returns,
-            base,
-        )  # fmt: skip
-        for lp in logp_all
-    ]
-    return results if checkpoints is not None else results[0]
+    cells = []
+    for lp in logp_all:
+        lp = jnp.asarray(lp)
+        ev = _exact(tables.mdp, tables.image_of_state, lp, pi_hat)
+        j_is, j_wis, eps2, ess = _buffer_metrics(lp, logp_hat_u, buf)
+        is_wis = np.array([mt.estimator == "wis" for mt in methods])[:, None]
+        f64 = lambda x: np.asarray(x, np.float64)  # noqa: E731
+        cells.append(
+            CellResult(
+                task=task,
+                m=m,
+                seeds=seeds,
+                methods=methods,
+                delta=delta,
+                j=f64(ev.expected_return),
+                j_hat=np.where(is_wis, f64(j_wis), f64(j_is)),
+                j_hat_is=f64(j_is),
+                j_hat_wis=f64(j_wis),
+                p_goal=f64(ev.goal_probability),
+                eps1=f64(ev.trajectory_kl),
+                eps2=f64(eps2),
+                ess=f64(ess),
+                j_behavior=f64(base.expected_return),
+                buffer_return=f64(prepared.returns[:, :m].mean(axis=-1)),
+            )
+        )
+    return cells if checkpoints is not None else cells[0]
 
 
 @partial(jax.jit, static_argnames="mdp")
-def _metrics(mdp, image_of_state, logp_u, logp_hat_u, pi_hat, counts_u, returns):
-    """Exact and buffer metrics of trained policies ``logp_u`` (M, N, U, A)."""
+def _exact(mdp, image_of_state, logp_u, pi_hat):
+    """Exact J, P(goal), eps1 of trained policies ``logp_u`` (M, N, U, A)."""
     pi = jnp.exp(logp_u)[:, :, image_of_state]  # (M, N, S, A)
-    ev = exact_evaluation(mdp, pi, pi_hat[None])
+    return exact_evaluation(mdp, pi, pi_hat[None])
+
+
+@jax.jit
+def _buffer_metrics(logp_u, logp_hat_u, buf: Buffer):
+    """IS and WIS estimates, eps2 = L(pi, B) and the ESS of each (method, seed) on its buffer."""
     per_run = jax.vmap(jax.vmap(_log_weights), in_axes=(None, 0, None))
-    log_w = per_run(counts_u, logp_u, logp_hat_u)  # (M, N, m)
-    both = jax.vmap(jax.vmap(lambda lw, r: (ordinary_is_from_weights(lw, r),
-                                            weighted_is_from_weights(lw, r))),
-                    in_axes=(0, None))  # fmt: skip
-    j_is, j_wis = both(log_w, returns)
-    eps2 = jax.vmap(jax.vmap(biris_penalty_from_weights))(log_w)
+    log_w = per_run(buf.counts_u, logp_u, logp_hat_u)  # (M, N, m_stream)
+
+    def one(lw, b):
+        return (
+            ordinary_is_from_weights(lw, b.returns, mask=b.mask),
+            weighted_is_from_weights(lw, b.returns, mask=b.mask),
+            biris_penalty_from_weights(lw, mask=b.mask),
+        )
+
+    j_is, j_wis, eps2 = jax.vmap(jax.vmap(one), in_axes=(0, None))(log_w, buf)
     lse = jax.scipy.special.logsumexp
-    ess = jnp.exp(2 * lse(log_w, axis=-1) - lse(2 * log_w, axis=-1))
-    return ev, j_is, j_wis, eps2, ess
-
-
-def _evaluate(tables, task, m, seeds, methods, delta, logp_u, logp_hat_u, pi_hat, counts_u,
-              returns, base) -> CellResult:  # fmt: skip
-    ev, j_is, j_wis, eps2, ess = _metrics(
-        tables.mdp, tables.image_of_state, logp_u, logp_hat_u, pi_hat, counts_u, returns
-    )
-    is_wis = np.array([mt.estimator == "wis" for mt in methods])[:, None]
-    f64 = lambda x: np.asarray(x, np.float64)  # noqa: E731
-    return CellResult(
-        task=task,
-        m=m,
-        seeds=seeds,
-        methods=methods,
-        delta=delta,
-        j=f64(ev.expected_return),
-        j_hat=np.where(is_wis, f64(j_wis), f64(j_is)),
-        j_hat_is=f64(j_is),
-        j_hat_wis=f64(j_wis),
-        p_goal=f64(ev.goal_probability),
-        eps1=f64(ev.trajectory_kl),
-        eps2=f64(eps2),
-        ess=f64(ess),
-        j_behavior=f64(base.expected_return),
-        buffer_return=f64(returns.mean(axis=-1)),
-    )
+    masked = jnp.where(buf.mask[None], log_w, -jnp.inf)
+    ess = jnp.exp(2 * lse(masked, axis=-1) - lse(2 * masked, axis=-1))
+    return j_is, j_wis, eps2, ess
 
 
 def relative_reuse_bias_table(cell: CellResult) -> dict[str, float]:

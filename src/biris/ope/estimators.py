@@ -142,8 +142,8 @@ def trajectory_log_weights(target_logp, behavior_logp, *, mask=None, lengths=Non
     return log_ratio.sum(axis=1)
 
 
-@partial(jax.jit, static_argnames="count")
-def _signed_log_mean(log_terms: jax.Array, coeffs: jax.Array, count: int):
+@jax.jit
+def _signed_log_mean(log_terms: jax.Array, coeffs: jax.Array, count):
     """``log |mean(exp(log_terms) * coeffs)|`` and its sign, over all entries."""
     log_abs, sign = logsumexp(log_terms, b=coeffs, return_sign=True)
     return log_abs - jnp.log(count), sign
@@ -165,43 +165,59 @@ def _self_normalised(log_w: jax.Array, values: jax.Array, axis: int) -> jax.Arra
     return jnp.sum(w * values, axis=axis) / safe
 
 
-def _check_weights(log_weights, returns=None):
+def _check_weights(log_weights, returns=None, mask=None):
     log_weights = jnp.asarray(log_weights)
     if log_weights.ndim != 1:
         raise ValueError(f"log_weights must have shape (n,), got {tuple(log_weights.shape)}")
     if log_weights.shape[0] == 0:
         raise ValueError("empty batch: log_weights has no entries")
-    check_no_nan("log_weights", log_weights)
+    if mask is not None:
+        mask = jnp.asarray(mask)
+        if mask.shape != log_weights.shape:
+            raise ValueError(
+                f"mask must have the shape of log_weights {tuple(log_weights.shape)}, "
+                f"got {tuple(mask.shape)}"
+            )
+        mask = mask.astype(bool)
+        if is_concrete(mask) and not bool(np.any(np.asarray(mask))):
+            raise ValueError("empty batch: mask selects no trajectory")
+    check_no_nan("log_weights", log_weights, mask)
     if returns is None:
-        return log_weights
+        return log_weights, mask
     returns = jnp.asarray(returns)
     if returns.shape != log_weights.shape:
         raise ValueError(
             f"returns must have the shape of log_weights {tuple(log_weights.shape)}, "
             f"got {tuple(returns.shape)}"
         )
-    check_finite_array("returns", returns)
-    return log_weights, returns
+    check_finite_array("returns", returns, mask)
+    if mask is None:
+        return log_weights, returns, None
+    # masked-out trajectories: weight 0 and return 0, so padding can hold anything
+    return jnp.where(mask, log_weights, -jnp.inf), jnp.where(mask, returns, 0.0), mask
 
 
-def log_ordinary_is_from_weights(log_weights, returns):
+def log_ordinary_is_from_weights(log_weights, returns, *, mask=None):
     """Trajectory-wise IS from log-weights ``log w_i`` and returns ``R_i``: ``(log |J_hat|, sign)``.
 
     For callers that hold sufficient statistics (e.g. visit counts) instead of per-step
-    arrays; ``log_ordinary_is`` is this applied to ``trajectory_log_weights``.
+    arrays; ``log_ordinary_is`` is this applied to ``trajectory_log_weights``. ``mask``
+    (optional, shape (n,)) keeps only the trajectories where it is True: the mean is over
+    those (padded batches of different buffer sizes).
     """
-    log_weights, returns = _check_weights(log_weights, returns)
-    return _signed_log_mean(log_weights, returns, log_weights.shape[0])
+    log_weights, returns, mask = _check_weights(log_weights, returns, mask)
+    count = log_weights.shape[0] if mask is None else jnp.sum(mask)
+    return _signed_log_mean(log_weights, returns, count)
 
 
-def ordinary_is_from_weights(log_weights, returns) -> jax.Array:
+def ordinary_is_from_weights(log_weights, returns, *, mask=None) -> jax.Array:
     """``(1/n) sum_i w_i R_i`` from log-weights; +-inf (never NaN) beyond the float range."""
-    return _signed_exp(*log_ordinary_is_from_weights(log_weights, returns))
+    return _signed_exp(*log_ordinary_is_from_weights(log_weights, returns, mask=mask))
 
 
-def weighted_is_from_weights(log_weights, returns) -> jax.Array:
+def weighted_is_from_weights(log_weights, returns, *, mask=None) -> jax.Array:
     """``sum_i w_i R_i / sum_i w_i`` from log-weights; 0 when every weight is 0."""
-    log_weights, returns = _check_weights(log_weights, returns)
+    log_weights, returns, _ = _check_weights(log_weights, returns, mask)
     return _self_normalised(log_weights, returns, axis=0)
 
 
@@ -287,6 +303,6 @@ def effective_sample_size(log_weights) -> jax.Array:
     Takes trajectory log-weights of shape ``(n,)`` (see ``trajectory_log_weights``).
     Between 1 and n; 0 when every weight is 0.
     """
-    log_weights = _check_weights(log_weights)
+    log_weights, _ = _check_weights(log_weights)
     log_ess = 2.0 * logsumexp(log_weights) - logsumexp(2.0 * log_weights)
     return jnp.where(jnp.isfinite(log_ess), jnp.exp(log_ess), 0.0)

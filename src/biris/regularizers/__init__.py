@@ -35,15 +35,20 @@ def biris_penalty(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax
     return _mean_abs_expm1(log_ratio.sum(axis=1))
 
 
-def biris_penalty_from_weights(log_weights) -> jax.Array:
-    """``L(pi, B) = mean_i |1 - w_i|`` from trajectory log-weights ``log w_i``, shape (m,)."""
+def biris_penalty_from_weights(log_weights, *, mask=None) -> jax.Array:
+    """``L(pi, B) = mean_i |1 - w_i|`` from trajectory log-weights ``log w_i``, shape (m,).
+
+    ``mask`` (optional, shape (m,)) averages over the trajectories where it is True.
+    """
     log_weights = jnp.asarray(log_weights)
     if log_weights.ndim != 1 or log_weights.shape[0] == 0:
         raise ValueError(
             f"log_weights must have shape (m,) with m >= 1, got {tuple(log_weights.shape)}"
         )
-    check_no_nan("log_weights", log_weights)
-    return _mean_abs_expm1(log_weights)
+    if mask is None:
+        check_no_nan("log_weights", log_weights)
+        return _mean_abs_expm1(log_weights)
+    return state_biris_penalty(log_weights, mask=mask)
 
 
 @jax.jit
