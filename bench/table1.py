@@ -57,6 +57,8 @@ def _episode(env, params, rng, record: bool):
     images, actions, total = [], [], 0.0
     while True:
         p = np.asarray(_probs(params, jnp.asarray(obs["image"])), np.float64)
+        if not np.isfinite(p).all():
+            raise FloatingPointError("the reference policy's parameters became non-finite")
         a = int(rng.choice(7, p=p / p.sum()))
         if record:
             images.append(obs["image"])
@@ -71,9 +73,10 @@ def _episode(env, params, rng, record: bool):
 def _loss(params, images, actions, traj, logp_hat, returns, alpha, estimator, n_traj):
     logp = jax.nn.log_softmax(NET.apply(params, images))
     step_logp = jnp.take_along_axis(logp, actions[:, None], axis=1)[:, 0]
-    log_w = jax.ops.segment_sum(step_logp - logp_hat, traj, num_segments=n_traj)
+    log_w = jax.ops.segment_sum(step_logp - logp_hat, traj, num_segments=n_traj + 1)
+    real = jnp.arange(n_traj + 1) < n_traj  # the last segment collects the padded steps
     est = ordinary_is_from_weights if estimator == "is" else weighted_is_from_weights
-    return -est(log_w, returns) + alpha * biris_penalty_from_weights(log_w)
+    return -est(log_w, returns, mask=real) + alpha * biris_penalty_from_weights(log_w, mask=real)
 
 
 def _pad(n: int) -> int:  # bucket stored-step counts so that jit does not recompile per seed
@@ -107,7 +110,7 @@ def reference_run(task: str, m: int, seed: int, methods, n_eval: int = 100) -> f
         grad = jax.grad(
             lambda p, mt=mt: _loss(
                 p, images, actions, traj, logp_hat, jnp.concatenate([returns, jnp.zeros(1)]),
-                mt.alpha, mt.estimator, m + 1,
+                mt.alpha, mt.estimator, m,
             )
         )  # fmt: skip
         for _ in range(mt.steps):

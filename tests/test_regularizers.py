@@ -109,3 +109,18 @@ def test_penalty_from_weights_matches():
     )
     with pytest.raises(ValueError, match="log_weights must have shape"):
         biris_penalty_from_weights(np.zeros((2, 2)))
+
+
+def test_masked_penalty_gradient_ignores_huge_padding():
+    from biris.regularizers import biris_penalty_from_weights
+
+    log_w = np.array([0.1, -0.2, 500.0])
+    mask = np.array([True, True, False])
+    g = jax.grad(lambda x: biris_penalty_from_weights(x, mask=mask))(log_w)
+    assert np.all(np.isfinite(np.asarray(g))) and float(g[2]) == 0.0
+    from biris.ope import ordinary_is_from_weights, weighted_is_from_weights
+
+    r = np.array([1.0, 0.5, 0.0])
+    for est in (ordinary_is_from_weights, weighted_is_from_weights):
+        g = jax.grad(lambda x, est=est: est(x, r, mask=mask))(log_w)
+        assert np.all(np.isfinite(np.asarray(g))) and float(g[2]) == 0.0

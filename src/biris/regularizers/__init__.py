@@ -66,9 +66,8 @@ def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
     if log_ratio.size == 0:
         raise ValueError("empty batch: log_ratio has no entries")
     check_no_nan("log_ratio", log_ratio, mask)
-    terms = jnp.abs(jnp.expm1(log_ratio))
     if mask is None:
-        return jnp.mean(terms)
+        return jnp.mean(jnp.abs(jnp.expm1(log_ratio)))
     mask = jnp.asarray(mask, dtype=bool)
     if mask.shape != log_ratio.shape:
         raise ValueError(
@@ -77,6 +76,8 @@ def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
         )
     if is_concrete(mask) and not bool(mask.any()):
         raise ValueError("empty batch: mask selects no entries")
+    # mask before expm1: a huge masked-out entry would otherwise give inf * 0 = NaN gradients
+    terms = jnp.abs(jnp.expm1(jnp.where(mask, log_ratio, 0.0)))
     return jnp.sum(jnp.where(mask, terms, 0.0)) / jnp.sum(mask)
 
 
