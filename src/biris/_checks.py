@@ -76,3 +76,11 @@ def check_finite_array(name: str, x, where=None) -> None:
         arr = arr[np.broadcast_to(np.asarray(where, dtype=bool), arr.shape)]
     if np.isinf(arr).any():
         raise ValueError(f"{name} contains -inf entries; it must be finite")
+
+
+def check_same_shape(name: str, x, ref_name: str, ref) -> None:
+    """``x`` must have the shape of ``ref`` (both array-likes with a ``shape``)."""
+    if tuple(x.shape) != tuple(ref.shape):
+        raise ValueError(
+            f"{name} must have the shape of {ref_name} {tuple(ref.shape)}, got {tuple(x.shape)}"
+        )

@@ -33,7 +33,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import logsumexp
 
-from biris._checks import check_finite_array, check_no_nan, check_real, is_concrete
+from biris._checks import (
+    check_finite_array,
+    check_no_nan,
+    check_real,
+    check_same_shape,
+    is_concrete,
+)
 
 
 class OffPolicyBatch(NamedTuple):
@@ -88,11 +94,7 @@ def _check_pair(target_logp, behavior_logp) -> None:
             "target_logp must have shape (n_trajectories, horizon), "
             f"got shape {tuple(target_logp.shape)}"
         )
-    if behavior_logp.shape != target_logp.shape:
-        raise ValueError(
-            f"behavior_logp must have the shape of target_logp {tuple(target_logp.shape)}, "
-            f"got {tuple(behavior_logp.shape)}"
-        )
+    check_same_shape("behavior_logp", behavior_logp, "target_logp", target_logp)
     if target_logp.shape[0] == 0:
         raise ValueError("empty batch: at least one trajectory is needed")
     if target_logp.shape[1] == 0:
@@ -126,11 +128,7 @@ def _discounted_rewards(rewards, valid, discount):
 def _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount) -> OffPolicyBatch:
     log_ratio, valid = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
     rewards = jnp.asarray(rewards)
-    if rewards.shape != log_ratio.shape:
-        raise ValueError(
-            f"rewards must have the shape of target_logp {tuple(log_ratio.shape)}, "
-            f"got {tuple(rewards.shape)}"
-        )
+    check_same_shape("rewards", rewards, "target_logp", log_ratio)
     check_finite_array("rewards", rewards, valid)
     discount = check_real("discount", discount, low=0.0, high=1.0, low_open=True)
     return OffPolicyBatch(log_ratio, _discounted_rewards(rewards, valid, discount), valid)
@@ -173,11 +171,7 @@ def _check_weights(log_weights, returns=None, mask=None):
         raise ValueError("empty batch: log_weights has no entries")
     if mask is not None:
         mask = jnp.asarray(mask)
-        if mask.shape != log_weights.shape:
-            raise ValueError(
-                f"mask must have the shape of log_weights {tuple(log_weights.shape)}, "
-                f"got {tuple(mask.shape)}"
-            )
+        check_same_shape("mask", mask, "log_weights", log_weights)
         mask = mask.astype(bool)
         if is_concrete(mask) and not bool(np.any(np.asarray(mask))):
             raise ValueError("empty batch: mask selects no trajectory")
@@ -185,11 +179,7 @@ def _check_weights(log_weights, returns=None, mask=None):
     if returns is None:
         return log_weights, mask
     returns = jnp.asarray(returns)
-    if returns.shape != log_weights.shape:
-        raise ValueError(
-            f"returns must have the shape of log_weights {tuple(log_weights.shape)}, "
-            f"got {tuple(returns.shape)}"
-        )
+    check_same_shape("returns", returns, "log_weights", log_weights)
     check_finite_array("returns", returns, mask)
     if mask is None:
         return log_weights, returns, None

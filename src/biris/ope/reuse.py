@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 from scipy import stats
 
-from biris._checks import check_finite_array, check_int, check_real
+from biris._checks import check_finite_array, check_int, check_real, check_same_shape
 
 RelativeForm = Literal["ratio_of_means", "mean_of_ratios"]
 RELATIVE_FORMS: tuple[str, ...] = ("ratio_of_means", "mean_of_ratios")
@@ -42,8 +42,7 @@ def _runs(j_hat, j) -> tuple[np.ndarray, np.ndarray]:
     j = np.asarray(j, dtype=np.float64)
     if j_hat.ndim != 1:
         raise ValueError(f"j_hat must be a 1-D array of runs, got shape {j_hat.shape}")
-    if j.shape != j_hat.shape:
-        raise ValueError(f"j must have the shape of j_hat {j_hat.shape}, got {j.shape}")
+    check_same_shape("j", j, "j_hat", j_hat)
     if j_hat.size == 0:
         raise ValueError("empty batch: at least one run is needed")
     check_finite_array("j_hat", j_hat)

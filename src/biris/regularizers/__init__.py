@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from biris._checks import check_no_nan, check_real, is_concrete
+from biris._checks import check_no_nan, check_real, check_same_shape, is_concrete
 from biris.ope.estimators import prepare_log_ratio
 
 
@@ -69,11 +69,7 @@ def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
     if mask is None:
         return jnp.mean(jnp.abs(jnp.expm1(log_ratio)))
     mask = jnp.asarray(mask, dtype=bool)
-    if mask.shape != log_ratio.shape:
-        raise ValueError(
-            f"mask must have the shape of log_ratio {tuple(log_ratio.shape)}, "
-            f"got {tuple(mask.shape)}"
-        )
+    check_same_shape("mask", mask, "log_ratio", log_ratio)
     if is_concrete(mask) and not bool(mask.any()):
         raise ValueError("empty batch: mask selects no entries")
     # mask before expm1: a huge masked-out entry would otherwise give inf * 0 = NaN gradients
@@ -90,11 +86,7 @@ def sac_log_ratio(log_pi, log_pi_hat, *, beta: float = -1.0, clip: bool = True) 
     beta = check_real("beta", beta, high=0.0)
     log_pi = jnp.asarray(log_pi)
     log_pi_hat = jnp.asarray(log_pi_hat)
-    if log_pi.shape != log_pi_hat.shape:
-        raise ValueError(
-            f"log_pi_hat must have the shape of log_pi {tuple(log_pi.shape)}, "
-            f"got {tuple(log_pi_hat.shape)}"
-        )
+    check_same_shape("log_pi_hat", log_pi_hat, "log_pi", log_pi)
     check_no_nan("log_pi", log_pi)
     check_no_nan("log_pi_hat", log_pi_hat)
     if clip:
