@@ -67,3 +67,22 @@ def test_bad_input_fails_before_work(argv, match, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("biris: error:") and match in err[-1]
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_verdicts_compare_within_one_task_and_estimator():
+    from biris.gridworld.tradeoff import verdicts
+
+    def row(task, method, alpha, impr, bias):
+        return dict(task=task, estimator="is", method=method, alpha=alpha, improvement=impr,
+                    rel_bias=bias)  # fmt: skip
+
+    rows = [
+        row("A", "IS+BIRIS a=0", 0.0, 0.03, 0.4),
+        row("A", "IS+BIRIS a=0.1", 0.1, 0.02, 0.1),
+        row("A", "IS steps=1", 0.0, 0.01, 0.2),
+        row("B", "IS+BIRIS a=0", 0.0, 0.03, 9.0),  # another task must not leak in
+        row("B", "IS steps=1", 0.0, 0.015, 50.0),
+    ]
+    (v,) = [x for x in verdicts(rows) if x["task"] == "A"]
+    assert v["rel. bias (remedies, same improvement)"] == pytest.approx(0.3)
+    assert v["verdict"] == "BIRIS lower"

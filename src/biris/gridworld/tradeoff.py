@@ -61,8 +61,8 @@ def baseline_bias_at(rows: list[dict], improvement: float) -> float:
 def verdicts(rows: list[dict]) -> list[dict]:
     """For each BIRIS point with alpha > 0: its bias against the remedies' at equal improvement."""
     out = []
-    for est in dict.fromkeys(r["estimator"] for r in rows):
-        mine = [r for r in rows if r["estimator"] == est]
+    for task, est in dict.fromkeys((r["task"], r["estimator"]) for r in rows):
+        mine = [r for r in rows if r["task"] == task and r["estimator"] == est]
         remedies = [r for r in mine if "BIRIS" not in r["method"] or r["alpha"] == 0.0]
         for r in mine:
             if "BIRIS" not in r["method"] or r["alpha"] == 0.0:
