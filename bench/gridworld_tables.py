@@ -1,4 +1,4 @@
-"""Timings of the gridworld tables: ``python -m biris.gridworld.bench [task]``.
+"""Timings of the gridworld tables: ``python bench/gridworld_tables.py [task]``.
 
 Prints, for one task (default Empty-16x16): the MDP build time, exact evaluation of one
 policy, of a batch of 50 (passed as one array and through ``jax.vmap``) and its
