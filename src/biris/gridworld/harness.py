@@ -21,7 +21,6 @@ Seeds and the methods that share an estimator are batched with ``jax.vmap``.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -477,12 +476,3 @@ def _buffer_metrics(logp_u, logp_hat_u, buf: Buffer):
     masked = jnp.where(buf.mask[None], log_w, -jnp.inf)
     ess = jnp.exp(2 * lse(masked, axis=-1) - lse(2 * masked, axis=-1))
     return j_is, j_wis, eps2, ess
-
-
-def relative_reuse_bias_table(cell: CellResult) -> dict[str, float]:
-    """Ratio-of-means relative reuse bias per method (the paper's Table 1 figure)."""
-    out = {}
-    for i, mt in enumerate(cell.methods):
-        mean_j = cell.j[i].mean()
-        out[mt.name] = (cell.j_hat[i].mean() - mean_j) / mean_j if mean_j else math.nan
-    return out
