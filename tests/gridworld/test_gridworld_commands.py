@@ -86,3 +86,14 @@ def test_verdicts_compare_within_one_task_and_estimator():
     (v,) = [x for x in verdicts(rows) if x["task"] == "A"]
     assert v["rel. bias (remedies, same improvement)"] == pytest.approx(0.3)
     assert v["verdict"] == "BIRIS lower"
+
+
+def test_random_layout_task_needs_a_layout_seed(tmp_path, capsys):
+    fr = "MiniGrid-FourRooms-v0"
+    assert main(["table1", "--tasks", fr, "--out", str(tmp_path / "a")]) == 2
+    assert "layout" in capsys.readouterr().err
+    argv = ["table1", "--tasks", fr, "--layout-seed", "0", "--sizes", "2", "--seeds", "2",
+            "--steps", "2", "--out", str(tmp_path / "b")]  # fmt: skip
+    assert main(argv) == 0
+    rows = list(csv.DictReader((tmp_path / "b" / "table1.csv").open()))
+    assert len(rows) == 4 and all(float(r["mean_j"]) > 0 for r in rows)

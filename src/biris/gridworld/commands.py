@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Literal
 
 from biris._checks import check_int, check_real
-from biris.gridworld.harness import Method, paper_methods
-from biris.gridworld.mdp import SUPPORTED_TASKS, build_mdp
+from biris.gridworld.harness import Method, paper_methods, task_mdp
+from biris.gridworld.mdp import SUPPORTED_TASKS
 from biris.gridworld.table1 import (
     TASK_LABELS,
     box_plots,
@@ -28,13 +28,18 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def check_tasks(tasks) -> tuple[str, ...]:
+def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
     """Unknown or non-enumerable tasks fail here, before any training starts."""
     tasks = tuple(tasks)
     if not tasks:
         raise ValueError("tasks must list at least one task")
     for t in tasks:
-        build_mdp(t)  # raises ValueError naming the supported ids, or why it cannot enumerate
+        try:  # raises ValueError naming the supported ids, or why it cannot be enumerated
+            task_mdp(t, layout_seed)
+        except ValueError as err:
+            if "layout changes" in str(err):
+                raise ValueError(f"{err}; on the command line: --layout-seed N") from None
+            raise
     return tasks
 
 
@@ -69,6 +74,9 @@ class Table1Command:
     """Sample buffers from the enumerated tables (fast) or the real gymnasium env."""
     delta: float = 0.05
     """Theorem 4's failure probability, in (0, 1)."""
+    layout_seed: int | None = None
+    """Use the one layout of reset(seed=layout_seed): makes random-layout tasks such as
+    MiniGrid-FourRooms-v0 enumerable. Default: the task's own (fixed) grid."""
     quick: bool = False
     """A small subset (5x5 and 8x8, m = 30, 20 seeds) in well under a minute."""
     out: Path = Path("out/table1")
@@ -82,11 +90,11 @@ class Table1Command:
         check_int("first_seed", self.first_seed, minimum=0)
         methods = paper_methods(alpha=self.alpha, lr=self.lr, steps=self.steps)
         check_real("delta", self.delta, low=0.0, high=1.0, low_open=True, high_open=True)
-        tasks, sizes = check_tasks(tasks), check_sizes(sizes)
+        tasks, sizes = check_tasks(tasks, self.layout_seed), check_sizes(sizes)
         seeds = range(self.first_seed, self.first_seed + n_seeds)
         start = time.perf_counter()
         cells = run_grid(tasks, sizes, seeds, methods, init=self.init, sampler=self.sampler,
-                         delta=self.delta, log=_log)  # fmt: skip
+                         delta=self.delta, log=_log, layout_seed=self.layout_seed)  # fmt: skip
         elapsed = time.perf_counter() - start
         rows = [r for c in cells for r in summarise(c)]
         self.out.mkdir(parents=True, exist_ok=True)
@@ -94,7 +102,9 @@ class Table1Command:
             f"# Table 1 (biris)\n\n{len(tasks)} tasks x {len(sizes)} buffer sizes x "
             f"{len(methods)} methods x {n_seeds} seeds (first seed {self.first_seed}); "
             f"alpha = {self.alpha:g}, Adam lr = {self.lr:g}, {self.steps} steps, init = "
-            f"{self.init}, sampler = {self.sampler}, delta = {self.delta:g}. "
+            f"{self.init}, sampler = {self.sampler}, delta = {self.delta:g}"
+            + ("" if self.layout_seed is None else f", layout seed {self.layout_seed}")
+            + ". "
             f"{len(cells) * len(methods) * n_seeds} trained policies in {elapsed:.0f} s.\n"
         )
         text = markdown(rows, header)

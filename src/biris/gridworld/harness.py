@@ -276,6 +276,7 @@ class PreparedCell:
     seeds: tuple[int, ...]
     m: int  # trajectories held per seed: a multiple of SAMPLE_CHUNK
     init: str
+    layout_seed: int | None
     tables: _Tables
     net: object
     params0: object
@@ -286,8 +287,24 @@ class PreparedCell:
     returns: jax.Array  # (N, m)
 
 
+def task_mdp(task: str, layout_seed: int | None = None) -> GridMDP:
+    """The task's MDP; with ``layout_seed``, the one layout of ``reset(seed=layout_seed)``.
+
+    A fixed layout makes tasks whose grid is random per reset (e.g. FourRooms) enumerable.
+    """
+    if layout_seed is None:
+        return build_mdp(task)
+    return build_mdp(task, check_int("layout_seed", layout_seed, minimum=0), fixed_seed=True)
+
+
 def prepare_cell(
-    task: str, seeds: Sequence[int], m: int, *, init: str = "torch", sampler: str = "tables"
+    task: str,
+    seeds: Sequence[int],
+    m: int,
+    *,
+    init: str = "torch",
+    sampler: str = "tables",
+    layout_seed: int | None = None,
 ) -> PreparedCell:
     """The seeds' behaviour networks (numpy init) and at least m trajectories each.
 
@@ -298,7 +315,7 @@ def prepare_cell(
     """
     seeds = tuple(seeds)
     m_stream = -(-m // SAMPLE_CHUNK) * SAMPLE_CHUNK
-    tables = _cached_tables(build_mdp(task))
+    tables = _cached_tables(task_mdp(task, layout_seed))
     mdp = tables.mdp
     net = make_policy(init, mdp.n_actions)
     params0 = init_params(net, seeds)
@@ -322,8 +339,8 @@ def prepare_cell(
         returns = jnp.stack([p.returns for p in parts])
     counts_u = _aggregate(counts, tables.state_to_image)
     base = exact_evaluation(mdp, pi_hat)
-    return PreparedCell(task, seeds, m_stream, init, tables, net, params0, logp_hat_u, pi_hat,
-                        base, counts_u, returns)  # fmt: skip
+    return PreparedCell(task, seeds, m_stream, init, layout_seed, tables, net, params0,
+                        logp_hat_u, pi_hat, base, counts_u, returns)  # fmt: skip
 
 
 @jax.jit
@@ -350,6 +367,7 @@ def run_cell(
     delta: float = 0.05,
     checkpoints: Sequence[int] | None = None,
     prepared: PreparedCell | None = None,
+    layout_seed: int | None = None,
 ) -> CellResult | list[CellResult]:
     """Run every method on every seed of one (task, m) cell.
 
@@ -380,9 +398,11 @@ def run_cell(
         if checkpoints != sorted(set(checkpoints)) or not checkpoints:
             raise ValueError(f"checkpoints must be increasing, got {checkpoints}")
     if prepared is None:
-        prepared = prepare_cell(task, seeds, m, init=init, sampler=sampler)
-    elif (prepared.task, prepared.seeds, prepared.init) != (task, seeds, init):
-        raise ValueError("prepared was built for another task, seeds or init")
+        prepared = prepare_cell(task, seeds, m, init=init, sampler=sampler, layout_seed=layout_seed)
+    elif (prepared.task, prepared.seeds, prepared.init, prepared.layout_seed) != (
+        task, seeds, init, layout_seed
+    ):  # fmt: skip
+        raise ValueError("prepared was built for another task, seeds, init or layout")
     elif prepared.m < m:
         raise ValueError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
     tables, net = prepared.tables, prepared.net

@@ -121,6 +121,7 @@ def run_grid(
     sampler: str = "tables",
     delta: float = 0.05,
     log: Callable[[str], None] | None = None,
+    layout_seed: int | None = None,
 ) -> list[CellResult]:
     """Every (task, m) cell, with one progress line per cell."""
     cells = []
@@ -128,11 +129,13 @@ def run_grid(
     start = time.perf_counter()
     seeds = tuple(seeds)
     for task in tasks:
-        prepared = prepare_cell(task, seeds, max(sizes), init=init, sampler=sampler)
+        prepared = prepare_cell(
+            task, seeds, max(sizes), init=init, sampler=sampler, layout_seed=layout_seed
+        )
         for m in sizes:
             t0 = time.perf_counter()
             cell = run_cell(task, m, seeds, methods, init=init, sampler=sampler, delta=delta,
-                            prepared=prepared)  # fmt: skip
+                            prepared=prepared, layout_seed=layout_seed)  # fmt: skip
             cells.append(cell)
             if log is not None:
                 done = len(cells)
