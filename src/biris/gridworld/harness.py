@@ -417,10 +417,9 @@ def run_cell(
         _Group(e, [i for i, mt in enumerate(methods) if mt.estimator == e]) for e in ESTIMATORS
     ]
     groups = [g for g in groups if g.idx]
-    stops = checkpoints if checkpoints is not None else [None]
-    n_meth, n_seed = len(methods), len(seeds)
+    n_stops = 1 if checkpoints is None else len(checkpoints)
     # logp per (checkpoint, method, seed)
-    logp_all = np.zeros((len(stops), n_meth, n_seed, *logp_hat_u.shape[1:]), np.float32)
+    logp_all = np.zeros((n_stops, len(methods), len(seeds), *logp_hat_u.shape[1:]), np.float32)
     for g in groups:
         alphas = jnp.asarray([methods[i].alpha for i in g.idx], jnp.float32)
         lrs = jnp.asarray([methods[i].lr for i in g.idx], jnp.float32)
