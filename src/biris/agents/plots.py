@@ -6,18 +6,14 @@ import os
 
 import numpy as np
 
+from biris._plotting import new_figure, save_png
 from biris.agents.training import RunResult
 
 
 def plot_curves(results: list[RunResult], path: str | os.PathLike, metric: str = "return_mean"):
     """Write a PNG with one panel per task and one line (+-1 std over seeds) per config."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     envs = list(dict.fromkeys(r.config.env for r in results))
-    fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
+    fig, axes = new_figure(1, len(envs), figsize=(4.2 * len(envs), 3.4))
     for ax, env in zip(axes[0], envs):
         for r in (r for r in results if r.config.env == env):
             x = np.asarray(r.eval_steps)
@@ -30,5 +26,4 @@ def plot_curves(results: list[RunResult], path: str | os.PathLike, metric: str =
         ax.set_ylabel(metric.replace("_", " "))
     axes[0][0].legend(fontsize="small")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_png(fig, path, dpi=120)

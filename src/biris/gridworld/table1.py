@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from biris._format import format_value
+from biris._plotting import new_figure, save_png
 from biris.gridworld.harness import CellResult, Method, prepare_cell, run_cell
 from biris.ope import relative_reuse_bias, reuse_bias
 
@@ -241,16 +242,11 @@ def box_plots(cells: Sequence[CellResult], path: Path, methods: Sequence[str] | 
     Whiskers span min to max, the box the quartiles; orange dotted line: median;
     green plus: mean.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
 
     tasks = list(dict.fromkeys(c.task for c in cells))
     sizes = list(dict.fromkeys(c.m for c in cells))
-    fig, axes = plt.subplots(
-        len(sizes), len(tasks), figsize=(3.2 * len(tasks), 2.8 * len(sizes)), squeeze=False
-    )
+    fig, axes = new_figure(len(sizes), len(tasks), figsize=(3.2 * len(tasks), 2.8 * len(sizes)))
     for c in cells:
         ax = axes[sizes.index(c.m)][tasks.index(c.task)]
         names = [mt.name for mt in c.methods if methods is None or mt.name in methods]
@@ -277,8 +273,8 @@ def box_plots(cells: Sequence[CellResult], path: Path, methods: Sequence[str] | 
         ax.tick_params(axis="y", labelsize=7)
     fig.legend(
         handles=[
-            plt.Rectangle((0, 0), 1, 1, color="tab:blue", alpha=0.55),
-            plt.Rectangle((0, 0), 1, 1, color="tab:green", alpha=0.55),
+            Rectangle((0, 0), 1, 1, color="tab:blue", alpha=0.55),
+            Rectangle((0, 0), 1, 1, color="tab:green", alpha=0.55),
         ],
         labels=["J (exact)", "J_hat (same buffer)"],
         loc="lower center",
@@ -286,7 +282,4 @@ def box_plots(cells: Sequence[CellResult], path: Path, methods: Sequence[str] | 
         fontsize=8,
     )
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_png(fig, path)

@@ -18,24 +18,9 @@ import numpy as np
 
 from biris._checks import check_int, check_real
 from biris._format import markdown_table
+from biris._plotting import new_figure, save_png
 from biris.gridworld.harness import Method, paper_methods, run_cell
 from biris.gridworld.table1 import TASK_LABELS, summarise, write_csv
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> None:
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    _plt().close(fig)
-    tmp.replace(path)
 
 
 def _family(name: str) -> str:
@@ -126,9 +111,8 @@ def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
 
 
 def _tradeoff_plot(rows, path) -> None:
-    plt = _plt()
     tasks = list(dict.fromkeys(r["task"] for r in rows))
-    fig, axes = plt.subplots(2, len(tasks), figsize=(3.3 * len(tasks), 6.0), squeeze=False)
+    fig, axes = new_figure(2, len(tasks), figsize=(3.3 * len(tasks), 6.0))
     styles = {"BIRIS (alpha)": "o-", "fewer steps": "s--", "smaller lr": "^:"}
     for j, task in enumerate(tasks):
         for i, est in enumerate(("is", "wis")):
@@ -148,7 +132,7 @@ def _tradeoff_plot(rows, path) -> None:
             ax.tick_params(labelsize=7)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
@@ -172,8 +156,7 @@ def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
             log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: up to {checkpoints[-1]} "
                 f"steps, {len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
     write_csv(rows, cfg.out / "grad_steps.csv")
-    plt = _plt()
-    fig, axes = plt.subplots(2, len(tasks), figsize=(3.6 * len(tasks), 6.0), squeeze=False)
+    fig, axes = new_figure(2, len(tasks), figsize=(3.6 * len(tasks), 6.0))
     for j, task in enumerate(dict.fromkeys(r["task"] for r in rows)):
         for mt in methods:
             pts = [r for r in rows if r["task"] == task and r["method"] == mt.name]
@@ -189,7 +172,7 @@ def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
             ax.tick_params(labelsize=7)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, cfg.out / "grad_steps.png")
+    save_png(fig, cfg.out / "grad_steps.png")
     table = [
         {"task": r["task"], "method": r["method"], "steps": r["steps"], "rel. bias": r["rel_bias"],
          "improvement": r["improvement"], "mean eps2": r["mean_eps2"]}

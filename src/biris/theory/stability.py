@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from biris._checks import check_int, check_real
+from biris._plotting import new_figure, save_png
 from biris.theory.enumeration import Bandit, check_policy, enumerate_buffers
 
 # Bisection steps of the step truncation: lambda to within 2**-50.
@@ -487,16 +488,12 @@ def plot_stability(result: StabilityResult, path) -> Path:
     Uses matplotlib's Agg canvas directly (no pyplot, no global backend change). The
     folder of ``path`` is created.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     path = check_png_path(path, create=True)
     rows = result.rows
     x = np.arange(len(rows))
     labels = [_m_label(r.M) for r in rows]
-    fig = Figure(figsize=(10, 4), layout="constrained")
-    FigureCanvasAgg(fig)
-    left, right = fig.subplots(1, 2)
+    fig, axes = new_figure(1, 2, figsize=(10, 4), layout="constrained")
+    left, right = axes[0]
     left.plot(x, [abs(r.reuse_bias) for r in rows], "o-", label="|reuse bias| (exact)")
     left.plot(x, [r.beta_emp for r in rows], "s-", label="beta_emp (Definition 2)")
     left.plot(
@@ -521,8 +518,7 @@ def plot_stability(result: StabilityResult, path) -> Path:
         "exact over every buffer and every draw sequence",
         fontsize=10,
     )
-    fig.savefig(path, format="png", dpi=120)
-    return path
+    return save_png(fig, path, dpi=120)
 
 
 def check_png_path(path, create: bool = False) -> Path:
