@@ -40,6 +40,11 @@ def test_tradeoff_and_grad_steps_small(tmp_path):
     assert main(argv) == 0
     text = (tmp_path / "t" / "tradeoff.md").read_text()
     assert "verdict" in text
+    fam = {
+        r["method"]: r["family"] for r in csv.DictReader((tmp_path / "t" / "tradeoff.csv").open())
+    }
+    assert fam["IS+BIRIS a=0"] == "base" and fam["IS+BIRIS a=0.1"] == "BIRIS (alpha)"
+    assert fam["IS steps=5"] == "fewer steps" and fam["WIS lr=5e-05"] == "smaller lr"
     _png_ok(tmp_path / "t" / "tradeoff.png")
     argv = ["grad-steps", "--tasks", T5, "--seeds", "3", "--checkpoints", "5", "15",
             "--out", str(tmp_path / "g")]  # fmt: skip

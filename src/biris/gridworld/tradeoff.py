@@ -92,7 +92,8 @@ def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
             log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: {len(methods)} recipes x "
                 f"{len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
     for r in rows:
-        r["family"] = _family(r["method"]) if r["alpha"] or "BIRIS" in r["method"] else "base"
+        base = "BIRIS" in r["method"] and r["alpha"] == 0.0  # the base recipe
+        r["family"] = "base" if base else _family(r["method"])
     write_csv(rows, cfg.out / "tradeoff.csv")
     table = verdicts(rows)
     _tradeoff_plot(rows, cfg.out / "tradeoff.png")
