@@ -12,6 +12,7 @@ from typing import Annotated
 import tyro
 
 from biris.agents.commands import Ablate, Table2, Train
+from biris.experiments.commands import ExportCommand, ReportCommand, StatusCommand, SweepCommand
 from biris.gridworld.commands import GradStepsCommand, Table1Command, TradeoffCommand
 from biris.theory.commands import Bound, Theory
 
@@ -24,6 +25,10 @@ Command = (
     | Annotated[Train, tyro.conf.subcommand("train")]
     | Annotated[Table2, tyro.conf.subcommand("table2")]
     | Annotated[Ablate, tyro.conf.subcommand("ablate")]
+    | Annotated[SweepCommand, tyro.conf.subcommand("sweep")]
+    | Annotated[StatusCommand, tyro.conf.subcommand("status")]
+    | Annotated[ExportCommand, tyro.conf.subcommand("export")]
+    | Annotated[ReportCommand, tyro.conf.subcommand("report")]
 )
 
 

@@ -30,6 +30,27 @@ PAPER_TASKS = (
 )
 """Gymnasium MuJoCo v5 tasks (Table 2 has the first five; Hopper is extra)."""
 
+# The paper's Table 2 (best return, mean +- std over 10 seeds, 1M steps), by our config name.
+_PAPER_TABLE2_ROWS = {
+    "sac": [(5797.9, 492.1), (12096.6, 597.7), (5145.4, 567.4), (4581.1, 541.4), (1000.0, 0.0)],
+    "sac+per": [(6133.5, 269.0), (11695.1, 603.2), (4860.8, 1117.1), (4320.5, 392.5),
+                (1000.0, 0.0)],
+    "sac+biris": [(5843.8, 159.9), (12516.5, 613.3), (5466.1, 493.9), (4836.3, 405.6),
+                  (1000.0, 0.0)],
+    "td3": [(5215.7, 488.2), (10147.6, 1291.6), (5012.9, 211.1), (4223.0, 350.5),
+            (1000.0, 0.0)],
+    "td3+per": [(5351.1, 530.1), (10091.4, 830.3), (4365.5, 608.3), (3879.6, 557.2),
+                (1000.0, 0.0)],
+    "td3+biris": [(5675.1, 132.6), (10774.2, 907.0), (5117.9, 181.6), (4189.4, 485.9),
+                  (1000.0, 0.0)],
+}  # fmt: skip
+PAPER_TABLE2: dict[tuple[str, str], tuple[float, float]] = {
+    (name, env): v
+    for name, row in _PAPER_TABLE2_ROWS.items()
+    for env, v in zip(PAPER_TASKS[:5], row)
+}
+"""(config name, task) -> the paper's (mean, std); Table 2's columns are PAPER_TASKS[:5]."""
+
 _ALGO_DEFAULTS = {
     "sac": {"actor_lr": 1e-3, "critic_lr": 1e-3, "warmup": 10_000},
     "td3": {"actor_lr": 3e-4, "critic_lr": 3e-4, "warmup": 25_000},

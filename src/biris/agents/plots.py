@@ -10,16 +10,24 @@ from biris._plotting import new_figure, save_png
 from biris.agents.training import RunResult
 
 
-def plot_curves(results: list[RunResult], path: str | os.PathLike, metric: str = "return_mean"):
-    """Write a PNG with one panel per task and one line (+-1 std over seeds) per config."""
+def plot_curves(
+    results: list[RunResult],
+    path: str | os.PathLike,
+    metric: str = "return_mean",
+    labels: list[str] | None = None,
+):
+    """Write a PNG with one panel per task and one line (+-1 std over seeds) per config
+    (labelled by ``labels``, default the config names)."""
+    if labels is None:
+        labels = [r.config.name for r in results]
     envs = list(dict.fromkeys(r.config.env for r in results))
     fig, axes = new_figure(1, len(envs), figsize=(4.2 * len(envs), 3.4))
     for ax, env in zip(axes[0], envs):
-        for r in (r for r in results if r.config.env == env):
+        for r, label in ((r, lb) for r, lb in zip(results, labels) if r.config.env == env):
             x = np.asarray(r.eval_steps)
             y = np.asarray(r.curves[metric])
             mean, std = y.mean(axis=0), y.std(axis=0)
-            (line,) = ax.plot(x, mean, label=r.config.name)
+            (line,) = ax.plot(x, mean, label=label)
             ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
         ax.set_title(env)
         ax.set_xlabel("environment steps")

@@ -24,7 +24,6 @@ import json
 import math
 import os
 import pickle
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from biris._provenance import git_revision
 from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig
 from biris.agents.envs import TaskSpec, make_env, restore, snapshot, supports_snapshot, task_spec
@@ -101,20 +101,6 @@ class RunResult:
 
     def save(self, path: str | os.PathLike) -> None:
         Path(path).write_text(json.dumps(self.to_json(), indent=1))
-
-
-def git_revision() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).parent,
-            timeout=5,
-        )
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 @dataclass

@@ -184,20 +184,14 @@ def _cell_text(row: dict) -> str:
     return ours if math.isnan(paper) else f"{ours} ({paper:.2f})"
 
 
-def markdown(rows: Sequence[dict], header: str = "") -> str:
-    """Table 1 in the paper's layout ("ours (paper)"), then per-cell details."""
+def paper_layout(rows: Sequence[dict]) -> tuple[list[dict], set[tuple[int, str]]]:
+    """Table 1 in the paper's layout: one row per (m, method), one column per task holding
+    "ours (paper)"; and the (row, column) cells with the lowest |bias| of their m."""
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     sizes = list(dict.fromkeys(r["m"] for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     by_key = {(r["task"], r["m"], r["method"]): r for r in rows}
-    lines = [header] if header else []
-    lines.append(
-        "Relative reuse bias (mean J_hat - mean J) / mean J, ours (paper). "
-        "Lowest of each column in bold."
-    )
-    lines.append("")
-    lines.append("| m | method | " + " | ".join(tasks) + " |")
-    lines.append("|---|---|" + "---|" * len(tasks))
+    out, bold = [], set()
     for m in sizes:
         best = {
             t: min(
@@ -207,15 +201,31 @@ def markdown(rows: Sequence[dict], header: str = "") -> str:
             for t in tasks
         }
         for me in methods:
-            cells = []
+            row = {"m": m, "method": me}
             for t in tasks:
                 r = by_key.get((t, m, me))
-                if r is None:
-                    cells.append("")
-                    continue
-                text = _cell_text(r)
-                cells.append(f"**{text}**" if r["rel_bias"] == best[t] else text)
-            lines.append(f"| {m} | {me} | " + " | ".join(cells) + " |")
+                row[t] = "" if r is None else _cell_text(r)
+                if r is not None and r["rel_bias"] == best[t]:
+                    bold.add((len(out), t))
+            out.append(row)
+    return out, bold
+
+
+def markdown(rows: Sequence[dict], header: str = "") -> str:
+    """Table 1 in the paper's layout ("ours (paper)"), then per-cell details."""
+    layout, bold = paper_layout(rows)
+    lines = [header] if header else []
+    lines.append(
+        "Relative reuse bias (mean J_hat - mean J) / mean J, ours (paper). "
+        "Lowest of each column in bold."
+    )
+    lines.append("")
+    keys = list(layout[0])
+    lines.append("| " + " | ".join(keys) + " |")
+    lines.append("|---|---|" + "---|" * (len(keys) - 2))
+    for i, row in enumerate(layout):
+        cells = [f"**{row[k]}**" if (i, k) in bold else str(row[k]) for k in keys]
+        lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Per cell: 95% bootstrap CI of the relative reuse bias, true improvement "
               "J(trained) - J(pi_hat) with its CI, and Theorem 4 coverage "
               "(fraction of runs with |J_hat_IS - J| <= bound).", ""]  # fmt: skip

@@ -1,0 +1,119 @@
+"""``biris sweep``, ``biris status``, ``biris export`` and ``biris report``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from biris._format import markdown_table
+
+DEFAULT_STORE = Path("out/biris.db")
+
+
+@dataclass
+class SweepCommand:
+    """Run a sweep file; finished jobs in the store are skipped, so a killed sweep resumes."""
+
+    file: tyro.conf.Positional[Path]
+    """The sweep's TOML file (see sweeps/ for Table 1, Table 2 and the ablations)."""
+    store: Path = DEFAULT_STORE
+    """SQLite results store (created if missing)."""
+    backend: Literal["local", "ray"] = "local"
+    """local: this machine (a process pool of --workers); ray: one Ray task per job."""
+    workers: int | None = None
+    """Parallel jobs (None: 1 for table1 jobs, which use every core already, else the
+    number of cores). For ray without --address: the CPUs of the local Ray instance."""
+    address: str | None = None
+    """Ray: the address of an existing cluster (e.g. ray://head:10001 or auto)."""
+    retries: int = 1
+    """Ray: times a task whose worker died is retried."""
+    set: tuple[str, ...] = ()
+    """Overrides, key=value (TOML values): seeds=3, steps=20000, env='["Hopper-v5"]'."""
+    dry_run: bool = False
+    """List the jobs and what the store already holds; run nothing, write nothing."""
+    progress: bool = True
+    """Show the progress line (jobs done/total, failures, ETA, the running job)."""
+
+    def run(self) -> str:
+        from biris.experiments.runner import run_sweep
+        from biris.experiments.store import Store
+        from biris.experiments.sweep import load_sweep
+
+        if isinstance(self.retries, bool) or self.retries < 0:
+            raise ValueError(f"retries must be >= 0, got {self.retries}")
+        sweep = load_sweep(self.file, list(self.set))  # every job checked before any work
+        if self.dry_run:
+            status = {}
+            if self.store.exists():
+                with Store(self.store, create=False) as st:
+                    status = st.status()
+            rows = [{"job": j.job_id, "label": j.label, "seeds": f"{j.seeds[0]}..{j.seeds[-1]}",
+                     "status": status.get(j.job_id, "new")} for j in sweep.jobs]  # fmt: skip
+            return f"sweep {sweep.name} ({sweep.kind}): {len(sweep.jobs)} jobs\n\n" + (
+                markdown_table(rows)
+            )
+        with Store(self.store) as st:
+            outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
+                                address=self.address, retries=self.retries,
+                                progress=self.progress)  # fmt: skip
+        text = outcome.summary() + f"\nstore: {self.store}"
+        if outcome.failed:
+            raise ValueError(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")
+        return text
+
+
+@dataclass
+class StatusCommand:
+    """What a store holds: its sweeps and their jobs' states, with failures' errors."""
+
+    store: tyro.conf.Positional[Path] = DEFAULT_STORE
+
+    def run(self) -> str:
+        from biris.experiments.store import Store
+
+        with Store(self.store, create=False) as st:
+            rows, failed = [], []
+            for sw in st.sweeps():
+                rows.append({"sweep": sw["sweep"], "kind": sw["kind"], "layout": sw["layout"],
+                             **st.counts(sw["sweep"])})  # fmt: skip
+                failed += [f"{sw['sweep']}: {j['label']} seeds {j['seeds']}: "
+                           f"{(j['error'] or '').splitlines()[0]}"
+                           for j in st.jobs(sw["sweep"], status="failed")]  # fmt: skip
+        return markdown_table(rows) + "".join(f"\nfailed: {f}" for f in failed)
+
+
+@dataclass
+class ExportCommand:
+    """Write every table of a store as CSV (or Parquet) files: jobs, sweeps, metrics, ..."""
+
+    store: tyro.conf.Positional[Path]
+    out: Path = Path("out/export")
+    format: Literal["csv", "parquet"] = "csv"
+
+    def run(self) -> str:
+        from biris.experiments.store import Store
+
+        with Store(self.store, create=False) as st:
+            paths = st.export(self.out, self.format)
+        return "wrote " + ", ".join(str(p) for p in paths)
+
+
+@dataclass
+class ReportCommand:
+    """Markdown + self-contained HTML report (tables, figures, rliable aggregates)."""
+
+    source: tyro.conf.Positional[Path]
+    """A store file, or a folder with a CSV export of one (e.g. docs/results/store)."""
+    out: Path = Path("out/report")
+    """Output folder: report.md, report.html, summary.json, figures/*.png."""
+    reps: int = 2000
+    """Bootstrap resamples of the rliable CIs."""
+
+    def run(self) -> str:
+        from biris.report import build_report
+
+        paths = build_report(self.source, self.out, reps=self.reps)
+        return "wrote " + ", ".join(str(p) for p in paths)

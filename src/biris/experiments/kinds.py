@@ -1,0 +1,308 @@
+"""The experiments a sweep can run: one ``Kind`` each, with typed parameters.
+
+A kind turns a parameter dict and a seed group into a ``JobResult``: per-run metrics
+(``variant``, ``seed``, ``name``, ``value``) and curves (the same plus ``step``). Its
+``version`` enters every job id: bump it when a change alters the numbers a job gives,
+and the store re-runs those jobs instead of mixing old and new results.
+
+- ``table1``: one (task, m) cell of Table 1 for a seed group (the MiniGrid harness);
+  variants are the methods PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS.
+- ``mujoco``: one ``ExperimentConfig`` (SAC/TD3 x replay x BIRIS) for a seed group.
+- ``synthetic``: deterministic numbers with an optional sleep, no JAX: checks a backend
+  or a cluster (and the store's kill safety) in seconds.
+
+Heavy modules (JAX, MuJoCo) are imported inside ``run`` so that a worker, or a sweep
+that only reads its file, does not pay for them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from biris._checks import check_int, check_real
+
+Progress = Callable[[float, str], None]  # (fraction done, message)
+
+
+@dataclass
+class JobResult:
+    """What a job hands back to the runner, which writes it to the store in one go."""
+
+    metrics: list[tuple[str, int, str, float]] = field(default_factory=list)
+    curves: list[tuple[str, int, str, int, float]] = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+
+class Kind:
+    name: str = ""
+    version: str = "1"
+    params: type  # a dataclass whose fields are the parameters, with their defaults
+    exclude: tuple[str, ...] = ()
+
+    def param_names(self) -> list[str]:
+        return [f.name for f in dataclasses.fields(self.params) if f.name not in self.exclude]
+
+    def normalise(self, params: dict) -> dict:
+        """Defaults filled in and every value checked (ValueError naming the field)."""
+        raise NotImplementedError
+
+    def label(self, params: dict) -> str:
+        return self.name
+
+    def check_seeds(self, seeds: Sequence[int]) -> None:
+        for s in seeds:
+            check_int("seed", s, minimum=0)
+
+    def run(self, params: dict, seeds: tuple[int, ...], context: JobContext) -> JobResult:
+        raise NotImplementedError
+
+
+@dataclass
+class JobContext:
+    """Where a job may keep a checkpoint, and how it reports progress."""
+
+    checkpoint_dir: str | None = None
+    progress: Progress | None = None
+
+    def report(self, fraction: float, message: str = "") -> None:
+        if self.progress is not None:
+            self.progress(fraction, message)
+
+
+# ---- table1 ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Table1Params:
+    task: str = "MiniGrid-Empty-5x5-v0"
+    m: int = 30
+    methods: tuple[str, ...] = ("PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS")
+    alpha: float = 0.1
+    lr: float = 1e-4
+    steps: int = 20
+    init: str = "torch"
+    sampler: str = "tables"
+    delta: float = 0.05
+    layout_seed: int | None = None
+
+
+TABLE1_METRICS = ("j", "j_hat", "j_hat_is", "j_hat_wis", "p_goal", "eps1", "eps2", "ess",
+                  "bound", "bound_held", "j_behavior", "buffer_return")  # fmt: skip
+
+
+class Table1Kind(Kind):
+    name = "table1"
+    version = "1"
+    params = Table1Params
+
+    def normalise(self, params: dict) -> dict:
+        from biris.gridworld.commands import check_tasks
+        from biris.gridworld.harness import INITS, SAMPLERS, paper_methods
+
+        methods = tuple(params.get("methods", Table1Params.methods))
+        p = Table1Params(**{**params, "methods": methods})
+        check_int("m", p.m, minimum=2)
+        check_int("steps", p.steps, minimum=0)
+        check_real("alpha", p.alpha, low=0.0)
+        check_real("lr", p.lr, low=0.0)
+        check_real("delta", p.delta, low=0.0, high=1.0, low_open=True, high_open=True)
+        if p.init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {p.init!r}")
+        if p.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {p.sampler!r}")
+        known = [mt.name for mt in paper_methods()]
+        if not p.methods or any(m not in known for m in p.methods):
+            raise ValueError(f"methods must be a non-empty subset of {known}, got {p.methods}")
+        check_tasks([p.task], p.layout_seed)
+        d = dataclasses.asdict(p)
+        d["methods"] = list(p.methods)
+        return d
+
+    def label(self, params: dict) -> str:
+        return f"{params['task']} m={params['m']}"
+
+    def methods(self, params: dict):
+        from biris.gridworld.harness import paper_methods
+
+        all_ = paper_methods(alpha=params["alpha"], lr=params["lr"], steps=params["steps"])
+        return tuple(mt for mt in all_ if mt.name in params["methods"])
+
+    def run(self, params, seeds, context) -> JobResult:
+        from biris.gridworld.harness import run_cell
+
+        context.report(0.0, f"{self.label(params)}, seeds {seeds[0]}..{seeds[-1]}")
+        cell = run_cell(params["task"], params["m"], seeds, self.methods(params),
+                        init=params["init"], sampler=params["sampler"], delta=params["delta"],
+                        layout_seed=params["layout_seed"])  # fmt: skip
+        out = JobResult()
+        for i, mt in enumerate(cell.methods):
+            for k, seed in enumerate(cell.seeds):
+                for name in TABLE1_METRICS:
+                    arr = getattr(cell, name)
+                    v = arr[k] if arr.ndim == 1 else arr[i, k]
+                    out.metrics.append((mt.name, seed, name, float(v)))
+        return out
+
+
+# ---- mujoco ------------------------------------------------------------------------
+
+
+def _experiment_config_type():
+    from biris.agents.config import ExperimentConfig
+
+    return ExperimentConfig
+
+
+class MujocoKind(Kind):
+    name = "mujoco"
+    version = "1"
+    exclude = ("seeds", "seed")
+
+    @property
+    def params(self):  # the ExperimentConfig dataclass (imported lazily)
+        return _experiment_config_type()
+
+    def config(self, params: dict, seeds: Sequence[int] = (0,)):
+        cls = _experiment_config_type()
+        p = dict(params)
+        if "hidden" in p:
+            p["hidden"] = tuple(p["hidden"])
+        return cls(**p, seed=seeds[0], seeds=len(seeds))
+
+    def normalise(self, params: dict) -> dict:
+        from biris.agents.envs import task_spec
+
+        cfg = self.config(params).validate()
+        task_spec(cfg.env)  # unknown task, or one without Box spaces: fail now
+        d = dataclasses.asdict(cfg)
+        d.pop("seed")
+        d.pop("seeds")
+        d["hidden"] = list(cfg.hidden)
+        return d
+
+    def label(self, params: dict) -> str:
+        return self.config(params).name
+
+    def check_seeds(self, seeds):
+        super().check_seeds(seeds)
+        if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
+            raise ValueError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
+
+    def run(self, params, seeds, context) -> JobResult:
+        from pathlib import Path
+
+        from biris.agents.training import CHECKPOINT_FILE, EVAL_FIELDS, Trainer
+
+        cfg = self.config(params, seeds)
+        ck = context.checkpoint_dir
+        if ck is not None and (Path(ck) / CHECKPOINT_FILE).exists():
+            trainer = Trainer.resume(ck)
+        else:
+            try:
+                trainer = Trainer(cfg, checkpoint_dir=ck)
+            except ValueError:  # a task without MuJoCo snapshots: run without checkpoints
+                if ck is None:
+                    raise
+                trainer = Trainer(cfg)
+        chunk = max(1000, cfg.steps // 200)
+        start = time.perf_counter()
+        while trainer.step < cfg.steps:
+            trainer.run(until=trainer.step + chunk)
+            last = trainer.curves["return_mean"][-1].mean() if trainer.eval_steps else math.nan
+            rate = trainer.step / max(time.perf_counter() - start, 1e-9)
+            context.report(trainer.step / cfg.steps,
+                           f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
+                           f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
+        result = trainer.result()
+        out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
+        for name in EVAL_FIELDS:
+            curve = np.asarray(result.curves[name])
+            for k, seed in enumerate(result.seeds):
+                for j, step in enumerate(result.eval_steps):
+                    out.curves.append((cfg.name, seed, name, int(step), float(curve[k, j])))
+        ret = np.asarray(result.curves["return_mean"])
+        for k, seed in enumerate(result.seeds):
+            out.metrics.append((cfg.name, seed, "best_return", float(ret[k].max())))
+            out.metrics.append((cfg.name, seed, "final_return", float(ret[k, -1])))
+            err = float(np.asarray(result.curves["reuse_error"])[k, -1])
+            out.metrics.append((cfg.name, seed, "final_reuse_error", err))
+        return out
+
+
+# ---- synthetic ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SyntheticParams:
+    mean: float = 0.0
+    """Centre of the numbers drawn."""
+    n_metrics: int = 3
+    curve_points: int = 20
+    sleep_s: float = 0.0
+    """Seconds each job sleeps (spread over its curve points)."""
+    fail: bool = False
+    """Raise an error instead of returning (to see a failed job recorded)."""
+
+
+class SyntheticKind(Kind):
+    name = "synthetic"
+    version = "1"
+    params = SyntheticParams
+
+    def normalise(self, params: dict) -> dict:
+        p = SyntheticParams(**params)
+        check_real("mean", p.mean)
+        check_int("n_metrics", p.n_metrics, minimum=0)
+        check_int("curve_points", p.curve_points, minimum=0)
+        check_real("sleep_s", p.sleep_s, low=0.0)
+        if not isinstance(p.fail, bool):
+            raise ValueError(f"fail must be true or false, got {p.fail!r}")
+        return dataclasses.asdict(p)
+
+    def label(self, params: dict) -> str:
+        return f"synthetic mean={params['mean']:g}"
+
+    def run(self, params, seeds, context) -> JobResult:
+        if params["fail"]:
+            raise RuntimeError(f"synthetic failure (fail = true), seeds {list(seeds)}")
+        out = JobResult()
+        n = params["curve_points"]
+        for seed in seeds:
+            rng = np.random.default_rng([seed, int(abs(params["mean"]) * 1000) % 2**31])
+            for i in range(params["n_metrics"]):
+                out.metrics.append(("x", seed, f"m{i}", float(params["mean"] + rng.normal())))
+            for step in range(n):
+                out.curves.append(("x", seed, "y", step, float(rng.normal())))
+        steps = max(n, 1)
+        for i in range(steps):
+            time.sleep(params["sleep_s"] / steps)
+            context.report((i + 1) / steps, "synthetic")
+        return out
+
+
+KINDS: dict[str, Any] = {"table1": Table1Kind, "mujoco": MujocoKind, "synthetic": SyntheticKind}
+
+
+def get_kind(name: str) -> Kind:
+    if name not in KINDS:
+        raise ValueError(f"kind must be one of {sorted(KINDS)}, got {name!r}")
+    return KINDS[name]()
+
+
+def execute(job: dict, checkpoint_dir: str | None = None, progress: Progress | None = None):
+    """Run one job (``Job.to_json()`` form) in this process; returns a ``JobResult``.
+
+    A top-level function, so process pools and Ray can ship it to a worker.
+    """
+    kind = get_kind(job["kind"])
+    start = time.perf_counter()
+    result = kind.run(job["params"], tuple(job["seeds"]), JobContext(checkpoint_dir, progress))
+    result.info.setdefault("wall_s", time.perf_counter() - start)
+    return result

@@ -1,0 +1,289 @@
+"""Run a sweep's unfinished jobs on a backend and write each result to the store.
+
+Backends
+- ``local``: jobs in this process (``workers = 1``) or in a pool of ``workers`` spawned
+  processes; seeds of a job are batched inside it (one vmapped update).
+- ``ray``: one Ray task per job on a local Ray instance or the cluster at ``address``;
+  Ray retries a task whose worker died (``retries`` times). Every node needs biris
+  installed.
+
+Whatever the backend, only this process writes the store, one transaction per finished
+job, so a sweep killed at any moment and run again ends with exactly the rows of an
+uninterrupted run: finished jobs are skipped, the rest run again.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import shutil
+import sys
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from biris._provenance import git_revision
+from biris.experiments.kinds import execute
+from biris.experiments.store import Store
+from biris.experiments.sweep import Job, Sweep
+
+BACKENDS = ("local", "ray")
+
+
+def _fmt_s(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(s)
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+@dataclass
+class SweepProgress:
+    """One status line on stderr: jobs done/total, failures, elapsed, ETA, what runs."""
+
+    name: str
+    total: int
+    done: int = 0  # finished before this run or in it
+    failed: int = 0
+    stream: object = None
+    enabled: bool = True
+    every_s: float = 1.0
+    start: float = field(default_factory=time.perf_counter)
+    finished_here: int = 0
+    fraction_running: dict = field(default_factory=dict)
+    message: str = ""
+    _last: float = 0.0
+
+    @property
+    def out(self):
+        return self.stream or sys.stderr
+
+    def eta(self) -> float:
+        elapsed = time.perf_counter() - self.start
+        progress = self.finished_here + sum(self.fraction_running.values())
+        remaining = self.total - self.done - self.failed - sum(self.fraction_running.values())
+        return elapsed / progress * remaining if progress > 0 else math.inf
+
+    def show(self, force: bool = False, newline: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        tty = getattr(self.out, "isatty", lambda: False)()
+        if not force and now - self._last < (self.every_s if tty else 30.0):
+            return
+        self._last = now
+        line = (
+            f"[{self.name}] {self.done}/{self.total} jobs done, {self.failed} failed | "
+            f"elapsed {_fmt_s(now - self.start)} | ETA {_fmt_s(self.eta())}"
+            + (f" | {self.message}" if self.message else "")
+        )
+        if tty:
+            print("\r\033[K" + line, end="\n" if newline else "", file=self.out, flush=True)
+        else:
+            print(line, file=self.out, flush=True)
+
+    def job_progress(self, job_id: str, fraction: float, message: str) -> None:
+        self.fraction_running[job_id] = min(max(fraction, 0.0), 1.0)
+        self.message = message
+        self.show()
+
+    def job_finished(self, job_id: str, ok: bool, message: str = "") -> None:
+        self.fraction_running.pop(job_id, None)
+        self.finished_here += 1
+        if ok:
+            self.done += 1
+        else:
+            self.failed += 1
+        self.message = message
+        self.show(force=True, newline=not ok)
+
+
+@dataclass
+class SweepOutcome:
+    name: str
+    total: int
+    skipped: int  # already done before this run
+    ran: int
+    failed: list[tuple[str, str]]  # (label, error)
+    wall_s: float
+
+    def summary(self) -> str:
+        text = (
+            f"sweep {self.name}: {self.total} jobs, {self.skipped} already done, "
+            f"{self.ran} run now ({len(self.failed)} failed) in {self.wall_s:.1f} s"
+        )
+        for label, err in self.failed:
+            text += f"\n  failed: {label}: {err.splitlines()[-1] if err else ''}"
+        return text
+
+
+def _error_text(err: BaseException) -> str:
+    tb = "".join(traceback.format_exception(type(err), err, err.__traceback__))
+    return f"{type(err).__name__}: {err}\n{tb[-4000:]}"
+
+
+def _checkpoint_dir(store: Store, job: Job) -> str | None:
+    if store.path == ":memory:" or job.kind != "mujoco" or not job.params.get("checkpoint_every"):
+        return None
+    return str(Path(store.path + ".checkpoints") / job.job_id)
+
+
+def _clear_checkpoint(path: str | None) -> None:
+    if path is not None:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def default_workers(kind: str) -> int:
+    """table1 jobs use every core through XLA already; training jobs one core each."""
+    return 1 if kind == "table1" else max(1, os.cpu_count() or 1)
+
+
+def run_sweep(
+    sweep: Sweep,
+    store: Store,
+    *,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    retries: int = 1,
+    progress: bool = True,
+    stream=None,
+) -> SweepOutcome:
+    """Run every job of ``sweep`` that the store does not hold as done."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if address is not None and backend != "ray":
+        raise ValueError("--address is for --backend ray")
+    workers = default_workers(sweep.kind) if workers is None else int(workers)
+    store.add_sweep(sweep)
+    status = store.status(j.job_id for j in sweep.jobs)
+    todo = [j for j in sweep.jobs if status.get(j.job_id) != "done"]
+    skipped = len(sweep.jobs) - len(todo)
+    bar = SweepProgress(sweep.name, len(sweep.jobs), done=skipped, stream=stream,
+                        enabled=progress)  # fmt: skip
+    bar.show(force=True)
+    start = time.perf_counter()
+    failed: list[tuple[str, str]] = []
+    rev = git_revision()
+
+    def finish(job: Job, result=None, err: str | None = None, ck: str | None = None):
+        if err is None:
+            store.record(job, result, rev)
+            _clear_checkpoint(ck)
+        else:
+            store.fail(job, err)
+            failed.append((job.label, err))
+        bar.job_finished(job.job_id, err is None, f"{'done' if err is None else 'FAILED'}: "
+                         f"{job.label} seeds {job.seeds[0]}..{job.seeds[-1]}")  # fmt: skip
+
+    if not todo:
+        pass
+    elif backend == "ray":
+        _run_ray(todo, store, finish, workers, address, retries)
+    elif workers == 1:
+        for job in todo:
+            if not store.claim(job):
+                continue
+            ck = _checkpoint_dir(store, job)
+            try:
+                result = execute(job.to_json(), ck, lambda f, m, j=job: bar.job_progress(
+                    j.job_id, f, m))  # fmt: skip
+            except Exception as err:  # recorded as failed; the sweep goes on
+                finish(job, err=_error_text(err))
+            except BaseException:  # Ctrl-C: the job is pending again, not "running"
+                store.release(job)
+                raise
+            else:
+                finish(job, result, ck=ck)
+    else:
+        _run_pool(todo, store, finish, workers, bar)
+    bar.show(force=True, newline=True)
+    return SweepOutcome(sweep.name, len(sweep.jobs), skipped, len(todo), failed,
+                        time.perf_counter() - start)  # fmt: skip
+
+
+# ---- process pool ------------------------------------------------------------------
+
+_QUEUE = None
+
+
+def _init_worker(queue) -> None:
+    global _QUEUE
+    _QUEUE = queue
+
+
+def _pool_execute(job: dict, ck: str | None):
+    job_id = job.get("job_id")
+
+    def report(fraction, message):
+        if _QUEUE is not None:
+            _QUEUE.put((job_id, fraction, message))
+
+    return execute(job, ck, report)
+
+
+def _run_pool(todo, store, finish, workers, bar) -> None:
+    ctx = mp.get_context("spawn")  # JAX and fork do not mix
+    with ctx.Manager() as manager:
+        queue = manager.Queue()
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(queue,)) as pool:  # fmt: skip
+            running = {}
+            for job in todo:
+                if store.claim(job):
+                    ck = _checkpoint_dir(store, job)
+                    payload = job.to_json() | {"job_id": job.job_id}
+                    running[pool.submit(_pool_execute, payload, ck)] = (job, ck)
+            while running:
+                done, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
+                while not queue.empty():
+                    job_id, fraction, message = queue.get_nowait()
+                    bar.job_progress(job_id, fraction, message)
+                for fut in done:
+                    job, ck = running.pop(fut)
+                    try:
+                        result = fut.result()
+                    except Exception as err:
+                        finish(job, err=_error_text(err))
+                    else:
+                        finish(job, result, ck=ck)
+
+
+# ---- ray ---------------------------------------------------------------------------
+
+
+def _run_ray(todo, store, finish, workers, address, retries) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--backend ray needs Ray: python -m pip install -e '.[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+        if address is None:
+            kwargs["num_cpus"] = workers
+        ray.init(address=address, **kwargs)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=retries)(execute)
+        refs = {}
+        for job in todo:
+            if store.claim(job):
+                refs[remote.remote(job.to_json())] = job
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
+            for ref in done:
+                job = refs.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as err:  # RayTaskError wraps the job's own exception
+                    finish(job, err=_error_text(err))
+                else:
+                    finish(job, result)
+    finally:
+        if started_here:
+            ray.shutdown()

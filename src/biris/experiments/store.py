@@ -1,0 +1,390 @@
+"""The results store: one SQLite file (WAL journal), one row per job.
+
+Tables
+- ``meta``: the schema version (a store of another version is refused, untouched).
+- ``jobs``: keyed by the job id (a hash of kind, full parameters, seeds and the kind's
+  code version); status pending / running / done / failed, the error text of a failure,
+  timings, the git revision and the host that ran it.
+- ``sweep_jobs``: which sweeps hold which jobs; ``sweeps``: each sweep's expanded spec.
+- ``metrics`` (job, variant, seed, name, value) and ``curves`` (... step, value).
+
+Only the runner's process writes, and a finished job's metrics, curves and status go in
+one transaction: a run killed at any moment leaves either nothing of a job or all of it.
+Jobs left ``running`` by a dead process count as pending on the next run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import socket
+import sqlite3
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from biris.experiments.kinds import JobResult
+from biris.experiments.sweep import Job, Sweep, canonical_json
+
+SCHEMA_VERSION = 1
+STATUSES = ("pending", "running", "done", "failed")
+TABLES = ("jobs", "sweep_jobs", "sweeps", "metrics", "curves")
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS jobs (
+  job_id TEXT PRIMARY KEY,
+  kind TEXT NOT NULL,
+  label TEXT NOT NULL,
+  params TEXT NOT NULL,
+  seeds TEXT NOT NULL,
+  version TEXT NOT NULL,
+  status TEXT NOT NULL CHECK (status IN ('pending', 'running', 'done', 'failed')),
+  error TEXT,
+  attempts INTEGER NOT NULL DEFAULT 0,
+  owner TEXT,
+  started REAL,
+  finished REAL,
+  wall_s REAL,
+  info TEXT,
+  git_revision TEXT
+);
+CREATE TABLE IF NOT EXISTS sweeps (
+  sweep TEXT PRIMARY KEY, kind TEXT NOT NULL, layout TEXT NOT NULL, spec TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS sweep_jobs (
+  sweep TEXT NOT NULL, job_id TEXT NOT NULL, position INTEGER NOT NULL,
+  PRIMARY KEY (sweep, job_id)
+);
+CREATE TABLE IF NOT EXISTS metrics (
+  job_id TEXT NOT NULL, variant TEXT NOT NULL, seed INTEGER NOT NULL, name TEXT NOT NULL,
+  value REAL, PRIMARY KEY (job_id, variant, seed, name)
+);
+CREATE TABLE IF NOT EXISTS curves (
+  job_id TEXT NOT NULL, variant TEXT NOT NULL, seed INTEGER NOT NULL, name TEXT NOT NULL,
+  step INTEGER NOT NULL, value REAL, PRIMARY KEY (job_id, variant, seed, name, step)
+);
+"""
+
+COLUMNS = {
+    "jobs": ("job_id", "kind", "label", "params", "seeds", "version", "status", "error",
+             "attempts", "owner", "started", "finished", "wall_s", "info", "git_revision"),
+    "sweeps": ("sweep", "kind", "layout", "spec"),
+    "sweep_jobs": ("sweep", "job_id", "position"),
+    "metrics": ("job_id", "variant", "seed", "name", "value"),
+    "curves": ("job_id", "variant", "seed", "name", "step", "value"),
+}  # fmt: skip
+
+
+def _real(v: float):
+    """SQLite stores NaN as NULL; keep NaN and the infinities apart as text-free REALs."""
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def _owner() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _owner_alive(owner: str | None) -> bool:
+    if not owner:
+        return False
+    host, _, pid = owner.rpartition(":")
+    if host != socket.gethostname():
+        return True  # another machine's worker: assume alive, never steal its job
+    try:
+        os.kill(int(pid), 0)
+    except (ProcessLookupError, ValueError):
+        return False
+    except PermissionError:
+        pass
+    return True
+
+
+class Store:
+    """A results store at ``path`` (created if missing; ``":memory:"`` for a scratch one)."""
+
+    def __init__(self, path: str | os.PathLike, *, create: bool = True):
+        self.path = str(path)
+        if self.path != ":memory:":
+            p = Path(self.path)
+            if not p.exists() and not create:
+                raise ValueError(f"store {self.path!r} does not exist")
+            if p.exists():
+                _check_version(p)  # before connecting: an incompatible store stays untouched
+            p.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
+        self.db.row_factory = sqlite3.Row
+        if self.path != ":memory:":
+            self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        self.db.execute("PRAGMA foreign_keys=ON")
+        with self.transaction():
+            for stmt in _SCHEMA.strip().split(";\n"):
+                if stmt.strip():
+                    self.db.execute(stmt)
+            self.db.execute(
+                "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
+            )
+
+    # ---- plumbing --------------------------------------------------------------------
+
+    def transaction(self):
+        return _Transaction(self.db)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ---- writing ---------------------------------------------------------------------
+
+    def add_sweep(self, sweep: Sweep) -> None:
+        """Register a sweep and its jobs; jobs already in the store keep their rows."""
+        with self.transaction():
+            self.db.execute(
+                "INSERT INTO sweeps VALUES (?, ?, ?, ?) ON CONFLICT(sweep) DO UPDATE SET "
+                "kind = excluded.kind, layout = excluded.layout, spec = excluded.spec",
+                (sweep.name, sweep.kind, sweep.layout, canonical_json(sweep.spec)),
+            )
+            self.db.execute("DELETE FROM sweep_jobs WHERE sweep = ?", (sweep.name,))
+            for i, job in enumerate(sweep.jobs):
+                self.db.execute(
+                    "INSERT OR IGNORE INTO jobs (job_id, kind, label, params, seeds, version, "
+                    "status) VALUES (?, ?, ?, ?, ?, ?, 'pending')",
+                    (job.job_id, job.kind, job.label, canonical_json(job.params),
+                     canonical_json(list(job.seeds)), job.version),
+                )  # fmt: skip
+                self.db.execute(
+                    "INSERT INTO sweep_jobs VALUES (?, ?, ?)", (sweep.name, job.job_id, i)
+                )
+
+    def claim(self, job: Job) -> bool:
+        """Mark a job running (by this process) unless it is done or another live process
+        holds it; returns whether this process should run it."""
+        with self.transaction():
+            row = self.db.execute(
+                "SELECT status, owner FROM jobs WHERE job_id = ?", (job.job_id,)
+            ).fetchone()
+            if row is None or row["status"] == "done":
+                return False
+            if row["status"] == "running" and row["owner"] != _owner():
+                if _owner_alive(row["owner"]):
+                    return False
+            self.db.execute(
+                "UPDATE jobs SET status = 'running', owner = ?, started = ?, error = NULL, "
+                "attempts = attempts + 1 WHERE job_id = ?",
+                (_owner(), time.time(), job.job_id),
+            )
+            return True
+
+    def record(self, job: Job, result: JobResult, git_revision: str | None = None) -> None:
+        """A finished job: its metrics, curves and status in one transaction."""
+        with self.transaction():
+            for table in ("metrics", "curves"):
+                self.db.execute(f"DELETE FROM {table} WHERE job_id = ?", (job.job_id,))
+            self.db.executemany(
+                "INSERT INTO metrics VALUES (?, ?, ?, ?, ?)",
+                [(job.job_id, v, int(s), n, _real(x)) for v, s, n, x in result.metrics],
+            )
+            self.db.executemany(
+                "INSERT INTO curves VALUES (?, ?, ?, ?, ?, ?)",
+                [(job.job_id, v, int(s), n, int(t), _real(x)) for v, s, n, t, x in result.curves],
+            )
+            self.db.execute(
+                "UPDATE jobs SET status = 'done', error = NULL, owner = NULL, finished = ?, "
+                "wall_s = ?, info = ?, git_revision = ? WHERE job_id = ?",
+                (time.time(), _real(result.info.get("wall_s")),
+                 canonical_json(result.info), git_revision, job.job_id),
+            )  # fmt: skip
+
+    def fail(self, job: Job, error: str) -> None:
+        with self.transaction():
+            self.db.execute(
+                "UPDATE jobs SET status = 'failed', error = ?, owner = NULL, finished = ? "
+                "WHERE job_id = ?",
+                (error, time.time(), job.job_id),
+            )
+
+    def release(self, job: Job) -> None:
+        """Back to pending (a job this process claimed but did not run to the end)."""
+        with self.transaction():
+            self.db.execute(
+                "UPDATE jobs SET status = 'pending', owner = NULL WHERE job_id = ? AND "
+                "status = 'running'",
+                (job.job_id,),
+            )
+
+    # ---- reading ---------------------------------------------------------------------
+
+    def status(self, job_ids: Iterable[str] | None = None) -> dict[str, str]:
+        rows = self.db.execute("SELECT job_id, status FROM jobs").fetchall()
+        out = {r["job_id"]: r["status"] for r in rows}
+        return out if job_ids is None else {j: out[j] for j in job_ids if j in out}
+
+    def counts(self, sweep: str | None = None) -> dict[str, int]:
+        q = "SELECT status, COUNT(*) AS n FROM jobs"
+        args: tuple = ()
+        if sweep is not None:
+            q += " WHERE job_id IN (SELECT job_id FROM sweep_jobs WHERE sweep = ?)"
+            args = (sweep,)
+        got = {r["status"]: r["n"] for r in self.db.execute(q + " GROUP BY status", args)}
+        return {s: got.get(s, 0) for s in STATUSES}
+
+    def sweeps(self) -> list[dict]:
+        rows = self.db.execute("SELECT * FROM sweeps ORDER BY sweep").fetchall()
+        return [dict(r) | {"spec": json.loads(r["spec"])} for r in rows]
+
+    def jobs(self, sweep: str | None = None, status: str | None = None) -> list[dict]:
+        q, args = "SELECT j.* FROM jobs j", []
+        if sweep is not None:
+            q += " JOIN sweep_jobs s ON s.job_id = j.job_id WHERE s.sweep = ?"
+            args.append(sweep)
+        if status is not None:
+            q += (" AND" if sweep is not None else " WHERE") + " j.status = ?"
+            args.append(status)
+        q += " ORDER BY s.position" if sweep is not None else " ORDER BY j.job_id"
+        out = []
+        for r in self.db.execute(q, args):
+            d = dict(r)
+            d["params"] = json.loads(d["params"])
+            d["seeds"] = json.loads(d["seeds"])
+            d["info"] = json.loads(d["info"]) if d["info"] else {}
+            out.append(d)
+        return out
+
+    def metrics(self, job_id: str) -> list[sqlite3.Row]:
+        return self.db.execute(
+            "SELECT variant, seed, name, value FROM metrics WHERE job_id = ? "
+            "ORDER BY variant, seed, name",
+            (job_id,),
+        ).fetchall()
+
+    def curves(self, job_id: str) -> list[sqlite3.Row]:
+        return self.db.execute(
+            "SELECT variant, seed, name, step, value FROM curves WHERE job_id = ? "
+            "ORDER BY variant, seed, name, step",
+            (job_id,),
+        ).fetchall()
+
+    def rows(self, table: str, columns: Sequence[str] | None = None) -> list[tuple]:
+        if table not in COLUMNS:
+            raise ValueError(f"table must be one of {tuple(COLUMNS)}, got {table!r}")
+        cols = columns or COLUMNS[table]
+        key = ", ".join(c for c in COLUMNS[table] if c in cols)
+        return [tuple(r) for r in self.db.execute(f"SELECT {key} FROM {table} ORDER BY {key}")]
+
+    # ---- export / import -------------------------------------------------------------
+
+    def export(self, out_dir: str | os.PathLike, fmt: str = "csv") -> list[Path]:
+        """Every table as ``<table>.csv`` (or ``.parquet``) in ``out_dir``, atomically."""
+        if fmt not in ("csv", "parquet"):
+            raise ValueError(f"format must be 'csv' or 'parquet', got {fmt!r}")
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        for table in TABLES:
+            rows = self.rows(table)
+            path = out / f"{table}.{fmt}"
+            tmp = path.with_name(path.name + ".tmp")
+            if fmt == "csv":
+                with tmp.open("w", newline="") as f:
+                    w = csv.writer(f)
+                    w.writerow(COLUMNS[table])
+                    w.writerows([_csv_cell(v) for v in r] for r in rows)
+            else:
+                import pyarrow as pa
+                import pyarrow.parquet as pq
+
+                cols = list(zip(*rows)) if rows else [[] for _ in COLUMNS[table]]
+                arrays = {c: list(v) for c, v in zip(COLUMNS[table], cols)}
+                pq.write_table(pa.table(arrays), tmp)
+            tmp.replace(path)
+            written.append(path)
+        return written
+
+    @classmethod
+    def from_export(cls, src: str | os.PathLike, path: str | os.PathLike = ":memory:") -> Store:
+        """A store (in memory by default) holding the tables of a CSV export."""
+        src = Path(src)
+        missing = [t for t in TABLES if not (src / f"{t}.csv").is_file()]
+        if missing:
+            raise ValueError(
+                f"{src} is not a store export: missing {', '.join(m + '.csv' for m in missing)}"
+            )
+        if str(path) != ":memory:" and Path(path).exists():
+            raise ValueError(f"{path} exists; import into a new file")
+        store = cls(path)
+        with store.transaction():
+            for table in TABLES:
+                with (src / f"{table}.csv").open(newline="") as f:
+                    reader = csv.reader(f)
+                    header = next(reader)
+                    if tuple(header) != COLUMNS[table]:
+                        raise ValueError(
+                            f"{src / (table + '.csv')}: columns {header} are not those of "
+                            f"this version's store {list(COLUMNS[table])}"
+                        )
+                    marks = ", ".join("?" * len(header))
+                    store.db.executemany(
+                        f"INSERT INTO {table} VALUES ({marks})",
+                        ([_from_csv(table, c, v) for c, v in zip(header, r)] for r in reader),
+                    )
+        return store
+
+
+_NUMERIC = {"seed", "step", "position", "attempts"}
+_FLOATS = {"value", "started", "finished", "wall_s"}
+
+
+def _csv_cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)  # round-trips exactly
+    return v
+
+
+def _from_csv(table: str, column: str, text: str):
+    if text == "":
+        return None
+    if column in _NUMERIC:
+        return int(text)
+    if column in _FLOATS:
+        return float(text)
+    return text
+
+
+def _check_version(path: Path) -> None:
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+        finally:
+            db.close()
+    except sqlite3.DatabaseError as err:
+        raise ValueError(f"{path} is not a biris store ({err})") from None
+    if row is None or row[0] != str(SCHEMA_VERSION):
+        got = "none" if row is None else row[0]
+        raise ValueError(
+            f"{path} was written by an incompatible version of biris (store schema {got}, "
+            f"this version reads schema {SCHEMA_VERSION}); use a new store file"
+        )
+
+
+class _Transaction:
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def __enter__(self):
+        self.db.execute("BEGIN IMMEDIATE")
+        return self.db
+
+    def __exit__(self, exc_type, exc, tb):
+        self.db.execute("COMMIT" if exc_type is None else "ROLLBACK")
+        return False

@@ -1,0 +1,221 @@
+"""Sweep files: a TOML table that expands into a flat list of jobs.
+
+A sweep names an experiment ``kind`` (see ``biris.experiments.kinds``) and the values of
+that kind's parameters::
+
+    name = "table2"             # the sweep's name in the store and the report
+    kind = "mujoco"             # which experiment every job runs
+    layout = "table2"           # how `biris report` shows it (table1, table2, ablation)
+    seeds = 10                  # seeds 0..9 (or an explicit list, e.g. [3, 4, 5])
+    seed_group = 1              # seeds per job (trained together in one process)
+
+    [fixed]                     # parameters shared by every job
+    steps = 1_000_000
+
+    [grid]                      # the Cartesian product of these lists
+    env = ["Ant-v5", "HalfCheetah-v5"]
+
+    [[variant]]                 # optional: named settings crossed with the grid
+    label = "sac"
+    algo = "sac"
+
+Jobs are grid point x variant x seed group. A job's id is a hash of its kind, its full
+parameter set (defaults filled in), its seeds and the kind's code version, so the same
+job in two sweeps, or in a re-run, is one row of the store.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from biris.experiments.kinds import KINDS, Kind, get_kind
+
+LAYOUTS = ("table1", "table2", "ablation", "plain")
+TOP_KEYS = ("name", "kind", "layout", "description", "seeds", "seed_group", "fixed", "grid",
+            "variant")  # fmt: skip
+
+
+def did_you_mean(word: str, choices) -> str:
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _unknown(what: str, key: str, allowed) -> ValueError:
+    allowed = sorted(allowed)
+    return ValueError(
+        f"unknown {what} {key!r}{did_you_mean(key, allowed)}; allowed: {', '.join(allowed)}"
+    )
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: a kind, its parameters (defaults filled in) and a seed group."""
+
+    kind: str
+    params: dict
+    seeds: tuple[int, ...]
+    label: str = ""
+    version: str = ""
+    job_id: str = field(init=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "job_id", job_hash(self.kind, self.params, self.seeds,
+                                                    self.version))  # fmt: skip
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind, "label": self.label, "params": self.params,
+                "seeds": list(self.seeds), "version": self.version}  # fmt: skip
+
+
+def canonical_json(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
+def job_hash(kind: str, params: dict, seeds, version: str) -> str:
+    text = canonical_json({"kind": kind, "params": params, "seeds": list(seeds), "v": version})
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    kind: str
+    layout: str
+    description: str
+    jobs: tuple[Job, ...]
+    spec: dict  # the expanded TOML (after --set overrides), stored with the sweep
+
+
+def _parse_value(text: str):
+    """A --set value: TOML syntax (numbers, booleans, lists, quoted strings) or a bare word."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(spec: dict, overrides: list[str]) -> dict:
+    """``--set key=value``: a top-level key (seeds, seed_group, name) or a parameter.
+
+    A parameter given in [grid] is replaced by the value (a list stays a grid axis, a
+    single value fixes it); otherwise it goes into [fixed].
+    """
+    spec = {k: (dict(v) if isinstance(v, dict) else v) for k, v in spec.items()}
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set takes key=value, got {item!r}")
+        value = _parse_value(text.strip())
+        if key in ("name", "seeds", "seed_group", "layout", "description"):
+            spec[key] = value
+        elif key in spec.get("grid", {}):
+            spec["grid"][key] = value if isinstance(value, list) else [value]
+        else:
+            spec.setdefault("fixed", {})[key] = value
+    return spec
+
+
+def load_spec(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"sweep file {str(path)!r} does not exist")
+    text = path.read_text()
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = str(err)
+        if "(at end of document)" in msg:  # tomllib gives no position there: say where
+            lines = text.splitlines() or [""]
+            where = f"line {len(lines)}, column {len(lines[-1]) + 1}, the end of the document"
+            msg = msg.replace("at end of document", f"at {where}")
+        raise ValueError(f"{path}: malformed TOML: {msg}") from None
+
+
+def _seed_list(value) -> list[int]:
+    if isinstance(value, bool):
+        raise ValueError(f"seeds must be a count or a list of seeds, got {value!r}")
+    if isinstance(value, int):
+        if value < 1:
+            raise ValueError(f"seeds must be >= 1, got {value}")
+        return list(range(value))
+    if (
+        isinstance(value, list)
+        and value
+        and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
+    ):
+        if len(set(value)) != len(value):
+            raise ValueError(f"seeds must not repeat, got {value}")
+        return list(value)
+    raise ValueError(f"seeds must be a count >= 1 or a list of seeds >= 0, got {value!r}")
+
+
+def expand(spec: dict, source: str = "<sweep>") -> Sweep:
+    """Check a parsed sweep and expand it into jobs; raises ValueError naming the problem."""
+    for key in spec:
+        if key not in TOP_KEYS:
+            raise _unknown(f"key in {source}:", key, TOP_KEYS)
+    name = spec.get("name")
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{source}: 'name' must be a non-empty string")
+    kind_name = spec.get("kind")
+    if kind_name not in KINDS:
+        raise ValueError(f"{source}: kind must be one of {sorted(KINDS)}, got {kind_name!r}"
+                         + (did_you_mean(str(kind_name), KINDS) if kind_name else ""))  # fmt: skip
+    kind: Kind = get_kind(kind_name)
+    layout = spec.get("layout", "plain")
+    if layout not in LAYOUTS:
+        raise ValueError(f"{source}: layout must be one of {LAYOUTS}, got {layout!r}")
+    seeds = _seed_list(spec.get("seeds", 1))
+    group = spec.get("seed_group", 1)
+    if isinstance(group, bool) or not isinstance(group, int) or group < 1:
+        raise ValueError(f"{source}: seed_group must be an integer >= 1, got {group!r}")
+    fixed = spec.get("fixed", {})
+    grid = spec.get("grid", {})
+    variants = spec.get("variant", [{}])
+    if not isinstance(fixed, dict) or not isinstance(grid, dict):
+        raise ValueError(f"{source}: [fixed] and [grid] must be tables")
+    if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
+        raise ValueError(f"{source}: variant must be an array of tables ([[variant]])")
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"{source}: grid.{key} must be a non-empty list, got {values!r}")
+    allowed = kind.param_names()
+    for where, table in [("fixed", fixed), ("grid", grid)] + [
+        (f"variant {i + 1}", {k: v for k, v in v.items() if k != "label"})
+        for i, v in enumerate(variants)
+    ]:
+        for key in table:
+            if key in ("seed", "seeds"):
+                raise ValueError(f"{source}: {where} sets {key!r}; give seeds at the top level")
+            if key not in allowed:
+                raise _unknown(f"parameter of kind {kind_name!r} in {source} ({where}):", key,
+                               allowed)  # fmt: skip
+    groups = [tuple(seeds[i : i + group]) for i in range(0, len(seeds), group)]
+    jobs, seen = [], set()
+    axes = list(grid)
+    for point in itertools.product(*(grid[a] for a in axes)):
+        for variant in variants:
+            params = {**fixed, **dict(zip(axes, point))}
+            params.update({k: v for k, v in variant.items() if k != "label"})
+            params = kind.normalise(params)  # defaults filled, every value checked
+            label = variant.get("label") or kind.label(params)
+            for g in groups:
+                kind.check_seeds(g)
+                job = Job(kind_name, params, g, label, kind.version)
+                if job.job_id not in seen:
+                    seen.add(job.job_id)
+                    jobs.append(job)
+    stored = {**spec, "seeds": seeds, "seed_group": group, "layout": layout}
+    return Sweep(name, kind_name, layout, spec.get("description", ""), tuple(jobs), stored)
+
+
+def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
+    spec = apply_overrides(load_spec(path), overrides or [])
+    return expand(spec, source=str(path))

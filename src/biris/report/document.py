@@ -1,0 +1,136 @@
+"""A report as a list of blocks, written both as Markdown and as one self-contained HTML
+page (figures embedded as data URIs, no network)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from biris._format import format_value
+
+
+@dataclass
+class Heading:
+    text: str
+    level: int = 2
+
+
+@dataclass
+class Para:
+    text: str
+
+
+@dataclass
+class Table:
+    """Rows of equal keys; ``bold`` holds (row index, key) pairs to set in bold."""
+
+    rows: list[dict]
+    bold: set = field(default_factory=set)
+    digits: int = 3
+
+
+@dataclass
+class Figure:
+    path: Path  # a PNG file, referenced relative to the report folder in Markdown
+    caption: str
+
+
+Block = Heading | Para | Table | Figure
+
+
+def _cell(v, digits: int) -> str:
+    return v if isinstance(v, str) else format_value(v, digits)
+
+
+def to_markdown(blocks: list[Block], root: Path) -> str:
+    out = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            out.append("#" * b.level + " " + b.text)
+        elif isinstance(b, Para):
+            out.append(b.text)
+        elif isinstance(b, Table):
+            if not b.rows:
+                out.append("(no rows)")
+                continue
+            keys = list(b.rows[0])
+            lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+            for i, r in enumerate(b.rows):
+                cells = [_cell(r[k], b.digits) for k in keys]
+                cells = [f"**{c}**" if (i, k) in b.bold else c for c, k in zip(cells, keys)]
+                lines.append("| " + " | ".join(cells) + " |")
+            out.append("\n".join(lines))
+        elif isinstance(b, Figure):
+            rel = Path(b.path).resolve().relative_to(root.resolve())
+            out.append(f"![{b.caption}]({rel.as_posix()})\n\n*{b.caption}*")
+    return "\n\n".join(out) + "\n"
+
+
+_CSS = """
+body { font-family: system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em;
+       color: #222; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
+th { background: #f3f3f3; }
+td:first-child, th:first-child { text-align: left; }
+figure { margin: 1.5em 0; }
+figure img { max-width: 100%; }
+figcaption { font-style: italic; color: #555; }
+code { background: #f3f3f3; padding: 0 0.2em; }
+"""
+
+# Marks <body data-figures="loaded/total"> once the page has loaded: a test (and a
+# reader's browser console) can tell that every embedded figure decoded.
+_CHECK = """
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var ok = imgs.filter(function (i) { return i.complete && i.naturalWidth > 0; }).length;
+  document.body.setAttribute('data-figures', ok + '/' + imgs.length);
+});
+"""
+
+
+def _inline(text: str) -> str:
+    """Escape, then the little Markdown used in paragraphs: `code` and **bold**."""
+    t = html.escape(text)
+    t = re.sub(r"`([^`]+)`", r"<code>\1</code>", t)
+    return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", t)
+
+
+def to_html(blocks: list[Block], title: str) -> str:
+    body = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            body.append(f"<h{b.level}>{_inline(b.text)}</h{b.level}>")
+        elif isinstance(b, Para):
+            body.append(f"<p>{_inline(b.text)}</p>")
+        elif isinstance(b, Table):
+            if not b.rows:
+                body.append("<p>(no rows)</p>")
+                continue
+            keys = list(b.rows[0])
+            head = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
+            rows = []
+            for i, r in enumerate(b.rows):
+                cells = []
+                for k in keys:
+                    c = html.escape(_cell(r[k], b.digits))
+                    cells.append(f"<td><strong>{c}</strong></td>" if (i, k) in b.bold
+                                 else f"<td>{c}</td>")  # fmt: skip
+                rows.append("<tr>" + "".join(cells) + "</tr>")
+            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}"
+                        "</tbody></table>")  # fmt: skip
+        elif isinstance(b, Figure):
+            data = base64.b64encode(Path(b.path).read_bytes()).decode()
+            cap = html.escape(b.caption)
+            body.append(f'<figure><img src="data:image/png;base64,{data}" alt="{cap}">'
+                        f"<figcaption>{cap}</figcaption></figure>")  # fmt: skip
+    return (
+        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head>\n"
+        f'<body data-figures="pending">\n' + "\n".join(body) + f"\n<script>{_CHECK}</script>\n"
+        "</body></html>\n"
+    )

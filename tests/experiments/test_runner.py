@@ -1,0 +1,76 @@
+"""The runner on both backends: skipping finished jobs, failures, equal rows everywhere."""
+
+import pytest
+
+from biris.experiments import Store, expand, run_sweep
+from biris.experiments.store import TABLES
+
+
+def synthetic(**fixed):
+    fixed = {"curve_points": 5, **fixed}
+    return expand({"name": "s", "kind": "synthetic", "seeds": 4, "seed_group": 2,
+                   "fixed": fixed, "grid": {"mean": [0.0, 1.0, 2.0]}})  # fmt: skip
+
+
+def content(st):
+    """What must agree between runs: every table but the timing/owner columns of jobs."""
+    out = {t: st.rows(t) for t in TABLES if t != "jobs"}
+    out["jobs"] = st.rows("jobs", ["job_id", "kind", "label", "params", "seeds", "version",
+                                   "status", "error"])  # fmt: skip
+    return out
+
+
+def test_in_process_and_pool_give_the_same_rows(tmp_path):
+    with Store(tmp_path / "a.db") as a, Store(tmp_path / "b.db") as b:
+        out = run_sweep(synthetic(), a, workers=1, progress=False)
+        assert (out.total, out.skipped, out.ran, out.failed) == (6, 0, 6, [])
+        run_sweep(synthetic(), b, workers=2, progress=False)
+        assert content(a) == content(b)
+        assert a.counts("s")["done"] == 6
+        again = run_sweep(synthetic(), a, workers=1, progress=False)
+        assert (again.skipped, again.ran) == (6, 0)
+        assert [j["attempts"] for j in a.jobs("s")] == [1] * 6
+
+
+def test_failures_are_recorded_and_retried_on_the_next_run(tmp_path):
+    with Store(tmp_path / "f.db") as st:
+        out = run_sweep(synthetic(fail=True), st, workers=1, progress=False)
+        assert len(out.failed) == 6 and "synthetic failure" in out.failed[0][1]
+        assert st.counts("s")["failed"] == 6
+        assert "RuntimeError: synthetic failure" in st.jobs("s")[0]["error"]
+        assert "2 jobs" not in out.summary() and "failed: synthetic" in out.summary()
+        again = run_sweep(synthetic(fail=True), st, workers=1, progress=False)
+        assert again.ran == 6 and st.jobs("s")[0]["attempts"] == 2
+
+
+def test_bad_runner_arguments(tmp_path):
+    with Store(tmp_path / "x.db") as st:
+        with pytest.raises(ValueError, match="backend must be one of"):
+            run_sweep(synthetic(), st, backend="slurm")
+        with pytest.raises(ValueError, match="workers must be"):
+            run_sweep(synthetic(), st, workers=0)
+        with pytest.raises(ValueError, match="--address is for --backend ray"):
+            run_sweep(synthetic(), st, address="auto")
+        assert st.sweeps() == []  # nothing registered
+
+
+def test_progress_line_counts_jobs(tmp_path):
+    import io
+
+    buf = io.StringIO()
+    with Store(tmp_path / "p.db") as st:
+        run_sweep(synthetic(), st, workers=1, stream=buf)
+    text = buf.getvalue()
+    assert "[s] 0/6 jobs done, 0 failed" in text and "[s] 6/6 jobs done, 0 failed" in text
+    assert "ETA" in text
+
+
+def test_ray_backend_gives_the_rows_of_the_local_one(tmp_path):
+    pytest.importorskip("ray")
+    with Store(tmp_path / "local.db") as a, Store(tmp_path / "ray.db") as b:
+        run_sweep(synthetic(), a, workers=1, progress=False)
+        out = run_sweep(synthetic(), b, backend="ray", workers=2, progress=False)
+        assert out.ran == 6 and not out.failed
+        assert content(a) == content(b)
+        failed = run_sweep(synthetic(fail=True), b, backend="ray", workers=2, progress=False)
+        assert len(failed.failed) == 6 and "synthetic failure" in failed.failed[0][1]

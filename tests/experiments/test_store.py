@@ -1,0 +1,104 @@
+"""The results store: atomic records, version check, export and import."""
+
+import math
+import sqlite3
+
+import pytest
+
+from biris.experiments import JobResult, Store, expand
+from biris.experiments.store import TABLES
+
+
+def sweep(n=2):
+    return expand({"name": "s", "kind": "synthetic", "seeds": n, "grid": {"mean": [0.0, 1.0]}})
+
+
+def result(job):
+    return JobResult(metrics=[("x", job.seeds[0], "a", 1.5), ("x", job.seeds[0], "nan", math.nan),
+                              ("x", job.seeds[0], "inf", math.inf)],
+                     curves=[("x", job.seeds[0], "y", t, t * 0.5) for t in range(3)],
+                     info={"wall_s": 0.25})  # fmt: skip
+
+
+def test_record_marks_done_with_every_row(tmp_path):
+    sw = sweep()
+    with Store(tmp_path / "r.db") as st:
+        st.add_sweep(sw)
+        assert st.counts("s") == {"pending": 4, "running": 0, "done": 0, "failed": 0}
+        job = sw.jobs[0]
+        assert st.claim(job)
+        assert st.counts("s")["running"] == 1
+        st.record(job, result(job), "abc")
+        assert st.status()[job.job_id] == "done"
+        assert not st.claim(job)  # done jobs are never run again
+        got = {r["name"]: r["value"] for r in st.metrics(job.job_id)}
+        assert got["a"] == 1.5 and got["nan"] is None and got["inf"] == math.inf
+        assert [r["value"] for r in st.curves(job.job_id)] == [0.0, 0.5, 1.0]
+        j = st.jobs("s", status="done")[0]
+        assert j["git_revision"] == "abc" and j["wall_s"] == 0.25 and j["attempts"] == 1
+
+
+def test_failed_transaction_leaves_nothing(tmp_path):
+    sw = sweep()
+    with Store(tmp_path / "r.db") as st:
+        st.add_sweep(sw)
+        job = sw.jobs[0]
+        st.claim(job)
+        bad = result(job)
+        bad.curves.append(("x", job.seeds[0], "y", 0, 9.0))  # duplicate key: the insert fails
+        with pytest.raises(sqlite3.IntegrityError):
+            st.record(job, bad)
+        assert st.metrics(job.job_id) == [] and st.curves(job.job_id) == []
+        assert st.status()[job.job_id] == "running"
+
+
+def test_a_dead_owner_releases_its_job(tmp_path):
+    sw = sweep()
+    with Store(tmp_path / "r.db") as st:
+        st.add_sweep(sw)
+        job = sw.jobs[0]
+        st.db.execute("UPDATE jobs SET status='running', owner=? WHERE job_id=?",
+                      (f"{__import__('socket').gethostname()}:999999999", job.job_id))  # fmt: skip
+        assert st.claim(job)  # pid 999999999 does not exist
+
+
+def test_incompatible_store_is_refused_untouched(tmp_path):
+    p = tmp_path / "old.db"
+    with Store(p) as st:
+        st.db.execute("UPDATE meta SET value = '0' WHERE key = 'schema_version'")
+    before = p.read_bytes()
+    with pytest.raises(ValueError, match="incompatible version.*schema 0"):
+        Store(p)
+    assert p.read_bytes() == before
+    junk = tmp_path / "junk.db"
+    junk.write_text("not a database at all, just text" * 10)
+    with pytest.raises(ValueError, match="not a biris store"):
+        Store(junk)
+    with pytest.raises(ValueError, match="does not exist"):
+        Store(tmp_path / "missing.db", create=False)
+    assert not (tmp_path / "missing.db").exists()
+
+
+def test_csv_export_round_trips_and_parquet_is_readable(tmp_path):
+    sw = sweep()
+    with Store(tmp_path / "r.db") as st:
+        st.add_sweep(sw)
+        for job in sw.jobs[:3]:
+            st.claim(job)
+            st.record(job, result(job))
+        st.fail(sw.jobs[3], "RuntimeError: boom")
+        st.export(tmp_path / "csv")
+        st.export(tmp_path / "pq", "parquet")
+        rows = {t: st.rows(t) for t in TABLES}
+    back = Store.from_export(tmp_path / "csv")
+    for t in TABLES:
+        assert back.rows(t) == rows[t], t
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "pq" / "metrics.parquet")
+    assert table.num_rows == len(rows["metrics"])
+    assert set(table.column_names) == {"job_id", "variant", "seed", "name", "value"}
+    with pytest.raises(ValueError, match="missing"):
+        Store.from_export(tmp_path)
+    with pytest.raises(ValueError, match="format must be"):
+        back.export(tmp_path / "x", "xlsx")

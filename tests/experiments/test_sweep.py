@@ -1,0 +1,115 @@
+"""Sweep files: expansion into jobs, stable job ids, overrides and bad input."""
+
+from pathlib import Path
+
+import pytest
+
+from biris.experiments import apply_overrides, expand, load_sweep
+from biris.experiments.sweep import load_spec
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def spec(**kw):
+    base = {"name": "s", "kind": "synthetic", "seeds": 4, "seed_group": 2,
+            "grid": {"mean": [0.0, 1.0, 2.0]}}  # fmt: skip
+    base.update(kw)
+    return base
+
+
+def test_expansion_is_grid_times_variants_times_seed_groups():
+    sw = expand(spec(variant=[{"label": "a"}, {"label": "b", "n_metrics": 1}]))
+    assert len(sw.jobs) == 3 * 2 * 2
+    assert {j.seeds for j in sw.jobs} == {(0, 1), (2, 3)}
+    assert len({j.job_id for j in sw.jobs}) == len(sw.jobs)
+    assert {j.label for j in sw.jobs} == {"a", "b"}
+    # defaults are filled in, so the id does not depend on how a value was written
+    full = expand(spec(fixed={"n_metrics": 3, "sleep_s": 0.0}))
+    assert [j.job_id for j in full.jobs] == [j.job_id for j in expand(spec()).jobs]
+    assert full.jobs[0].params == {"mean": 0.0, "n_metrics": 3, "curve_points": 20,
+                                   "sleep_s": 0.0, "fail": False}  # fmt: skip
+
+
+def test_job_id_changes_with_params_seeds_and_version():
+    a = expand(spec()).jobs[0]
+    assert expand(spec(fixed={"n_metrics": 4})).jobs[0].job_id != a.job_id
+    assert expand(spec(seeds=[5, 6])).jobs[0].job_id != a.job_id
+    from biris.experiments.sweep import Job
+
+    assert Job(a.kind, a.params, a.seeds, a.label, "2").job_id != a.job_id
+
+
+def test_overrides():
+    s = apply_overrides(spec(), ["seeds=2", "mean=5", "n_metrics=1", "name=other"])
+    sw = expand(s)
+    assert sw.name == "other" and len(sw.jobs) == 1
+    assert sw.jobs[0].params["mean"] == 5 and sw.jobs[0].params["n_metrics"] == 1
+    s = apply_overrides(spec(), ["mean=[1.0, 2.0]"])
+    assert len(expand(s).jobs) == 2 * 2
+    with pytest.raises(ValueError, match="key=value"):
+        apply_overrides(spec(), ["seeds"])
+
+
+def test_shipped_sweeps_expand():
+    counts = {"table1.toml": 18, "table2.toml": 300, "ablate_clip.toml": 40,
+              "ablate_alpha.toml": 30, "smoke.toml": 6}  # fmt: skip
+    for name, n in counts.items():
+        assert len(load_sweep(ROOT / "sweeps" / name).jobs) == n, name
+    for path in (ROOT / "sweeps" / "reduced").glob("*.toml"):
+        assert load_sweep(path).jobs, path
+
+
+def test_malformed_toml_names_line_and_column(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "x"\nkind = "synthetic"\nseeds = [1,\n')
+    with pytest.raises(ValueError, match=r"malformed TOML.*line 3, column 12"):
+        load_spec(p)
+    p.write_text('name = "x"\nkind = = 3\n')
+    with pytest.raises(ValueError, match=r"malformed TOML.*line 2, column 8"):
+        load_spec(p)
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"seedz": 3}, r"unknown key.*'seedz'.*did you mean 'seeds'"),
+        ({"fixed": {"meen": 1.0}}, r"unknown parameter.*'meen'.*did you mean 'mean'"),
+        ({"kind": "synthetik"}, r"kind must be one of.*did you mean 'synthetic'"),
+        ({"seeds": 0}, "seeds must be >= 1"),
+        ({"seeds": [1, 1]}, "must not repeat"),
+        ({"seed_group": 0}, "seed_group"),
+        ({"grid": {"mean": []}}, "non-empty list"),
+        ({"fixed": {"seed": 3}}, "give seeds at the top level"),
+        ({"fixed": {"n_metrics": -1}}, "n_metrics"),
+        ({"layout": "fancy"}, "layout must be one of"),
+        ({"name": ""}, "'name' must be"),
+    ],
+)
+def test_bad_input_is_named(bad, message):
+    with pytest.raises(ValueError, match=message):
+        expand(spec(**bad))
+
+
+def test_mujoco_params_are_checked_before_any_work():
+    base = {"name": "m", "kind": "mujoco", "fixed": {"env": "InvertedPendulum-v5"}}
+    with pytest.raises(ValueError, match="biris_alpha"):
+        expand({**base, "grid": {"biris_alpha": [-1.0]}})
+    with pytest.raises(ValueError, match="registered Gymnasium task"):
+        expand({**base, "fixed": {"env": "NoSuchEnv-v0"}})
+    with pytest.raises(ValueError, match="did you mean 'biris_beta'"):
+        expand({**base, "grid": {"biris_bta": [-1.0]}})
+    with pytest.raises(ValueError, match="consecutive seeds"):
+        expand({**base, "seeds": [0, 2], "seed_group": 2})
+    with pytest.raises(ValueError, match="batch_size"):
+        expand({**base, "fixed": {"env": "InvertedPendulum-v5", "warmup": 10}})
+
+
+def test_table1_params_are_checked():
+    base = {"name": "t", "kind": "table1"}
+    with pytest.raises(ValueError, match="Supported task ids"):
+        expand({**base, "fixed": {"task": "MiniGrid-Nope-v0"}})
+    with pytest.raises(ValueError, match="methods must be"):
+        expand({**base, "fixed": {"methods": ["PG+XYZ"]}})
+    sw = expand({**base, "fixed": {"methods": ["PG+IS"]}, "grid": {"m": [30, 40]}})
+    assert [j.label for j in sw.jobs] == ["MiniGrid-Empty-5x5-v0 m=30",
+                                          "MiniGrid-Empty-5x5-v0 m=40"]  # fmt: skip

@@ -1,0 +1,153 @@
+"""``biris report`` end to end: sweeps of every layout -> store -> Markdown, HTML, PNGs.
+
+One store is built once per module (a small Table 1 cell over two seed groups, tiny SAC
+runs for the Table 2 and ablation layouts, a synthetic sweep) and reported twice: from
+the store file and from its CSV export.
+"""
+
+import json
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biris.cli import main
+from biris.experiments import Store, expand, run_sweep
+from biris.report import build_report
+from biris.report.build import probability_of_improvement
+
+TINY = dict(env="InvertedPendulum-v5", steps=200, warmup=64, batch_size=32, hidden=[16, 16],
+            buffer_size=500, eval_every=100, eval_episodes=2, reuse_states=50)  # fmt: skip
+
+
+def sweeps():
+    return [
+        expand({"name": "t1", "kind": "table1", "layout": "table1", "seeds": 4, "seed_group": 2,
+                "fixed": {"task": "MiniGrid-Empty-8x8-v0", "m": 30}}),
+        expand({"name": "t2", "kind": "mujoco", "layout": "table2", "seeds": 2, "seed_group": 2,
+                "fixed": TINY, "variant": [{"algo": "sac"}, {"algo": "sac", "biris_alpha": 0.05}]}),
+        expand({"name": "clip", "kind": "mujoco", "layout": "ablation", "seeds": 2,
+                "seed_group": 2, "fixed": {**TINY, "biris_alpha": 0.05},
+                "grid": {"biris_beta": [-1.0, -2.0]}}),
+        expand({"name": "smoke", "kind": "synthetic", "seeds": 2}),
+    ]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    d = tmp_path_factory.mktemp("report")
+    with Store(d / "r.db") as st:
+        for sw in sweeps():
+            out = run_sweep(sw, st, workers=1, progress=False)
+            assert not out.failed, out.summary()
+        st.export(d / "export")
+    return d
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    assert data[12:16] == b"IHDR" and data[-8:-4] == b"IEND", f"{path} is truncated"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_report_sections_tables_and_figures(store):
+    out = store / "rep"
+    written = build_report(store / "r.db", out, reps=200)
+    assert {p.name for p in written} >= {"report.md", "report.html", "summary.json"}
+    md = (out / "report.md").read_text()
+    for heading in ("Sweep `t1` (table1)", "Sweep `t2` (table2)", "Sweep `clip` (ablation)",
+                    "Sweep `smoke` (plain)", "rliable aggregates"):  # fmt: skip
+        assert heading in md, heading
+    assert "| m | method | 8x8 |" in md and "(2.04)" in md  # paper's number beside ours
+    assert "SAC+BIRIS" in md and "(5797.9 ± 492.1)" not in md  # no paper value: not Table 2's tasks
+    summary = json.loads((out / "summary.json").read_text())
+    rows = summary["t1"]["table1_rows"]
+    assert {r["method"] for r in rows} == {"PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS"}
+    assert all(r["seeds"] == 4 for r in rows)  # the two seed groups merged
+    t2 = summary["t2"]["table2"]
+    assert set(t2) == {"sac|InvertedPendulum-v5", "sac+biris|InvertedPendulum-v5"}
+    assert t2["sac|InvertedPendulum-v5"]["seeds"] == 2
+    assert set(summary["clip"]["ablation"]) == {"biris_beta -1", "biris_beta -2"}
+    figures = sorted((out / "figures").glob("*.png"))
+    assert {f.name for f in figures} == {"t1_boxplots.png", "t1_fig1b.png", "t2_return_mean.png",
+                                         "t2_reuse_error.png", "clip_return_mean.png"}  # fmt: skip
+    for f in figures:
+        w, h = png_size(f)
+        assert w > 100 and h > 100
+    # curves: one task panel of 4.2 x 3.4 inches at 120 dpi
+    assert png_size(out / "figures" / "t2_return_mean.png") == (504, 408)
+    # box plots: one 3.2 x 2.8 inch panel per (task, m) cell
+    import matplotlib.image
+
+    img = matplotlib.image.imread(out / "figures" / "t1_boxplots.png")
+    assert img.shape[:2] == tuple(reversed(png_size(out / "figures" / "t1_boxplots.png")))
+    for f in figures:
+        assert f"figures/{f.name}" in md
+
+
+def test_report_from_the_csv_export_is_the_same(store):
+    build_report(store / "r.db", store / "a", reps=200)
+    build_report(store / "export", store / "b", reps=200)
+    a = json.loads((store / "a" / "summary.json").read_text())
+    b = json.loads((store / "b" / "summary.json").read_text())
+    assert a == b
+
+
+def test_html_is_self_contained_and_every_figure_loads_in_chromium(store):
+    out = store / "html"
+    build_report(store / "r.db", out, reps=200)
+    html = (out / "report.html").read_text()
+    n = len(list((out / "figures").glob("*.png")))
+    assert html.count("data:image/png;base64,") == n and "http" not in html.split("<body")[1]
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("no chromium on PATH (.ci/run installs Debian's chromium)")
+    cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+           "--no-first-run", "--disable-background-networking", "--disable-component-update",
+           "--disable-sync", f"--user-data-dir={store / 'chromium-profile'}",
+           "--virtual-time-budget=5000", "--dump-dom", (out / "report.html").as_uri()]  # fmt: skip
+    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
+    assert f'data-figures="{n}/{n}"' in dom, dom[:300]
+
+
+def test_report_command_and_bad_source(store, tmp_path, capsys):
+    assert main(["report", str(store / "export"), "--out", str(tmp_path / "r"),
+                 "--reps", "100"]) == 0  # fmt: skip
+    assert (tmp_path / "r" / "report.html").exists()
+    assert main(["report", str(tmp_path / "nope.db"), "--out", str(tmp_path / "x")]) == 2
+    assert "neither a store file nor an export folder" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    assert main(["report", str(store / "export"), "--out", str(tmp_path / "y"),
+                 "--reps", "1"]) == 2  # fmt: skip
+    assert not (tmp_path / "y").exists()
+
+
+def test_probability_of_improvement_is_rliables():
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 4, size=(7, 3)).astype(float)  # ties included
+    y = rng.integers(0, 4, size=(5, 3)).astype(float)
+    assert probability_of_improvement(x, y) == pytest.approx(
+        metrics.probability_of_improvement(x, y)
+    )
+    same = rng.normal(size=(4, 2))
+    assert probability_of_improvement(same, same) == pytest.approx(0.5)
+
+
+def test_bootstrap_cis_repeat_and_leave_numpys_global_state_alone():
+    from biris.report.build import _rliable_pairs
+
+    rng = np.random.default_rng(1)
+    pairs = {"a": (rng.normal(size=(6, 3)), rng.normal(size=(6, 3)))}
+    np.random.seed(123)  # noqa: NPY002
+    before = np.random.random()  # noqa: NPY002
+    np.random.seed(123)  # noqa: NPY002
+    first = _rliable_pairs(pairs, 100, 0)
+    assert np.random.random() == before  # noqa: NPY002
+    assert _rliable_pairs(pairs, 100, 0) == first
+    assert _rliable_pairs(pairs, 100, 1) != first
