@@ -1,0 +1,54 @@
+"""``biris sweep``, ``biris status`` and ``biris export`` through the command line."""
+
+from pathlib import Path
+
+from biris.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_sweep_status_export(tmp_path, capsys):
+    store = tmp_path / "s.db"
+    smoke = str(ROOT / "sweeps" / "smoke.toml")
+    assert main(["sweep", smoke, "--store", str(store), "--dry-run"]) == 0
+    assert "smoke (synthetic): 6 jobs" in capsys.readouterr().out and not store.exists()
+    args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--set", "sleep_s=0"]
+    assert main(args) == 0
+    assert "6 run now (0 failed)" in capsys.readouterr().out
+    assert main(args) == 0
+    assert "6 already done, 0 run now" in capsys.readouterr().out
+    assert main(["sweep", smoke, "--store", str(store), "--dry-run", "--set", "sleep_s=0"]) == 0
+    assert capsys.readouterr().out.count("| done ") == 6
+    assert main(["status", str(store)]) == 0
+    assert "| smoke | synthetic | plain  | 0       | 0       | 6    | 0      |" in (
+        capsys.readouterr().out
+    )
+    assert main(["export", str(store), "--out", str(tmp_path / "e")]) == 0
+    assert sorted(p.name for p in (tmp_path / "e").iterdir()) == [
+        "curves.csv", "jobs.csv", "metrics.csv", "sweep_jobs.csv", "sweeps.csv"
+    ]  # fmt: skip
+
+
+def test_failed_jobs_exit_2_with_their_error(tmp_path, capsys):
+    store = tmp_path / "f.db"
+    smoke = str(ROOT / "sweeps" / "smoke.toml")
+    args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--set", "fail=true",
+            "--no-progress"]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "6 failed" in err and "synthetic failure" in err and "re-run to retry" in err
+    assert main(["status", str(store)]) == 0
+    assert capsys.readouterr().out.count("failed: smoke") == 6
+
+
+def test_bad_sweeps_write_nothing(tmp_path, capsys):
+    store = tmp_path / "never.db"
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "b"\nkind = "synthetic"\n[fixed]\nsleep = 1\n')
+    assert main(["sweep", str(bad), "--store", str(store)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown parameter" in err and "did you mean 'sleep_s'" in err
+    assert main(["sweep", str(tmp_path / "missing.toml"), "--store", str(store)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["status", str(store)]) == 2
+    assert not store.exists()
