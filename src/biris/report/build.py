@@ -412,7 +412,8 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
         text = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
                          for k, v in key.items())  # fmt: skip
         labels.append(text)
-        data[text] = {"table2": r.table2_figure(), "best_per_seed": r.best_per_seed(),
+        data[text] = {"key": key, "table2": r.table2_figure(), "best_per_seed": r.best_per_seed(),
+                      "smoothness": _smoothness(r),
                       "final": [float(final.mean()), float(final.std())],
                       "steps": r.config.steps, "seeds": len(r.seeds)}  # fmt: skip
     path = figs / f"{sweep}_return_mean.png"
@@ -473,6 +474,18 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
                 for j in failed)))  # fmt: skip
         blocks += b
         summary[name] = {"layout": layout, "counts": dict(counts), **data}
+    from biris.report.claims import claims_table
+
+    rows = claims_table(summary)
+    if rows:
+        blocks += [
+            Heading("The paper's claims (C1-C11)"),
+            Para("Each claim judged from the sweeps above, by the rules of "
+                 "`biris.report.claims` (stated in each row). MuJoCo claims are judged with "
+                 "rliable's probability of improvement and its CI, at the budget given."),
+            Table(rows),
+        ]  # fmt: skip
+        summary["claims"] = rows
     return blocks, summary
 
 

@@ -1,0 +1,255 @@
+"""The paper's claims C1-C11, each judged from a report's summary by a stated rule.
+
+Verdicts: "reproduced", "partly reproduced", "not reproduced", or "not testable at this
+budget" (with why). MiniGrid claims (C1-C6) count cells of the Table 1 sweep; MuJoCo
+claims (C7-C11) use rliable's probability of improvement P(X > Y) with its 95%
+stratified-bootstrap CI: reproduced when the CI lies on the claimed side of 0.5, not
+reproduced when it lies on the other side, not testable when it spans 0.5 or every
+method scores the same (a saturated task).
+"""
+
+from __future__ import annotations
+
+import math
+
+FULL_STEPS = 1_000_000
+SIZE_ORDER = (("5x5", "6x6", "8x8", "16x16"), ("5x5-random", "6x6-random"))
+
+
+def _row(claim: str, evidence: str, budget: str, verdict: str) -> dict:
+    return {"claim": claim, "evidence": evidence, "budget": budget, "verdict": verdict}
+
+
+def _count_verdict(n: int, total: int, partly_at: float = 0.75) -> str:
+    if total == 0:
+        return "not testable at this budget (no cells)"
+    if n == total:
+        return "reproduced"
+    return "partly reproduced" if n >= partly_at * total else "not reproduced"
+
+
+def _table1_claims(t1: dict) -> list[dict]:
+    rows = t1.get("table1_rows", [])
+    if not rows:
+        return []
+    by = {(r["task"], r["m"], r["method"]): r for r in rows}
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    sizes = sorted({r["m"] for r in rows})
+    seeds = sorted({r["seeds"] for r in rows})
+    budget = (f"{len(tasks)} tasks x m in {sizes}, {'/'.join(map(str, seeds))} seeds per cell, "
+              "20 Adam steps")  # fmt: skip
+    out = []
+
+    def rel(t, m, me):
+        r = by.get((t, m, me))
+        return None if r is None else r["rel_bias"]
+
+    cells = [(t, m) for t in tasks for m in sizes if (t, m, "PG+IS") in by]
+    n = sum(by[(t, m, "PG+IS")]["mean_j_hat"] > by[(t, m, "PG+IS")]["mean_j"] for t, m in cells)
+    out.append(_row("C1 PG+IS overestimates (mean J_hat > mean J) in every cell",
+                    f"{n}/{len(cells)} cells", budget, _count_verdict(n, len(cells))))  # fmt: skip
+
+    seqs = ok = 0
+    for me in ("PG+IS", "PG+WIS"):
+        for m in sizes:
+            for order in SIZE_ORDER:
+                vals = [rel(t, m, me) for t in order if rel(t, m, me) is not None]
+                if len(vals) >= 2:
+                    seqs += 1
+                    ok += all(a < b for a, b in zip(vals, vals[1:]))
+    out.append(_row("C2 the relative reuse bias grows with grid size",
+                    f"increasing along 5x5 < 6x6 < 8x8 < 16x16 (and 5x5-random < 6x6-random) "
+                    f"in {ok}/{seqs} (estimator, m) sequences", budget,
+                    _count_verdict(ok, seqs)))  # fmt: skip
+
+    if len(sizes) >= 2:
+        lo, hi = sizes[0], sizes[-1]
+        pairs = [(t, me) for t in tasks for me in ("PG+IS", "PG+WIS")
+                 if rel(t, lo, me) is not None and rel(t, hi, me) is not None]  # fmt: skip
+        n = sum(rel(t, hi, me) < rel(t, lo, me) for t, me in pairs)
+        out.append(_row(f"C3 it shrinks as the buffer grows from {lo} to {hi}",
+                        f"smaller at m={hi} in {n}/{len(pairs)} (task, estimator) pairs", budget,
+                        _count_verdict(n, len(pairs))))  # fmt: skip
+
+    pairs = [(t, m) for t, m in cells if (t, m, "PG+WIS") in by]
+    n = sum(abs(rel(t, m, "PG+WIS")) < abs(rel(t, m, "PG+IS")) for t, m in pairs)
+    out.append(_row("C4 WIS has a smaller reuse bias than IS", f"{n}/{len(pairs)} cells", budget,
+                    _count_verdict(n, len(pairs))))  # fmt: skip
+
+    pairs = [(t, m, me) for t, m in cells for me in ("PG+IS", "PG+WIS")
+             if (t, m, me + "+BIRIS") in by]  # fmt: skip
+    n = sum(abs(rel(t, m, me + "+BIRIS")) < abs(rel(t, m, me)) for t, m, me in pairs)
+    inside = sum(
+        by[(t, m, me + "+BIRIS")]["rel_bias_lo"] <= by[(t, m, me + "+BIRIS")]["paper_rel_bias"]
+        <= by[(t, m, me + "+BIRIS")]["rel_bias_hi"] for t, m, me in pairs
+    )  # fmt: skip
+    imp = {me: [by[(t, m, me)]["improvement"] for t, m in cells if (t, m, me) in by]
+           for me in ("PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS")}  # fmt: skip
+    mean = {k: (sum(v) / len(v) if v else math.nan) for k, v in imp.items()}
+    agg = t1.get("aggregates", {})
+    p_text = "; ".join(
+        f"{k}: P(smaller |error|) {v['p_smaller_error']:.2f} "
+        f"[{v['p_smaller_error_ci'][0]:.2f}, {v['p_smaller_error_ci'][1]:.2f}], "
+        f"P(larger improvement) {v['p_larger_improvement']:.2f} "
+        f"[{v['p_larger_improvement_ci'][0]:.2f}, {v['p_larger_improvement_ci'][1]:.2f}]"
+        for k, v in agg.items()
+    )
+    if pairs and n >= 0.9 * len(pairs):
+        verdict = "reproduced" if inside >= len(pairs) / 2 else (
+            "partly reproduced: the direction, not the size (the paper's BIRIS figure lies "
+            "inside our CI in few cells)")  # fmt: skip
+    else:
+        verdict = _count_verdict(n, len(pairs))
+    out.append(_row(
+        "C5 BIRIS reduces the reuse bias of IS and WIS in almost every cell; its cost",
+        f"|bias| lower in {n}/{len(pairs)} (cell, estimator) pairs; the paper's BIRIS figure "
+        f"inside our 95% CI in {inside}/{len(pairs)}; mean true improvement PG+IS "
+        f"{mean['PG+IS']:.4f} -> +BIRIS {mean['PG+IS+BIRIS']:.4f}, PG+WIS {mean['PG+WIS']:.4f} "
+        f"-> +BIRIS {mean['PG+WIS+BIRIS']:.4f}; {p_text}. Against fewer or smaller steps: "
+        "`biris tradeoff` (docs/results.md)", budget, verdict))  # fmt: skip
+
+    delta = max(r["delta"] for r in rows)
+    cov = min(r["bound_coverage"] for r in rows)
+    out.append(_row(f"C6 Theorem 4's bound holds with frequency >= 1 - delta ({1 - delta:g})",
+                    f"lowest coverage over {len(rows)} (cell, method) pairs: {cov:.3f}", budget,
+                    "reproduced" if cov >= 1 - delta else "not reproduced"))  # fmt: skip
+    return out
+
+
+def _p_verdict(p: dict | None, claimed_side: str, saturated: bool) -> str:
+    if saturated:
+        return "not testable at this budget: every method reaches the same score (saturated)"
+    if p is None:
+        return "not testable at this budget: the pair was not run"
+    lo, hi = p["ci"]
+    above, below = lo > 0.5, hi < 0.5
+    if claimed_side == ">":  # the claim: X better than Y
+        if above:
+            return "reproduced"
+        if below:
+            return "not reproduced"
+    else:  # the claim: X not better than Y
+        if above:
+            return "not reproduced"
+        if below:
+            return "reproduced"
+    return f"not testable at this budget: the CI [{lo:.2f}, {hi:.2f}] spans 0.5"
+
+
+def _mujoco_claims(summary: dict) -> list[dict]:
+    out, c11 = [], []
+    t2s = [(k, v) for k, v in summary.items() if v.get("layout") == "table2" and v.get("table2")]
+    for name, t2 in t2s:
+        data, agg = t2["table2"], t2.get("aggregates", {})
+        envs = sorted({k.split("|")[1] for k in data})
+        steps = sorted({v["steps"] for v in data.values()})
+        seeds = sorted({v["seeds"] for v in data.values()})
+        budget = (f"sweep {name}: {', '.join(envs)}; {'/'.join(map(str, steps))} steps, "
+                  f"{'/'.join(map(str, seeds))} seeds (the paper: 1M, 10)")  # fmt: skip
+        figs = [v["table2"] for v in data.values()]
+        saturated = (len(figs) >= 2 and len({round(f[0], 6) for f in figs}) == 1
+                     and all(f[1] == 0 for f in figs))  # fmt: skip
+
+        def fig(n, e, data=data):
+            v = data.get(f"{n}|{e}")
+            return None if v is None else v["table2"][0]
+
+        for claim, pairs, side in (
+            ("C7 SAC+BIRIS >= SAC and TD3+BIRIS >= TD3 in best return",
+             (("SAC+BIRIS", "SAC"), ("TD3+BIRIS", "TD3")), ">"),
+            ("C8 PER does not beat uniform replay", (("SAC+PER", "SAC"), ("TD3+PER", "TD3")),
+             "not >"),
+        ):  # fmt: skip
+            parts, verdicts = [], []
+            for x, y in pairs:
+                p = agg.get(f"{x} vs {y}")
+                per_env = ", ".join(
+                    f"{e} {fig(x.lower(), e):.1f} vs {fig(y.lower(), e):.1f}"
+                    for e in envs
+                    if fig(x.lower(), e) is not None and fig(y.lower(), e) is not None
+                )
+                ptxt = "" if p is None else f"; P({x} > {y}) {p['p']:.2f} [{p['ci'][0]:.2f}, " \
+                                           f"{p['ci'][1]:.2f}]"  # fmt: skip
+                parts.append(f"{x} vs {y}: {per_env}{ptxt}")
+                verdicts.append(f"{x}: {_p_verdict(p, side, saturated)}")
+            out.append(_row(claim, "; ".join(parts), budget, "; ".join(verdicts)))
+        parts, n, total = [], 0, 0
+        for algo in ("sac", "td3"):
+            for e in envs:
+                a, b = data.get(f"{algo}+biris|{e}"), data.get(f"{algo}|{e}")
+                if a and b:
+                    total += 1
+                    n += a["smoothness"] <= b["smoothness"]
+                    parts.append(f"{algo.upper()} {e}: {a['smoothness']:.1f} vs "
+                                 f"{b['smoothness']:.1f}")  # fmt: skip
+        verdict = ("not testable at this budget: every method reaches the same score "
+                   "(saturated)" if saturated else _count_verdict(n, total, 1.0))  # fmt: skip
+        if not saturated and max(steps) < FULL_STEPS and total:
+            verdict += f" at this budget ({n}/{total})"
+        c11.append(_row("C11 BIRIS curves are smoother (lower std across seeds)",
+                        "mean across-seed std over the curve, +BIRIS vs base: "
+                        + "; ".join(parts), budget, verdict))  # fmt: skip
+    if not t2s:
+        out += [_row(c, "no Table 2 sweep in the store", "-", "not testable: not run")
+                for c in ("C7 SAC+BIRIS >= SAC and TD3+BIRIS >= TD3 in best return",
+                          "C8 PER does not beat uniform replay")]  # fmt: skip
+        c11 = [_row("C11 BIRIS curves are smoother (lower std across seeds)",
+                    "no Table 2 sweep in the store", "-", "not testable: not run")]  # fmt: skip
+    return out + _ablation_claims(summary) + c11
+
+
+def _ablation_claims(summary: dict) -> list[dict]:
+    found = {"biris_beta": None, "biris_alpha": None}
+    for name, v in summary.items():
+        if v.get("layout") == "ablation" and v.get("ablation"):
+            keys = next(iter(v["ablation"].values()))["key"]
+            for k in found:
+                if k in keys and found[k] is None:
+                    found[k] = (name, v["ablation"])
+    out = []
+    for key, claim in (("biris_beta", "C9 beta in {-0.5, -1, -2} alike, beta = -10 collapses "
+                                      "(SAC, Ant)"),
+                       ("biris_alpha", "C10 alpha in {0.01, 0.05, 0.1} performs alike (TD3, "
+                                       "HalfCheetah)")):  # fmt: skip
+        if found[key] is None:
+            out.append(_row(claim, "no such ablation sweep in the store", "-",
+                            "not testable: not run"))  # fmt: skip
+            continue
+        name, data = found[key]
+        vals = {v["key"][key]: v for v in data.values()}
+        steps = sorted({v["steps"] for v in data.values()})
+        seeds = sorted({v["seeds"] for v in data.values()})
+        budget = (
+            f"sweep {name}: {'/'.join(map(str, steps))} steps, {'/'.join(map(str, seeds))} seeds"
+        )
+        ev = ", ".join(f"{key} {k:g}: {v['table2'][0]:.1f} ± {v['table2'][1]:.1f}"
+                       for k, v in sorted(vals.items()))  # fmt: skip
+        alike = [v for k, v in vals.items() if key == "biris_alpha" or k > -5]
+        spread = max(v["table2"][0] for v in alike) - min(v["table2"][0] for v in alike)
+        noise = max(v["table2"][1] for v in alike)
+        ok = spread <= 2 * noise if noise > 0 else spread == 0
+        verdict = "alike" if ok else "not alike"
+        if key == "biris_beta":
+            low = [v for k, v in vals.items() if k <= -5]
+            if low:
+                collapse = low[0]["table2"][0] < 0.5 * min(v["table2"][0] for v in alike)
+                verdict += f"; beta = -10 {'collapses' if collapse else 'does not collapse'}"
+                ok = ok and collapse
+        if max(steps) < FULL_STEPS:
+            verdict = (f"not testable at this budget ({verdict} at {max(steps)} steps; the "
+                       "claim is about 1M-step runs)")  # fmt: skip
+        else:
+            verdict = "reproduced" if ok else f"not reproduced ({verdict})"
+        out.append(_row(claim, ev + f"; spread {spread:.1f} against a largest std of {noise:.1f}",
+                        budget, verdict))  # fmt: skip
+    return out
+
+
+def claims_table(summary: dict) -> list[dict]:
+    """The claims' rows for a report's summary (empty if it holds no paper experiment)."""
+    t1 = next((v for v in summary.values() if v.get("layout") == "table1"), None)
+    has_mujoco = any(v.get("layout") in ("table2", "ablation") for v in summary.values())
+    if t1 is None and not has_mujoco:
+        return []
+    rows = _table1_claims(t1) if t1 else []
+    return rows + _mujoco_claims(summary)

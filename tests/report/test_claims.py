@@ -1,0 +1,83 @@
+"""The claim rules of biris.report.claims on hand-made summaries."""
+
+from biris.report.claims import _p_verdict, claims_table
+
+
+def t1_row(task, m, method, rel, j_hat=2.0, j=1.0, lo=None, hi=None, paper=0.5, cov=1.0):
+    return {"task": task, "m": m, "method": method, "rel_bias": rel, "mean_j_hat": j_hat,
+            "mean_j": j, "rel_bias_lo": rel - 0.1 if lo is None else lo,
+            "rel_bias_hi": rel + 0.1 if hi is None else hi, "paper_rel_bias": paper,
+            "improvement": 0.01, "seeds": 50, "delta": 0.05, "bound_coverage": cov}  # fmt: skip
+
+
+def table1_summary(rows):
+    return {"t": {"layout": "table1", "table1_rows": rows, "aggregates": {}}}
+
+
+def verdicts(summary):
+    return {r["claim"].split()[0]: r["verdict"] for r in claims_table(summary)}
+
+
+def test_table1_rules():
+    rows = []
+    for m, scale in ((30, 2.0), (50, 1.0)):
+        for k, task in enumerate(("5x5", "6x6", "8x8", "16x16")):
+            base = scale * (k + 1)
+            rows += [t1_row(task, m, "PG+IS", base), t1_row(task, m, "PG+WIS", base / 2),
+                     t1_row(task, m, "PG+IS+BIRIS", base / 4, paper=base / 4),
+                     t1_row(task, m, "PG+WIS+BIRIS", base / 8, paper=base / 8)]  # fmt: skip
+    v = verdicts(table1_summary(rows))
+    assert v["C1"] == v["C2"] == v["C3"] == v["C4"] == v["C5"] == v["C6"] == "reproduced"
+    assert v["C7"] == "not testable: not run" and v["C9"] == "not testable: not run"
+    # one cell where IS underestimates, and coverage below 1 - delta
+    rows[0] = t1_row("5x5", 30, "PG+IS", 2.0, j_hat=0.5, cov=0.9)
+    v = verdicts(table1_summary(rows))
+    assert v["C1"] == "partly reproduced" and v["C6"] == "not reproduced"
+    # BIRIS lowers the bias but the paper's figure lies outside our CIs: the direction only
+    rows = [r | {"paper_rel_bias": 99.0} for r in rows]
+    assert verdicts(table1_summary(rows))["C5"].startswith("partly reproduced")
+
+
+def test_probability_verdicts():
+    assert _p_verdict({"ci": [0.6, 0.9]}, ">", False) == "reproduced"
+    assert _p_verdict({"ci": [0.1, 0.4]}, ">", False) == "not reproduced"
+    assert "spans 0.5" in _p_verdict({"ci": [0.3, 0.8]}, ">", False)
+    assert _p_verdict({"ci": [0.1, 0.4]}, "not >", False) == "reproduced"
+    assert _p_verdict({"ci": [0.6, 0.9]}, "not >", False) == "not reproduced"
+    assert "saturated" in _p_verdict({"ci": [0.6, 0.9]}, ">", True)
+
+
+def mujoco(figs, steps=20_000, agg=None):
+    data = {f"{n}|Hopper-v5": {"table2": f, "best_per_seed": f, "smoothness": f[1],
+                               "steps": steps, "seeds": 3, "paper": None}
+            for n, f in figs.items()}  # fmt: skip
+    return {"t2": {"layout": "table2", "table2": data, "aggregates": agg or {}}}
+
+
+def test_mujoco_rules():
+    same = {n: (1000.0, 0.0) for n in ("sac", "sac+biris", "sac+per")}
+    v = verdicts(mujoco(same))
+    assert "saturated" in v["C7"] and "saturated" in v["C8"] and "saturated" in v["C11"]
+    figs = {"sac": (900.0, 50.0), "sac+biris": (950.0, 20.0), "sac+per": (800.0, 60.0)}
+    agg = {"SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
+           "SAC+PER vs SAC": {"p": 0.3, "ci": [0.1, 0.45]}}  # fmt: skip
+    v = verdicts(mujoco(figs, agg=agg))
+    assert v["C7"].startswith("SAC+BIRIS: reproduced") and "TD3+BIRIS: not testable" in v["C7"]
+    assert v["C8"].startswith("SAC+PER: reproduced")
+    assert v["C11"] == "reproduced at this budget (1/1)"
+
+
+def test_ablation_rules():
+    def abl(key, vals, steps):
+        data = {f"{key} {k}": {"key": {key: k}, "table2": f, "best_per_seed": f, "steps": steps,
+                               "seeds": 3, "final": [0, 0], "smoothness": 0.0}
+                for k, f in vals.items()}  # fmt: skip
+        return {"a": {"layout": "ablation", "ablation": data}}
+
+    clip = {-0.5: (5000.0, 300.0), -1.0: (5200.0, 300.0), -2.0: (4900.0, 250.0),
+            -10.0: (1000.0, 100.0)}  # fmt: skip
+    assert verdicts(abl("biris_beta", clip, 1_000_000))["C9"] == "reproduced"
+    no_collapse = clip | {-10.0: (5000.0, 100.0)}
+    assert verdicts(abl("biris_beta", no_collapse, 1_000_000))["C9"].startswith("not reproduced")
+    small = verdicts(abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 30_000))
+    assert small["C10"].startswith("not testable at this budget (alike")
