@@ -138,3 +138,37 @@ def test_non_finite_loss_names_seed_and_step(tmp_path):
 def test_bad_input_fails_before_training(fields, message):
     with pytest.raises(ValueError, match=message):
         Trainer(make_config(**{"algo": "sac", **TINY, **fields}))
+
+
+def read_scalars(folder):
+    """Every (tag, step, value) of the TensorBoard event files in ``folder`` (TFRecords)."""
+    import struct
+
+    from tensorboardX.proto.event_pb2 import Event
+
+    out = []
+    for path in sorted(folder.glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        pos = 0
+        while pos < len(data):
+            (n,) = struct.unpack("<Q", data[pos : pos + 8])
+            event = Event.FromString(data[pos + 12 : pos + 12 + n])
+            pos += 12 + n + 4
+            for v in event.summary.value:
+                out.append((v.tag, event.step, v.simple_value))
+    return out
+
+
+def test_tensorboard_scalars_per_seed(tmp_path):
+    pytest.importorskip("tensorboardX")
+    cfg = make_config("sac", "uniform", 0.05, seeds=2, **TINY)
+    result = Trainer(cfg, tensorboard_dir=tmp_path).run()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed_0", "seed_1"]
+    for k, seed in enumerate(result.seeds):
+        scalars = read_scalars(tmp_path / f"seed_{seed}")
+        ret = [(s, v) for t, s, v in scalars if t == "eval/return_mean"]
+        assert ret == [(120, pytest.approx(result.curves["return_mean"][k, 0])),
+                       (240, pytest.approx(result.curves["return_mean"][k, 1]))]  # fmt: skip
+        tags = {t for t, _, _ in scalars}
+        assert {"eval/reuse_error", "train/critic_loss", "train/actor_loss",
+                "perf/steps_per_s"} <= tags  # fmt: skip

@@ -18,14 +18,17 @@ from biris.agents.training import NonFiniteLossError, RunResult, Trainer
 TABLE2_TASKS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "Walker2d-v5", "InvertedPendulum-v5")
 
 
-def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=True):
+def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=True,
+         tensorboard_dir=None):  # fmt: skip
     try:
         if resume:
             if checkpoint_dir is None:
                 raise ValueError("--resume needs --checkpoint-dir")
-            trainer = Trainer.resume(checkpoint_dir, progress=progress)
+            trainer = Trainer.resume(checkpoint_dir, progress=progress,
+                                     tensorboard_dir=tensorboard_dir)  # fmt: skip
         else:
-            trainer = Trainer(cfg, checkpoint_dir=checkpoint_dir, progress=progress)
+            trainer = Trainer(cfg, checkpoint_dir=checkpoint_dir, progress=progress,
+                              tensorboard_dir=tensorboard_dir)  # fmt: skip
         return trainer.run()
     except NonFiniteLossError as err:  # one line and exit 2, like bad arguments
         raise ValueError(str(err)) from None
@@ -65,12 +68,13 @@ class Train:
     """Continue the run saved in --checkpoint-dir (its config is used; other options ignored)."""
     progress: bool = True
     """Print a progress line (steps/s, ETA, last evaluation) to stderr."""
+    tensorboard: Path | None = None
+    """Write TensorBoard scalars here (seed_<s>/ per seed; needs the tensorboard extra)."""
 
     def run(self) -> str:
         cfg = self.config.validate() if not self.resume else self.config
-        result = _run(
-            cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume, progress=self.progress
-        )
+        result = _run(cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume,
+                      progress=self.progress, tensorboard_dir=self.tensorboard)  # fmt: skip
         if self.out is not None:
             result.save(self.out)
         c = result.config

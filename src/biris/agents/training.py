@@ -103,6 +103,38 @@ class RunResult:
         Path(path).write_text(json.dumps(self.to_json(), indent=1))
 
 
+class _Scalars:
+    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed."""
+
+    def __init__(self, root: str | os.PathLike):
+        try:
+            from tensorboardX import SummaryWriter
+        except ImportError:
+            raise ValueError(
+                "TensorBoard scalars need tensorboardX: python -m pip install -e '.[tensorboard]'"
+            ) from None
+        self.root = Path(root)
+        self._writer = SummaryWriter
+        self.writers: dict[int, object] = {}
+
+    def write(self, seeds, step: int, ev: dict, metrics: dict, steps_per_s: float) -> None:
+        for i, s in enumerate(seeds):
+            if s not in self.writers:
+                self.writers[s] = self._writer(str(self.root / f"seed_{s}"))
+            w = self.writers[s]
+            for name, values in ev.items():
+                w.add_scalar(f"eval/{name}", float(np.asarray(values)[i]), step)
+            for name, values in metrics.items():
+                v = np.asarray(values)
+                if v.ndim >= 1 and v.shape[0] == len(seeds):
+                    w.add_scalar(f"train/{name}", float(np.mean(v[i])), step)
+            w.add_scalar("perf/steps_per_s", steps_per_s, step)
+
+    def flush(self) -> None:
+        for w in self.writers.values():
+            w.flush()
+
+
 @dataclass
 class _Progress:
     total: int
@@ -167,6 +199,8 @@ class Trainer:
     ``checkpoint_dir``: where ``checkpoint.pkl`` is written (every ``checkpoint_every``
     steps, else at each evaluation); ``Trainer.resume(dir)`` continues from it.
     ``progress=True`` prints a progress line (steps/s, ETA, last evaluation) to stderr.
+    ``tensorboard_dir``: write TensorBoard scalars there (one run folder per seed, needs
+    ``tensorboardX``): the evaluation fields, the last update's losses, and steps/s.
     """
 
     def __init__(
@@ -175,8 +209,10 @@ class Trainer:
         *,
         checkpoint_dir: str | os.PathLike | None = None,
         progress: bool = False,
+        tensorboard_dir: str | os.PathLike | None = None,
     ):
         self.cfg = cfg = cfg.validate()
+        self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
         self.spec: TaskSpec = task_spec(cfg.env)
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
         self.progress = _Progress(cfg.steps) if progress else None
@@ -219,13 +255,20 @@ class Trainer:
     # ---- checkpoints -------------------------------------------------------------------
 
     @classmethod
-    def resume(cls, checkpoint_dir: str | os.PathLike, *, progress: bool = False) -> Trainer:
+    def resume(
+        cls,
+        checkpoint_dir: str | os.PathLike,
+        *,
+        progress: bool = False,
+        tensorboard_dir: str | os.PathLike | None = None,
+    ) -> Trainer:
         path = Path(checkpoint_dir) / CHECKPOINT_FILE
         if not path.is_file():
             raise ValueError(f"no checkpoint to resume: {path} does not exist")
         with open(path, "rb") as f:
             ck = pickle.load(f)
-        self = cls(ck["config"], checkpoint_dir=checkpoint_dir, progress=progress)
+        self = cls(ck["config"], checkpoint_dir=checkpoint_dir, progress=progress,
+                   tensorboard_dir=tensorboard_dir)  # fmt: skip
         self.state = jax.tree.map(jnp.array, ck["state"])
         self.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
         for env, snap in zip(self.envs, ck["envs"]):
@@ -387,6 +430,9 @@ class Trainer:
                     self.curves[name].append(ev[name])
                 if self.progress is not None:
                     self.progress.last_eval = f"{ev['return_mean'].mean():.1f}"
+                if self.tensorboard is not None:
+                    rate = self.step / (self.wall_s + time.perf_counter() - start)
+                    self.tensorboard.write(self.seeds, self.step, ev, self.last_metrics, rate)
                 if self.checkpoint_dir is not None and ck_every is None:
                     self.save_checkpoint()
             if self.checkpoint_dir is not None and ck_every and self.step % ck_every == 0:
@@ -394,6 +440,8 @@ class Trainer:
             if self.progress is not None:
                 self.progress(self.step)
         self.wall_s += time.perf_counter() - start
+        if self.tensorboard is not None:
+            self.tensorboard.flush()
         if self.progress is not None:
             self.progress(self.step, force=True)
             print(file=self.progress.stream or sys.stderr)
