@@ -75,12 +75,12 @@ def test_report_sections_tables_and_figures(store):
     figures = sorted((out / "figures").glob("*.png"))
     assert {f.name for f in figures} == {"t1_boxplots.png", "t1_fig1b.png", "t2_return_mean.png",
                                          "t2_reuse_error.png", "clip_return_mean.png"}  # fmt: skip
-    for f in figures:
-        w, h = png_size(f)
-        assert w > 100 and h > 100
-    # curves: one task panel of 4.2 x 3.4 inches at 120 dpi
-    assert png_size(out / "figures" / "t2_return_mean.png") == (504, 408)
-    # box plots: one 3.2 x 2.8 inch panel per (task, m) cell
+    # curves: one task panel of 4.2 x 3.4 inches at 120 dpi; box plots: one 3.2 x 2.8 inch
+    # panel per (task, m) cell at 110 dpi
+    expected = {"t1_boxplots.png": (352, 308), "t1_fig1b.png": (352, 308),
+                "t2_return_mean.png": (504, 408), "t2_reuse_error.png": (504, 408),
+                "clip_return_mean.png": (504, 408)}  # fmt: skip
+    assert {f.name: png_size(f) for f in figures} == expected
     import matplotlib.image
 
     img = matplotlib.image.imread(out / "figures" / "t1_boxplots.png")
