@@ -1,5 +1,7 @@
 """The runner on both backends: skipping finished jobs, failures, equal rows everywhere."""
 
+import io
+
 import pytest
 
 from biris.experiments import Store, expand, run_sweep
@@ -54,9 +56,12 @@ def test_bad_runner_arguments(tmp_path):
         assert st.sweeps() == []  # nothing registered
 
 
-def test_progress_line_counts_jobs(tmp_path):
-    import io
+class Terminal(io.StringIO):
+    def isatty(self):
+        return True
 
+
+def test_progress_line_counts_jobs(tmp_path):
     buf = io.StringIO()
     with Store(tmp_path / "p.db") as st:
         run_sweep(synthetic(), st, workers=1, stream=buf)
@@ -66,11 +71,19 @@ def test_progress_line_counts_jobs(tmp_path):
 
 
 def test_ray_backend_gives_the_rows_of_the_local_one(tmp_path):
-    pytest.importorskip("ray")
-    with Store(tmp_path / "local.db") as a, Store(tmp_path / "ray.db") as b:
-        run_sweep(synthetic(), a, workers=1, progress=False)
-        out = run_sweep(synthetic(), b, backend="ray", workers=2, progress=False)
-        assert out.ran == 6 and not out.failed
-        assert content(a) == content(b)
-        failed = run_sweep(synthetic(fail=True), b, backend="ray", workers=2, progress=False)
-        assert len(failed.failed) == 6 and "synthetic failure" in failed.failed[0][1]
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)  # one instance for all
+    try:
+        with Store(tmp_path / "local.db") as a, Store(tmp_path / "ray.db") as b:
+            run_sweep(synthetic(), a, workers=1, progress=False)
+            out = run_sweep(synthetic(), b, backend="ray", progress=False)
+            assert out.ran == 6 and not out.failed
+            assert content(a) == content(b)
+            buf = Terminal()  # a terminal gets the running job's progress every second
+            out = run_sweep(synthetic(sleep_s=1.5), b, backend="ray", stream=buf)
+            assert out.ran == 6 and "| synthetic" in buf.getvalue()  # a running job's progress
+            failed = run_sweep(synthetic(fail=True), b, backend="ray", progress=False)
+            assert len(failed.failed) == 6 and "synthetic failure" in failed.failed[0][1]
+        assert ray.is_initialized()  # a sweep leaves a Ray instance it did not start alone
+    finally:
+        ray.shutdown()

@@ -184,7 +184,7 @@ def run_sweep(
     if not todo:
         pass
     elif backend == "ray":
-        _run_ray(todo, store, finish, workers, address, retries)
+        _run_ray(todo, store, finish, workers, address, retries, bar)
     elif workers == 1:
         for job in todo:
             if not store.claim(job):
@@ -257,9 +257,22 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
 # ---- ray ---------------------------------------------------------------------------
 
 
-def _run_ray(todo, store, finish, workers, address, retries) -> None:
+def _ray_execute(job: dict, queue):
+    """A Ray task: run the job, sending its progress through a Ray queue to the driver."""
+
+    def report(fraction, message, job_id=job["job_id"]):  # noqa: B008
+        try:
+            queue.put_nowait((job_id, fraction, message))
+        except Exception:  # a full or closed queue must not fail the job
+            pass
+
+    return execute(job, None, report)
+
+
+def _run_ray(todo, store, finish, workers, address, retries, bar) -> None:
     try:
         import ray
+        from ray.util.queue import Queue
     except ImportError:
         raise ValueError("--backend ray needs Ray: python -m pip install -e '.[ray]'") from None
     started_here = not ray.is_initialized()
@@ -269,13 +282,17 @@ def _run_ray(todo, store, finish, workers, address, retries) -> None:
             kwargs["num_cpus"] = workers
         ray.init(address=address, **kwargs)
     try:
-        remote = ray.remote(num_cpus=1, max_retries=retries)(execute)
+        queue = Queue(maxsize=10_000, actor_options={"num_cpus": 0})
+        remote = ray.remote(num_cpus=1, max_retries=retries)(_ray_execute)
         refs = {}
         for job in todo:
             if store.claim(job):
-                refs[remote.remote(job.to_json())] = job
+                refs[remote.remote(job.to_json() | {"job_id": job.job_id}, queue)] = job
         while refs:
-            done, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
+            done, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
+            n = queue.qsize()
+            for job_id, fraction, message in queue.get_nowait_batch(n) if n else []:
+                bar.job_progress(job_id, fraction, message)
             for ref in done:
                 job = refs.pop(ref)
                 try:
@@ -284,6 +301,7 @@ def _run_ray(todo, store, finish, workers, address, retries) -> None:
                     finish(job, err=_error_text(err))
                 else:
                     finish(job, result)
+        queue.shutdown()
     finally:
         if started_here:
             ray.shutdown()
