@@ -52,7 +52,8 @@ def test_overrides():
 
 def test_shipped_sweeps_expand():
     counts = {"table1.toml": 18, "table2.toml": 300, "ablate_clip.toml": 40,
-              "ablate_alpha.toml": 30, "smoke.toml": 6}  # fmt: skip
+              "ablate_alpha.toml": 30, "smoke.toml": 6, "tradeoff.toml": 6,
+              "grad_steps.toml": 2}  # fmt: skip
     for name, n in counts.items():
         assert len(load_sweep(ROOT / "sweeps" / name).jobs) == n, name
     for path in (ROOT / "sweeps" / "reduced").glob("*.toml"):
@@ -110,6 +111,17 @@ def test_table1_params_are_checked():
         expand({**base, "fixed": {"task": "MiniGrid-Nope-v0"}})
     with pytest.raises(ValueError, match="methods must be"):
         expand({**base, "fixed": {"methods": ["PG+XYZ"]}})
+    with pytest.raises(ValueError, match="recipe must be one of"):
+        expand({**base, "fixed": {"recipe": "fancy"}})
+    with pytest.raises(ValueError, match="checkpoints go with recipe = 'paper'"):
+        expand({**base, "fixed": {"recipe": "tradeoff", "checkpoints": [1, 2]}})
+    with pytest.raises(ValueError, match="increasing"):
+        expand({**base, "fixed": {"checkpoints": [5, 2]}})
+    # parameters a recipe does not read stay out of its jobs' ids
+    paper = expand({**base}).jobs[0].params
+    assert "alphas" not in paper and "checkpoints" not in paper
+    tr = expand({**base, "fixed": {"recipe": "tradeoff"}}).jobs[0].params
+    assert "methods" not in tr and tr["alphas"][0] == 0.0
     sw = expand({**base, "fixed": {"methods": ["PG+IS"]}, "grid": {"m": [30, 40]}})
     assert [j.label for j in sw.jobs] == ["MiniGrid-Empty-5x5-v0 m=30",
                                           "MiniGrid-Empty-5x5-v0 m=40"]  # fmt: skip

@@ -33,6 +33,13 @@ def sweeps():
                 "seed_group": 2, "fixed": {**TINY, "biris_alpha": 0.05},
                 "grid": {"biris_beta": [-1.0, -2.0]}}),
         expand({"name": "smoke", "kind": "synthetic", "seeds": 2}),
+        expand({"name": "tr", "kind": "table1", "layout": "tradeoff", "seeds": 3,
+                "seed_group": 3, "fixed": {"task": "MiniGrid-Empty-5x5-v0", "recipe": "tradeoff",
+                                           "alphas": [0.1], "step_counts": [2],
+                                           "lrs": [5e-5]}}),
+        expand({"name": "gs", "kind": "table1", "layout": "grad-steps", "seeds": 3,
+                "seed_group": 3, "fixed": {"task": "MiniGrid-Empty-5x5-v0",
+                                           "checkpoints": [2, 5]}}),
     ]  # fmt: skip
 
 
@@ -60,7 +67,8 @@ def test_report_sections_tables_and_figures(store):
     assert {p.name for p in written} >= {"report.md", "report.html", "summary.json"}
     md = (out / "report.md").read_text()
     for heading in ("Sweep `t1` (table1)", "Sweep `t2` (table2)", "Sweep `clip` (ablation)",
-                    "Sweep `smoke` (plain)", "rliable aggregates"):  # fmt: skip
+                    "Sweep `smoke` (plain)", "Sweep `tr` (tradeoff)", "Sweep `gs` (grad-steps)",
+                    "rliable aggregates", "The paper's claims (C1-C11)"):  # fmt: skip
         assert heading in md, heading
     assert "| m | method | 8x8 |" in md and "(2.04)" in md  # paper's number beside ours
     assert "SAC+BIRIS" in md and "(5797.9 ± 492.1)" not in md  # no paper value: not Table 2's tasks
@@ -72,14 +80,22 @@ def test_report_sections_tables_and_figures(store):
     assert set(t2) == {"sac|InvertedPendulum-v5", "sac+biris|InvertedPendulum-v5"}
     assert t2["sac|InvertedPendulum-v5"]["seeds"] == 2
     assert set(summary["clip"]["ablation"]) == {"biris_beta -1", "biris_beta -2"}
+    # tradeoff: 2 estimators x (BIRIS at alpha 0.1, fewer steps, smaller lr) vs the base
+    tr = summary["tr"]["tradeoff"]
+    assert len(tr["verdicts"]) == 2 and tr["comparable"] <= 2
+    assert {v["verdict"] for v in tr["verdicts"]} <= {"BIRIS lower", "remedies lower",
+                                                       "outside the remedies' range"}  # fmt: skip
+    assert [r["steps"] for r in summary["gs"]["grad_steps"]][:2] == [2, 5]
+    assert "BIRIS has the lower |bias| in" in next(
+        r["evidence"] for r in summary["claims"] if r["claim"].startswith("C5")
+    )
     figures = sorted((out / "figures").glob("*.png"))
-    assert {f.name for f in figures} == {"t1_boxplots.png", "t1_fig1b.png", "t2_return_mean.png",
-                                         "t2_reuse_error.png", "clip_return_mean.png"}  # fmt: skip
     # curves: one task panel of 4.2 x 3.4 inches at 120 dpi; box plots: one 3.2 x 2.8 inch
     # panel per (task, m) cell at 110 dpi
     expected = {"t1_boxplots.png": (352, 308), "t1_fig1b.png": (352, 308),
                 "t2_return_mean.png": (504, 408), "t2_reuse_error.png": (504, 408),
-                "clip_return_mean.png": (504, 408)}  # fmt: skip
+                "clip_return_mean.png": (504, 408), "tr_tradeoff.png": (363, 660),
+                "gs_grad_steps.png": (396, 660)}  # fmt: skip
     assert {f.name: png_size(f) for f in figures} == expected
     import matplotlib.image
 

@@ -83,14 +83,28 @@ class JobContext:
 class Table1Params:
     task: str = "MiniGrid-Empty-5x5-v0"
     m: int = 30
+    recipe: str = "paper"
+    """paper: the methods named in ``methods``; tradeoff: BIRIS over ``alphas`` and the
+    remedies without it (``step_counts`` fewer steps, ``lrs`` smaller lr), both estimators."""
     methods: tuple[str, ...] = ("PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS")
     alpha: float = 0.1
     lr: float = 1e-4
     steps: int = 20
+    alphas: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
+    step_counts: tuple[int, ...] = (1, 2, 5, 10)
+    lrs: tuple[float, ...] = (1e-5, 2e-5, 5e-5)
     init: str = "torch"
     sampler: str = "tables"
     delta: float = 0.05
     layout_seed: int | None = None
+    checkpoints: tuple[int, ...] | None = None
+    """paper recipe only: evaluate the same training runs after each of these step counts
+    (the methods' ``steps`` are then ignored); variants are named ``method@steps``."""
+
+
+RECIPES = ("paper", "tradeoff")
+# parameters a recipe does not read: left out of its jobs (and so of their ids)
+_UNUSED = {"paper": ("alphas", "step_counts", "lrs"), "tradeoff": ("methods", "alpha")}
 
 
 TABLE1_METRICS = ("j", "j_hat", "j_hat_is", "j_hat_wis", "p_goal", "eps1", "eps2", "ess",
@@ -106,8 +120,18 @@ class Table1Kind(Kind):
         from biris.gridworld.commands import check_tasks
         from biris.gridworld.harness import INITS, SAMPLERS, paper_methods
 
-        methods = tuple(params.get("methods", Table1Params.methods))
-        p = Table1Params(**{**params, "methods": methods})
+        listed = ("methods", "alphas", "step_counts", "lrs", "checkpoints")
+        tuples = {k: tuple(params[k]) for k in listed if params.get(k) is not None}
+        p = Table1Params(**{**params, **tuples})
+        if p.recipe not in RECIPES:
+            raise ValueError(f"recipe must be one of {RECIPES}, got {p.recipe!r}")
+        if p.recipe == "tradeoff":
+            for a in p.alphas:
+                check_real("alphas", a, low=0.0)
+            for n in p.step_counts:
+                check_int("step_counts", n, minimum=0)
+            for lr in p.lrs:
+                check_real("lrs", lr, low=0.0)
         check_int("m", p.m, minimum=2)
         check_int("steps", p.steps, minimum=0)
         check_real("alpha", p.alpha, low=0.0)
@@ -118,19 +142,32 @@ class Table1Kind(Kind):
         if p.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {p.sampler!r}")
         known = [mt.name for mt in paper_methods()]
-        if not p.methods or any(m not in known for m in p.methods):
+        if p.recipe == "paper" and (not p.methods or any(m not in known for m in p.methods)):
             raise ValueError(f"methods must be a non-empty subset of {known}, got {p.methods}")
         check_tasks([p.task], p.layout_seed)
-        d = dataclasses.asdict(p)
-        d["methods"] = list(p.methods)
+        d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(p).items()}
+        if p.checkpoints is not None:
+            if p.recipe != "paper":
+                raise ValueError("checkpoints go with recipe = 'paper'")
+            cks = [check_int("checkpoint", c, minimum=1) for c in p.checkpoints]
+            if not cks or cks != sorted(set(cks)):
+                raise ValueError(f"checkpoints must be increasing step counts, got {cks}")
+        for k in _UNUSED[p.recipe] + (("checkpoints",) if p.checkpoints is None else ()):
+            d.pop(k)
         return d
 
     def label(self, params: dict) -> str:
         return f"{params['task']} m={params['m']}"
 
     def methods(self, params: dict):
+        from biris.gridworld.commands import sweep_methods
         from biris.gridworld.harness import paper_methods
 
+        if params.get("recipe", "paper") == "tradeoff":
+            alphas = tuple(params["alphas"])
+            alphas = alphas if 0.0 in alphas else (0.0, *alphas)  # the base recipe anchors both
+            return tuple(sweep_methods(("is", "wis"), alphas, params["step_counts"],
+                                       params["lrs"], params["lr"], params["steps"]))  # fmt: skip
         all_ = paper_methods(alpha=params["alpha"], lr=params["lr"], steps=params["steps"])
         return tuple(mt for mt in all_ if mt.name in params["methods"])
 
@@ -138,16 +175,19 @@ class Table1Kind(Kind):
         from biris.gridworld.harness import run_cell
 
         context.report(0.0, f"{self.label(params)}, seeds {seeds[0]}..{seeds[-1]}")
-        cell = run_cell(params["task"], params["m"], seeds, self.methods(params),
-                        init=params["init"], sampler=params["sampler"], delta=params["delta"],
-                        layout_seed=params["layout_seed"])  # fmt: skip
+        cks = params.get("checkpoints")
+        cells = run_cell(params["task"], params["m"], seeds, self.methods(params),
+                         init=params["init"], sampler=params["sampler"], delta=params["delta"],
+                         layout_seed=params["layout_seed"], checkpoints=cks)  # fmt: skip
         out = JobResult()
-        for i, mt in enumerate(cell.methods):
-            for k, seed in enumerate(cell.seeds):
-                for name in TABLE1_METRICS:
-                    arr = getattr(cell, name)
-                    v = arr[k] if arr.ndim == 1 else arr[i, k]
-                    out.metrics.append((mt.name, seed, name, float(v)))
+        for n, cell in zip([None] if cks is None else cks, [cells] if cks is None else cells):
+            for i, mt in enumerate(cell.methods):
+                variant = mt.name if n is None else f"{mt.name}@{n}"
+                for k, seed in enumerate(cell.seeds):
+                    for name in TABLE1_METRICS:
+                        arr = getattr(cell, name)
+                        v = arr[k] if arr.ndim == 1 else arr[i, k]
+                        out.metrics.append((variant, seed, name, float(v)))
         return out
 
 

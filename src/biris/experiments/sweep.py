@@ -5,7 +5,7 @@ that kind's parameters::
 
     name = "table2"             # the sweep's name in the store and the report
     kind = "mujoco"             # which experiment every job runs
-    layout = "table2"           # how `biris report` shows it (table1, table2, ablation)
+    layout = "table2"           # how `biris report` shows it (see LAYOUTS)
     seeds = 10                  # seeds 0..9 (or an explicit list, e.g. [3, 4, 5])
     seed_group = 1              # seeds per job (trained together in one process)
 
@@ -36,7 +36,7 @@ from pathlib import Path
 
 from biris.experiments.kinds import KINDS, Kind, get_kind
 
-LAYOUTS = ("table1", "table2", "ablation", "plain")
+LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "plain")
 TOP_KEYS = ("name", "kind", "layout", "description", "seeds", "seed_group", "fixed", "grid",
             "variant")  # fmt: skip
 

@@ -71,6 +71,16 @@ def verdicts(rows: list[dict]) -> list[dict]:
     return out
 
 
+def tradeoff_rows(cells) -> list[dict]:
+    """summarise() rows of the cells, each labelled with its family (base, BIRIS (alpha),
+    fewer steps, smaller lr)."""
+    rows = [r for c in cells for r in summarise(c)]
+    for r in rows:
+        base = "BIRIS" in r["method"] and r["alpha"] == 0.0  # the base recipe
+        r["family"] = "base" if base else _family(r["method"])
+    return rows
+
+
 def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
     from biris.gridworld.commands import check_tasks, sweep_methods
 
@@ -82,21 +92,18 @@ def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
         alphas = (0.0, *alphas)  # the base recipe anchors both curves
     methods = sweep_methods(("is", "wis"), alphas, cfg.step_counts, cfg.lrs, cfg.lr, cfg.steps)
     cfg.out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    cells = []
     start = time.perf_counter()
     for k, task in enumerate(tasks):
         t0 = time.perf_counter()
-        cell = run_cell(task, m, seeds, methods, init=cfg.init)
-        rows += summarise(cell)
+        cells.append(run_cell(task, m, seeds, methods, init=cfg.init))
         if log:
             log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: {len(methods)} recipes x "
                 f"{len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
-    for r in rows:
-        base = "BIRIS" in r["method"] and r["alpha"] == 0.0  # the base recipe
-        r["family"] = "base" if base else _family(r["method"])
+    rows = tradeoff_rows(cells)
     write_csv(rows, cfg.out / "tradeoff.csv")
     table = verdicts(rows)
-    _tradeoff_plot(rows, cfg.out / "tradeoff.png")
+    tradeoff_plot(rows, cfg.out / "tradeoff.png")
     wins = sum(v["verdict"] == "BIRIS lower" for v in table)
     comparable = sum(v["verdict"] != "outside the remedies' range" for v in table)
     text = (
@@ -111,7 +118,7 @@ def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
     return text + f"\nwrote {cfg.out}/tradeoff.csv, tradeoff.md, tradeoff.png"
 
 
-def _tradeoff_plot(rows, path) -> None:
+def tradeoff_plot(rows, path) -> None:
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, axes = new_figure(2, len(tasks), figsize=(3.3 * len(tasks), 6.0))
     styles = {"BIRIS (alpha)": "o-", "fewer steps": "s--", "smaller lr": "^:"}
@@ -157,13 +164,35 @@ def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
             log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: up to {checkpoints[-1]} "
                 f"steps, {len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
     write_csv(rows, cfg.out / "grad_steps.csv")
+    grad_steps_plot(rows, cfg.out / "grad_steps.png")
+    table = grad_steps_table(rows)
+    text = (
+        f"# Reuse bias over gradient steps (m = {m}, {len(seeds)} seeds, lr {cfg.lr:g}, "
+        f"BIRIS alpha {cfg.alpha:g})\n\n{markdown_table(table)}\n"
+    )
+    (cfg.out / "grad_steps.md").write_text(text)
+    return text + f"\nwrote {cfg.out}/grad_steps.csv, grad_steps.md, grad_steps.png"
+
+
+def grad_steps_table(rows: list[dict]) -> list[dict]:
+    return [
+        {"task": r["task"], "method": r["method"], "steps": r["steps"], "rel. bias": r["rel_bias"],
+         "improvement": r["improvement"], "mean eps2": r["mean_eps2"]}
+        for r in rows
+    ]  # fmt: skip
+
+
+def grad_steps_plot(rows: list[dict], path) -> None:
+    """Relative bias (top) and true improvement (bottom) against steps, a panel per task."""
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
     fig, axes = new_figure(2, len(tasks), figsize=(3.6 * len(tasks), 6.0))
-    for j, task in enumerate(dict.fromkeys(r["task"] for r in rows)):
-        for mt in methods:
-            pts = [r for r in rows if r["task"] == task and r["method"] == mt.name]
+    for j, task in enumerate(tasks):
+        for name in methods:
+            pts = [r for r in rows if r["task"] == task and r["method"] == name]
             xs = [r["steps"] for r in pts]
-            axes[0][j].plot(xs, [r["rel_bias"] for r in pts], "o-", label=mt.name, markersize=3)
-            axes[1][j].plot(xs, [r["improvement"] for r in pts], "o-", label=mt.name, markersize=3)
+            axes[0][j].plot(xs, [r["rel_bias"] for r in pts], "o-", label=name, markersize=3)
+            axes[1][j].plot(xs, [r["improvement"] for r in pts], "o-", label=name, markersize=3)
         axes[0][j].set_title(task, fontsize=9)
         axes[0][j].set_ylabel("relative reuse bias", fontsize=8)
         axes[1][j].set_ylabel("true improvement", fontsize=8)
@@ -173,15 +202,4 @@ def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
             ax.tick_params(labelsize=7)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    save_png(fig, cfg.out / "grad_steps.png")
-    table = [
-        {"task": r["task"], "method": r["method"], "steps": r["steps"], "rel. bias": r["rel_bias"],
-         "improvement": r["improvement"], "mean eps2": r["mean_eps2"]}
-        for r in rows
-    ]  # fmt: skip
-    text = (
-        f"# Reuse bias over gradient steps (m = {m}, {len(seeds)} seeds, lr {cfg.lr:g}, "
-        f"BIRIS alpha {cfg.alpha:g})\n\n{markdown_table(table)}\n"
-    )
-    (cfg.out / "grad_steps.md").write_text(text)
-    return text + f"\nwrote {cfg.out}/grad_steps.csv, grad_steps.md, grad_steps.png"
+    save_png(fig, path)

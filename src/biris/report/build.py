@@ -120,8 +120,9 @@ def _finite(x: np.ndarray, fill: float) -> np.ndarray:
 # ---- table1 ------------------------------------------------------------------------
 
 
-def table1_cells(store: Store, jobs: list[dict]):
-    """CellResults rebuilt from the stored per-run metrics (seed groups merged)."""
+def table1_cells(store: Store, jobs: list[dict], checkpoint: int | None = None):
+    """CellResults rebuilt from the stored per-run metrics (seed groups merged); with
+    ``checkpoint``, the cells of a checkpointed job after that many steps."""
     from biris.experiments.kinds import TABLE1_METRICS, Table1Kind
     from biris.gridworld.harness import CellResult
 
@@ -135,8 +136,9 @@ def table1_cells(store: Store, jobs: list[dict]):
             for r in store.metrics(j["job_id"]):
                 values[(r["variant"], r["seed"])][r["name"]] = _values(r["value"])
         seeds = sorted({s for _, s in values})
+        tag = "" if checkpoint is None else f"@{checkpoint}"
         arr = {
-            name: np.array([[values[(mt.name, s)][name] for s in seeds] for mt in methods])
+            name: np.array([[values[(mt.name + tag, s)][name] for s in seeds] for mt in methods])
             for name in TABLE1_METRICS
         }
         cells.append(
@@ -244,6 +246,85 @@ def _table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
             Table(rows_p),
         ]
     return blocks, {"table1_rows": rows, "aggregates": aggregates}
+
+
+def _tradeoff_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict]:
+    from biris.gridworld.tradeoff import tradeoff_plot, tradeoff_rows, verdicts
+
+    cells = table1_cells(store, jobs)
+    if not cells:
+        return [Para("No finished jobs yet.")], {}
+    rows = tradeoff_rows(cells)
+    table = verdicts(rows)
+    wins = sum(v["verdict"] == "BIRIS lower" for v in table)
+    comparable = sum(v["verdict"] != "outside the remedies' range" for v in table)
+    chosen = []
+    for task, est in dict.fromkeys((r["task"], r["estimator"]) for r in rows):
+        pts = [r for r in rows if r["task"] == task and r["estimator"] == est
+               and r["family"] in ("base", "BIRIS (alpha)")]  # fmt: skip
+        best = min(pts, key=lambda r: abs(r["rel_bias"]))
+        base = next(r for r in pts if r["family"] == "base")
+        chosen.append({"task": task, "estimator": est, "alpha": best["alpha"],
+                       "rel. bias": best["rel_bias"], "improvement": best["improvement"],
+                       "rel. bias at alpha 0": base["rel_bias"],
+                       "improvement at alpha 0": base["improvement"]})  # fmt: skip
+    path = figs / f"{sweep}_tradeoff.png"
+    tradeoff_plot(rows, path)
+    c = cells[0]
+    blocks = [
+        Para(
+            f"m = {c.m}, {len(c.seeds)} seeds; every recipe of a task shares the seeds' "
+            "networks and buffers. A BIRIS point is compared with the remedies without "
+            "BIRIS (fewer steps, smaller lr) at the same true improvement J(trained) - "
+            f"J(pi_hat): **BIRIS has the lower |bias| in {wins} of {comparable} comparable "
+            "points.**"
+        ),  # fmt: skip
+        Table(table),
+        Para(
+            "The alpha with the smallest |bias| per task and estimator (chosen by "
+            "outcome, declared as such), against the base recipe (alpha 0):"
+        ),  # fmt: skip
+        Table(chosen, digits=4),
+        Figure(
+            path,
+            "Relative reuse bias against true improvement: BIRIS over alpha, "
+            "fewer steps, smaller lr (top: IS, bottom: WIS).",
+        ),  # fmt: skip
+    ]
+    return blocks, {"tradeoff": {"wins": wins, "comparable": comparable, "verdicts": table,
+                                 "chosen_alpha": chosen}}  # fmt: skip
+
+
+def _grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict]:
+    from biris.gridworld.table1 import summarise
+    from biris.gridworld.tradeoff import grad_steps_plot, grad_steps_table
+
+    done = [j for j in jobs if j["status"] == "done"]
+    if not done:
+        return [Para("No finished jobs yet.")], {}
+    checkpoints = sorted({n for j in done for n in j["params"].get("checkpoints") or []})
+    rows, seeds = [], set()
+    for n in checkpoints:
+        for cell in table1_cells(store, done, checkpoint=n):
+            seeds.add(len(cell.seeds))
+            for r in summarise(cell):
+                rows.append(r | {"steps": n})
+    rows.sort(key=lambda r: (r["task"], r["method"], r["steps"]))
+    path = figs / f"{sweep}_grad_steps.png"
+    grad_steps_plot(rows, path)
+    p = done[0]["params"]
+    blocks = [
+        Para(
+            f"m = {p['m']}, {'/'.join(map(str, sorted(seeds)))} seeds, Adam lr {p['lr']:g}, "
+            f"BIRIS alpha {p['alpha']:g}: the same training runs evaluated after "
+            f"{', '.join(map(str, checkpoints))} steps."
+        ),
+        Table(grad_steps_table(rows)),
+        Figure(
+            path, "Relative reuse bias (top) and true improvement (bottom) over gradient steps."
+        ),  # fmt: skip
+    ]
+    return blocks, {"grad_steps": grad_steps_table(rows)}
 
 
 # ---- mujoco (table2, ablation) -----------------------------------------------------
@@ -461,6 +542,10 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
         ))  # fmt: skip
         if layout == "table1":
             b, data = _table1_section(store, name, jobs, figs, reps)
+        elif layout == "grad-steps":
+            b, data = _grad_steps_section(store, name, jobs, figs)
+        elif layout == "tradeoff":
+            b, data = _tradeoff_section(store, name, jobs, figs)
         elif layout == "table2":
             b, data = _table2_section(store, name, jobs, figs, reps)
         elif layout == "ablation":

@@ -28,7 +28,7 @@ def _count_verdict(n: int, total: int, partly_at: float = 0.75) -> str:
     return "partly reproduced" if n >= partly_at * total else "not reproduced"
 
 
-def _table1_claims(t1: dict) -> list[dict]:
+def _table1_claims(t1: dict, tradeoff: dict | None = None) -> list[dict]:
     rows = t1.get("table1_rows", [])
     if not rows:
         return []
@@ -105,8 +105,11 @@ def _table1_claims(t1: dict) -> list[dict]:
         f"|bias| lower in {n}/{len(pairs)} (cell, estimator) pairs; the paper's BIRIS figure "
         f"inside our 95% CI in {inside}/{len(pairs)}; mean true improvement PG+IS "
         f"{mean['PG+IS']:.4f} -> +BIRIS {mean['PG+IS+BIRIS']:.4f}, PG+WIS {mean['PG+WIS']:.4f} "
-        f"-> +BIRIS {mean['PG+WIS+BIRIS']:.4f}; {p_text}. Against fewer or smaller steps: "
-        "`biris tradeoff` (docs/results.md)", budget, verdict))  # fmt: skip
+        f"-> +BIRIS {mean['PG+WIS+BIRIS']:.4f}; {p_text}. " + (
+            f"Against fewer or smaller steps at equal true improvement: BIRIS has the lower "
+            f"|bias| in {tradeoff['wins']} of {tradeoff['comparable']} points"
+            if tradeoff else "No tradeoff sweep in the store (fewer or smaller steps)"),
+        budget, verdict))  # fmt: skip
 
     delta = max(r["delta"] for r in rows)
     cov = min(r["bound_coverage"] for r in rows)
@@ -251,5 +254,7 @@ def claims_table(summary: dict) -> list[dict]:
     has_mujoco = any(v.get("layout") in ("table2", "ablation") for v in summary.values())
     if t1 is None and not has_mujoco:
         return []
-    rows = _table1_claims(t1) if t1 else []
+    tr = next((v["tradeoff"] for v in summary.values() if v.get("layout") == "tradeoff"
+               and v.get("tradeoff")), None)  # fmt: skip
+    rows = _table1_claims(t1, tr) if t1 else []
     return rows + _mujoco_claims(summary)
