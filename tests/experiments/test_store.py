@@ -102,3 +102,19 @@ def test_csv_export_round_trips_and_parquet_is_readable(tmp_path):
         Store.from_export(tmp_path)
     with pytest.raises(ValueError, match="format must be"):
         back.export(tmp_path / "x", "xlsx")
+
+
+def test_prune_drops_jobs_no_sweep_holds(tmp_path):
+    with Store(tmp_path / "p.db") as st:
+        old = sweep()
+        st.add_sweep(old)
+        for job in old.jobs:
+            st.claim(job)
+            st.record(job, result(job))
+        new = expand({"name": "s", "kind": "synthetic", "seeds": 2,
+                      "grid": {"mean": [0.0, 5.0]}})  # fmt: skip
+        st.add_sweep(new)  # same name: the mean=1 jobs leave the sweep
+        assert st.prune() == 2
+        assert len(st.rows("jobs")) == 4 and st.prune() == 0
+        kept = {j.job_id for j in new.jobs}
+        assert {r[0] for r in st.rows("metrics")} <= kept

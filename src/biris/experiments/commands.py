@@ -70,11 +70,14 @@ class StatusCommand:
     """What a store holds: its sweeps and their jobs' states, with failures' errors."""
 
     store: tyro.conf.Positional[Path] = DEFAULT_STORE
+    prune: bool = False
+    """First delete the jobs no sweep holds any more (older versions of a sweep's jobs)."""
 
     def run(self) -> str:
         from biris.experiments.store import Store
 
         with Store(self.store, create=False) as st:
+            pruned = st.prune() if self.prune else None
             rows, failed = [], []
             for sw in st.sweeps():
                 rows.append({"sweep": sw["sweep"], "kind": sw["kind"], "layout": sw["layout"],
@@ -82,7 +85,8 @@ class StatusCommand:
                 failed += [f"{sw['sweep']}: {j['label']} seeds {j['seeds']}: "
                            f"{(j['error'] or '').splitlines()[0]}"
                            for j in st.jobs(sw["sweep"], status="failed")]  # fmt: skip
-        return markdown_table(rows) + "".join(f"\nfailed: {f}" for f in failed)
+        head = "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"
+        return head + markdown_table(rows) + "".join(f"\nfailed: {f}" for f in failed)
 
 
 @dataclass

@@ -220,6 +220,17 @@ class Store:
                 (job.job_id,),
             )
 
+    def prune(self) -> int:
+        """Delete the jobs no sweep holds any more (e.g. older code versions of a job) with
+        their metrics and curves; returns how many jobs went."""
+        orphan = "SELECT job_id FROM jobs WHERE job_id NOT IN (SELECT job_id FROM sweep_jobs)"
+        with self.transaction():
+            n = len(self.db.execute(orphan).fetchall())
+            for table in ("metrics", "curves"):
+                self.db.execute(f"DELETE FROM {table} WHERE job_id IN ({orphan})")
+            self.db.execute(f"DELETE FROM jobs WHERE job_id IN ({orphan})")
+        return n
+
     # ---- reading ---------------------------------------------------------------------
 
     def status(self, job_ids: Iterable[str] | None = None) -> dict[str, str]:
