@@ -57,14 +57,15 @@ def mujoco(figs, steps=20_000, agg=None):
 def test_mujoco_rules():
     same = {n: (1000.0, 0.0) for n in ("sac", "sac+biris", "sac+per")}
     v = verdicts(mujoco(same))
-    assert "saturated" in v["C7"] and "saturated" in v["C8"] and "saturated" in v["C11"]
+    assert "saturated" in v["C7"] and "saturated" in v["C8"]
+    assert v["C11"].startswith("not reproduced at this budget")  # equal spreads: not lower
     figs = {"sac": (900.0, 50.0), "sac+biris": (950.0, 20.0), "sac+per": (800.0, 60.0)}
     agg = {"SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
            "SAC+PER vs SAC": {"p": 0.3, "ci": [0.1, 0.45]}}  # fmt: skip
     v = verdicts(mujoco(figs, agg=agg))
     assert v["C7"].startswith("SAC+BIRIS: reproduced") and "TD3+BIRIS: not testable" in v["C7"]
     assert v["C8"].startswith("SAC+PER: reproduced")
-    assert v["C11"] == "reproduced at this budget (1/1)"
+    assert v["C11"] == "reproduced at this budget (1/1 pairs, 3 seeds)"
 
 
 def test_ablation_rules():

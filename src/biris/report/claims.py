@@ -182,13 +182,13 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                 a, b = data.get(f"{algo}+biris|{e}"), data.get(f"{algo}|{e}")
                 if a and b:
                     total += 1
-                    n += a["smoothness"] <= b["smoothness"]
+                    n += a["smoothness"] < b["smoothness"]
                     parts.append(f"{algo.upper()} {e}: {a['smoothness']:.1f} vs "
                                  f"{b['smoothness']:.1f}")  # fmt: skip
-        verdict = ("not testable at this budget: every method reaches the same score "
-                   "(saturated)" if saturated else _count_verdict(n, total, 1.0))  # fmt: skip
-        if not saturated and max(steps) < FULL_STEPS and total:
-            verdict += f" at this budget ({n}/{total})"
+        # the spread of the whole curve, not its best point: measurable on a saturated task
+        verdict = _count_verdict(n, total, 1.0)
+        if max(steps) < FULL_STEPS and total:
+            verdict += f" at this budget ({n}/{total} pairs, {'/'.join(map(str, seeds))} seeds)"
         c11.append(_row("C11 BIRIS curves are smoother (lower std across seeds)",
                         "mean across-seed std over the curve, +BIRIS vs base: "
                         + "; ".join(parts), budget, verdict))  # fmt: skip
