@@ -238,7 +238,10 @@ def _ablation_claims(summary: dict) -> list[dict]:
                 collapse = low[0]["table2"][0] < 0.5 * min(v["table2"][0] for v in alike)
                 verdict += f"; beta = -10 {'collapses' if collapse else 'does not collapse'}"
                 ok = ok and collapse
-        if max(steps) < FULL_STEPS:
+        if min(seeds) < 2:
+            verdict = (f"not testable at this budget ({verdict} by the rule, but one seed gives "
+                       "no spread to judge 'alike' against)")  # fmt: skip
+        elif max(steps) < FULL_STEPS:
             verdict = (f"not testable at this budget ({verdict} at {max(steps)} steps; the "
                        "claim is about 1M-step runs)")  # fmt: skip
         else:
