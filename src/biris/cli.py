@@ -12,7 +12,13 @@ from typing import Annotated
 import tyro
 
 from biris.agents.commands import Ablate, Table2, Train
-from biris.experiments.commands import ExportCommand, ReportCommand, StatusCommand, SweepCommand
+from biris.experiments.commands import (
+    ExportCommand,
+    ImportCommand,
+    ReportCommand,
+    StatusCommand,
+    SweepCommand,
+)
 from biris.gridworld.commands import GradStepsCommand, Table1Command, TradeoffCommand
 from biris.theory.commands import Bound, Theory
 
@@ -28,6 +34,7 @@ Command = (
     | Annotated[SweepCommand, tyro.conf.subcommand("sweep")]
     | Annotated[StatusCommand, tyro.conf.subcommand("status")]
     | Annotated[ExportCommand, tyro.conf.subcommand("export")]
+    | Annotated[ImportCommand, tyro.conf.subcommand("import")]
     | Annotated[ReportCommand, tyro.conf.subcommand("report")]
 )
 

@@ -27,6 +27,16 @@ def test_sweep_status_export(tmp_path, capsys):
     assert sorted(p.name for p in (tmp_path / "e").iterdir()) == [
         "curves.csv", "jobs.csv", "metrics.csv", "sweep_jobs.csv", "sweeps.csv"
     ]  # fmt: skip
+    # a new machine: import the export, and the sweep has nothing left to run
+    new = tmp_path / "new.db"
+    assert main(["import", str(tmp_path / "e"), "--store", str(new)]) == 0
+    assert "imported 6 jobs" in capsys.readouterr().out
+    assert main(["sweep", smoke, "--store", str(new), "--workers", "1", "--set", "sleep_s=0"]) == 0
+    assert "6 already done, 0 run now" in capsys.readouterr().out
+    assert main(["import", str(tmp_path / "e"), "--store", str(new)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert main(["import", str(tmp_path), "--store", str(tmp_path / "x.db")]) == 2
+    assert "not a store export" in capsys.readouterr().err and not (tmp_path / "x.db").exists()
 
 
 def test_failed_jobs_exit_2_with_their_error(tmp_path, capsys):

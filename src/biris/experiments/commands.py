@@ -1,4 +1,4 @@
-"""``biris sweep``, ``biris status``, ``biris export`` and ``biris report``."""
+"""``biris sweep``, ``status``, ``export``, ``import`` and ``report``."""
 
 from __future__ import annotations
 
@@ -103,6 +103,32 @@ class ExportCommand:
         with Store(self.store, create=False) as st:
             paths = st.export(self.out, self.format)
         return "wrote " + ", ".join(str(p) for p in paths)
+
+
+@dataclass
+class ImportCommand:
+    """Read a CSV export back into a new store file, e.g. to resume committed sweeps on a
+    new machine: finished jobs are skipped by the next ``biris sweep``."""
+
+    source: tyro.conf.Positional[Path]
+    """A folder written by ``biris export`` (CSV)."""
+    store: Path = DEFAULT_STORE
+    """The new store file (must not exist)."""
+
+    def run(self) -> str:
+        from biris.experiments.store import Store
+
+        if self.store.exists():
+            raise ValueError(f"{self.store} exists; import into a new store file")
+        try:
+            Store.from_export(self.source, self.store).close()
+        except BaseException:  # nothing half-written: no partial store stays behind
+            for suffix in ("", "-wal", "-shm"):
+                Path(str(self.store) + suffix).unlink(missing_ok=True)
+            raise
+        with Store(self.store, create=False) as st:
+            n = len(st.rows("jobs"))
+        return f"imported {n} jobs into {self.store}"
 
 
 @dataclass
