@@ -45,6 +45,7 @@ def test_probability_verdicts():
     assert _p_verdict({"ci": [0.1, 0.4]}, "not >", False) == "reproduced"
     assert _p_verdict({"ci": [0.6, 0.9]}, "not >", False) == "not reproduced"
     assert "saturated" in _p_verdict({"ci": [0.6, 0.9]}, ">", True)
+    assert "saturated" in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False)
 
 
 def mujoco(figs, steps=20_000, agg=None):

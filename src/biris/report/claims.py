@@ -125,6 +125,8 @@ def _p_verdict(p: dict | None, claimed_side: str, saturated: bool) -> str:
     if p is None:
         return "not testable at this budget: the pair was not run"
     lo, hi = p["ci"]
+    if lo == hi == 0.5:
+        return "not testable at this budget: both score the same in every seed (saturated)"
     above, below = lo > 0.5, hi < 0.5
     if claimed_side == ">":  # the claim: X better than Y
         if above:
