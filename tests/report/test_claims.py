@@ -48,9 +48,9 @@ def test_probability_verdicts():
     assert "saturated" in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False)
 
 
-def mujoco(figs, steps=20_000, agg=None):
+def mujoco(figs, steps=20_000, agg=None, seeds=5):
     data = {f"{n}|Hopper-v5": {"table2": f, "best_per_seed": f, "smoothness": f[1],
-                               "steps": steps, "seeds": 3, "paper": None}
+                               "steps": steps, "seeds": seeds, "paper": None}
             for n, f in figs.items()}  # fmt: skip
     return {"t2": {"layout": "table2", "table2": data, "aggregates": agg or {}}}
 
@@ -66,7 +66,11 @@ def test_mujoco_rules():
     v = verdicts(mujoco(figs, agg=agg))
     assert v["C7"].startswith("SAC+BIRIS: reproduced") and "TD3+BIRIS: not testable" in v["C7"]
     assert v["C8"].startswith("SAC+PER: reproduced")
-    assert v["C11"] == "reproduced at this budget (1/1 pairs, 3 seeds)"
+    assert v["C11"] == "reproduced at this budget (1/1 pairs, 5 seeds)"
+    few = verdicts(mujoco(figs, agg=agg, seeds=2))
+    assert few["C7"].startswith("SAC+BIRIS: not testable at this budget: 2 seeds are too few")
+    assert "points the claimed way" in few["C7"] and "points the claimed way" in few["C8"]
+    assert few["C11"].startswith("not testable at this budget: 2 seeds")
 
 
 def test_ablation_rules():

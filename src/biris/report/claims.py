@@ -4,8 +4,8 @@ Verdicts: "reproduced", "partly reproduced", "not reproduced", or "not testable 
 budget" (with why). MiniGrid claims (C1-C6) count cells of the Table 1 sweep; MuJoCo
 claims (C7-C11) use rliable's probability of improvement P(X > Y) with its 95%
 stratified-bootstrap CI: reproduced when the CI lies on the claimed side of 0.5, not
-reproduced when it lies on the other side, not testable when it spans 0.5 or every
-method scores the same (a saturated task).
+reproduced when it lies on the other side, not testable when it spans 0.5, when every
+method scores the same (a saturated task), or with fewer than MIN_SEEDS seeds.
 """
 
 from __future__ import annotations
@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 
 FULL_STEPS = 1_000_000
+MIN_SEEDS = 5
+"""Fewer seeds per method than this give no usable bootstrap CI: such claims are reported
+with the direction the data points but judged not testable."""
 SIZE_ORDER = (("5x5", "6x6", "8x8", "16x16"), ("5x5-random", "6x6-random"))
 
 
@@ -119,7 +122,7 @@ def _table1_claims(t1: dict, tradeoff: dict | None = None) -> list[dict]:
     return out
 
 
-def _p_verdict(p: dict | None, claimed_side: str, saturated: bool) -> str:
+def _p_verdict(p: dict | None, claimed_side: str, saturated: bool, seeds: int = MIN_SEEDS) -> str:
     if saturated:
         return "not testable at this budget: every method reaches the same score (saturated)"
     if p is None:
@@ -127,6 +130,12 @@ def _p_verdict(p: dict | None, claimed_side: str, saturated: bool) -> str:
     lo, hi = p["ci"]
     if lo == hi == 0.5:
         return "not testable at this budget: both score the same in every seed (saturated)"
+    if seeds < MIN_SEEDS:
+        way = "the claimed way" if (p["p"] > 0.5) == (claimed_side == ">") else "against it"
+        return (
+            f"not testable at this budget: {seeds} seeds are too few for a CI (P = "
+            f"{p['p']:.2f} points {way})"
+        )
     above, below = lo > 0.5, hi < 0.5
     if claimed_side == ">":  # the claim: X better than Y
         if above:
@@ -176,7 +185,7 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                 ptxt = "" if p is None else f"; P({x} > {y}) {p['p']:.2f} [{p['ci'][0]:.2f}, " \
                                            f"{p['ci'][1]:.2f}]"  # fmt: skip
                 parts.append(f"{x} vs {y}: {per_env}{ptxt}")
-                verdicts.append(f"{x}: {_p_verdict(p, side, saturated)}")
+                verdicts.append(f"{x}: {_p_verdict(p, side, saturated, min(seeds))}")
             out.append(_row(claim, "; ".join(parts), budget, "; ".join(verdicts)))
         parts, n, total = [], 0, 0
         for algo in ("sac", "td3"):
@@ -189,7 +198,10 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                                  f"{b['smoothness']:.1f}")  # fmt: skip
         # the spread of the whole curve, not its best point: measurable on a saturated task
         verdict = _count_verdict(n, total, 1.0)
-        if max(steps) < FULL_STEPS and total:
+        if min(seeds) < MIN_SEEDS and total:
+            verdict = (f"not testable at this budget: {min(seeds)} seeds are too few to "
+                       f"measure a spread (lower in {n}/{total} pairs)")  # fmt: skip
+        elif max(steps) < FULL_STEPS and total:
             verdict += f" at this budget ({n}/{total} pairs, {'/'.join(map(str, seeds))} seeds)"
         c11.append(_row("C11 BIRIS curves are smoother (lower std across seeds)",
                         "mean across-seed std over the curve, +BIRIS vs base: "
