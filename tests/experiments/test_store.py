@@ -102,6 +102,17 @@ def test_csv_export_round_trips_and_parquet_is_readable(tmp_path):
         Store.from_export(tmp_path)
     with pytest.raises(ValueError, match="format must be"):
         back.export(tmp_path / "x", "xlsx")
+    with pytest.raises(ValueError, match="digits must be"):
+        back.export(tmp_path / "x", digits=0)
+    # wide metrics: one row per (job, variant, seed), a column per metric name
+    header = (tmp_path / "csv" / "metrics.csv").read_text().splitlines()[0]
+    assert header == "job_id,variant,seed,a,inf,nan"
+    # fewer digits: the same rows but for the values' last digits
+    st3 = Store(tmp_path / "r.db")
+    st3.db.execute("UPDATE metrics SET value = 1.0 / 3 WHERE name = 'a'")
+    st3.export(tmp_path / "short", digits=4)
+    short = Store.from_export(tmp_path / "short")
+    assert {r[4] for r in short.rows("metrics") if r[3] == "a"} == {0.3333}
 
 
 def test_prune_drops_jobs_no_sweep_holds(tmp_path):

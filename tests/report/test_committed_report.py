@@ -16,5 +16,7 @@ def test_committed_report_is_what_the_committed_export_gives(tmp_path):
     got = json.loads((tmp_path / "summary.json").read_text())
     want = json.loads((REPORT / "summary.json").read_text())
     assert got == want, "run: biris report docs/results/store --out docs/results/report"
-    lines = lambda p: p.read_text().splitlines()[1:]  # noqa: E731 (line 0 names the source)
-    assert lines(tmp_path / "report.md")[2:] == lines(REPORT / "report.md")[2:]
+    # the same Markdown but for its third line, which names where it was written
+    got_md, want_md = (p.read_text().splitlines() for p in (tmp_path / "report.md",
+                                                             REPORT / "report.md"))  # fmt: skip
+    assert got_md[:2] + got_md[3:] == want_md[:2] + want_md[3:]

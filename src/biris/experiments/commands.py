@@ -96,12 +96,14 @@ class ExportCommand:
     store: tyro.conf.Positional[Path]
     out: Path = Path("out/export")
     format: Literal["csv", "parquet"] = "csv"
+    digits: int | None = None
+    """CSV: write floats with this many significant digits (default: exactly)."""
 
     def run(self) -> str:
         from biris.experiments.store import Store
 
         with Store(self.store, create=False) as st:
-            paths = st.export(self.out, self.format)
+            paths = st.export(self.out, self.format, self.digits)
         return "wrote " + ", ".join(str(p) for p in paths)
 
 

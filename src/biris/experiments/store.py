@@ -292,10 +292,19 @@ class Store:
 
     # ---- export / import -------------------------------------------------------------
 
-    def export(self, out_dir: str | os.PathLike, fmt: str = "csv") -> list[Path]:
-        """Every table as ``<table>.csv`` (or ``.parquet``) in ``out_dir``, atomically."""
+    def export(self, out_dir: str | os.PathLike, fmt: str = "csv",
+               digits: int | None = None) -> list[Path]:  # fmt: skip
+        """Every table as ``<table>.csv`` (or ``.parquet``) in ``out_dir``, atomically.
+
+        In CSV, ``metrics.csv`` is wide: one row per (job, variant, seed), one column per
+        metric name (empty: the run has no such metric; ``nan``: it is NaN), which makes
+        it several times smaller than one row per value. Floats are written exactly
+        (``repr``) unless ``digits`` asks for that many significant digits.
+        """
         if fmt not in ("csv", "parquet"):
             raise ValueError(f"format must be 'csv' or 'parquet', got {fmt!r}")
+        if digits is not None and (isinstance(digits, bool) or not 1 <= int(digits) <= 17):
+            raise ValueError(f"digits must be an integer in [1, 17], got {digits}")
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []
@@ -304,10 +313,13 @@ class Store:
             path = out / f"{table}.{fmt}"
             tmp = path.with_name(path.name + ".tmp")
             if fmt == "csv":
+                header, body = COLUMNS[table], rows
+                if table == "metrics":
+                    header, body = _wide(rows)
                 with tmp.open("w", newline="") as f:
                     w = csv.writer(f)
-                    w.writerow(COLUMNS[table])
-                    w.writerows([_csv_cell(v) for v in r] for r in rows)
+                    w.writerow(header)
+                    w.writerows([_csv_cell(v, digits) for v in r] for r in body)
             else:
                 import pyarrow as pa
                 import pyarrow.parquet as pq
@@ -336,27 +348,56 @@ class Store:
                 with (src / f"{table}.csv").open(newline="") as f:
                     reader = csv.reader(f)
                     header = next(reader)
-                    if tuple(header) != COLUMNS[table]:
+                    want = COLUMNS[table] if table != "metrics" else _WIDE_KEYS
+                    got = tuple(header) if table != "metrics" else tuple(header[:3])
+                    if got != want:
                         raise ValueError(
                             f"{src / (table + '.csv')}: columns {header} are not those of "
-                            f"this version's store {list(COLUMNS[table])}"
+                            f"this version's store export (starting {list(want)})"
                         )
-                    marks = ", ".join("?" * len(header))
-                    store.db.executemany(
-                        f"INSERT INTO {table} VALUES ({marks})",
-                        ([_from_csv(table, c, v) for c, v in zip(header, r)] for r in reader),
-                    )
+                    if table == "metrics":
+                        rows = _long(header, reader)
+                    else:
+                        rows = ([_from_csv(table, c, v) for c, v in zip(header, r)]
+                                for r in reader)  # fmt: skip
+                    marks = ", ".join("?" * len(COLUMNS[table]))
+                    store.db.executemany(f"INSERT INTO {table} VALUES ({marks})", rows)
         return store
+
+
+_WIDE_KEYS = ("job_id", "variant", "seed")
+
+
+def _wide(rows):
+    """Long metric rows (job, variant, seed, name, value) as a wide table."""
+    names = sorted({r[3] for r in rows})
+    col = {n: 3 + i for i, n in enumerate(names)}
+    out: dict[tuple, list] = {}
+    for job, variant, seed, name, value in rows:
+        row = out.setdefault((job, variant, seed), [job, variant, seed] + [""] * len(names))
+        row[col[name]] = math.nan if value is None else value
+    return (*_WIDE_KEYS, *names), [out[k] for k in sorted(out)]
+
+
+def _long(header, reader):
+    for r in reader:
+        job, variant, seed = r[0], r[1], int(r[2])
+        for name, text in zip(header[3:], r[3:]):
+            if text != "":
+                v = float(text)
+                yield (job, variant, seed, name, None if math.isnan(v) else v)
 
 
 _NUMERIC = {"seed", "step", "position", "attempts"}
 _FLOATS = {"value", "started", "finished", "wall_s"}
 
 
-def _csv_cell(v):
+def _csv_cell(v, digits: int | None = None):
     if v is None:
         return ""
     if isinstance(v, float):
+        if digits is not None and math.isfinite(v):
+            return f"{v:.{digits}g}"
         return repr(v)  # round-trips exactly
     return v
 

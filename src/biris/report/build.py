@@ -479,7 +479,12 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
     if not results:
         return [Para("No finished jobs yet.")], {}
     varied = [k for k, v in spec.get("grid", {}).items() if len(v) > 1] or ["label"]
-    results.sort(key=lambda x: tuple(str(getattr(x[0].config, k, x[1])) for k in varied))
+
+    def order(x):  # numbers in numeric order, then anything else as text
+        vals = [getattr(x[0].config, k, x[1]) for k in varied]
+        return tuple((0, v, "") if isinstance(v, int | float) else (1, 0, str(v)) for v in vals)
+
+    results.sort(key=order)
     rows, labels, data = [], [], {}
     for r, label in results:
         key = {k: getattr(r.config, k, label) for k in varied}
