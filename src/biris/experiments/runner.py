@@ -181,11 +181,9 @@ def run_sweep(
         bar.job_finished(job.job_id, err is None, f"{'done' if err is None else 'FAILED'}: "
                          f"{job.label} seeds {job.seeds[0]}..{job.seeds[-1]}")  # fmt: skip
 
-    if not todo:
-        pass
-    elif backend == "ray":
+    if todo and backend == "ray":
         _run_ray(todo, store, finish, workers, address, retries, bar)
-    elif workers == 1:
+    elif todo and workers == 1:
         for job in todo:
             if not store.claim(job):
                 continue
@@ -200,7 +198,7 @@ def run_sweep(
                 raise
             else:
                 finish(job, result, ck=ck)
-    else:
+    elif todo:
         _run_pool(todo, store, finish, workers, bar)
     bar.show(force=True, newline=True)
     return SweepOutcome(sweep.name, len(sweep.jobs), skipped, len(todo), failed,
@@ -260,7 +258,9 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
 def _ray_execute(job: dict, queue):
     """A Ray task: run the job, sending its progress through a Ray queue to the driver."""
 
-    def report(fraction, message, job_id=job["job_id"]):  # noqa: B008
+    job_id = job["job_id"]
+
+    def report(fraction, message):
         try:
             queue.put_nowait((job_id, fraction, message))
         except Exception:  # a full or closed queue must not fail the job

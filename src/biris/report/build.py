@@ -204,7 +204,8 @@ def _table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
             digits=3,
         ),  # fmt: skip
     ]
-    box = box_plots(cells, figs / f"{sweep}_boxplots.png") or figs / f"{sweep}_boxplots.png"
+    box = figs / f"{sweep}_boxplots.png"
+    box_plots(cells, box)
     blocks.append(Figure(box, "J (blue) and J_hat (green) per method and cell; whiskers min to "
                               "max, box quartiles, green plus the mean."))  # fmt: skip
     fig1b = [c for c in cells if c.task == "MiniGrid-Empty-8x8-v0" and c.m == 30]
