@@ -64,7 +64,7 @@ def test_mujoco_rules():
     agg = {"SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
            "SAC+PER vs SAC": {"p": 0.3, "ci": [0.1, 0.45]}}  # fmt: skip
     v = verdicts(mujoco(figs, agg=agg))
-    assert v["C7"].startswith("SAC+BIRIS: reproduced") and "TD3+BIRIS: not testable" in v["C7"]
+    assert v["C7"] == "SAC+BIRIS: reproduced"  # TD3 was not run: no TD3 verdict
     assert v["C8"].startswith("SAC+PER: reproduced")
     assert v["C11"] == "reproduced at this budget (1/1 pairs, 5 seeds)"
     few = verdicts(mujoco(figs, agg=agg, seeds=2))

@@ -176,6 +176,12 @@ def _mujoco_claims(summary: dict) -> list[dict]:
         ):  # fmt: skip
             parts, verdicts = [], []
             for x, y in pairs:
+                cells = [data[f"{n}|{e}"] for n in (x.lower(), y.lower()) for e in envs
+                         if f"{n}|{e}" in data]  # fmt: skip
+                if not any(f"{x.lower()}|{e}" in data and f"{y.lower()}|{e}" in data
+                           for e in envs):  # fmt: skip
+                    continue  # the pair is not in this sweep
+                pair_seeds = min(c["seeds"] for c in cells)
                 p = agg.get(f"{x} vs {y}")
                 per_env = ", ".join(
                     f"{e} {fig(x.lower(), e):.1f} vs {fig(y.lower(), e):.1f}"
@@ -185,24 +191,28 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                 ptxt = "" if p is None else f"; P({x} > {y}) {p['p']:.2f} [{p['ci'][0]:.2f}, " \
                                            f"{p['ci'][1]:.2f}]"  # fmt: skip
                 parts.append(f"{x} vs {y}: {per_env}{ptxt}")
-                verdicts.append(f"{x}: {_p_verdict(p, side, saturated, min(seeds))}")
-            out.append(_row(claim, "; ".join(parts), budget, "; ".join(verdicts)))
-        parts, n, total = [], 0, 0
+                verdicts.append(f"{x}: {_p_verdict(p, side, saturated, pair_seeds)}")
+            if parts:
+                out.append(_row(claim, "; ".join(parts), budget, "; ".join(verdicts)))
+        parts, n, total, pair_seeds = [], 0, 0, []
         for algo in ("sac", "td3"):
             for e in envs:
                 a, b = data.get(f"{algo}+biris|{e}"), data.get(f"{algo}|{e}")
                 if a and b:
                     total += 1
+                    pair_seeds.append(min(a["seeds"], b["seeds"]))
                     n += a["smoothness"] < b["smoothness"]
                     parts.append(f"{algo.upper()} {e}: {a['smoothness']:.1f} vs "
                                  f"{b['smoothness']:.1f}")  # fmt: skip
         # the spread of the whole curve, not its best point: measurable on a saturated task
+        if not total:
+            continue
         verdict = _count_verdict(n, total, 1.0)
-        if min(seeds) < MIN_SEEDS and total:
-            verdict = (f"not testable at this budget: {min(seeds)} seeds are too few to "
+        if min(pair_seeds) < MIN_SEEDS:
+            verdict = (f"not testable at this budget: {min(pair_seeds)} seeds are too few to "
                        f"measure a spread (lower in {n}/{total} pairs)")  # fmt: skip
-        elif max(steps) < FULL_STEPS and total:
-            verdict += f" at this budget ({n}/{total} pairs, {'/'.join(map(str, seeds))} seeds)"
+        elif max(steps) < FULL_STEPS:
+            verdict += f" at this budget ({n}/{total} pairs, {min(pair_seeds)} seeds)"
         c11.append(_row("C11 BIRIS curves are smoother (lower std across seeds)",
                         "mean across-seed std over the curve, +BIRIS vs base: "
                         + "; ".join(parts), budget, verdict))  # fmt: skip
