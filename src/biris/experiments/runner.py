@@ -231,12 +231,17 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
         queue = manager.Queue()
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(queue,)) as pool:  # fmt: skip
-            running = {}
-            for job in todo:
-                if store.claim(job):
-                    ck = _checkpoint_dir(store, job)
-                    payload = job.to_json() | {"job_id": job.job_id}
-                    running[pool.submit(_pool_execute, payload, ck)] = (job, ck)
+            running, pending = {}, list(todo)
+
+            def submit():  # claim a job only when a worker is free: "running" means running
+                while pending and len(running) < workers:
+                    job = pending.pop(0)
+                    if store.claim(job):
+                        ck = _checkpoint_dir(store, job)
+                        payload = job.to_json() | {"job_id": job.job_id}
+                        running[pool.submit(_pool_execute, payload, ck)] = (job, ck)
+
+            submit()
             while running:
                 done, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
                 while not queue.empty():
@@ -250,6 +255,7 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
                         finish(job, err=_error_text(err))
                     else:
                         finish(job, result, ck=ck)
+                submit()
 
 
 # ---- ray ---------------------------------------------------------------------------
