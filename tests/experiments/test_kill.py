@@ -40,6 +40,19 @@ def done_count(path) -> int:
         return 0
 
 
+def done_running(path) -> int:
+    if not os.path.exists(path):
+        return 0
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)
+        try:
+            return db.execute("SELECT COUNT(*) FROM jobs WHERE status = 'running'").fetchone()[0]
+        finally:
+            db.close()
+    except sqlite3.OperationalError:
+        return 0
+
+
 def start(file, store, workers):
     cmd = [sys.executable, "-m", "biris.cli", "sweep", str(file), "--store", str(store),
            "--workers", str(workers), "--no-progress"]  # fmt: skip
@@ -60,6 +73,34 @@ def kill_when(proc, store, target: int, rng, timeout=120.0) -> int:
         os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     return done_count(store)
+
+
+def test_pool_workers_stop_when_the_sweep_dies(tmp_path):
+    """SIGKILL of the sweep process alone (not its group): its workers exit too."""
+    file = tmp_path / "slow.toml"
+    file.write_text(SWEEP.replace("sleep_s = 0.3", "sleep_s = 30.0"))
+    store = tmp_path / "orphans.db"
+    proc = start(file, store, 2)
+    t0 = time.time()
+    while time.time() - t0 < 120 and done_running(store) < 2:  # both workers on a job
+        time.sleep(0.2)
+    time.sleep(1.0)
+    out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+    children = [int(p) for p in out.stdout.split()]
+    assert len(children) >= 3, children  # the manager's server and two workers, at least
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 30
+    alive = children
+    while alive and time.time() < deadline:
+        time.sleep(0.5)
+        alive = [p for p in alive if os.path.exists(f"/proc/{p}")
+                 and "zombie" not in open(f"/proc/{p}/status").read().lower()]  # fmt: skip
+    try:
+        assert not alive, f"workers {alive} outlived the sweep"
+    finally:
+        for p in alive:
+            os.kill(p, signal.SIGKILL)
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -93,6 +93,11 @@ def test_csv_export_round_trips_and_parquet_is_readable(tmp_path):
     back = Store.from_export(tmp_path / "csv")
     for t in TABLES:
         assert back.rows(t) == rows[t], t
+    # a job running when the export was taken is pending in the imported store
+    with Store(tmp_path / "r.db") as st:
+        st.claim(sw.jobs[3])
+        st.export(tmp_path / "live")
+    assert Store.from_export(tmp_path / "live").status()[sw.jobs[3].job_id] == "pending"
     import pyarrow.parquet as pq
 
     table = pq.read_table(tmp_path / "pq" / "metrics.parquet")

@@ -210,9 +210,24 @@ def run_sweep(
 _QUEUE = None
 
 
-def _init_worker(queue) -> None:
+def _exit_with_parent(parent: int) -> None:
+    """In a helper process of the pool: exit once the sweep ``parent`` that started it is
+    gone (killed, Ctrl-C), rather than run on with nobody to write its results. The pid
+    comes from the parent: read here, it could already be init's."""
+    import threading
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _init_worker(queue, parent: int) -> None:
     global _QUEUE
     _QUEUE = queue
+    _exit_with_parent(parent)
 
 
 def _pool_execute(job: dict, ck: str | None):
@@ -226,11 +241,15 @@ def _pool_execute(job: dict, ck: str | None):
 
 
 def _run_pool(todo, store, finish, workers, bar) -> None:
+    from multiprocessing.managers import SyncManager
+
     ctx = mp.get_context("spawn")  # JAX and fork do not mix
-    with ctx.Manager() as manager:
+    manager = SyncManager(ctx=ctx)
+    manager.start(_exit_with_parent, (os.getpid(),))  # its server, too, exits with the sweep
+    try:
         queue = manager.Queue()
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(queue,)) as pool:  # fmt: skip
+                                 initargs=(queue, os.getpid())) as pool:  # fmt: skip
             running, pending = {}, list(todo)
 
             def submit():  # claim a job only when a worker is free: "running" means running
@@ -256,6 +275,8 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
                     else:
                         finish(job, result, ck=ck)
                 submit()
+    finally:
+        manager.shutdown()
 
 
 # ---- ray ---------------------------------------------------------------------------

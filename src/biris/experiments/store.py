@@ -362,6 +362,10 @@ class Store:
                                 for r in reader)  # fmt: skip
                     marks = ", ".join("?" * len(COLUMNS[table]))
                     store.db.executemany(f"INSERT INTO {table} VALUES ({marks})", rows)
+            # an export is a snapshot: no process of it runs in the new store
+            store.db.execute(
+                "UPDATE jobs SET status = 'pending', owner = NULL WHERE status = 'running'"
+            )
         return store
 
 
