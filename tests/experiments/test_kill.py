@@ -27,29 +27,18 @@ mean = [0.0, 1.0, 2.0, 3.0]
 """
 
 
-def done_count(path) -> int:
+def count(path, status: str = "done") -> int:
+    """Jobs of the store at ``path`` in ``status``, read-only (0 before it exists)."""
     if not os.path.exists(path):
         return 0
     try:
         db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)
         try:
-            return db.execute("SELECT COUNT(*) FROM jobs WHERE status = 'done'").fetchone()[0]
+            q = "SELECT COUNT(*) FROM jobs WHERE status = ?"
+            return db.execute(q, (status,)).fetchone()[0]
         finally:
             db.close()
     except sqlite3.OperationalError:  # tables not created yet
-        return 0
-
-
-def done_running(path) -> int:
-    if not os.path.exists(path):
-        return 0
-    try:
-        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)
-        try:
-            return db.execute("SELECT COUNT(*) FROM jobs WHERE status = 'running'").fetchone()[0]
-        finally:
-            db.close()
-    except sqlite3.OperationalError:
         return 0
 
 
@@ -64,7 +53,7 @@ def kill_when(proc, store, target: int, rng, timeout=120.0) -> int:
     """SIGKILL the sweep's whole process group once ``target`` jobs are done (plus a random
     few ms, to land inside a job or a write); returns the done count it died at."""
     t0 = time.time()
-    while done_count(store) < target and proc.poll() is None:
+    while count(store) < target and proc.poll() is None:
         if time.time() - t0 > timeout:
             break
         time.sleep(0.005)
@@ -72,7 +61,7 @@ def kill_when(proc, store, target: int, rng, timeout=120.0) -> int:
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    return done_count(store)
+    return count(store)
 
 
 def test_pool_workers_stop_when_the_sweep_dies(tmp_path):
@@ -82,7 +71,7 @@ def test_pool_workers_stop_when_the_sweep_dies(tmp_path):
     store = tmp_path / "orphans.db"
     proc = start(file, store, 2)
     t0 = time.time()
-    while time.time() - t0 < 120 and done_running(store) < 2:  # both workers on a job
+    while time.time() - t0 < 120 and count(store, "running") < 2:  # both workers on a job
         time.sleep(0.2)
     time.sleep(1.0)
     out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
