@@ -20,6 +20,11 @@ def format_value(v, digits: int = 4) -> str:
     return str(v)
 
 
+def format_mean_std(mean_std) -> str:
+    """``(mean, std)`` as "mean ± std" with one decimal, as Table 2 prints returns."""
+    return f"{mean_std[0]:.1f} ± {mean_std[1]:.1f}"
+
+
 def markdown_table(rows: Sequence[dict], digits: int = 4) -> str:
     """Rows (dicts with the same keys) as a Markdown table with aligned columns."""
     if not rows:

@@ -10,6 +10,7 @@ from typing import Annotated
 import numpy as np
 import tyro
 
+from biris._format import format_mean_std as _pm
 from biris._format import markdown_table
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, ExperimentConfig, make_config, table2_configs
 from biris.agents.plots import plot_curves
@@ -32,10 +33,6 @@ def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=T
         return trainer.run()
     except NonFiniteLossError as err:  # one line and exit 2, like bad arguments
         raise ValueError(str(err)) from None
-
-
-def _pm(mean_std) -> str:
-    return f"{mean_std[0]:.1f} ± {mean_std[1]:.1f}"
 
 
 def curve_table(result: RunResult) -> str:

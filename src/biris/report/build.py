@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from biris import __version__
+from biris._format import format_mean_std as _pm
 from biris.experiments.store import Store
 from biris.experiments.sweep import canonical_json
 from biris.report.document import Block, Figure, Heading, Para, Table, to_html, to_markdown
@@ -355,10 +356,6 @@ def mujoco_results(store: Store, jobs: list[dict]):
         cfg = kind.config(params, seeds)
         out.append((RunResult(cfg, seeds, steps, curves, wall_s=wall), group[0]["label"]))
     return out
-
-
-def _pm(x: tuple[float, float]) -> str:
-    return f"{x[0]:.1f} ± {x[1]:.1f}"
 
 
 def _smoothness(r) -> float:
