@@ -3,7 +3,8 @@
 Critic (each of the twins, importance-weighted for PER):
     L_Q = mean_B w (Q_k(s, a) - y)^2,
     y = r + gamma (1 - d) (min_k Q'_k(s', a') - alpha log pi(a'|s'))
-with ``a' ~ pi(.|s')``; the current and target twin passes run as one 4-member ensemble call.
+with ``a' ~ pi(.|s')``. The online twins and the target twins are each one vmapped ensemble
+call: stacking all four into one call would make XLA differentiate the target half too.
 Actor:
     L_pi = mean_B (alpha log pi(a~|s) - min_k Q_k(s, a~)) + alpha_BIRIS * L_BR,
     L_BR = mean_B |pi(a|s) / pi_hat(a|s) - 1|
@@ -51,18 +52,15 @@ def make_sac_losses(actor_apply, critic_apply, cfg: ExperimentConfig, act_dim: i
     """
     gamma, biris_alpha = cfg.gamma, cfg.biris_alpha
     target_entropy = -float(act_dim)
-    ensemble = jax.vmap(critic_apply)
+    ensemble = jax.vmap(critic_apply, (0, None, None))
 
     def critic_loss(critic, target_critic, actor, log_alpha, batch: Batch, key):
         mean, log_std = actor_apply(actor, batch.next_obs)
         next_action, next_logp = tanh_gaussian_sample(mean, log_std, key)
-        params = jax.tree.map(
-            lambda c, t: jnp.concatenate([c, jax.lax.stop_gradient(t)]), critic, target_critic
+        q = ensemble(critic, batch.obs, batch.action)
+        q_next = jnp.min(
+            ensemble(jax.lax.stop_gradient(target_critic), batch.next_obs, next_action), axis=0
         )
-        obs = jnp.stack([batch.obs, batch.obs, batch.next_obs, batch.next_obs])
-        act = jnp.stack([batch.action, batch.action, next_action, next_action])
-        q_all = ensemble(params, obs, act)
-        q, q_next = q_all[:2], jnp.min(q_all[2:], axis=0)
         soft_v = q_next - jnp.exp(log_alpha) * next_logp
         y = jax.lax.stop_gradient(batch.reward + gamma * (1.0 - batch.terminated) * soft_v)
         td = q - y

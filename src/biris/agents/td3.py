@@ -46,19 +46,16 @@ def make_td3_losses(actor_apply, critic_apply, cfg: ExperimentConfig):
     ``actor_apply(params, obs) -> action``; ``critic_apply(params, obs, action) -> (B,)``.
     """
     gamma, biris_alpha = cfg.gamma, cfg.biris_alpha
-    ensemble = jax.vmap(critic_apply)
+    ensemble = jax.vmap(critic_apply, (0, None, None))
 
     def critic_loss(critic, target_critic, target_actor, batch: Batch, key):
         noise = cfg.policy_noise * jax.random.normal(key, batch.action.shape)
         noise = jnp.clip(noise, -cfg.noise_clip, cfg.noise_clip)
         next_action = jnp.clip(actor_apply(target_actor, batch.next_obs) + noise, -1.0, 1.0)
-        params = jax.tree.map(
-            lambda c, t: jnp.concatenate([c, jax.lax.stop_gradient(t)]), critic, target_critic
+        q = ensemble(critic, batch.obs, batch.action)
+        q_next = jnp.min(
+            ensemble(jax.lax.stop_gradient(target_critic), batch.next_obs, next_action), axis=0
         )
-        obs = jnp.stack([batch.obs, batch.obs, batch.next_obs, batch.next_obs])
-        act = jnp.stack([batch.action, batch.action, next_action, next_action])
-        q_all = ensemble(params, obs, act)
-        q, q_next = q_all[:2], jnp.min(q_all[2:], axis=0)
         y = jax.lax.stop_gradient(batch.reward + gamma * (1.0 - batch.terminated) * q_next)
         td = q - y
         loss = jnp.sum(jnp.mean(batch.weight * td**2, axis=1))
