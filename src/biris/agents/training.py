@@ -310,7 +310,7 @@ class Trainer:
             a = np.stack([r.uniform(-1.0, 1.0, self.spec.act_dim) for r in self.warmup_rngs])
             return a.astype(np.float32), np.full(c.seeds, uniform_log_density(self.spec.act_dim))
         if self.pending is None:
-            action, logp, self.keys = self._act(self.state, jnp.asarray(self.obs), self.keys)
+            action, logp, self.keys = self._act(self.state, self.obs, self.keys)
             self.pending = (action, logp)
         action, logp = map(np.asarray, self.pending)
         self.pending = None
@@ -336,23 +336,27 @@ class Trainer:
             for buf in self.buffers:
                 buf.beta = beta
         samples = [buf.sample(c.batch_size) for buf in self.buffers]
-        batch = Batch(
-            *(np.stack([s[0][k] for s in samples]) for k in range(6)),
-            weight=np.stack([s[2] for s in samples]),
-        )
+        # numpy arrays straight into the compiled step: jit's own transfer is the cheapest
+        if len(samples) == 1:
+            ((fields, _, weight),) = samples
+            batch = Batch(*(x[None] for x in fields), weight=weight[None])
+        else:
+            batch = Batch(
+                *(np.stack([s[0][k] for s in samples]) for k in range(6)),
+                weight=np.stack([s[2] for s in samples]),
+            )
         actor_step = self.agent.is_actor_step(self.updates)
         self.state, self.keys, action, logp, metrics = self._steps[actor_step](
-            self.state, batch, jnp.asarray(self.obs), self.keys
+            self.state, batch, self.obs, self.keys
         )
         self.pending = (action, logp)
         self.last_metrics = metrics  # device arrays, (n_seeds, ...) each
         self.updates += 1
-        for name in ("critic_loss", "actor_loss"):
-            if name in metrics:
-                values = np.asarray(metrics[name])
-                bad = np.flatnonzero(~np.isfinite(values))
-                if bad.size:
-                    self._non_finite(name, bad[0], values[bad[0]])
+        losses = [name for name in ("critic_loss", "actor_loss") if name in metrics]
+        for name, values in zip(losses, jax.device_get([metrics[n] for n in losses])):
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                self._non_finite(name, bad[0], values[bad[0]])
         if c.replay == "per":
             td = np.asarray(metrics["td_error"])
             for buf, (_, idx, _), td_i in zip(self.buffers, samples, td):
