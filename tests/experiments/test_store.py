@@ -134,3 +134,20 @@ def test_prune_drops_jobs_no_sweep_holds(tmp_path):
         assert len(st.rows("jobs")) == 4 and st.prune() == 0
         kept = {j.job_id for j in new.jobs}
         assert {r[0] for r in st.rows("metrics")} <= kept
+
+
+def test_forget_drops_a_sweep_not_the_jobs_another_holds(tmp_path):
+    with Store(tmp_path / "f.db") as st:
+        small = expand({"name": "small", "kind": "synthetic", "seeds": 2, "seed_group": 1})
+        big = expand({"name": "big", "kind": "synthetic", "seeds": 4, "seed_group": 1})
+        for sw in (small, big):
+            st.add_sweep(sw)
+        assert {j.job_id for j in small.jobs} < {j.job_id for j in big.jobs}
+        assert st.forget("small") == 2
+        assert [s["sweep"] for s in st.sweeps()] == ["big"]
+        assert st.prune() == 0  # big still holds every job small had
+        assert len(st.rows("jobs")) == 4
+        with pytest.raises(ValueError, match=r"no sweep 'bg'.*did you mean 'big'"):
+            st.forget("bg")
+        st.forget("big")
+        assert st.prune() == 4 and st.rows("jobs") == []

@@ -37,6 +37,12 @@ def test_sweep_status_export(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
     assert main(["import", str(tmp_path), "--store", str(tmp_path / "x.db")]) == 2
     assert "not a store export" in capsys.readouterr().err and not (tmp_path / "x.db").exists()
+    # a superseded sweep is forgotten, then its jobs pruned
+    assert main(["status", str(new), "--forget", "smok"]) == 2
+    assert "no sweep 'smok'" in capsys.readouterr().err
+    assert main(["status", str(new), "--forget", "smoke", "--prune"]) == 0
+    out = capsys.readouterr().out
+    assert "forgot sweep smoke" in out and "pruned 6 jobs" in out
 
 
 def test_failed_jobs_exit_2_with_their_error(tmp_path, capsys):

@@ -70,6 +70,9 @@ class StatusCommand:
     """What a store holds: its sweeps and their jobs' states, with failures' errors."""
 
     store: tyro.conf.Positional[Path] = DEFAULT_STORE
+    forget: tuple[str, ...] = ()
+    """First drop these sweeps (e.g. ones a larger sweep supersedes); their jobs stay until
+    --prune, and stay for good where another sweep holds them."""
     prune: bool = False
     """First delete the jobs no sweep holds any more (older versions of a sweep's jobs)."""
 
@@ -77,6 +80,8 @@ class StatusCommand:
         from biris.experiments.store import Store
 
         with Store(self.store, create=False) as st:
+            for name in self.forget:
+                st.forget(name)
             pruned = st.prune() if self.prune else None
             rows, failed = [], []
             for sw in st.sweeps():
@@ -85,7 +90,8 @@ class StatusCommand:
                 failed += [f"{sw['sweep']}: {j['label']} seeds {j['seeds']}: "
                            f"{(j['error'] or '').splitlines()[0]}"
                            for j in st.jobs(sw["sweep"], status="failed")]  # fmt: skip
-        head = "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"
+        head = "".join(f"forgot sweep {name}\n" for name in self.forget)
+        head += "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"
         return head + markdown_table(rows) + "".join(f"\nfailed: {f}" for f in failed)
 
 

@@ -26,7 +26,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from biris.experiments.kinds import JobResult
-from biris.experiments.sweep import Job, Sweep, canonical_json
+from biris.experiments.sweep import Job, Sweep, canonical_json, did_you_mean
 
 SCHEMA_VERSION = 1
 STATUSES = ("pending", "running", "done", "failed")
@@ -219,6 +219,23 @@ class Store:
                 "status = 'running'",
                 (job.job_id,),
             )
+
+    def forget(self, sweep: str) -> int:
+        """Drop a sweep (e.g. one a larger sweep supersedes); its jobs stay, also for the
+        other sweeps that hold them, until ``prune``. Returns how many jobs it held."""
+        names = [r["sweep"] for r in self.db.execute("SELECT sweep FROM sweeps")]
+        if sweep not in names:
+            raise ValueError(
+                f"no sweep {sweep!r} in this store{did_you_mean(sweep, names)}; it holds: "
+                + (", ".join(sorted(names)) or "none")
+            )
+        with self.transaction():
+            n = self.db.execute(
+                "SELECT COUNT(*) FROM sweep_jobs WHERE sweep = ?", (sweep,)
+            ).fetchone()[0]
+            self.db.execute("DELETE FROM sweep_jobs WHERE sweep = ?", (sweep,))
+            self.db.execute("DELETE FROM sweeps WHERE sweep = ?", (sweep,))
+        return n
 
     def prune(self) -> int:
         """Delete the jobs no sweep holds any more (e.g. older code versions of a job) with
