@@ -19,9 +19,10 @@ that kind's parameters::
     label = "sac"
     algo = "sac"
 
-Jobs are grid point x variant x seed group. A job's id is a hash of its kind, its full
-parameter set (defaults filled in), its seeds and the kind's code version, so the same
-job in two sweeps, or in a re-run, is one row of the store.
+Jobs are seed group x grid point x variant, seed groups outermost (the order they run
+in), so that a sweep cut short holds whole seed groups of every cell. A job's id is a
+hash of its kind, its full parameter set (defaults filled in), its seeds and the kind's
+code version, so the same job in two sweeps, or in a re-run, is one row of the store.
 """
 
 from __future__ import annotations
@@ -198,20 +199,24 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
                 raise _unknown(f"parameter of kind {kind_name!r} in {source} ({where}):", key,
                                allowed)  # fmt: skip
     groups = [tuple(seeds[i : i + group]) for i in range(0, len(seeds), group)]
-    jobs, seen = [], set()
+    for g in groups:
+        kind.check_seeds(g)
+    cells = []  # (params, label) of every grid point x variant
     axes = list(grid)
     for point in itertools.product(*(grid[a] for a in axes)):
         for variant in variants:
             params = {**fixed, **dict(zip(axes, point))}
             params.update({k: v for k, v in variant.items() if k != "label"})
             params = kind.normalise(params)  # defaults filled, every value checked
-            label = variant.get("label") or kind.label(params)
-            for g in groups:
-                kind.check_seeds(g)
-                job = Job(kind_name, params, g, label, kind.version)
-                if job.job_id not in seen:
-                    seen.add(job.job_id)
-                    jobs.append(job)
+            cells.append((params, variant.get("label") or kind.label(params)))
+    # seed groups outermost: a sweep cut short holds whole seed groups of every cell
+    jobs, seen = [], set()
+    for g in groups:
+        for params, label in cells:
+            job = Job(kind_name, params, g, label, kind.version)
+            if job.job_id not in seen:
+                seen.add(job.job_id)
+                jobs.append(job)
     stored = {**spec, "seeds": seeds, "seed_group": group, "layout": layout}
     return Sweep(name, kind_name, layout, spec.get("description", ""), tuple(jobs), stored)
 
