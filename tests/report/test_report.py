@@ -167,3 +167,34 @@ def test_bootstrap_cis_repeat_and_leave_numpys_global_state_alone():
     assert np.random.random() == before  # noqa: NPY002
     assert _rliable_pairs(pairs, 100, 0) == first
     assert _rliable_pairs(pairs, 100, 1) != first
+
+
+def test_published_curve_rows_compare_at_equal_updates():
+    from biris.agents import RunResult, make_config
+    from biris.agents.config import TIANSHOU_CURVES
+    from biris.report.build import _published_rows
+
+    def run(algo, env, warmup, eval_steps, returns):
+        cfg = make_config(algo, env=env, steps=eval_steps[-1], warmup=warmup, eval_every=5000)
+        curves = {"return_mean": np.asarray(returns, float)}
+        return RunResult(cfg, [0, 1], list(eval_steps), curves)
+
+    steps = [5000, 10000, 15000, 20000, 25000, 30000]
+    by = {
+        ("sac", "HalfCheetah-v5"): run("sac", "HalfCheetah-v5", 5000, steps,
+                                       [[0, 1, 2, 3, 4, 900], [0, 1, 2, 3, 4, 700]]),
+        # 2k warm-up, evaluations every 4k: updates 2k, 6k, ..., 18k; 10k is the last on the grid
+        ("td3", "Walker2d-v5"): run("td3", "Walker2d-v5", 2000, range(4000, 20001, 4000),
+                                    [[1, 2, 50, 4, 5], [1, 2, 30, 4, 5]]),
+        ("sac", "InvertedPendulum-v5"): run("sac", "InvertedPendulum-v5", 5000, steps,
+                                            [[0] * 6, [0] * 6]),  # no published curve
+    }  # fmt: skip
+    rows = _published_rows(by)
+    assert [(r["method"], r["task"], r["updates"], r["steps (ours)"]) for r in rows] == [
+        ("SAC", "HalfCheetah-v5", 25000, 30000), ("TD3", "Walker2d-v5", 10000, 12000)
+    ]  # fmt: skip
+    hc, w2d = rows
+    assert hc["_values"]["ours"] == (800.0, 100.0)
+    assert hc["_values"]["tianshou"] == TIANSHOU_CURVES[("sac", "HalfCheetah-v5")][25000]
+    assert hc["ours / Tianshou"] == f"{800.0 / 3365.0:.2f}"
+    assert w2d["_values"]["ours"] == (40.0, 10.0)

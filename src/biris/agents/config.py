@@ -51,6 +51,31 @@ PAPER_TABLE2: dict[tuple[str, str], tuple[float, float]] = {
 }
 """(config name, task) -> the paper's (mean, std); Table 2's columns are PAPER_TASKS[:5]."""
 
+# Tianshou's published MuJoCo learning curves (mean +- std over 10 seeds of the test return),
+# read off thu-ml/tianshou docs/_static/js/mujoco/benchmark/<task>-v3/result.json. Their x
+# axis counts environment steps *after* the random warm-up (10k for SAC, 25k for TD3), that
+# is gradient updates; the tasks are the v3 versions of our v5 ones. Kept at the update
+# counts that laptop budgets reach.
+_TIANSHOU_UPDATES = (5_000, 10_000, 15_000, 20_000, 25_000, 30_000, 50_000, 100_000, 200_000)
+_TIANSHOU_ROWS = {
+    ("sac", "HalfCheetah-v5"): [(10.2, 23.2), (865.4, 486.6), (1814.3, 570.1), (2641.1, 503.3),
+                                (3365.0, 417.6), (3525.4, 501.1), (4747.2, 345.0),
+                                (6514.6, 514.2), (8207.6, 928.3)],
+    ("td3", "HalfCheetah-v5"): [(-491.8, 108.8), (-262.0, 291.8), (939.4, 527.7),
+                                (1252.1, 495.5), (2023.2, 523.9), (2470.4, 572.3),
+                                (3891.1, 538.9), (5335.8, 376.5), (6720.7, 617.2)],
+    ("sac", "Walker2d-v5"): [(384.2, 91.1), (311.5, 92.5), (341.6, 61.7), (332.7, 100.0),
+                             (381.5, 156.4), (397.0, 101.5), (695.4, 413.9), (1305.2, 795.1),
+                             (2530.5, 1300.1)],
+    ("td3", "Walker2d-v5"): [(158.8, 149.1), (328.1, 149.4), (233.9, 69.3), (201.1, 80.6),
+                             (225.4, 94.8), (239.6, 96.1), (302.3, 90.5), (483.2, 173.9),
+                             (941.3, 365.0)],
+}  # fmt: skip
+TIANSHOU_CURVES: dict[tuple[str, str], dict[int, tuple[float, float]]] = {
+    key: dict(zip(_TIANSHOU_UPDATES, row)) for key, row in _TIANSHOU_ROWS.items()
+}
+"""(algo, task) -> {gradient updates: Tianshou's (mean, std) test return} (see above)."""
+
 _ALGO_DEFAULTS = {
     "sac": {"actor_lr": 1e-3, "critic_lr": 1e-3, "warmup": 10_000},
     "td3": {"actor_lr": 3e-4, "critic_lr": 3e-4, "warmup": 25_000},

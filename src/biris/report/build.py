@@ -8,8 +8,9 @@ Every sweep in the store gets a section laid out by its ``layout``:
   than X, cells as tasks, with stratified-bootstrap CIs.
 - ``table2``: Table 2 (max over evaluations of the across-seed mean return, std at that
   evaluation; the paper's 1M-step figure beside it), learning curves with std bands
-  (Fig. 2), the reuse error curves, the IQM of scores normalised by the paper's SAC
-  figure and the probability of improvement of X+BIRIS (and X+PER) over X.
+  (Fig. 2), the reuse error curves, SAC and TD3 against Tianshou's published learning
+  curve at the same number of gradient updates, the IQM of scores normalised by the
+  paper's SAC figure and the probability of improvement of X+BIRIS (and X+PER) over X.
 - ``ablation``: one row per value of the swept parameter, with curves.
 - ``plain``: the mean of every metric.
 
@@ -358,6 +359,31 @@ def mujoco_results(store: Store, jobs: list[dict]):
     return out
 
 
+def _published_rows(by: dict) -> list[dict]:
+    """Ours next to Tianshou's published curve at the largest update count both have."""
+    from biris.agents.config import TIANSHOU_CURVES
+
+    rows = []
+    for (name, env), r in sorted(by.items(), key=lambda x: (x[0][1], x[0][0])):
+        curve = TIANSHOU_CURVES.get((name, env))
+        if curve is None:
+            continue
+        warmup = r.config.resolve().warmup
+        done = [t - warmup for t in r.eval_steps if t - warmup in curve]
+        if not done:
+            continue
+        u = max(done)
+        k = r.eval_steps.index(u + warmup)
+        ret = np.asarray(r.curves["return_mean"])[:, k]
+        ours, theirs = (float(ret.mean()), float(ret.std())), curve[u]
+        rows.append({"method": name.upper(), "task": env, "updates": u,
+                     "steps (ours)": u + warmup, "ours": _pm(ours),
+                     "Tianshou": _pm(theirs),
+                     "ours / Tianshou": f"{ours[0] / theirs[0]:.2f}" if theirs[0] > 0 else "",
+                     "_values": {"updates": u, "ours": ours, "tianshou": theirs}})  # fmt: skip
+    return rows
+
+
 def _smoothness(r) -> float:
     """Mean over evaluations of the across-seed std of the return (C11)."""
     return float(np.asarray(r.curves["return_mean"]).std(axis=0).mean())
@@ -417,6 +443,19 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
         ),  # fmt: skip
         Table(smooth_rows, digits=1),
     ]
+    published = _published_rows(by)
+    if published:
+        blocks += [
+            Para(
+                "Against a published learning curve at the same number of gradient updates "
+                "(Tianshou's MuJoCo benchmark, v3 tasks, 10 seeds; its x axis counts steps "
+                "after the random warm-up): ours is the across-seed mean ± std of the test "
+                "return at the evaluation where that many updates were done."
+            ),  # fmt: skip
+            Table([{k: v for k, v in r.items() if not k.startswith("_")} for r in published]),
+        ]
+        for r in published:
+            data[f"{r['method'].lower()}|{r['task']}"]["published"] = r["_values"]
     ordered = [by[(n, e)] for e in envs for n in names if (n, e) in by]
     for metric, caption in (
         ("return_mean", "Test return (mean ± std over seeds), Figure 2."),
