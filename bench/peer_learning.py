@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -29,28 +27,13 @@ def main():
     args = p.parse_args()
     try:
         import gymnasium as gym
-        import sbx
+        from _peers import peer_model
         from stable_baselines3.common.callbacks import BaseCallback
         from stable_baselines3.common.evaluation import evaluate_policy
-        from stable_baselines3.common.noise import NormalActionNoise
     except ImportError:
         raise SystemExit("needs the bench extra: pip install torch==2.13.0 -e '.[bench]'") from None
 
-    env = gym.make(args.env)
-    common = dict(
-        buffer_size=1_000_000, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,
-        gradient_steps=1, learning_starts=args.warmup, policy_kwargs={"net_arch": [256, 256]},
-        seed=args.seed, verbose=0,
-    )  # fmt: skip
-    if args.algo == "sac":
-        model = sbx.SAC("MlpPolicy", env, learning_rate=1e-3, ent_coef=0.2, **common)
-    else:
-        n = env.action_space.shape[0]
-        model = sbx.TD3(
-            "MlpPolicy", env, learning_rate=3e-4, policy_delay=2, target_policy_noise=0.2,
-            target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros(n), 0.1 * np.ones(n)),
-            **common,
-        )  # fmt: skip
+    model = peer_model("sbx", args.algo, args.env, args.warmup, args.seed)
     eval_env = gym.make(args.env)
 
     class Evaluate(BaseCallback):

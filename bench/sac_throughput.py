@@ -83,30 +83,9 @@ class Peer:
     """SBX or SB3 with our hyperparameters, ``learn`` continued window by window."""
 
     def __init__(self, lib: str, algo: str, env_id: str, warmup: int):
-        import gymnasium as gym
-        from stable_baselines3.common.noise import NormalActionNoise
+        from _peers import peer_model
 
-        if lib == "sbx":
-            import sbx as mod
-        else:
-            import stable_baselines3 as mod
-        env = gym.make(env_id)
-        common = dict(
-            buffer_size=1_000_000, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,
-            gradient_steps=1, learning_starts=warmup, policy_kwargs={"net_arch": [256, 256]},
-            seed=0, verbose=0,
-        )  # fmt: skip
-        if lib == "sb3":
-            common["device"] = "cpu"
-        if algo == "sac":
-            self.model = mod.SAC("MlpPolicy", env, learning_rate=1e-3, ent_coef=0.2, **common)
-        else:
-            n = env.action_space.shape[0]
-            noise = NormalActionNoise(np.zeros(n), 0.1 * np.ones(n))
-            self.model = mod.TD3(
-                "MlpPolicy", env, learning_rate=3e-4, action_noise=noise, policy_delay=2,
-                target_policy_noise=0.2, target_noise_clip=0.5, **common,
-            )  # fmt: skip
+        self.model = peer_model(lib, algo, env_id, warmup)
         self.model.learn(total_timesteps=warmup + 50)
 
     def window(self, n: int) -> float:
