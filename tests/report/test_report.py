@@ -189,12 +189,13 @@ def test_published_curve_rows_compare_at_equal_updates():
         ("sac", "InvertedPendulum-v5"): run("sac", "InvertedPendulum-v5", 5000, steps,
                                             [[0] * 6, [0] * 6]),  # no published curve
     }  # fmt: skip
-    rows = _published_rows(by)
+    published = _published_rows(by)
+    rows = [row for row, _ in published]
     assert [(r["method"], r["task"], r["updates"], r["steps (ours)"]) for r in rows] == [
         ("SAC", "HalfCheetah-v5", 25000, 30000), ("TD3", "Walker2d-v5", 10000, 12000)
     ]  # fmt: skip
-    hc, w2d = rows
-    assert hc["_values"]["ours"] == (800.0, 100.0)
-    assert hc["_values"]["tianshou"] == TIANSHOU_CURVES[("sac", "HalfCheetah-v5")][25000]
+    (hc, hc_values), (_, w2d_values) = published
+    assert hc_values["ours"] == (800.0, 100.0)
+    assert hc_values["tianshou"] == TIANSHOU_CURVES[("sac", "HalfCheetah-v5")][25000]
     assert hc["ours / Tianshou"] == f"{800.0 / 3365.0:.2f}"
-    assert w2d["_values"]["ours"] == (40.0, 10.0)
+    assert w2d_values["ours"] == (40.0, 10.0)

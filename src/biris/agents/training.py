@@ -337,14 +337,10 @@ class Trainer:
                 buf.beta = beta
         samples = [buf.sample(c.batch_size) for buf in self.buffers]
         # numpy arrays straight into the compiled step: jit's own transfer is the cheapest
-        if len(samples) == 1:
-            ((fields, _, weight),) = samples
-            batch = Batch(*(x[None] for x in fields), weight=weight[None])
-        else:
-            batch = Batch(
-                *(np.stack([s[0][k] for s in samples]) for k in range(6)),
-                weight=np.stack([s[2] for s in samples]),
-            )
+        batch = Batch(
+            *(np.stack([s[0][k] for s in samples]) for k in range(6)),
+            weight=np.stack([s[2] for s in samples]),
+        )
         actor_step = self.agent.is_actor_step(self.updates)
         self.state, self.keys, action, logp, metrics = self._steps[actor_step](
             self.state, batch, self.obs, self.keys

@@ -359,8 +359,9 @@ def mujoco_results(store: Store, jobs: list[dict]):
     return out
 
 
-def _published_rows(by: dict) -> list[dict]:
-    """Ours next to Tianshou's published curve at the largest update count both have."""
+def _published_rows(by: dict) -> list[tuple[dict, dict]]:
+    """Ours next to Tianshou's published curve at the largest update count both have:
+    (table row, raw values) per (method, task) that has a published curve."""
     from biris.agents.config import TIANSHOU_CURVES
 
     rows = []
@@ -376,11 +377,11 @@ def _published_rows(by: dict) -> list[dict]:
         k = r.eval_steps.index(u + warmup)
         ret = np.asarray(r.curves["return_mean"])[:, k]
         ours, theirs = (float(ret.mean()), float(ret.std())), curve[u]
-        rows.append({"method": name.upper(), "task": env, "updates": u,
+        rows.append(({"method": name.upper(), "task": env, "updates": u,
                      "steps (ours)": u + warmup, "ours": _pm(ours),
                      "Tianshou": _pm(theirs),
-                     "ours / Tianshou": f"{ours[0] / theirs[0]:.2f}" if theirs[0] > 0 else "",
-                     "_values": {"updates": u, "ours": ours, "tianshou": theirs}})  # fmt: skip
+                     "ours / Tianshou": f"{ours[0] / theirs[0]:.2f}" if theirs[0] > 0 else ""},
+                     {"updates": u, "ours": ours, "tianshou": theirs}))  # fmt: skip
     return rows
 
 
@@ -452,10 +453,10 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
                 "after the random warm-up): ours is the across-seed mean ± std of the test "
                 "return at the evaluation where that many updates were done."
             ),  # fmt: skip
-            Table([{k: v for k, v in r.items() if not k.startswith("_")} for r in published]),
+            Table([row for row, _ in published]),
         ]
-        for r in published:
-            data[f"{r['method'].lower()}|{r['task']}"]["published"] = r["_values"]
+        for row, values in published:
+            data[f"{row['method'].lower()}|{row['task']}"]["published"] = values
     ordered = [by[(n, e)] for e in envs for n in names if (n, e) in by]
     for metric, caption in (
         ("return_mean", "Test return (mean ± std over seeds), Figure 2."),
