@@ -14,6 +14,9 @@ HalfCheetah-v5, batch 256, 256x256 MLPs, one update per step:
   each also with BIRIS and with PER;
 - ``sbx`` / ``sb3``: the same algorithms and hyperparameters in SBX and Stable-Baselines3
   (skipped with a note when not installed: they are benchmark-only dependencies);
+- ``sbx bare``: SBX's own compiled update and action programs on a fixed batch, called
+  back to back: what ``bare`` is for us, so ``bare / sbx bare`` compares the compiled
+  updates alone and ``sbx / sbx bare`` shows what SBX's loop costs it;
 - seeds: SAC with 2 seeds batched in one process, against one seed alone and against two
   independent single-seed processes running at once (the most any sharing of this
   machine's cores can give);
@@ -91,6 +94,49 @@ class Peer:
     def window(self, n: int) -> float:
         t = time.perf_counter()
         self.model.learn(total_timesteps=n, reset_num_timesteps=False)
+        return n / (time.perf_counter() - t)
+
+
+class PeerBare:
+    """SBX's own compiled update (``_train``, one gradient step) and its action program on a
+    fixed batch, called back to back: SBX's counterpart of ``bare``."""
+
+    def __init__(self, algo: str, env_id: str, warmup: int):
+        from _peers import peer_model
+
+        self.algo, self.model = algo, peer_model("sbx", algo, env_id, warmup)
+        self.model.learn(total_timesteps=warmup + 50)
+        s = self.model.replay_buffer.sample(256)
+        gamma = np.full((256,), self.model.gamma, dtype=np.float32)
+        from sbx.common.type_aliases import ReplayBufferSamplesNp
+
+        self.data = ReplayBufferSamplesNp(
+            s.observations.numpy(), s.actions.numpy(), s.next_observations.numpy(),
+            s.dones.numpy().flatten(), s.rewards.numpy().flatten(), gamma,
+        )  # fmt: skip
+        self.obs = s.observations.numpy()[:1]
+        self.u = 0
+        self.window(4)  # compiled, both actor-delay branches
+
+    def window(self, n: int) -> float:
+        m, pol = self.model, self.model.policy
+        t = time.perf_counter()
+        for _ in range(n):
+            off = (self.u + 1) % m.policy_delay
+            if self.algo == "sac":
+                pol.qf_state, pol.actor_state, m.ent_coef_state, m.key, _ = m._train(
+                    m.tau, m.target_entropy, 1, self.data, m.policy_delay, off,
+                    pol.qf_state, pol.actor_state, m.ent_coef_state, m.key,
+                )  # fmt: skip
+                m.key, k = jax.random.split(m.key)
+                np.asarray(pol.sample_action(pol.actor_state, self.obs, k))
+            else:
+                pol.qf_state, pol.actor_state, m.key, _ = m._train(
+                    m.tau, 1, self.data, m.policy_delay, off, m.target_policy_noise,
+                    m.target_noise_clip, pol.qf_state, pol.actor_state, m.key,
+                )  # fmt: skip
+                np.asarray(pol.select_action(pol.actor_state, self.obs))
+            self.u += 1
         return n / (time.perf_counter() - t)
 
 
@@ -183,6 +229,7 @@ def main():
         if peers:
             for lib in ("sbx", "sb3"):
                 contenders[lib] = Peer(lib, algo, args.env, args.warmup)
+            contenders["sbx bare"] = PeerBare(algo, args.env, args.warmup)
         rates = measure(contenders, args.rounds, args.window)
         print(f"\n{algo.upper()}  (median steps/s; bare: updates/s)")
         for name, r in rates.items():
@@ -196,6 +243,10 @@ def main():
             print(f"  ours / sb3         {ratio(rates, 'ours', 'sb3')}")
             print(f"  bare / sbx         {ratio(rates, 'bare', 'sbx')}   (ours / sbx if our "
                   "loop cost nothing)")  # fmt: skip
+            print(f"  bare / sbx bare    {ratio(rates, 'bare', 'sbx bare')}   (compiled update "
+                  "against compiled update)")  # fmt: skip
+            print(f"  sbx / sbx bare     {ratio(rates, 'sbx', 'sbx bare')}   (SBX's loop "
+                  "against its own update)")  # fmt: skip
 
     seeds = {
         "1 seed": Ours(make_config("sac", **fields)),
