@@ -71,3 +71,31 @@ def test_console_script_exit_code_and_no_traceback():
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "eps must be in" in proc.stderr
+
+
+def test_parsing_arguments_imports_no_jax():
+    """`biris --help` and argument errors stay fast: JAX, scipy and matplotlib load only
+    when a command runs (the packages export their names lazily)."""
+    heavy = ("jax", "flax", "optax", "scipy", "matplotlib", "gymnasium", "mujoco")
+    code = (
+        "import sys, biris.cli\n"
+        "try:\n    biris.cli.main(['train', '--biris-alpha', '-1'])\nexcept SystemExit:\n    pass\n"
+        f"print(' '.join(m for m in {heavy!r} if m in sys.modules))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "", f"imported at parse time: {proc.stdout.strip()}"
+
+
+@pytest.mark.parametrize(
+    "package",
+    ["agents", "buffers", "experiments", "gridworld", "ope", "report", "theory"],
+)
+def test_every_lazy_export_resolves(package):
+    import importlib
+
+    mod = importlib.import_module(f"biris.{package}")
+    assert mod.__all__
+    for name in mod.__all__:
+        assert getattr(mod, name) is not None, f"biris.{package}.{name}"

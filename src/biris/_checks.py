@@ -11,12 +11,13 @@ from __future__ import annotations
 import math
 import numbers
 
-import jax
 import numpy as np
 
 
 def is_concrete(x) -> bool:
     """True when ``x`` holds actual values (not a tracer inside jit/grad/vmap)."""
+    import jax  # here, not at the top: the argument checks of the CLI need no JAX
+
     return not isinstance(x, jax.core.Tracer)
 
 

@@ -9,37 +9,23 @@
   the reuse error of Sec. 4.3, checkpoints that resume exactly.
 """
 
-from biris.agents.common import Agent, Batch
-from biris.agents.config import (
-    DEFAULT_BIRIS_ALPHA,
-    PAPER_TASKS,
-    ExperimentConfig,
-    all_combinations,
-    make_config,
-    table2_configs,
-)
-from biris.agents.sac import SACState, make_sac, make_sac_losses
-from biris.agents.td3 import TD3State, make_td3, make_td3_losses
-from biris.agents.training import NonFiniteLossError, RunResult, Trainer, make_agent, train
+import lazy_loader
 
-__all__ = [
-    "DEFAULT_BIRIS_ALPHA",
-    "PAPER_TASKS",
-    "Agent",
-    "Batch",
-    "ExperimentConfig",
-    "NonFiniteLossError",
-    "RunResult",
-    "SACState",
-    "TD3State",
-    "Trainer",
-    "all_combinations",
-    "make_agent",
-    "make_config",
-    "make_sac",
-    "make_sac_losses",
-    "make_td3",
-    "make_td3_losses",
-    "table2_configs",
-    "train",
-]
+# imported on first use, so that `biris --help` and argument errors need no JAX
+__getattr__, __dir__, __all__ = lazy_loader.attach(
+    __name__,
+    submod_attrs={
+        "common": ["Agent", "Batch"],
+        "config": [
+            "DEFAULT_BIRIS_ALPHA",
+            "PAPER_TASKS",
+            "ExperimentConfig",
+            "all_combinations",
+            "make_config",
+            "table2_configs",
+        ],
+        "sac": ["SACState", "make_sac", "make_sac_losses"],
+        "td3": ["TD3State", "make_td3", "make_td3_losses"],
+        "training": ["NonFiniteLossError", "RunResult", "Trainer", "make_agent", "train"],
+    },
+)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import tyro
@@ -13,14 +13,18 @@ import tyro
 from biris._format import format_mean_std as _pm
 from biris._format import markdown_table
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, ExperimentConfig, make_config, table2_configs
-from biris.agents.plots import plot_curves
-from biris.agents.training import NonFiniteLossError, RunResult, Trainer
+
+if TYPE_CHECKING:
+    from biris.agents.training import RunResult
+# training (JAX) and plotting are imported where they run: parsing arguments needs neither
 
 TABLE2_TASKS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "Walker2d-v5", "InvertedPendulum-v5")
 
 
 def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=True,
          tensorboard_dir=None):  # fmt: skip
+    from biris.agents.training import NonFiniteLossError, Trainer
+
     try:
         if resume:
             if checkpoint_dir is None:
@@ -148,6 +152,8 @@ class Table2:
         ]
         results = _run_grid(cfgs, self.budget)
         if self.plot is not None:
+            from biris.agents.plots import plot_curves
+
             plot_curves(results, self.plot)
         rows, best_rows = {}, {}
         for r in results:

@@ -7,7 +7,13 @@ Each buffer owns its ``np.random.Generator``. ``sample(batch_size)`` returns
 them to ``update_priorities`` (a no-op for the uniform buffer).
 """
 
-from biris.buffers.prioritized import PrioritizedReplayBuffer, SumTree
-from biris.buffers.uniform import ReplayBuffer, Transition
+import lazy_loader
 
-__all__ = ["PrioritizedReplayBuffer", "ReplayBuffer", "SumTree", "Transition"]
+# imported on first use, so that `biris --help` and argument errors need no JAX
+__getattr__, __dir__, __all__ = lazy_loader.attach(
+    __name__,
+    submod_attrs={
+        "prioritized": ["PrioritizedReplayBuffer", "SumTree"],
+        "uniform": ["ReplayBuffer", "Transition"],
+    },
+)

@@ -6,23 +6,15 @@
 - ``runner``: ``run_sweep`` on the local or the Ray backend, with a progress line.
 """
 
-from biris.experiments.kinds import KINDS, JobResult, execute, get_kind
-from biris.experiments.runner import BACKENDS, SweepOutcome, run_sweep
-from biris.experiments.store import Store
-from biris.experiments.sweep import Job, Sweep, apply_overrides, expand, load_sweep
+import lazy_loader
 
-__all__ = [
-    "BACKENDS",
-    "KINDS",
-    "Job",
-    "JobResult",
-    "Store",
-    "Sweep",
-    "SweepOutcome",
-    "apply_overrides",
-    "execute",
-    "expand",
-    "get_kind",
-    "load_sweep",
-    "run_sweep",
-]
+# imported on first use, so that `biris --help` and argument errors need no JAX
+__getattr__, __dir__, __all__ = lazy_loader.attach(
+    __name__,
+    submod_attrs={
+        "kinds": ["KINDS", "JobResult", "execute", "get_kind"],
+        "runner": ["BACKENDS", "SweepOutcome", "run_sweep"],
+        "store": ["Store"],
+        "sweep": ["Job", "Sweep", "apply_overrides", "expand", "load_sweep"],
+    },
+)

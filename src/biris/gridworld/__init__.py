@@ -8,29 +8,21 @@
   counts; :func:`sample_visit_counts_env` does the same with the real env.
 """
 
-from biris.gridworld.exact import (
-    ExactEvaluation,
-    exact_evaluation,
-    exact_return,
-    goal_probability,
-    state_kl,
-    trajectory_kl,
-)
-from biris.gridworld.mdp import SUPPORTED_TASKS, GridMDP, build_mdp, goal_reward
-from biris.gridworld.sampling import VisitCounts, sample_visit_counts, sample_visit_counts_env
+import lazy_loader
 
-__all__ = [
-    "SUPPORTED_TASKS",
-    "ExactEvaluation",
-    "GridMDP",
-    "VisitCounts",
-    "build_mdp",
-    "exact_evaluation",
-    "exact_return",
-    "goal_probability",
-    "goal_reward",
-    "sample_visit_counts",
-    "sample_visit_counts_env",
-    "state_kl",
-    "trajectory_kl",
-]
+# imported on first use, so that `biris --help` and argument errors need no JAX
+__getattr__, __dir__, __all__ = lazy_loader.attach(
+    __name__,
+    submod_attrs={
+        "exact": [
+            "ExactEvaluation",
+            "exact_evaluation",
+            "exact_return",
+            "goal_probability",
+            "state_kl",
+            "trajectory_kl",
+        ],
+        "mdp": ["SUPPORTED_TASKS", "GridMDP", "build_mdp", "goal_reward"],
+        "sampling": ["VisitCounts", "sample_visit_counts", "sample_visit_counts_env"],
+    },
+)

@@ -6,20 +6,14 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from biris._checks import check_int, check_real
-from biris.gridworld.harness import Method, paper_methods, task_mdp
 from biris.gridworld.mdp import SUPPORTED_TASKS
-from biris.gridworld.table1 import (
-    TASK_LABELS,
-    box_plots,
-    markdown,
-    run_grid,
-    summarise,
-    write_csv,
-    write_runs_csv,
-)
+
+if TYPE_CHECKING:
+    from biris.gridworld.harness import Method
+# the harness (JAX) is imported where it runs, so that parsing arguments needs no JAX
 
 QUICK_TASKS = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
 
@@ -30,6 +24,8 @@ def _log(msg: str) -> None:
 
 def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
     """Unknown or non-enumerable tasks fail here, before any training starts."""
+    from biris.gridworld.harness import task_mdp
+
     tasks = tuple(tasks)
     if not tasks:
         raise ValueError("tasks must list at least one task")
@@ -83,6 +79,16 @@ class Table1Command:
     """Output folder: table1.md, table1.csv, runs.csv, boxplots.png, fig1b.png."""
 
     def run(self) -> str:
+        from biris.gridworld.harness import paper_methods
+        from biris.gridworld.table1 import (
+            box_plots,
+            markdown,
+            run_grid,
+            summarise,
+            write_csv,
+            write_runs_csv,
+        )
+
         tasks, sizes, n_seeds = self.tasks, self.sizes, self.seeds
         if self.quick:
             tasks, sizes, n_seeds = QUICK_TASKS, (30,), 20
@@ -120,6 +126,8 @@ class Table1Command:
 
 def sweep_methods(estimators, alphas, step_counts, lrs, base_lr, base_steps) -> list[Method]:
     """BIRIS over alpha, and the simpler remedies (fewer steps, smaller lr) without it."""
+    from biris.gridworld.harness import Method
+
     methods = []
     for e in estimators:
         tag = e.upper()
@@ -192,7 +200,6 @@ class GradStepsCommand:
 
 __all__ = [
     "GradStepsCommand",
-    "TASK_LABELS",
     "Table1Command",
     "TradeoffCommand",
     "check_sizes",

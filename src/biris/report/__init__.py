@@ -1,5 +1,11 @@
 """``biris report``: Markdown and self-contained HTML reports read from a results store."""
 
-from biris.report.build import build_report, open_source
+import lazy_loader
 
-__all__ = ["build_report", "open_source"]
+# imported on first use, so that `biris --help` and argument errors need no JAX
+__getattr__, __dir__, __all__ = lazy_loader.attach(
+    __name__,
+    submod_attrs={
+        "build": ["build_report", "open_source"],
+    },
+)

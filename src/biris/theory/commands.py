@@ -9,10 +9,10 @@ from typing import Annotated
 import tyro
 
 from biris._format import markdown_table
-from biris.theory.bandit import theorem1, theorem2
 from biris.theory.bounds import finite_class_bound, theorem4_bound
-from biris.theory.construction import appendix_e_example, simulate_theorem3, theorem3_environment
 from biris.theory.stability import DEFAULT_M_VALUES, check_png_path, plot_stability, stability
+
+# bandit and construction (scipy, JAX) are imported where they run: parsing needs neither
 
 
 @dataclass
@@ -27,6 +27,8 @@ class Theorem1Command:
     """H = every policy whose probabilities are multiples of 1/resolution."""
 
     def run(self) -> str:
+        from biris.theory.bandit import theorem1
+
         r = theorem1(m=self.m, arm_means=self.arm_means, resolution=self.resolution)
         head = (
             f"Theorem 1 on a {len(self.arm_means)}-armed Bernoulli bandit, uniform behaviour, "
@@ -48,6 +50,8 @@ class Theorem2Command:
     """Learning rates eta of theta' = theta + eta grad J_hat_B (each >= 0)."""
 
     def run(self) -> str:
+        from biris.theory.bandit import theorem2
+
         rows, n_buffers = theorem2(m=self.m, arm_means=self.arm_means, step_sizes=self.step_sizes)
         table = [
             {
@@ -83,6 +87,8 @@ class Theorem3Command:
     """Seed of the buffer sampling."""
 
     def run(self) -> str:
+        from biris.theory.construction import simulate_theorem3, theorem3_environment
+
         env = theorem3_environment(self.n, self.M, self.eps)
         sim = simulate_theorem3(env, n_buffers=self.buffers, seed=self.seed)
         rows = [
@@ -129,6 +135,8 @@ class ExampleCommand:
     """Seed of the buffer sampling."""
 
     def run(self) -> str:
+        from biris.theory.construction import appendix_e_example
+
         rows = appendix_e_example(self.buffer_sizes, seed=self.seed)
         table = [
             {"m": r.m, "J(O(B))": r.j, "J_hat(O(B))": r.j_hat, "reuse error": r.reuse_error}

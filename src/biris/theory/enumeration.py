@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import gammaln
 
 from biris._checks import check_int
 
@@ -68,6 +67,8 @@ def enumerate_buffers(outcome_probs, m: int) -> tuple[np.ndarray, np.ndarray]:
 
     Returns ``counts`` of shape (B, k) and ``probs`` of shape (B,), summing to 1.
     """
+    from scipy.special import gammaln  # here: `biris --help` imports this module
+
     m = check_int("m", m, minimum=1)
     p = np.asarray(outcome_probs, dtype=np.float64)
     k = p.size
