@@ -25,6 +25,13 @@ def format_mean_std(mean_std) -> str:
     return f"{mean_std[0]:.1f} ± {mean_std[1]:.1f}"
 
 
+def count(n, noun: str) -> str:
+    """``n`` (an int, or a sequence of ints joined as "1/3") with the noun in the number
+    it needs: "1 seed", "5 seeds", "1/3 seeds"."""
+    ns = [n] if isinstance(n, int) else list(n)
+    return f"{'/'.join(map(str, ns))} {noun if ns == [1] else noun + 's'}"
+
+
 def markdown_table(rows: Sequence[dict], digits: int = 4) -> str:
     """Rows (dicts with the same keys) as a Markdown table with aligned columns."""
     if not rows:

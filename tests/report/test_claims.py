@@ -68,9 +68,13 @@ def test_mujoco_rules():
     assert v["C8"].startswith("SAC+PER: reproduced")
     assert v["C11"] == "reproduced at this budget (1/1 pairs, 5 seeds)"
     few = verdicts(mujoco(figs, agg=agg, seeds=2))
-    assert few["C7"].startswith("SAC+BIRIS: not testable at this budget: 2 seeds are too few")
+    assert few["C7"].startswith(
+        "SAC+BIRIS: not testable at this budget: too few seeds for a CI (2, at least 5"
+    )
     assert "points the claimed way" in few["C7"] and "points the claimed way" in few["C8"]
-    assert few["C11"].startswith("not testable at this budget: 2 seeds")
+    assert few["C11"].startswith(
+        "not testable at this budget: too few seeds to measure a spread (2"
+    )
 
 
 def test_ablation_rules():

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from biris import __version__
+from biris._format import count
 from biris._format import format_mean_std as _pm
 from biris.experiments.store import Store
 from biris.experiments.sweep import canonical_json
@@ -174,7 +175,7 @@ def _table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
     blocks: list[Block] = [
         Para(
             f"{len({c.task for c in cells})} tasks x {len({c.m for c in cells})} buffer sizes x "
-            f"{len(methods)} methods, {'/'.join(map(str, n_seeds))} seeds per cell; BIRIS alpha "
+            f"{len(methods)} methods, {count(n_seeds, 'seed')} per cell; BIRIS alpha "
             f"{p.methods[-1].alpha:g}, Adam lr {p.methods[0].lr:g}, {p.methods[0].steps} "
             f"steps, delta {p.delta:g}. Relative reuse bias (mean J_hat - mean J) / mean J, "
             "ours (paper); lowest |bias| of each column in bold."
@@ -276,7 +277,7 @@ def _tradeoff_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict
     c = cells[0]
     blocks = [
         Para(
-            f"m = {c.m}, {len(c.seeds)} seeds; every recipe of a task shares the seeds' "
+            f"m = {c.m}, {count(len(c.seeds), 'seed')}; every recipe of a task shares the seeds' "
             "networks and buffers. A BIRIS point is compared with the remedies without "
             "BIRIS (fewer steps, smaller lr) at the same true improvement J(trained) - "
             f"J(pi_hat): **BIRIS has the lower |bias| in {wins} of {comparable} comparable "
@@ -318,7 +319,7 @@ def _grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], di
     p = done[0]["params"]
     blocks = [
         Para(
-            f"m = {p['m']}, {'/'.join(map(str, sorted(seeds)))} seeds, Adam lr {p['lr']:g}, "
+            f"m = {p['m']}, {count(sorted(seeds), 'seed')}, Adam lr {p['lr']:g}, "
             f"BIRIS alpha {p['alpha']:g}: the same training runs evaluated after "
             f"{', '.join(map(str, checkpoints))} steps."
         ),
@@ -426,7 +427,7 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
         table.append(row)
         best_rows.append(brow)
         smooth_rows.append(srow)
-    budget_text = "; ".join(f"{s} steps x {k} seeds" for s, k in budget)
+    budget_text = "; ".join(f"{s} steps x {count(k, 'seed')}" for s, k in budget)
     blocks: list[Block] = [
         Para(
             f"Budget: {budget_text} per cell (the paper: 1M steps, 10 seeds). Best return "

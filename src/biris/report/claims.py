@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from biris._format import count
+
 FULL_STEPS = 1_000_000
 MIN_SEEDS = 5
 """Fewer seeds per method than this give no usable bootstrap CI: such claims are reported
@@ -39,7 +41,7 @@ def _table1_claims(t1: dict, tradeoff: dict | None = None) -> list[dict]:
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     sizes = sorted({r["m"] for r in rows})
     seeds = sorted({r["seeds"] for r in rows})
-    budget = (f"{len(tasks)} tasks x m in {sizes}, {'/'.join(map(str, seeds))} seeds per cell, "
+    budget = (f"{len(tasks)} tasks x m in {sizes}, {count(seeds, 'seed')} per cell, "
               "20 Adam steps")  # fmt: skip
     out = []
 
@@ -133,8 +135,8 @@ def _p_verdict(p: dict | None, claimed_side: str, saturated: bool, seeds: int = 
     if seeds < MIN_SEEDS:
         way = "the claimed way" if (p["p"] > 0.5) == (claimed_side == ">") else "against it"
         return (
-            f"not testable at this budget: {seeds} seeds are too few for a CI (P = "
-            f"{p['p']:.2f} points {way})"
+            f"not testable at this budget: too few seeds for a CI ({seeds}, at least "
+            f"{MIN_SEEDS}; P = {p['p']:.2f} points {way})"
         )
     above, below = lo > 0.5, hi < 0.5
     if claimed_side == ">":  # the claim: X better than Y
@@ -159,7 +161,7 @@ def _mujoco_claims(summary: dict) -> list[dict]:
         steps = sorted({v["steps"] for v in data.values()})
         seeds = sorted({v["seeds"] for v in data.values()})
         budget = (f"sweep {name}: {', '.join(envs)}; {'/'.join(map(str, steps))} steps, "
-                  f"{'/'.join(map(str, seeds))} seeds (the paper: 1M, 10)")  # fmt: skip
+                  f"{count(seeds, 'seed')} (the paper: 1M, 10)")  # fmt: skip
         figs = [v["table2"] for v in data.values()]
         saturated = (len(figs) >= 2 and len({round(f[0], 6) for f in figs}) == 1
                      and all(f[1] == 0 for f in figs))  # fmt: skip
@@ -209,10 +211,11 @@ def _mujoco_claims(summary: dict) -> list[dict]:
             continue
         verdict = _count_verdict(n, total, 1.0)
         if min(pair_seeds) < MIN_SEEDS:
-            verdict = (f"not testable at this budget: {min(pair_seeds)} seeds are too few to "
-                       f"measure a spread (lower in {n}/{total} pairs)")  # fmt: skip
+            verdict = (f"not testable at this budget: too few seeds to measure a spread "
+                       f"({min(pair_seeds)}, at least {MIN_SEEDS}; lower in {n}/{total} "
+                       "pairs)")  # fmt: skip
         elif max(steps) < FULL_STEPS:
-            verdict += f" at this budget ({n}/{total} pairs, {min(pair_seeds)} seeds)"
+            verdict += f" at this budget ({n}/{total} pairs, {count(min(pair_seeds), 'seed')})"
         c11.append(_row("C11 BIRIS curves are smoother (lower std across seeds)",
                         "mean across-seed std over the curve, +BIRIS vs base: "
                         + "; ".join(parts), budget, verdict))  # fmt: skip
@@ -246,9 +249,7 @@ def _ablation_claims(summary: dict) -> list[dict]:
         vals = {v["key"][key]: v for v in data.values()}
         steps = sorted({v["steps"] for v in data.values()})
         seeds = sorted({v["seeds"] for v in data.values()})
-        budget = (
-            f"sweep {name}: {'/'.join(map(str, steps))} steps, {'/'.join(map(str, seeds))} seeds"
-        )
+        budget = f"sweep {name}: {'/'.join(map(str, steps))} steps, {count(seeds, 'seed')}"
         ev = ", ".join(f"{key} {k:g}: {v['table2'][0]:.1f} ± {v['table2'][1]:.1f}"
                        for k, v in sorted(vals.items()))  # fmt: skip
         alike = [v for k, v in vals.items() if key == "biris_alpha" or k > -5]
