@@ -1,5 +1,8 @@
 """The agents through their public functions: stored densities, BIRIS ratio at pi == pi_hat."""
 
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -79,3 +82,19 @@ def test_exploration_actions_in_bounds_and_td3_delay():
         assert np.asarray(agent.greedy(state, obs_batch())).shape == (N, ACT)
     td3 = make_td3(make_config("td3", actor_delay=3), OBS, ACT)
     assert [td3.is_actor_step(i) for i in range(6)] == [True, False, False, True, False, False]
+
+
+def test_known_mujoco_model_warnings_are_dropped_and_others_kept(tmp_path, capsys):
+    code = (
+        "from biris.agents.envs import make_env\n"
+        "make_env('HalfCheetah-v5')\n"
+        "from biris.agents.envs import mujoco_warning\n"
+        "mujoco_warning('Nan, Inf or huge value in QACC at DOF 0')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout + proc.stderr
+    assert "settotalmass" not in out
+    assert "WARNING (MuJoCo): Nan, Inf or huge value in QACC" in proc.stderr
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

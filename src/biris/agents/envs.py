@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import functools
+import sys
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -24,7 +26,30 @@ class TaskSpec:
         return self.low + (np.asarray(action, np.float64) + 1.0) * 0.5 * (self.high - self.low)
 
 
+KNOWN_MODEL_WARNINGS = ("compiler attribute 'settotalmass' is deprecated",)
+"""MuJoCo warnings about Gymnasium's own model files, dropped: HalfCheetah-v5's XML uses
+``settotalmass``, which MuJoCo >= 3.5 deprecates, and MuJoCo's default handler prints that
+at every compile and appends it to ``MUJOCO_LOG.TXT`` in the working folder (eleven times a
+run: the training env and the test envs)."""
+
+
+def mujoco_warning(message: str) -> None:
+    """MuJoCo's warning handler while biris makes envs: every warning but the known ones
+    goes to stderr (and none to a log file in the working folder)."""
+    if not message.startswith(KNOWN_MODEL_WARNINGS):
+        print(f"WARNING (MuJoCo): {message}", file=sys.stderr)
+
+
+@functools.cache
+def _install_mujoco_warning_handler() -> None:
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is None:  # a handler of the caller's own stays
+        mujoco.set_mju_user_warning(mujoco_warning)
+
+
 def make_env(env_id: str) -> gym.Env:
+    _install_mujoco_warning_handler()
     try:
         return gym.make(env_id)
     except gym.error.Error as err:
