@@ -20,8 +20,11 @@ def format_value(v, digits: int = 4) -> str:
     return str(v)
 
 
-def format_mean_std(mean_std) -> str:
-    """``(mean, std)`` as "mean ± std" with one decimal, as Table 2 prints returns."""
+def format_mean_std(mean_std, n: int | None = None) -> str:
+    """``(mean, std)`` as "mean ± std" with one decimal, as Table 2 prints returns; over
+    ``n = 1`` seed the mean alone (a std of one value is no spread)."""
+    if n == 1:
+        return f"{mean_std[0]:.1f}"
     return f"{mean_std[0]:.1f} ± {mean_std[1]:.1f}"
 
 

@@ -379,7 +379,7 @@ def _published_rows(by: dict) -> list[tuple[dict, dict]]:
         ret = np.asarray(r.curves["return_mean"])[:, k]
         ours, theirs = (float(ret.mean()), float(ret.std())), curve[u]
         rows.append(({"method": name.upper(), "task": env, "updates": u,
-                     "steps (ours)": u + warmup, "ours": _pm(ours),
+                     "steps (ours)": u + warmup, "ours": _pm(ours, len(r.seeds)),
                      "Tianshou": _pm(theirs),
                      "ours / Tianshou": f"{ours[0] / theirs[0]:.2f}" if theirs[0] > 0 else ""},
                      {"updates": u, "ours": ours, "tianshou": theirs}))  # fmt: skip
@@ -415,14 +415,14 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
             if r is None:
                 row[e] = brow[e] = srow[e] = ""
                 continue
-            fig = r.table2_figure()
-            row[e] = _pm(fig) + (f" ({_pm(paper)})" if paper else "")
-            brow[e] = _pm(r.best_per_seed())
-            srow[e] = _smoothness(r)
+            fig, k = r.table2_figure(), len(r.seeds)
+            row[e] = _pm(fig, k) + (f" ({_pm(paper)})" if paper else "")
+            brow[e] = _pm(r.best_per_seed(), k)
+            srow[e] = _smoothness(r) if k > 1 else "n/a (1 seed)"
             if fig[0] == best[e]:
                 bold.add((len(table), e))
             data[f"{n}|{e}"] = {"table2": fig, "best_per_seed": r.best_per_seed(),
-                                "smoothness": srow[e], "steps": r.config.steps,
+                                "smoothness": _smoothness(r), "steps": r.config.steps,
                                 "seeds": len(r.seeds), "paper": paper}  # fmt: skip
         table.append(row)
         best_rows.append(brow)
@@ -530,8 +530,9 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
         final = np.asarray(r.curves["return_mean"])[:, -1]
         rows.append({**key, "method": r.config.name, "env": r.config.env,
                      "steps x seeds": f"{r.config.steps} x {len(r.seeds)}",
-                     "best return": _pm(r.table2_figure()), "best per seed": _pm(
-                         r.best_per_seed()), "final return": _pm((final.mean(), final.std())),
+                     "best return": _pm(r.table2_figure(), len(r.seeds)),
+                     "best per seed": _pm(r.best_per_seed(), len(r.seeds)),
+                     "final return": _pm((final.mean(), final.std()), len(r.seeds)),
                      "final reuse error": float(np.asarray(r.curves["reuse_error"])[:, -1]
                                                 .mean())})  # fmt: skip
         text = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from biris._format import count
+from biris._format import count, format_mean_std
 
 FULL_STEPS = 1_000_000
 MIN_SEEDS = 5
@@ -250,7 +250,7 @@ def _ablation_claims(summary: dict) -> list[dict]:
         steps = sorted({v["steps"] for v in data.values()})
         seeds = sorted({v["seeds"] for v in data.values()})
         budget = f"sweep {name}: {'/'.join(map(str, steps))} steps, {count(seeds, 'seed')}"
-        ev = ", ".join(f"{key} {k:g}: {v['table2'][0]:.1f} ± {v['table2'][1]:.1f}"
+        ev = ", ".join(f"{key} {k:g}: {format_mean_std(v['table2'], v['seeds'])}"
                        for k, v in sorted(vals.items()))  # fmt: skip
         alike = [v for k, v in vals.items() if key == "biris_alpha" or k > -5]
         spread = max(v["table2"][0] for v in alike) - min(v["table2"][0] for v in alike)
