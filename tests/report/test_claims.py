@@ -45,7 +45,12 @@ def test_probability_verdicts():
     assert _p_verdict({"ci": [0.1, 0.4]}, "not >", False) == "reproduced"
     assert _p_verdict({"ci": [0.6, 0.9]}, "not >", False) == "not reproduced"
     assert "saturated" in _p_verdict({"ci": [0.6, 0.9]}, ">", True)
-    assert "saturated" in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False)
+    assert "saturated" in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False, tied=True)
+    # a zero-width CI at 0.5 is not a tie by itself: it can be one task lost and another
+    # won in every resample
+    assert "saturated" not in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False)
+    assert "P = 0.50 points neither way" in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">",
+                                                       False, seeds=1)  # fmt: skip
 
 
 def mujoco(figs, steps=20_000, agg=None, seeds=5):
@@ -67,6 +72,10 @@ def test_mujoco_rules():
     assert v["C7"] == "SAC+BIRIS: reproduced"  # TD3 was not run: no TD3 verdict
     assert v["C8"].startswith("SAC+PER: reproduced")
     assert v["C11"] == "reproduced at this budget (1/1 pairs, 5 seeds)"
+    tie = {"sac": (1000.0, 0.0), "sac+biris": (1000.0, 0.0), "sac+per": (800.0, 60.0)}
+    v = verdicts(mujoco(tie, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.5, 0.5]}}))
+    assert v["C7"] == "SAC+BIRIS: not testable at this budget: both score the same in every " \
+                      "seed (saturated)"  # fmt: skip
     few = verdicts(mujoco(figs, agg=agg, seeds=2))
     assert few["C7"].startswith(
         "SAC+BIRIS: not testable at this budget: too few seeds for a CI (2, at least 5"

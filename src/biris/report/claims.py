@@ -124,16 +124,20 @@ def _table1_claims(t1: dict, tradeoff: dict | None = None) -> list[dict]:
     return out
 
 
-def _p_verdict(p: dict | None, claimed_side: str, saturated: bool, seeds: int = MIN_SEEDS) -> str:
+def _p_verdict(p: dict | None, claimed_side: str, saturated: bool, seeds: int = MIN_SEEDS,
+               tied: bool = False) -> str:  # fmt: skip
+    """``saturated``: every method of the sweep reaches the same score; ``tied``: the two
+    of the pair score the same in every seed of every task."""
     if saturated:
         return "not testable at this budget: every method reaches the same score (saturated)"
+    if tied:
+        return "not testable at this budget: both score the same in every seed (saturated)"
     if p is None:
         return "not testable at this budget: the pair was not run"
     lo, hi = p["ci"]
-    if lo == hi == 0.5:
-        return "not testable at this budget: both score the same in every seed (saturated)"
     if seeds < MIN_SEEDS:
-        way = "the claimed way" if (p["p"] > 0.5) == (claimed_side == ">") else "against it"
+        way = ("neither way" if p["p"] == 0.5 else "the claimed way"
+               if (p["p"] > 0.5) == (claimed_side == ">") else "against it")  # fmt: skip
         return (
             f"not testable at this budget: too few seeds for a CI ({seeds}, at least "
             f"{MIN_SEEDS}; P = {p['p']:.2f} points {way})"
@@ -184,6 +188,15 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                            for e in envs):  # fmt: skip
                     continue  # the pair is not in this sweep
                 pair_seeds = min(c["seeds"] for c in cells)
+                both = [e for e in envs if f"{x.lower()}|{e}" in data and f"{y.lower()}|{e}"
+                        in data]  # fmt: skip
+                tied = all(
+                    data[f"{x.lower()}|{e}"]["best_per_seed"][0]
+                    == data[f"{y.lower()}|{e}"]["best_per_seed"][0]
+                    and data[f"{x.lower()}|{e}"]["best_per_seed"][1] == 0
+                    and data[f"{y.lower()}|{e}"]["best_per_seed"][1] == 0
+                    for e in both
+                )
                 p = agg.get(f"{x} vs {y}")
                 per_env = ", ".join(
                     f"{e} {fig(x.lower(), e):.1f} vs {fig(y.lower(), e):.1f}"
@@ -193,7 +206,7 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                 ptxt = "" if p is None else f"; P({x} > {y}) {p['p']:.2f} [{p['ci'][0]:.2f}, " \
                                            f"{p['ci'][1]:.2f}]"  # fmt: skip
                 parts.append(f"{x} vs {y}: {per_env}{ptxt}")
-                verdicts.append(f"{x}: {_p_verdict(p, side, saturated, pair_seeds)}")
+                verdicts.append(f"{x}: {_p_verdict(p, side, saturated, pair_seeds, tied)}")
             if parts:
                 out.append(_row(claim, "; ".join(parts), budget, "; ".join(verdicts)))
         parts, n, total, pair_seeds = [], 0, 0, []
