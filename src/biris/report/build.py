@@ -415,14 +415,14 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
             if r is None:
                 row[e] = brow[e] = srow[e] = ""
                 continue
-            fig, k = r.table2_figure(), len(r.seeds)
+            fig, k, smooth = r.table2_figure(), len(r.seeds), _smoothness(r)
             row[e] = _pm(fig, k) + (f" ({_pm(paper)})" if paper else "")
             brow[e] = _pm(r.best_per_seed(), k)
-            srow[e] = _smoothness(r) if k > 1 else "n/a (1 seed)"
+            srow[e] = smooth if k > 1 else "n/a (1 seed)"
             if fig[0] == best[e]:
                 bold.add((len(table), e))
             data[f"{n}|{e}"] = {"table2": fig, "best_per_seed": r.best_per_seed(),
-                                "smoothness": _smoothness(r), "steps": r.config.steps,
+                                "smoothness": smooth, "steps": r.config.steps,
                                 "seeds": len(r.seeds), "paper": paper}  # fmt: skip
         table.append(row)
         best_rows.append(brow)

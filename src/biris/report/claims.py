@@ -188,15 +188,10 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                            for e in envs):  # fmt: skip
                     continue  # the pair is not in this sweep
                 pair_seeds = min(c["seeds"] for c in cells)
-                both = [e for e in envs if f"{x.lower()}|{e}" in data and f"{y.lower()}|{e}"
-                        in data]  # fmt: skip
-                tied = all(
-                    data[f"{x.lower()}|{e}"]["best_per_seed"][0]
-                    == data[f"{y.lower()}|{e}"]["best_per_seed"][0]
-                    and data[f"{x.lower()}|{e}"]["best_per_seed"][1] == 0
-                    and data[f"{y.lower()}|{e}"]["best_per_seed"][1] == 0
-                    for e in both
-                )
+                best = [(data[f"{x.lower()}|{e}"]["best_per_seed"],
+                         data[f"{y.lower()}|{e}"]["best_per_seed"]) for e in envs
+                        if f"{x.lower()}|{e}" in data and f"{y.lower()}|{e}" in data]  # fmt: skip
+                tied = all(bx[0] == by[0] and bx[1] == by[1] == 0 for bx, by in best)
                 p = agg.get(f"{x} vs {y}")
                 per_env = ", ".join(
                     f"{e} {fig(x.lower(), e):.1f} vs {fig(y.lower(), e):.1f}"
