@@ -184,13 +184,12 @@ def _mujoco_claims(summary: dict) -> list[dict]:
             for x, y in pairs:
                 cells = [data[f"{n}|{e}"] for n in (x.lower(), y.lower()) for e in envs
                          if f"{n}|{e}" in data]  # fmt: skip
-                if not any(f"{x.lower()}|{e}" in data and f"{y.lower()}|{e}" in data
-                           for e in envs):  # fmt: skip
-                    continue  # the pair is not in this sweep
-                pair_seeds = min(c["seeds"] for c in cells)
                 best = [(data[f"{x.lower()}|{e}"]["best_per_seed"],
                          data[f"{y.lower()}|{e}"]["best_per_seed"]) for e in envs
                         if f"{x.lower()}|{e}" in data and f"{y.lower()}|{e}" in data]  # fmt: skip
+                if not best:
+                    continue  # the pair is not in this sweep
+                pair_seeds = min(c["seeds"] for c in cells)
                 tied = all(bx[0] == by[0] and bx[1] == by[1] == 0 for bx, by in best)
                 p = agg.get(f"{x} vs {y}")
                 per_env = ", ".join(
