@@ -11,11 +11,13 @@ from scipy import stats
 from biris.agents import Batch, make_config, make_sac_losses, make_td3_losses
 from biris.agents.networks import (
     gaussian_log_density,
+    pre_tanh_log_prob,
     tanh_gaussian_log_prob,
     tanh_gaussian_sample,
+    tanh_log_det,
     uniform_log_density,
 )
-from biris.regularizers import gaussian_log_ratio
+from biris.regularizers import gaussian_log_ratio, sac_log_ratio
 
 B, OBS, ACT = 3, 2, 2
 rng = np.random.default_rng(0)
@@ -71,6 +73,12 @@ def test_tanh_gaussian_sample_density_matches_change_of_variables():
     expected = np_tanh_gauss_logp(np.asarray(a, np.float64), np.asarray(mean), np.asarray(log_std))
     np.testing.assert_allclose(logp, expected, rtol=1e-4)
     np.testing.assert_allclose(tanh_gaussian_log_prob(mean, log_std, a), logp, rtol=1e-4)
+    # the density of u = atanh(a) is the box density plus log |da/du| = sum log(1 - a^2)
+    u_logp = stats.norm.logpdf(np.arctanh(np.asarray(a, np.float64)), mean, np.exp(log_std))
+    np.testing.assert_allclose(pre_tanh_log_prob(mean, log_std, a), u_logp.sum(-1), rtol=1e-4)
+    np.testing.assert_allclose(
+        pre_tanh_log_prob(mean, log_std, a) - tanh_log_det(a), logp, rtol=1e-4
+    )
 
 
 def test_sac_critic_loss_hand_computed():
@@ -102,10 +110,13 @@ def test_sac_critic_loss_hand_computed():
     assert all(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(g))
 
 
+@pytest.mark.parametrize("space", ["action", "pre-tanh"])
 @pytest.mark.parametrize("clip", [True, False])
-def test_sac_actor_loss_with_biris_hand_computed(clip):
+def test_sac_actor_loss_with_biris_hand_computed(clip, space):
     alpha_b, beta = 0.05, -1.0
-    cfg = make_config("sac", biris_alpha=alpha_b, biris_beta=beta, biris_clip=clip).resolve()
+    cfg = make_config(
+        "sac", biris_alpha=alpha_b, biris_beta=beta, biris_clip=clip, biris_space=space
+    ).resolve()
     _, actor_loss, _ = make_sac_losses(gaussian_actor_apply, critic_apply, cfg, ACT)
     critic = twins(critic_params(1), critic_params(2))
     key = jax.random.key(11)
@@ -119,11 +130,32 @@ def test_sac_actor_loss_with_biris_hand_computed(clip):
     cp = [jax.tree.map(lambda x, i=i: x[i], critic) for i in range(2)]
     q = np.minimum(q_np(cp[0], BATCH.obs, a), q_np(cp[1], BATCH.obs, a))
     nominal = np.mean(0.2 * logp - q)
-    log_pi_stored = np_tanh_gauss_logp(BATCH.action.astype(np.float64), mean, log_std)
-    log_hat = np.clip(BATCH.behavior_logp, beta, 0.0) if clip else BATCH.behavior_logp
+    stored = BATCH.action.astype(np.float64)
+    log_pi_stored = np_tanh_gauss_logp(stored, mean, log_std)
+    log_hat = BATCH.behavior_logp.astype(np.float64)
+    if space == "pre-tanh":  # both densities of u = atanh(a): add log |da/du| to each
+        log_jac = np.sum(np.log(1 - stored**2), -1)
+        log_pi_stored, log_hat = log_pi_stored + log_jac, log_hat + log_jac
+    log_hat = np.clip(log_hat, beta, 0.0) if clip else log_hat
     penalty = np.mean(np.abs(np.exp(log_pi_stored - log_hat) - 1))
     assert float(aux["biris_penalty"]) == pytest.approx(penalty, rel=1e-4)
     assert float(loss) == pytest.approx(nominal + alpha_b * penalty, rel=1e-4)
+
+
+def test_pre_tanh_ratio_of_an_edge_action_is_bounded():
+    """A stored action at the box's edge, sampled by the policy itself: in action space its
+    tanh Jacobian lifts log pi far above the clip's ceiling 0 on log pi_hat, so the clipped
+    ratio explodes; for u = atanh(a) the ratio stays under the Gaussian's peak / e^beta."""
+    mean, log_std = jnp.asarray([[5.0, 0.0]]), jnp.asarray([[-0.5, -0.5]])
+    action = jnp.tanh(mean)  # |a_0| = 0.99991
+    log_pi_hat = tanh_gaussian_log_prob(mean, log_std, action)  # stored at sampling time
+    in_action = sac_log_ratio(tanh_gaussian_log_prob(mean, log_std, action), log_pi_hat)
+    in_u = sac_log_ratio(
+        pre_tanh_log_prob(mean, log_std, action), log_pi_hat + tanh_log_det(action)
+    )
+    assert float(in_action[0]) > 6.0
+    peak = float(jnp.sum(-log_std - 0.5 * math.log(2 * math.pi)))
+    assert float(in_u[0]) <= peak + 1.0 + 1e-6  # beta = -1
 
 
 def test_sac_alpha_loss_sign():

@@ -1,6 +1,8 @@
 """The training loop through the public API: every combination, determinism, seeds batched,
 checkpoint/resume, non-finite losses and bad input."""
 
+import time
+
 import gymnasium as gym
 import jax
 import numpy as np
@@ -129,6 +131,7 @@ def test_non_finite_loss_names_seed_and_step(tmp_path):
         ({"biris_alpha": -0.1}, r"biris_alpha must be in \[0, inf\]"),
         ({"biris_beta": 0.5}, r"biris_beta must be in \[-inf, 0\]"),
         ({"biris_sigma": 0.0}, r"biris_sigma must be in \(0, inf\]"),
+        ({"biris_space": "latent"}, "biris_space must be one of 'action', 'pre-tanh'"),
         ({"batch_size": 65}, "batch_size must be <= the transitions stored when learning"),
         ({"env": "NoSuchTask-v5"}, "env must be a registered Gymnasium task id"),
         ({"env": "CartPole-v1"}, "must have a Box"),
@@ -172,3 +175,24 @@ def test_tensorboard_scalars_per_seed(tmp_path):
         tags = {t for t, _, _ in scalars}
         assert {"eval/reuse_error", "train/critic_loss", "train/actor_loss",
                 "perf/steps_per_s"} <= tags  # fmt: skip
+
+
+def test_progress_rate_follows_the_current_phase(monkeypatch):
+    """The rate (and so the ETA) is that of the last 30 s, not the run's average: a fast
+    warm-up must not promise an ETA the learning phase cannot keep."""
+    import io
+
+    from biris.agents import training
+
+    clock = [0.0]
+    monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
+    out = io.StringIO()
+    progress = training._Progress(100_000, stream=out)
+    step = 0
+    for rate in [1000] * 60 + [100] * 60:  # one call a second
+        clock[0] += 1.0
+        step += rate
+        progress(step)
+    last = out.getvalue().split("\r")[-1]
+    assert "| 100 steps/s |" in last, last
+    assert f"ETA {time.strftime('%H:%M:%S', time.gmtime((100_000 - step) / 100))}" in last

@@ -125,3 +125,22 @@ def test_table1_params_are_checked():
     sw = expand({**base, "fixed": {"methods": ["PG+IS"]}, "grid": {"m": [30, 40]}})
     assert [j.label for j in sw.jobs] == ["MiniGrid-Empty-5x5-v0 m=30",
                                           "MiniGrid-Empty-5x5-v0 m=40"]  # fmt: skip
+
+
+def test_committed_jobs_keep_their_ids():
+    """A job finished and exported must keep its id under the current code: a new config
+    field that entered the id would make every sweep rerun its finished jobs."""
+    import csv
+    import json
+
+    from biris.experiments.kinds import get_kind
+    from biris.experiments.sweep import Job
+
+    with open(ROOT / "docs/results/store/jobs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert rows
+    for row in rows:
+        kind = get_kind(row["kind"])
+        params = kind.normalise(json.loads(row["params"]))
+        job = Job(row["kind"], params, tuple(json.loads(row["seeds"])), version=row["version"])
+        assert job.job_id == row["job_id"], (row["kind"], row["label"])

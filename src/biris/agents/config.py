@@ -20,6 +20,7 @@ from typing import Literal
 from biris._checks import check_int, check_real
 
 DEFAULT_BIRIS_ALPHA = 0.05
+BIRIS_SPACES = ("action", "pre-tanh")
 PAPER_TASKS = (
     "Ant-v5",
     "HalfCheetah-v5",
@@ -133,6 +134,9 @@ class ExperimentConfig:
     """SAC+BIRIS: log pi_hat is clipped to [beta, 0] (beta <= 0; the paper's default -1)."""
     biris_clip: bool = True
     """SAC+BIRIS: apply the [beta, 0] clip (the paper's formula); off gives the plain ratio."""
+    biris_space: Literal["action", "pre-tanh"] = "action"
+    """SAC+BIRIS: where the [beta, 0] clip acts: 'action' (densities on the box, the paper's
+    formula) or 'pre-tanh' (densities of u = atanh(a); docs/results.md, SAC+BIRIS collapse)."""
 
     # TD3
     exploration_noise: float = 0.1
@@ -197,6 +201,11 @@ class ExperimentConfig:
         c = self.resolve()
         if c.replay not in ("uniform", "per"):
             raise ValueError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
+        if c.biris_space not in BIRIS_SPACES:
+            raise ValueError(
+                f"biris_space must be one of {', '.join(map(repr, BIRIS_SPACES))}, "
+                f"got {c.biris_space!r}"
+            )
         check_real("biris_alpha", c.biris_alpha, low=0.0)
         check_real("biris_beta", c.biris_beta, high=0.0)
         check_real("biris_sigma", c.biris_sigma, low=0.0, low_open=True)

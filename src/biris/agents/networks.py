@@ -126,6 +126,21 @@ def tanh_gaussian_log_prob(mean, log_std, action):
     return _normal_logp(u, mean, log_std) - jnp.sum(_log_one_minus_tanh_sq(u), axis=-1)
 
 
+def pre_tanh_log_prob(mean, log_std, action):
+    """``log N(u; mean, std^2)`` of ``u = atanh(a)``: ``tanh_gaussian_log_prob`` without the
+    tanh Jacobian, i.e. ``tanh_gaussian_log_prob(...) + tanh_log_det(action)``."""
+    u = jnp.arctanh(jnp.clip(action, -ACTION_CLIP, ACTION_CLIP))
+    return _normal_logp(u, mean, log_std)
+
+
+def tanh_log_det(action):
+    """``sum_i log(1 - a_i^2)``: the log-Jacobian ``log |da/du|`` of ``a = tanh(u)`` at a
+    stored action (``|a|`` clipped to ``ACTION_CLIP``). A density on the box plus this is the
+    density of ``u``."""
+    u = jnp.arctanh(jnp.clip(action, -ACTION_CLIP, ACTION_CLIP))
+    return jnp.sum(_log_one_minus_tanh_sq(u), axis=-1)
+
+
 def gaussian_log_density(action, mean, sigma: float):
     """``log N(a; mean, sigma^2 I)``, summed over the action axis (TD3's behaviour policy)."""
     return _normal_logp(action, mean, jnp.full_like(mean, math.log(sigma)))

@@ -9,7 +9,10 @@ Actor:
     L_pi = mean_B (alpha log pi(a~|s) - min_k Q_k(s, a~)) + alpha_BIRIS * L_BR,
     L_BR = mean_B |pi(a|s) / pi_hat(a|s) - 1|
 where ``a`` is the *stored* action, ``log pi_hat(a|s)`` its stored behaviour log-density and
-the ratio is ``sac_log_ratio`` (``log pi_hat`` clipped to [beta, 0], Appendix F).
+the ratio is ``sac_log_ratio`` (``log pi_hat`` clipped to [beta, 0], Appendix F). With
+``biris_space="pre-tanh"`` both log-densities are those of ``u = atanh(a)`` (each plus the
+same ``log |da/du|``): the unclipped ratio is unchanged, but the clip's ceiling 0 no longer
+cuts the tanh Jacobian from ``pi_hat`` while ``pi`` keeps it.
 Entropy coefficient (with ``auto_entropy``): L_alpha = -mean log_alpha (log pi(a~|s) - d).
 """
 
@@ -27,8 +30,10 @@ from biris.agents.networks import (
     GaussianActor,
     init_ensemble,
     polyak,
+    pre_tanh_log_prob,
     tanh_gaussian_log_prob,
     tanh_gaussian_sample,
+    tanh_log_det,
 )
 from biris.regularizers import biris_loss, sac_log_ratio, state_biris_penalty
 
@@ -74,10 +79,13 @@ def make_sac_losses(actor_apply, critic_apply, cfg: ExperimentConfig, act_dim: i
         loss = jnp.mean(jnp.exp(log_alpha) * logp - q)
         aux = {"entropy": -jnp.mean(logp), "logp": logp}
         if biris_alpha > 0:
-            log_pi = tanh_gaussian_log_prob(mean, log_std, batch.action)
-            log_ratio = sac_log_ratio(
-                log_pi, batch.behavior_logp, beta=cfg.biris_beta, clip=cfg.biris_clip
-            )
+            if cfg.biris_space == "action":
+                log_pi = tanh_gaussian_log_prob(mean, log_std, batch.action)
+                log_pi_hat = batch.behavior_logp
+            else:  # "pre-tanh": both densities moved to u = atanh(a) by the same Jacobian
+                log_pi = pre_tanh_log_prob(mean, log_std, batch.action)
+                log_pi_hat = batch.behavior_logp + tanh_log_det(batch.action)
+            log_ratio = sac_log_ratio(log_pi, log_pi_hat, beta=cfg.biris_beta, clip=cfg.biris_clip)
             penalty = state_biris_penalty(log_ratio)
             aux["biris_penalty"] = penalty
             loss = biris_loss(loss, penalty, biris_alpha)

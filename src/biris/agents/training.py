@@ -18,6 +18,7 @@ exact MuJoCo state and the curves; resuming continues bit for bit.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import json
@@ -137,20 +138,31 @@ class _Scalars:
 
 @dataclass
 class _Progress:
+    """A one-line progress display: steps/s over the last ``window_s`` seconds (so the fast
+    warm-up does not inflate the rate and the ETA of the learning phase), ETA, last eval."""
+
     total: int
     stream: object = None
     every_s: float = 1.0
+    window_s: float = 30.0
     start: float = field(default_factory=time.perf_counter)
     last: float = 0.0
     start_step: int = 0
     last_eval: str = "-"
+    history: collections.deque = field(default_factory=collections.deque)
 
     def __call__(self, step: int, force: bool = False) -> None:
         now = time.perf_counter()
+        if not self.history:
+            self.history.append((self.start, self.start_step))
         if not force and now - self.last < self.every_s:
             return
         self.last = now
-        rate = (step - self.start_step) / max(now - self.start, 1e-9)
+        self.history.append((now, step))
+        while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
+            self.history.popleft()
+        t0, step0 = self.history[0]
+        rate = (step - step0) / max(now - t0, 1e-9)
         eta = (self.total - step) / rate if rate > 0 else math.inf
         eta_s = "?" if not math.isfinite(eta) else time.strftime("%H:%M:%S", time.gmtime(eta))
         line = (

@@ -204,6 +204,10 @@ class MujocoKind(Kind):
     name = "mujoco"
     version = "1"
     exclude = ("seeds", "seed")
+    # Config fields added after version 1, with the default that computes what version 1
+    # did: left out of the parameters (and so of the job id) at that default, so that jobs
+    # finished before the field existed keep their ids.
+    added = {"biris_space": "action"}
 
     @property
     def params(self):  # the ExperimentConfig dataclass (imported lazily)
@@ -225,10 +229,16 @@ class MujocoKind(Kind):
         d.pop("seed")
         d.pop("seeds")
         d["hidden"] = list(cfg.hidden)
+        for name, default in self.added.items():
+            if d[name] == default:
+                del d[name]
         return d
 
     def label(self, params: dict) -> str:
-        return self.config(params).name
+        cfg = self.config(params)
+        if cfg.biris_alpha > 0 and cfg.algo == "sac" and cfg.biris_space != "action":
+            return f"{cfg.name} ({cfg.biris_space})"
+        return cfg.name
 
     def check_seeds(self, seeds):
         super().check_seeds(seeds)
