@@ -73,3 +73,15 @@ def test_ablations_tiny(capsys):
     assert "alpha ablation" in capsys.readouterr().out
     assert main(["ablate", "clip", "--betas", "1.0", *base]) == 2
     assert "biris_beta must be in" in capsys.readouterr().err
+
+
+def test_ablate_clip_in_pre_tanh_space(capsys, tmp_path):
+    argv = ["ablate", "clip", "--betas", "-1", "--biris-space", "pre-tanh", "--env",
+            "InvertedPendulum-v5", "--seeds", "1", "--out-dir", str(tmp_path), *TINY]  # fmt: skip
+    assert main(argv) == 0
+    assert "clip in pre-tanh space" in capsys.readouterr().out
+    (saved,) = tmp_path.glob("*.json")
+    assert json.loads(saved.read_text())["config"]["biris_space"] == "pre-tanh"
+    with pytest.raises(SystemExit) as exit_:  # a choice tyro checks while parsing
+        main([*argv[:4], "--biris-space", "latent", *argv[6:]])
+    assert exit_.value.code == 2 and "pre-tanh" in capsys.readouterr().err

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 import tyro
@@ -141,6 +141,8 @@ class Table2:
     """Tasks (columns)."""
     biris_alpha: float = DEFAULT_BIRIS_ALPHA
     """alpha of the +BIRIS rows."""
+    biris_space: Literal["action", "pre-tanh"] = "action"
+    """SAC+BIRIS: clip the densities of the action (the paper's formula) or of u = atanh(a)."""
     plot: Path | None = None
     """Write Figure 2 (return curves, mean +- std over seeds, one panel per task) as a PNG."""
 
@@ -148,7 +150,9 @@ class Table2:
         cfgs = [
             dataclasses.replace(c, env=env)
             for env in self.envs
-            for c in table2_configs(self.biris_alpha, **self.budget.fields())
+            for c in table2_configs(
+                self.biris_alpha, biris_space=self.biris_space, **self.budget.fields()
+            )
         ]
         results = _run_grid(cfgs, self.budget)
         if self.plot is not None:
@@ -165,7 +169,8 @@ class Table2:
             )
         head = (
             f"Table 2 at {self.budget.steps} steps, {self.budget.seeds} seeds, "
-            f"BIRIS alpha {self.biris_alpha:g}: max over evaluations of the across-seed mean "
+            f"BIRIS alpha {self.biris_alpha:g} (SAC's clip in {self.biris_space} space): "
+            "max over evaluations of the across-seed mean "
             "return (std over seeds at that evaluation), as Tianshou computes it."
         )
         return (
@@ -202,14 +207,19 @@ class AblateClip:
     """Clip lower ends beta (each <= 0)."""
     env: str = "Ant-v5"
     biris_alpha: float = DEFAULT_BIRIS_ALPHA
+    biris_space: Literal["action", "pre-tanh"] = "action"
+    """Clip the densities of the action (the paper's formula) or of u = atanh(a)."""
 
     def run(self) -> str:
         cfgs = [
             make_config("sac", "uniform", self.biris_alpha, env=self.env, biris_beta=b,
-                        **self.budget.fields())
+                        biris_space=self.biris_space, **self.budget.fields())
             for b in self.betas
         ]  # fmt: skip
-        label = f"SAC+BIRIS (alpha {self.biris_alpha:g}) on {self.env}, clip ablation"
+        label = (
+            f"SAC+BIRIS (alpha {self.biris_alpha:g}, clip in {self.biris_space} space) on "
+            f"{self.env}, clip ablation"
+        )
         return _ablation(label, "biris_beta", cfgs, self.budget)
 
 

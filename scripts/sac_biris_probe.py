@@ -1,0 +1,90 @@
+"""Where SAC+BIRIS's ratio goes as a run proceeds (docs/results.md, "SAC+BIRIS collapse").
+
+Trains one SAC+BIRIS seed without test episodes and, at each stop, scores 8,192 stored
+transitions (drawn with a fixed generator) under the current actor:
+
+- the pre-tanh mean |mu| and log-std of the actor on the stored states, per action dimension;
+- the BIRIS penalty |ratio - 1| over the sample, its largest log-ratio, and the share of the
+  penalty that comes from stored actions with a coordinate beyond +-0.999 (the box's edge);
+- the fraction of the last 2,000 stored actions with a coordinate beyond +-0.999.
+
+The ratio is computed as the run computes it (``--space``). The run is deterministic on a
+given machine, so the same command prints the same table.
+
+    python scripts/sac_biris_probe.py --space action --stops 30000 34000 38000 39000 40000
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import tyro
+
+
+@dataclass
+class Args:
+    space: Literal["action", "pre-tanh"] = "action"
+    """--biris-space of the run (and of the ratio printed)."""
+    alpha: float = 0.05
+    """BIRIS weight."""
+    env: str = "HalfCheetah-v5"
+    seed: int = 0
+    stops: tuple[int, ...] = (30000, 34000, 36000, 37000, 38000, 39000, 40000, 42000, 44000)
+    """Steps at which to score the buffer (increasing)."""
+    sample: int = 8192
+    """Stored transitions scored at each stop."""
+
+
+def main(args: Args) -> None:
+    import jax
+    import jax.numpy as jnp
+
+    from biris.agents import Trainer, make_config
+    from biris.agents.networks import (
+        GaussianActor,
+        pre_tanh_log_prob,
+        tanh_gaussian_log_prob,
+        tanh_log_det,
+    )
+
+    if list(args.stops) != sorted(args.stops) or args.stops[0] < 1:
+        raise SystemExit(f"--stops must be increasing positive steps, got {args.stops}")
+    cfg = make_config("sac", env=args.env, biris_alpha=args.alpha, biris_space=args.space,
+                      steps=args.stops[-1], eval_every=10**9, seed=args.seed)  # fmt: skip
+    trainer = Trainer(cfg)
+    net = GaussianActor(cfg.resolve().hidden, trainer.buffers[0].action.shape[-1])
+    beta = cfg.resolve().biris_beta
+    np.set_printoptions(precision=2, suppress=True, linewidth=200)
+    print(f"SAC+BIRIS alpha {args.alpha}, clip in {args.space} space, {args.env}, seed "
+          f"{args.seed}; {args.sample} stored transitions scored at each stop")  # fmt: skip
+    for stop in args.stops:
+        trainer.run(until=stop)
+        buf = trainer.buffers[0]
+        n = len(buf)
+        idx = np.random.default_rng(0).integers(0, n, args.sample)
+        obs, act = jnp.asarray(buf.obs[idx]), jnp.asarray(buf.action[idx])
+        actor = jax.tree.map(lambda x: x[0], trainer.state.actor)
+        mean, log_std = net.apply(actor, obs)
+        if args.space == "action":
+            log_pi, log_hat = tanh_gaussian_log_prob(mean, log_std, act), buf.behavior_logp[idx]
+        else:
+            log_pi = pre_tanh_log_prob(mean, log_std, act)
+            log_hat = buf.behavior_logp[idx] + np.asarray(tanh_log_det(act))
+        log_ratio = np.asarray(log_pi) - np.clip(log_hat, beta, 0.0)
+        penalty = np.abs(np.expm1(np.minimum(log_ratio, 80.0)))
+        edge = (np.abs(buf.action[idx]) > 0.999).any(axis=1)
+        recent = np.abs(buf.action[max(n - 2000, 0) : n]) > 0.999
+        print(f"step {stop}: |mu| per dim {np.abs(np.asarray(mean)).mean(0)}, "
+              f"log-std per dim {np.asarray(log_std).mean(0)}")  # fmt: skip
+        print(
+            f"    penalty {penalty.mean():.3g}, largest log-ratio {log_ratio.max():.1f}, "
+            f"share from edge actions {penalty[edge].sum() / penalty.sum():.2f}, "
+            f"last 2,000 actions at the edge {recent.any(axis=1).mean():.3f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
