@@ -6,6 +6,8 @@ transitions (drawn with a fixed generator) under the current actor:
 - the pre-tanh mean |mu| and log-std of the actor on the stored states, per action dimension;
 - the BIRIS penalty |ratio - 1| over the sample, its largest log-ratio, and the share of the
   penalty that comes from stored actions with a coordinate beyond +-0.999 (the box's edge);
+- where the clip binds: the share of the sample with log pi_hat below beta (the denominator
+  is then e^beta) and above 0 (the denominator is then 1), and the median log-ratio;
 - the fraction of the last 2,000 stored actions with a coordinate beyond +-0.999.
 
 The ratio is computed as the run computes it (``--space``). The run is deterministic on a
@@ -27,6 +29,8 @@ import tyro
 class Args:
     space: Literal["action", "pre-tanh"] = "action"
     """--biris-space of the run (and of the ratio printed)."""
+    clip: bool = True
+    """Clip log pi_hat to [beta, 0] (the paper's formula); --no-clip: the plain ratio."""
     alpha: float = 0.05
     """BIRIS weight."""
     env: str = "HalfCheetah-v5"
@@ -52,12 +56,14 @@ def main(args: Args) -> None:
     if list(args.stops) != sorted(args.stops) or args.stops[0] < 1:
         raise SystemExit(f"--stops must be increasing positive steps, got {args.stops}")
     cfg = make_config("sac", env=args.env, biris_alpha=args.alpha, biris_space=args.space,
+                      biris_clip=args.clip,
                       steps=args.stops[-1], eval_every=10**9, seed=args.seed)  # fmt: skip
     trainer = Trainer(cfg)
     net = GaussianActor(cfg.resolve().hidden, trainer.buffers[0].action.shape[-1])
     beta = cfg.resolve().biris_beta
     np.set_printoptions(precision=2, suppress=True, linewidth=200)
-    print(f"SAC+BIRIS alpha {args.alpha}, clip in {args.space} space, {args.env}, seed "
+    clip = f"clip in {args.space} space" if args.clip else "no clip"
+    print(f"SAC+BIRIS alpha {args.alpha}, {clip}, {args.env}, seed "
           f"{args.seed}; {args.sample} stored transitions scored at each stop")  # fmt: skip
     for stop in args.stops:
         trainer.run(until=stop)
@@ -72,7 +78,7 @@ def main(args: Args) -> None:
         else:
             log_pi = pre_tanh_log_prob(mean, log_std, act)
             log_hat = buf.behavior_logp[idx] + np.asarray(tanh_log_det(act))
-        log_ratio = np.asarray(log_pi) - np.clip(log_hat, beta, 0.0)
+        log_ratio = np.asarray(log_pi) - (np.clip(log_hat, beta, 0.0) if args.clip else log_hat)
         penalty = np.abs(np.expm1(np.minimum(log_ratio, 80.0)))
         edge = (np.abs(buf.action[idx]) > 0.999).any(axis=1)
         recent = np.abs(buf.action[max(n - 2000, 0) : n]) > 0.999
@@ -81,7 +87,11 @@ def main(args: Args) -> None:
         print(
             f"    penalty {penalty.mean():.3g}, largest log-ratio {log_ratio.max():.1f}, "
             f"share from edge actions {penalty[edge].sum() / penalty.sum():.2f}, "
-            f"last 2,000 actions at the edge {recent.any(axis=1).mean():.3f}",
+            f"last 2,000 actions at the edge {recent.any(axis=1).mean():.3f}"
+        )
+        print(
+            f"    log pi_hat < beta in {np.mean(log_hat < beta):.3f} of the sample, > 0 in "
+            f"{np.mean(log_hat > 0):.3f}; median log-ratio {np.median(log_ratio):.2f}",
             flush=True,
         )
 
