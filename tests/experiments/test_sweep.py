@@ -144,3 +144,13 @@ def test_committed_jobs_keep_their_ids():
         params = kind.normalise(json.loads(row["params"]))
         job = Job(row["kind"], params, tuple(json.loads(row["seeds"])), version=row["version"])
         assert job.job_id == row["job_id"], (row["kind"], row["label"])
+
+
+def test_sac_biris_space_sweep_shares_the_table2_jobs():
+    space = load_sweep(ROOT / "sweeps/reduced/sac_biris_space_100k.toml")
+    table2 = load_sweep(ROOT / "sweeps/reduced/table2_100k.toml")
+    labels = {j.job_id: j.label for j in space.jobs}
+    assert set(labels.values()) == {"sac+biris", "sac+biris (pre-tanh)", "sac+biris (no clip)"}
+    shared = {j.job_id for j in table2.jobs if j.label == "sac+biris"}
+    assert shared == {i for i, label in labels.items() if label == "sac+biris"}
+    assert len(space.jobs) == 30

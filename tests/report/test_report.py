@@ -17,7 +17,7 @@ import pytest
 from biris.cli import main
 from biris.experiments import Store, expand, run_sweep
 from biris.report import build_report
-from biris.report.build import probability_of_improvement
+from biris.report.build import _varied_keys, probability_of_improvement
 
 TINY = dict(env="InvertedPendulum-v5", steps=200, warmup=64, batch_size=32, hidden=[16, 16],
             buffer_size=500, eval_every=100, eval_episodes=2, reuse_states=50)  # fmt: skip
@@ -199,3 +199,13 @@ def test_published_curve_rows_compare_at_equal_updates():
     assert hc_values["tianshou"] == TIANSHOU_CURVES[("sac", "HalfCheetah-v5")][25000]
     assert hc["ours / Tianshou"] == f"{800.0 / 3365.0:.2f}"
     assert w2d_values["ours"] == (40.0, 10.0)
+
+
+def test_ablation_varied_keys_from_grid_and_variants():
+    spec = {"fixed": {"algo": "sac", "biris_clip": True},
+            "grid": {"env": ["A", "B"], "seeds_only": [1]},
+            "variant": [{"biris_space": "action"}, {"biris_space": "pre-tanh"},
+                        {"biris_space": "action", "biris_clip": False}]}  # fmt: skip
+    assert _varied_keys(spec) == ["env", "biris_space", "biris_clip"]
+    assert _varied_keys({"grid": {"biris_beta": [-1.0, -2.0]}}) == ["biris_beta"]
+    assert _varied_keys({"variant": [{"algo": "sac"}, {"algo": "sac"}]}) == ["label"]

@@ -236,8 +236,11 @@ class MujocoKind(Kind):
 
     def label(self, params: dict) -> str:
         cfg = self.config(params)
-        if cfg.biris_alpha > 0 and cfg.algo == "sac" and cfg.biris_space != "action":
-            return f"{cfg.name} ({cfg.biris_space})"
+        if cfg.biris_alpha > 0 and cfg.algo == "sac":  # how SAC's ratio is clipped, if not
+            notes = [cfg.biris_space] * (cfg.biris_space != "action")  # the paper's way
+            notes += ["no clip"] * (not cfg.biris_clip)
+            if notes:
+                return f"{cfg.name} ({', '.join(notes)})"
         return cfg.name
 
     def check_seeds(self, seeds):

@@ -511,13 +511,25 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
     return blocks, {"table2": data, "aggregates": aggregates}
 
 
+def _varied_keys(spec: dict) -> list[str]:
+    """The parameters an ablation sweep varies: grid keys with more than one value, then
+    the keys on which its ``[[variant]]`` blocks differ (a variant without a key has the
+    value of ``[fixed]``, or the default); ``["label"]`` if none."""
+    grid = [k for k, v in spec.get("grid", {}).items() if len(v) > 1]
+    variants, fixed = spec.get("variant", []), spec.get("fixed", {})
+    keys = [k for v in variants for k in v if k not in grid]
+    differ = [k for k in dict.fromkeys(keys)
+              if len({repr(v.get(k, fixed.get(k))) for v in variants}) > 1]  # fmt: skip
+    return grid + differ or ["label"]
+
+
 def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
     from biris.agents.plots import plot_curves
 
     results = mujoco_results(store, jobs)
     if not results:
         return [Para("No finished jobs yet.")], {}
-    varied = [k for k, v in spec.get("grid", {}).items() if len(v) > 1] or ["label"]
+    varied = _varied_keys(spec)
 
     def order(x):  # numbers in numeric order, then anything else as text
         vals = [getattr(x[0].config, k, x[1]) for k in varied]
