@@ -46,12 +46,9 @@ def main(args: Args) -> None:
     import jax.numpy as jnp
 
     from biris.agents import Trainer, make_config
-    from biris.agents.networks import (
-        GaussianActor,
-        pre_tanh_log_prob,
-        tanh_gaussian_log_prob,
-        tanh_log_det,
-    )
+    from biris.agents.networks import GaussianActor
+    from biris.agents.sac import sac_biris_log_densities
+    from biris.regularizers import sac_log_ratio
 
     if list(args.stops) != sorted(args.stops) or args.stops[0] < 1:
         raise SystemExit(f"--stops must be increasing positive steps, got {args.stops}")
@@ -73,12 +70,11 @@ def main(args: Args) -> None:
         obs, act = jnp.asarray(buf.obs[idx]), jnp.asarray(buf.action[idx])
         actor = jax.tree.map(lambda x: x[0], trainer.state.actor)
         mean, log_std = net.apply(actor, obs)
-        if args.space == "action":
-            log_pi, log_hat = tanh_gaussian_log_prob(mean, log_std, act), buf.behavior_logp[idx]
-        else:
-            log_pi = pre_tanh_log_prob(mean, log_std, act)
-            log_hat = buf.behavior_logp[idx] + np.asarray(tanh_log_det(act))
-        log_ratio = np.asarray(log_pi) - (np.clip(log_hat, beta, 0.0) if args.clip else log_hat)
+        log_pi, log_hat = sac_biris_log_densities(
+            mean, log_std, act, jnp.asarray(buf.behavior_logp[idx]), args.space
+        )  # as the run's actor loss computes them
+        log_ratio = np.asarray(sac_log_ratio(log_pi, log_hat, beta=beta, clip=args.clip))
+        log_hat = np.asarray(log_hat)
         penalty = np.abs(np.expm1(np.minimum(log_ratio, 80.0)))
         edge = (np.abs(buf.action[idx]) > 0.999).any(axis=1)
         recent = np.abs(buf.action[max(n - 2000, 0) : n]) > 0.999

@@ -5,14 +5,20 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import tyro
 
 from biris._format import format_mean_std as _pm
 from biris._format import markdown_table
-from biris.agents.config import DEFAULT_BIRIS_ALPHA, ExperimentConfig, make_config, table2_configs
+from biris.agents.config import (
+    DEFAULT_BIRIS_ALPHA,
+    BirisSpace,
+    ExperimentConfig,
+    make_config,
+    table2_configs,
+)
 
 if TYPE_CHECKING:
     from biris.agents.training import RunResult
@@ -141,7 +147,7 @@ class Table2:
     """Tasks (columns)."""
     biris_alpha: float = DEFAULT_BIRIS_ALPHA
     """alpha of the +BIRIS rows."""
-    biris_space: Literal["action", "pre-tanh"] = "action"
+    biris_space: BirisSpace = "action"
     """SAC+BIRIS: clip the densities of the action (the paper's formula) or of u = atanh(a)."""
     plot: Path | None = None
     """Write Figure 2 (return curves, mean +- std over seeds, one panel per task) as a PNG."""
@@ -207,7 +213,7 @@ class AblateClip:
     """Clip lower ends beta (each <= 0)."""
     env: str = "Ant-v5"
     biris_alpha: float = DEFAULT_BIRIS_ALPHA
-    biris_space: Literal["action", "pre-tanh"] = "action"
+    biris_space: BirisSpace = "action"
     """Clip the densities of the action (the paper's formula) or of u = atanh(a)."""
 
     def run(self) -> str:

@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 from biris._checks import check_int, check_real
 
 DEFAULT_BIRIS_ALPHA = 0.05
-BIRIS_SPACES = ("action", "pre-tanh")
+BirisSpace = Literal["action", "pre-tanh"]
+"""Where SAC+BIRIS clips its densities (``ExperimentConfig.biris_space``)."""
+BIRIS_SPACES = get_args(BirisSpace)
 PAPER_TASKS = (
     "Ant-v5",
     "HalfCheetah-v5",
@@ -134,7 +136,7 @@ class ExperimentConfig:
     """SAC+BIRIS: log pi_hat is clipped to [beta, 0] (beta <= 0; the paper's default -1)."""
     biris_clip: bool = True
     """SAC+BIRIS: apply the [beta, 0] clip (the paper's formula); off gives the plain ratio."""
-    biris_space: Literal["action", "pre-tanh"] = "action"
+    biris_space: BirisSpace = "action"
     """SAC+BIRIS: where the [beta, 0] clip acts: 'action' (densities on the box, the paper's
     formula) or 'pre-tanh' (densities of u = atanh(a); docs/results.md, SAC+BIRIS collapse)."""
 

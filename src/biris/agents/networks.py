@@ -116,20 +116,25 @@ def tanh_gaussian_sample(mean, log_std, key):
     return jnp.tanh(u), logp
 
 
+def _stored_u(action):
+    """``u = atanh(a)`` of a stored action, ``|a|`` clipped to ``ACTION_CLIP`` first."""
+    return jnp.arctanh(jnp.clip(action, -ACTION_CLIP, ACTION_CLIP))
+
+
 def tanh_gaussian_log_prob(mean, log_std, action):
     """``log pi(a|s)`` of a given (stored) action ``a`` in (-1, 1)^d under the tanh-Gaussian.
 
     Inverts the tanh (``u = atanh(a)``, with ``|a|`` clipped to ``ACTION_CLIP``); the same
     action space as ``tanh_gaussian_sample``, so the two agree on an unsaturated action.
     """
-    u = jnp.arctanh(jnp.clip(action, -ACTION_CLIP, ACTION_CLIP))
+    u = _stored_u(action)
     return _normal_logp(u, mean, log_std) - jnp.sum(_log_one_minus_tanh_sq(u), axis=-1)
 
 
 def pre_tanh_log_prob(mean, log_std, action):
     """``log N(u; mean, std^2)`` of ``u = atanh(a)``: ``tanh_gaussian_log_prob`` without the
     tanh Jacobian, i.e. ``tanh_gaussian_log_prob(...) + tanh_log_det(action)``."""
-    u = jnp.arctanh(jnp.clip(action, -ACTION_CLIP, ACTION_CLIP))
+    u = _stored_u(action)
     return _normal_logp(u, mean, log_std)
 
 
@@ -137,7 +142,7 @@ def tanh_log_det(action):
     """``sum_i log(1 - a_i^2)``: the log-Jacobian ``log |da/du|`` of ``a = tanh(u)`` at a
     stored action (``|a|`` clipped to ``ACTION_CLIP``). A density on the box plus this is the
     density of ``u``."""
-    u = jnp.arctanh(jnp.clip(action, -ACTION_CLIP, ACTION_CLIP))
+    u = _stored_u(action)
     return jnp.sum(_log_one_minus_tanh_sq(u), axis=-1)
 
 

@@ -49,6 +49,15 @@ class SACState:
     alpha_opt: optax.OptState
 
 
+def sac_biris_log_densities(mean, log_std, action, behavior_logp, space: str):
+    """``(log pi(a|s), log pi_hat(a|s))`` of stored actions in the space SAC+BIRIS clips in:
+    on the box (``"action"``), or both moved to ``u = atanh(a)`` by the same Jacobian
+    (``"pre-tanh"``)."""
+    if space == "action":
+        return tanh_gaussian_log_prob(mean, log_std, action), behavior_logp
+    return pre_tanh_log_prob(mean, log_std, action), behavior_logp + tanh_log_det(action)
+
+
 def make_sac_losses(actor_apply, critic_apply, cfg: ExperimentConfig, act_dim: int):
     """The three pure SAC losses ``(critic_loss, actor_loss, alpha_loss)``.
 
@@ -79,12 +88,9 @@ def make_sac_losses(actor_apply, critic_apply, cfg: ExperimentConfig, act_dim: i
         loss = jnp.mean(jnp.exp(log_alpha) * logp - q)
         aux = {"entropy": -jnp.mean(logp), "logp": logp}
         if biris_alpha > 0:
-            if cfg.biris_space == "action":
-                log_pi = tanh_gaussian_log_prob(mean, log_std, batch.action)
-                log_pi_hat = batch.behavior_logp
-            else:  # "pre-tanh": both densities moved to u = atanh(a) by the same Jacobian
-                log_pi = pre_tanh_log_prob(mean, log_std, batch.action)
-                log_pi_hat = batch.behavior_logp + tanh_log_det(batch.action)
+            log_pi, log_pi_hat = sac_biris_log_densities(
+                mean, log_std, batch.action, batch.behavior_logp, cfg.biris_space
+            )
             log_ratio = sac_log_ratio(log_pi, log_pi_hat, beta=cfg.biris_beta, clip=cfg.biris_clip)
             penalty = state_biris_penalty(log_ratio)
             aux["biris_penalty"] = penalty
