@@ -32,6 +32,10 @@ def sweeps():
         expand({"name": "clip", "kind": "mujoco", "layout": "ablation", "seeds": 2,
                 "seed_group": 2, "fixed": {**TINY, "biris_alpha": 0.05},
                 "grid": {"biris_beta": [-1.0, -2.0]}}),
+        # the t2 jobs again (shared ids, nothing retrained) as an ablation over BIRIS on/off
+        expand({"name": "onoff", "kind": "mujoco", "layout": "ablation", "seeds": 2,
+                "seed_group": 2, "fixed": {**TINY, "algo": "sac"},
+                "variant": [{"biris_alpha": 0.0}, {"biris_alpha": 0.05, "biris_beta": -1.0}]}),
         expand({"name": "smoke", "kind": "synthetic", "seeds": 2}),
         expand({"name": "tr", "kind": "table1", "layout": "tradeoff", "seeds": 3,
                 "seed_group": 3, "fixed": {"task": "MiniGrid-Empty-5x5-v0", "recipe": "tradeoff",
@@ -94,7 +98,8 @@ def test_report_sections_tables_and_figures(store):
     # panel per (task, m) cell at 110 dpi
     expected = {"t1_boxplots.png": (352, 308), "t1_fig1b.png": (352, 308),
                 "t2_return_mean.png": (504, 408), "t2_reuse_error.png": (504, 408),
-                "clip_return_mean.png": (504, 408), "tr_tradeoff.png": (363, 660),
+                "clip_return_mean.png": (504, 408), "onoff_return_mean.png": (504, 408),
+                "tr_tradeoff.png": (363, 660),
                 "gs_grad_steps.png": (396, 660)}  # fmt: skip
     assert {f.name: png_size(f) for f in figures} == expected
     import matplotlib.image
@@ -103,6 +108,28 @@ def test_report_sections_tables_and_figures(store):
     assert img.shape[:2] == tuple(reversed(png_size(out / "figures" / "t1_boxplots.png")))
     for f in figures:
         assert f"figures/{f.name}" in md
+
+
+def test_ablation_sets_biris_runs_against_the_same_run_without_it(store):
+    from biris.report.build import mujoco_results
+
+    out = store / "onoff"
+    build_report(store / "r.db", out, reps=200)
+    onoff = json.loads((out / "summary.json").read_text())["onoff"]["ablation"]
+    # a BIRIS setting means nothing without BIRIS: shown as n/a, and the base has no P
+    assert set(onoff) == {"biris_alpha 0, biris_beta n/a", "biris_alpha 0.05, biris_beta -1"}
+    assert "p_vs_biris_off" not in onoff["biris_alpha 0, biris_beta n/a"]
+    got = onoff["biris_alpha 0.05, biris_beta -1"]["p_vs_biris_off"]
+    with Store(store / "r.db") as st:
+        runs = {r.config.biris_alpha: r for r, _ in mujoco_results(st, st.jobs("onoff"))}
+    best = {a: r.curves["return_mean"].max(axis=1)[:, None] for a, r in runs.items()}
+    assert got["p"] == pytest.approx(probability_of_improvement(best[0.05], best[0.0]))
+    assert got["ci"][0] <= got["p"] <= got["ci"][1]
+    md = (out / "report.md").read_text()
+    section = md[md.index("Sweep `onoff`"):md.index("Sweep `smoke`")]
+    assert "P(> BIRIS off) [95% CI]" in section and f"{got['p']:.2f} [" in section
+    clip = md[md.index("Sweep `clip`"):md.index("Sweep `onoff`")]
+    assert "P(> BIRIS off)" not in clip  # no run without BIRIS there: no column
 
 
 def test_report_from_the_csv_export_is_the_same(store):

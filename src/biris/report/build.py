@@ -523,6 +523,26 @@ def _varied_keys(spec: dict) -> list[str]:
     return grid + differ or ["label"]
 
 
+def _base_index(r, results) -> int | None:
+    """Where in ``results`` the run an ablation row with BIRIS on is set against lies:
+    BIRIS off, with the same algorithm, replay, task and budget (None where there is none)."""
+    c = r.config
+    if c.biris_alpha == 0:
+        return None
+    same = (c.env, c.algo, c.replay, c.steps)
+    return next((i for i, (b, _) in enumerate(results)
+                 if b.config.biris_alpha == 0
+                 and (b.config.env, b.config.algo, b.config.replay, b.config.steps) == same),
+                None)  # fmt: skip
+
+
+def _ablation_value(config, key: str, label: str):
+    """A varied key's value in a row; a BIRIS setting of a run without BIRIS is "n/a"."""
+    if key.startswith("biris_") and key != "biris_alpha" and config.biris_alpha == 0:
+        return "n/a"
+    return getattr(config, key, label)
+
+
 def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
     from biris.agents.plots import plot_curves
 
@@ -536,9 +556,15 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
         return tuple((0, v, "") if isinstance(v, int | float) else (1, 0, str(v)) for v in vals)
 
     results.sort(key=order)
+    # rliable's P(row > the same run with BIRIS off), over each seed's best return
+    base = [_base_index(r, results) for r, _ in results]
+    best = [np.asarray(r.curves["return_mean"]).max(axis=1)[:, None] for r, _ in results]
+    pairs = {str(i): (best[i], best[b]) for i, b in enumerate(base) if b is not None}
+    p_vs_base = {int(k): (p, lo, hi) for k, p, lo, hi in _rliable_pairs(pairs, reps, 2)
+                 } if pairs else {}  # fmt: skip
     rows, labels, data = [], [], {}
-    for r, label in results:
-        key = {k: getattr(r.config, k, label) for k in varied}
+    for i, (r, label) in enumerate(results):
+        key = {k: _ablation_value(r.config, k, label) for k in varied}
         final = np.asarray(r.curves["return_mean"])[:, -1]
         rows.append({**key, "method": r.config.name, "env": r.config.env,
                      "steps x seeds": f"{r.config.steps} x {len(r.seeds)}",
@@ -547,6 +573,10 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
                      "final return": _pm((final.mean(), final.std()), len(r.seeds)),
                      "final reuse error": float(np.asarray(r.curves["reuse_error"])[:, -1]
                                                 .mean())})  # fmt: skip
+        if p_vs_base:
+            p = p_vs_base.get(i)
+            rows[-1]["P(> BIRIS off) [95% CI]"] = f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}]" \
+                if p else ""  # fmt: skip
         text = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
                          for k, v in key.items())  # fmt: skip
         labels.append(text)
@@ -554,6 +584,8 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
                       "smoothness": _smoothness(r),
                       "final": [float(final.mean()), float(final.std())],
                       "steps": r.config.steps, "seeds": len(r.seeds)}  # fmt: skip
+        if i in p_vs_base:
+            data[text]["p_vs_biris_off"] = {"p": p_vs_base[i][0], "ci": list(p_vs_base[i][1:])}
     path = figs / f"{sweep}_return_mean.png"
     plot_curves([r for r, _ in results], path, labels=labels)
     blocks = [Table(rows, digits=2), Figure(path, f"Test return (mean ± std over seeds) by "
