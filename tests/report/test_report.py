@@ -126,9 +126,9 @@ def test_ablation_sets_biris_runs_against_the_same_run_without_it(store):
     assert got["p"] == pytest.approx(probability_of_improvement(best[0.05], best[0.0]))
     assert got["ci"][0] <= got["p"] <= got["ci"][1]
     md = (out / "report.md").read_text()
-    section = md[md.index("Sweep `onoff`"):md.index("Sweep `smoke`")]
+    section = md[md.index("Sweep `onoff`") : md.index("Sweep `smoke`")]
     assert "P(> BIRIS off) [95% CI]" in section and f"{got['p']:.2f} [" in section
-    clip = md[md.index("Sweep `clip`"):md.index("Sweep `onoff`")]
+    clip = md[md.index("Sweep `clip`") : md.index("Sweep `onoff`")]
     assert "P(> BIRIS off)" not in clip  # no run without BIRIS there: no column
 
 
