@@ -236,3 +236,18 @@ def test_ablation_varied_keys_from_grid_and_variants():
     assert _varied_keys(spec) == ["env", "biris_space", "biris_clip"]
     assert _varied_keys({"grid": {"biris_beta": [-1.0, -2.0]}}) == ["biris_beta"]
     assert _varied_keys({"variant": [{"algo": "sac"}, {"algo": "sac"}]}) == ["label"]
+
+
+def test_failed_jobs_are_listed_with_their_task_and_error(tmp_path):
+    sw = expand({"name": "div", "kind": "mujoco", "layout": "table2", "seeds": 2,
+                 "seed_group": 1, "fixed": {**TINY, "algo": "sac"}})  # fmt: skip
+    with Store(tmp_path / "r.db") as st:
+        st.add_sweep(sw)
+        st.fail(sw.jobs[1], "NonFiniteLossError: seed 1: critic_loss became nan at step 150\n"
+                            "Traceback (most recent call last): ...")  # fmt: skip
+    build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "2 jobs: 0 done, 1 failed, 1 not finished" in md
+    assert ("Failed jobs: sac on InvertedPendulum-v5 seeds [1]: NonFiniteLossError: seed 1: "
+            "critic_loss became nan at step 150") in md  # fmt: skip
+    assert "Traceback" not in md

@@ -644,7 +644,8 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
         failed = [j for j in jobs if j["status"] == "failed"]
         if failed:
             b.append(Para("Failed jobs: " + "; ".join(
-                f"{j['label']} seeds {j['seeds']}: {(j['error'] or '').splitlines()[0]}"
+                f"{j['label']}{' on ' + j['params']['env'] if 'env' in j['params'] else ''} "
+                f"seeds {j['seeds']}: {(j['error'] or '').splitlines()[0]}"
                 for j in failed)))  # fmt: skip
         blocks += b
         summary[name] = {"layout": layout, "counts": dict(counts), **data}
