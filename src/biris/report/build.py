@@ -551,9 +551,10 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
         return [Para("No finished jobs yet.")], {}
     varied = _varied_keys(spec)
 
-    def order(x):  # numbers in numeric order, then anything else as text
-        vals = [getattr(x[0].config, k, x[1]) for k in varied]
-        return tuple((0, v, "") if isinstance(v, int | float) else (1, 0, str(v)) for v in vals)
+    def order(x):  # n/a (a run without BIRIS) first, numbers in numeric order, then text
+        vals = [_ablation_value(x[0].config, k, x[1]) for k in varied]
+        return tuple((-1, 0, "") if v == "n/a" else (0, v, "") if isinstance(v, int | float)
+                     else (1, 0, str(v)) for v in vals)  # fmt: skip
 
     results.sort(key=order)
     # rliable's P(row > the same run with BIRIS off), over each seed's best return
