@@ -85,6 +85,16 @@ def test_mujoco_rules():
         "not testable at this budget: too few seeds to measure a spread (2"
     )
 
+    rows = {r["claim"].split()[0]: r["evidence"] for r in claims_table(mujoco(figs, agg=agg))}
+    assert "failed" not in rows["C7"]
+    broken = mujoco(figs, agg=agg, seeds=4)
+    broken["t2"]["counts"] = {"done": 11, "failed": 1}
+    rows = {r["claim"].split()[0]: r for r in claims_table(broken)}
+    assert rows["C7"]["evidence"].endswith(
+        "; 1 job of the sweep failed and is not counted (the sweep's section gives the error)"
+    )
+    assert "too few seeds for a CI (4, at least 5" in rows["C7"]["verdict"]
+
 
 def test_ablation_rules():
     def abl(key, vals, steps):

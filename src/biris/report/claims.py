@@ -166,6 +166,10 @@ def _mujoco_claims(summary: dict) -> list[dict]:
         seeds = sorted({v["seeds"] for v in data.values()})
         budget = (f"sweep {name}: {', '.join(envs)}; {'/'.join(map(str, steps))} steps, "
                   f"{count(seeds, 'seed')} (the paper: 1M, 10)")  # fmt: skip
+        n_failed = t2.get("counts", {}).get("failed", 0)
+        verb = "is" if n_failed == 1 else "are"
+        failed = (f"; {count(n_failed, 'job')} of the sweep failed and {verb} not counted "
+                  "(the sweep's section gives the error)" if n_failed else "")  # fmt: skip
         figs = [v["table2"] for v in data.values()]
         saturated = (len(figs) >= 2 and len({round(f[0], 6) for f in figs}) == 1
                      and all(f[1] == 0 for f in figs))  # fmt: skip
@@ -202,7 +206,7 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                 parts.append(f"{x} vs {y}: {per_env}{ptxt}")
                 verdicts.append(f"{x}: {_p_verdict(p, side, saturated, pair_seeds, tied)}")
             if parts:
-                out.append(_row(claim, "; ".join(parts), budget, "; ".join(verdicts)))
+                out.append(_row(claim, "; ".join(parts) + failed, budget, "; ".join(verdicts)))
         parts, n, total, pair_seeds = [], 0, 0, []
         for algo in ("sac", "td3"):
             for e in envs:
