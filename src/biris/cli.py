@@ -52,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"biris: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM during a sweep: no traceback
+        print("biris: interrupted", file=sys.stderr)
+        return 130
     if out:
         print(out)
     return 0

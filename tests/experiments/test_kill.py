@@ -116,3 +116,22 @@ def test_sigkill_then_rerun_gives_the_uninterrupted_rows(tmp_path, workers):
         assert content(st) == expected
         # every job ran to the end exactly once in the end; killed ones more than once
         assert sum(j["attempts"] for j in st.jobs("killme")) >= total
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sigterm_puts_the_running_jobs_back_to_pending(tmp_path, workers):
+    """SIGTERM to the sweep process alone (a scheduler's stop): it exits at once with
+    status 130, and the jobs it was running are pending again, not left "running"."""
+    file = tmp_path / "slow.toml"
+    file.write_text(SWEEP.replace("sleep_s = 0.3", "sleep_s = 60.0"))
+    store = tmp_path / "term.db"
+    proc = start(file, store, workers)
+    t0 = time.time()
+    while time.time() - t0 < 120 and count(store, "running") < workers:
+        time.sleep(0.2)
+    assert count(store, "running") == workers
+    os.kill(proc.pid, signal.SIGTERM)
+    assert proc.wait(timeout=30) == 130, proc.stderr.read().decode()
+    assert "biris: interrupted" in proc.stderr.read().decode()
+    assert count(store, "running") == 0 and count(store, "done") == 0
+    assert count(store, "pending") == len(load_sweep(file).jobs)

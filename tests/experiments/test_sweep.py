@@ -146,11 +146,19 @@ def test_committed_jobs_keep_their_ids():
         assert job.job_id == row["job_id"], (row["kind"], row["label"])
 
 
-def test_sac_biris_space_sweep_shares_the_table2_jobs():
+def test_reduced_100k_sweeps_share_the_table2_jobs():
     space = load_sweep(ROOT / "sweeps/reduced/sac_biris_space_100k.toml")
     table2 = load_sweep(ROOT / "sweeps/reduced/table2_100k.toml")
     labels = {j.job_id: j.label for j in space.jobs}
-    assert set(labels.values()) == {"sac+biris", "sac+biris (pre-tanh)", "sac+biris (no clip)"}
-    shared = {j.job_id for j in table2.jobs if j.label == "sac+biris"}
-    assert shared == {i for i, label in labels.items() if label == "sac+biris"}
-    assert len(space.jobs) == 30
+    assert set(labels.values()) == {"sac", "sac+biris", "sac+biris (pre-tanh)",
+                                    "sac+biris (no clip)"}  # fmt: skip
+    for label in ("sac", "sac+biris"):  # SAC and the paper's formula: the table2 jobs
+        shared = {j.job_id for j in table2.jobs if j.label == label}
+        assert shared == {i for i, lab in labels.items() if lab == label}, label
+    assert len(space.jobs) == 40
+    # the HalfCheetah half of table2-100k, job for job
+    hc = load_sweep(ROOT / "sweeps/reduced/table2_halfcheetah_100k.toml")
+    assert {j.job_id for j in hc.jobs} == {
+        j.job_id for j in table2.jobs if j.params["env"] == "HalfCheetah-v5"
+    }
+    assert len(hc.jobs) == 20

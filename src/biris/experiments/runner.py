@@ -14,11 +14,14 @@ uninterrupted run: finished jobs are skipped, the rest run again.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing as mp
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -136,6 +139,25 @@ def _clear_checkpoint(path: str | None) -> None:
         shutil.rmtree(path, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (``kill``, a scheduler stopping the sweep) unwinds it as Ctrl-C does, so
+    that the jobs it was running go back to pending rather than stay "running". Only the
+    main thread may set a handler; elsewhere SIGTERM keeps its old meaning."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def default_workers(kind: str) -> int:
     """table1 jobs use every core through XLA already; training jobs one core each."""
     return 1 if kind == "table1" else max(1, os.cpu_count() or 1)
@@ -181,25 +203,26 @@ def run_sweep(
         bar.job_finished(job.job_id, err is None, f"{'done' if err is None else 'FAILED'}: "
                          f"{job.label} seeds {job.seeds[0]}..{job.seeds[-1]}")  # fmt: skip
 
-    if todo and backend == "ray":
-        _run_ray(todo, store, finish, workers, address, retries, bar)
-    elif todo and workers == 1:
-        for job in todo:
-            if not store.claim(job):
-                continue
-            ck = _checkpoint_dir(store, job)
-            try:
-                result = execute(job.to_json(), ck, lambda f, m, j=job: bar.job_progress(
-                    j.job_id, f, m))  # fmt: skip
-            except Exception as err:  # recorded as failed; the sweep goes on
-                finish(job, err=_error_text(err))
-            except BaseException:  # Ctrl-C: the job is pending again, not "running"
-                store.release(job)
-                raise
-            else:
-                finish(job, result, ck=ck)
-    elif todo:
-        _run_pool(todo, store, finish, workers, bar)
+    with _sigterm_as_interrupt():
+        if todo and backend == "ray":
+            _run_ray(todo, store, finish, workers, address, retries, bar)
+        elif todo and workers == 1:
+            for job in todo:
+                if not store.claim(job):
+                    continue
+                ck = _checkpoint_dir(store, job)
+                try:
+                    result = execute(job.to_json(), ck, lambda f, m, j=job: bar.job_progress(
+                        j.job_id, f, m))  # fmt: skip
+                except Exception as err:  # recorded as failed; the sweep goes on
+                    finish(job, err=_error_text(err))
+                except BaseException:  # Ctrl-C, SIGTERM: the job is pending again
+                    store.release(job)
+                    raise
+                else:
+                    finish(job, result, ck=ck)
+        elif todo:
+            _run_pool(todo, store, finish, workers, bar)
     bar.show(force=True, newline=True)
     return SweepOutcome(sweep.name, len(sweep.jobs), skipped, len(todo), failed,
                         time.perf_counter() - start)  # fmt: skip
@@ -248,9 +271,10 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
     manager.start(_exit_with_parent, (os.getpid(),))  # its server, too, exits with the sweep
     try:
         queue = manager.Queue()
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(queue, os.getpid())) as pool:  # fmt: skip
-            running, pending = {}, list(todo)
+        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(queue, os.getpid()))  # fmt: skip
+        running, pending = {}, list(todo)
+        try:
 
             def submit():  # claim a job only when a worker is free: "running" means running
                 while pending and len(running) < workers:
@@ -275,6 +299,15 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
                     else:
                         finish(job, result, ck=ck)
                 submit()
+        except BaseException:  # Ctrl-C, SIGTERM: the jobs in flight are pending again
+            for job, _ in running.values():
+                store.release(job)
+            # stop the workers now (ProcessPoolExecutor has no public way before 3.14)
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     finally:
         manager.shutdown()
 
