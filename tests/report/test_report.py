@@ -127,7 +127,8 @@ def test_ablation_sets_biris_runs_against_the_same_run_without_it(store):
     assert got["ci"][0] <= got["p"] <= got["ci"][1]
     md = (out / "report.md").read_text()
     section = md[md.index("Sweep `onoff`") : md.index("Sweep `smoke`")]
-    assert "P(> BIRIS off) [95% CI]" in section and f"{got['p']:.2f} [" in section
+    assert "P(> BIRIS off) [95% CI] (seeds)" in section
+    assert f"{got['p']:.2f} [{got['ci'][0]:.2f}, {got['ci'][1]:.2f}] (2 vs 2)" in section
     clip = md[md.index("Sweep `clip`") : md.index("Sweep `onoff`")]
     assert "P(> BIRIS off)" not in clip  # no run without BIRIS there: no column
 

@@ -575,9 +575,10 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
                      "final reuse error": float(np.asarray(r.curves["reuse_error"])[:, -1]
                                                 .mean())})  # fmt: skip
         if p_vs_base:
-            p = p_vs_base.get(i)
-            rows[-1]["P(> BIRIS off) [95% CI]"] = f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}]" \
-                if p else ""  # fmt: skip
+            p, b = p_vs_base.get(i), base[i]
+            rows[-1]["P(> BIRIS off) [95% CI] (seeds)"] = (
+                f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] ({len(r.seeds)} vs "
+                f"{len(results[b][0].seeds)})" if p else "")  # fmt: skip
         text = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
                          for k, v in key.items())  # fmt: skip
         labels.append(text)
