@@ -526,13 +526,14 @@ def _varied_keys(spec: dict) -> list[str]:
 def _base_index(r, results) -> int | None:
     """Where in ``results`` the run an ablation row with BIRIS on is set against lies:
     BIRIS off, with the same algorithm, replay, task and budget (None where there is none)."""
-    c = r.config
-    if c.biris_alpha == 0:
+
+    def setting(c):
+        return c.env, c.algo, c.replay, c.steps
+
+    if r.config.biris_alpha == 0:
         return None
-    same = (c.env, c.algo, c.replay, c.steps)
     return next((i for i, (b, _) in enumerate(results)
-                 if b.config.biris_alpha == 0
-                 and (b.config.env, b.config.algo, b.config.replay, b.config.steps) == same),
+                 if b.config.biris_alpha == 0 and setting(b.config) == setting(r.config)),
                 None)  # fmt: skip
 
 
@@ -560,8 +561,8 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
     # rliable's P(row > the same run with BIRIS off), over each seed's best return
     base = [_base_index(r, results) for r, _ in results]
     best = [np.asarray(r.curves["return_mean"]).max(axis=1)[:, None] for r, _ in results]
-    pairs = {str(i): (best[i], best[b]) for i, b in enumerate(base) if b is not None}
-    p_vs_base = {int(k): (p, lo, hi) for k, p, lo, hi in _rliable_pairs(pairs, reps, 2)
+    pairs = {i: (best[i], best[b]) for i, b in enumerate(base) if b is not None}
+    p_vs_base = {i: (p, lo, hi) for i, p, lo, hi in _rliable_pairs(pairs, reps, 2)
                  } if pairs else {}  # fmt: skip
     rows, labels, data = [], [], {}
     for i, (r, label) in enumerate(results):
