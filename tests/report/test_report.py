@@ -58,6 +58,13 @@ def store(tmp_path_factory):
     return d
 
 
+@pytest.fixture(scope="module")
+def report(store):
+    """The report of the store file, built once: (its folder, the files written)."""
+    out = store / "rep"
+    return out, build_report(store / "r.db", out, reps=200)
+
+
 def png_size(path: Path) -> tuple[int, int]:
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
@@ -65,9 +72,8 @@ def png_size(path: Path) -> tuple[int, int]:
     return struct.unpack(">II", data[16:24])
 
 
-def test_report_sections_tables_and_figures(store):
-    out = store / "rep"
-    written = build_report(store / "r.db", out, reps=200)
+def test_report_sections_tables_and_figures(report):
+    out, written = report
     assert {p.name for p in written} >= {"report.md", "report.html", "summary.json"}
     md = (out / "report.md").read_text()
     for heading in ("Sweep `t1` (table1)", "Sweep `t2` (table2)", "Sweep `clip` (ablation)",
@@ -110,11 +116,10 @@ def test_report_sections_tables_and_figures(store):
         assert f"figures/{f.name}" in md
 
 
-def test_ablation_sets_biris_runs_against_the_same_run_without_it(store):
+def test_ablation_sets_biris_runs_against_the_same_run_without_it(store, report):
     from biris.report.build import mujoco_results
 
-    out = store / "onoff"
-    build_report(store / "r.db", out, reps=200)
+    out = report[0]
     onoff = json.loads((out / "summary.json").read_text())["onoff"]["ablation"]
     # a BIRIS setting means nothing without BIRIS: shown as n/a, and the base has no P
     assert set(onoff) == {"biris_alpha 0, biris_beta n/a", "biris_alpha 0.05, biris_beta -1"}
@@ -133,17 +138,15 @@ def test_ablation_sets_biris_runs_against_the_same_run_without_it(store):
     assert "P(> BIRIS off)" not in clip  # no run without BIRIS there: no column
 
 
-def test_report_from_the_csv_export_is_the_same(store):
-    build_report(store / "r.db", store / "a", reps=200)
+def test_report_from_the_csv_export_is_the_same(store, report):
     build_report(store / "export", store / "b", reps=200)
-    a = json.loads((store / "a" / "summary.json").read_text())
+    a = json.loads((report[0] / "summary.json").read_text())
     b = json.loads((store / "b" / "summary.json").read_text())
     assert a == b
 
 
-def test_html_is_self_contained_and_every_figure_loads_in_chromium(store):
-    out = store / "html"
-    build_report(store / "r.db", out, reps=200)
+def test_html_is_self_contained_and_every_figure_loads_in_chromium(store, report):
+    out = report[0]
     html = (out / "report.html").read_text()
     n = len(list((out / "figures").glob("*.png")))
     assert html.count("data:image/png;base64,") == n and "http" not in html.split("<body")[1]
