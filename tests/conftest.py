@@ -2,7 +2,30 @@
 
 import os
 
+import gymnasium as gym
+import numpy as np
 import pytest
+
+
+class NaNRewardAfter(gym.Wrapper):
+    """A task whose reward turns NaN after ``after`` steps of an env instance: a loss that
+    becomes NaN on demand (the trainer's and the sweep's handling of a diverged run)."""
+
+    def __init__(self, env, after=100):
+        super().__init__(env)
+        self.t, self.after = 0, after
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self.t += 1
+        return obs, (np.nan if self.t > self.after else r), term, trunc, info
+
+
+gym.register(
+    "BirisTestNaNReward-v0",
+    entry_point=lambda **kw: NaNRewardAfter(gym.make("InvertedPendulum-v5").unwrapped),
+    max_episode_steps=1000,
+)
 
 
 def pytest_addoption(parser):

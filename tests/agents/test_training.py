@@ -3,7 +3,6 @@ checkpoint/resume, non-finite losses and bad input."""
 
 import time
 
-import gymnasium as gym
 import jax
 import numpy as np
 import pytest
@@ -96,31 +95,22 @@ def test_resume_gives_the_uninterrupted_result(tmp_path):
     assert (tmp_path / CHECKPOINT_FILE).is_file()
 
 
-class NaNRewardAfter(gym.Wrapper):
-    def __init__(self, env, after=100):
-        super().__init__(env)
-        self.t, self.after = 0, after
-
-    def step(self, action):
-        obs, r, term, trunc, info = self.env.step(action)
-        self.t += 1
-        return obs, (np.nan if self.t > self.after else r), term, trunc, info
-
-
-gym.register(
-    "BirisTestNaNReward-v0",
-    entry_point=lambda **kw: NaNRewardAfter(gym.make("InvertedPendulum-v5").unwrapped),
-    max_episode_steps=1000,
-)
-
-
 def test_non_finite_loss_names_seed_and_step(tmp_path):
-    cfg = make_config("sac", **{**TINY, "env": "BirisTestNaNReward-v0", "checkpoint_every": 50})
+    cfg = make_config("sac", **{**TINY, "env": "BirisTestNaNReward-v0", "checkpoint_every": 50,
+                               "eval_every": 50})  # fmt: skip
     trainer = Trainer(cfg, checkpoint_dir=tmp_path)
-    with pytest.raises(NonFiniteLossError, match=r"seed 0: critic_loss became nan at step \d+"):
+    with pytest.raises(NonFiniteLossError, match=r"seed 0: critic_loss became nan at step \d+"
+                       ) as err:  # fmt: skip
         trainer.run()
     assert trainer.step > 100
     assert (tmp_path / CHECKPOINT_FILE).is_file()  # the last good checkpoint stays
+    e = err.value
+    assert (e.seed, e.loss, e.step, e.update) == (0, "critic_loss", trainer.step, trainer.updates)
+    assert np.isnan(e.value)
+    # the trainer keeps what it had done: the evaluations before the NaN, and its time
+    result = trainer.result()
+    assert result.eval_steps and max(result.eval_steps) < e.step
+    assert np.isfinite(result.curves["return_mean"]).all() and result.wall_s > 0
 
 
 @pytest.mark.parametrize(

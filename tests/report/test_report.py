@@ -255,3 +255,62 @@ def test_failed_jobs_are_listed_with_their_task_and_error(tmp_path):
     assert ("Failed jobs: sac on InvertedPendulum-v5 seeds [1]: NonFiniteLossError: seed 1: "
             "critic_loss became nan at step 150") in md  # fmt: skip
     assert "Traceback" not in md
+
+
+def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, capsys):
+    """A NaN loss (the task's reward turns NaN after 100 steps) ends a run early: the sweep
+    records it as done with the evaluations before it and what diverged; status, the
+    section and the claims say so, and it counts with the best return it reached."""
+    sw = expand({"name": "nan", "kind": "mujoco", "layout": "table2", "seeds": 2,
+                 "seed_group": 1, "fixed": {**TINY, "algo": "sac", "eval_every": 50,
+                                            "env": "BirisTestNaNReward-v0"}})  # fmt: skip
+    with Store(tmp_path / "r.db") as st:
+        out = run_sweep(sw, st, workers=1, progress=False)
+        assert not out.failed, out.summary()
+        jobs = st.jobs("nan")
+        assert [j["status"] for j in jobs] == ["done", "done"]
+        for j in jobs:
+            d = j["info"]["diverged"]
+            assert (d["seed"], d["loss"], d["value"], d["last_eval"]) == (
+                j["seeds"][0],
+                "critic_loss",
+                "nan",
+                100,
+            )
+            assert 100 < d["step"] < 150
+            rows = st.curves(j["job_id"])
+            assert {r["step"] for r in rows} == {50, 100}
+            names = {r["name"] for r in st.metrics(j["job_id"])}
+            assert names == {"best_return"}  # no final return: it did not get to the end
+    capsys.readouterr()
+    assert main(["status", str(tmp_path / "r.db")]) == 0
+    status = capsys.readouterr().out
+    assert "diverged: nan: sac seeds [1]: seed 1: critic_loss became nan at step" in status
+    assert "evaluations to step 100 kept" in status
+    assert "failed:" not in status
+    build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "2 jobs: 2 done (2 diverged), 0 failed" in md
+    assert "(2 of 2 diverged)" in md and "counts with the evaluations before that" in md
+    assert (
+        "Diverged runs (counted with their evaluations before it): sac on "
+        "BirisTestNaNReward-v0 seeds [0]: seed 0: critic_loss became nan" in md
+    )
+    cell = json.loads((tmp_path / "rep" / "summary.json").read_text())["nan"]["table2"]
+    cell = cell["sac|BirisTestNaNReward-v0"]
+    assert cell["seeds"] == 2 and cell["diverged"] == 2
+
+
+def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
+    from biris.agents import make_config
+    from biris.agents.training import RunResult
+    from biris.report.build import _smoothness
+
+    nan = np.nan
+    r = RunResult(make_config("sac"), [0, 1], [10, 20, 30],
+                  {"return_mean": np.array([[1.0, 5.0, 3.0], [3.0, nan, nan]])},
+                  diverged=[{"seeds": [1]}])  # fmt: skip
+    assert r.complete() == ([10], pytest.approx(np.array([[1.0], [3.0]])))
+    assert r.table2_figure() == (2.0, 1.0)  # only the evaluation both seeds reached
+    assert r.best_per_seed() == (4.0, 1.0)  # each seed's own best: 5 and 3
+    assert _smoothness(r) == 1.0

@@ -56,7 +56,14 @@ EVAL_FIELDS = (
 
 
 class NonFiniteLossError(FloatingPointError):
-    """A loss became NaN or infinite; the message names the seed and the step."""
+    """A loss became NaN or infinite; the message names the seed and the step, and so do
+    the attributes ``seed``, ``loss`` (its name), ``value``, ``step`` and ``update``. The
+    trainer stops there with the evaluations done before it (``Trainer.result()``)."""
+
+    def __init__(self, message: str, *, seed=None, loss=None, value=None, step=None,
+                 update=None):  # fmt: skip
+        super().__init__(message)
+        self.seed, self.loss, self.value, self.step, self.update = seed, loss, value, step, update
 
 
 def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
@@ -65,7 +72,9 @@ def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
 
 @dataclass
 class RunResult:
-    """Evaluation curves of one run: ``curves[name]`` has shape (n_seeds, n_evals)."""
+    """Evaluation curves of one run: ``curves[name]`` has shape (n_seeds, n_evals), NaN
+    where a seed has no evaluation (its run stopped on a NaN loss before that step; each
+    such stop is one dict of ``diverged``, as a sweep records it)."""
 
     config: ExperimentConfig
     seeds: list[int]
@@ -74,19 +83,34 @@ class RunResult:
     wall_s: float = 0.0
     steps_per_s: float = 0.0
     git_revision: str | None = None
+    diverged: list[dict] = field(default_factory=list)
+
+    def complete(self, name: str = "return_mean") -> tuple[list[int], np.ndarray]:
+        """The evaluations every seed reached: (steps, curve[:, those])."""
+        r = np.asarray(self.curves[name])
+        keep = ~np.isnan(np.asarray(self.curves["return_mean"])).any(axis=0)
+        return [t for t, k in zip(self.eval_steps, keep) if k], r[:, keep]
 
     def table2_figure(self) -> tuple[float, float]:
         """Tianshou's figure: max over evaluations of the across-seed mean return, with the
-        across-seed std at that evaluation."""
-        r = self.curves["return_mean"]
+        across-seed std at that evaluation (over the evaluations every seed reached)."""
+        _, r = self.complete()
+        if not r.shape[1]:
+            return math.nan, math.nan
         mean = r.mean(axis=0)
         k = int(np.argmax(mean))
         return float(mean[k]), float(r[:, k].std())
 
     def best_per_seed(self) -> tuple[float, float]:
-        """Each seed's best evaluation, then mean and std over seeds."""
-        best = self.curves["return_mean"].max(axis=1)
+        """Each seed's best evaluation (of those it reached), then mean and std over seeds."""
+        best = self.best()
         return float(best.mean()), float(best.std())
+
+    def best(self) -> np.ndarray:
+        """Each seed's best evaluation return, over the evaluations it reached."""
+        r = np.asarray(self.curves["return_mean"])
+        return np.array([row[~np.isnan(row)].max() if (~np.isnan(row)).any() else math.nan
+                         for row in r])  # fmt: skip
 
     def to_json(self) -> dict:
         return {
@@ -98,6 +122,7 @@ class RunResult:
             "wall_s": self.wall_s,
             "steps_per_s": self.steps_per_s,
             "git_revision": self.git_revision,
+            "diverged": self.diverged,
         }
 
     def save(self, path: str | os.PathLike) -> None:
@@ -375,7 +400,12 @@ class Trainer:
         where = f"last good checkpoint: {ck}" if ck and ck.is_file() else "no checkpoint"
         raise NonFiniteLossError(
             f"seed {self.seeds[i]}: {name} became {value} at step {self.step} "
-            f"(update {self.updates}); {where}"
+            f"(update {self.updates}); {where}",
+            seed=int(self.seeds[i]),
+            loss=name,
+            value=float(value),
+            step=int(self.step),
+            update=int(self.updates),
         )
 
     def evaluate(self) -> dict[str, np.ndarray]:
@@ -424,40 +454,48 @@ class Trainer:
         }
 
     def run(self, until: int | None = None) -> RunResult:
-        """Train to ``cfg.steps`` (or stop after step ``until``, e.g. to test resuming)."""
+        """Train to ``cfg.steps`` (or stop after step ``until``, e.g. to test resuming).
+        A NaN or infinite loss raises ``NonFiniteLossError``; the trainer keeps what it had
+        done, so ``result()`` then holds the evaluations before it."""
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
-        ck_every = c.checkpoint_every
         start = time.perf_counter()
-        while self.step < stop:
-            action, logp = self._behaviour_actions()
-            self._env_step(action, logp)
-            self.step += 1
-            if self.step >= c.warmup:
-                self._learn()
-            if self.step % c.eval_every == 0 or self.step == c.steps:
-                ev = self.evaluate()
-                self.eval_steps.append(self.step)
-                for name in EVAL_FIELDS:
-                    self.curves[name].append(ev[name])
-                if self.progress is not None:
-                    self.progress.last_eval = f"{ev['return_mean'].mean():.1f}"
-                if self.tensorboard is not None:
-                    rate = self.step / (self.wall_s + time.perf_counter() - start)
-                    self.tensorboard.write(self.seeds, self.step, ev, self.last_metrics, rate)
-                if self.checkpoint_dir is not None and ck_every is None:
-                    self.save_checkpoint()
-            if self.checkpoint_dir is not None and ck_every and self.step % ck_every == 0:
-                self.save_checkpoint()
-            if self.progress is not None:
-                self.progress(self.step)
-        self.wall_s += time.perf_counter() - start
+        try:
+            while self.step < stop:
+                self._one_step(start)
+        finally:  # a NaN loss too: result() has the right wall time
+            self.wall_s += time.perf_counter() - start
         if self.tensorboard is not None:
             self.tensorboard.flush()
         if self.progress is not None:
             self.progress(self.step, force=True)
             print(file=self.progress.stream or sys.stderr)
         return self.result()
+
+    def _one_step(self, start: float) -> None:
+        c = self.cfg
+        action, logp = self._behaviour_actions()
+        self._env_step(action, logp)
+        self.step += 1
+        if self.step >= c.warmup:
+            self._learn()
+        if self.step % c.eval_every == 0 or self.step == c.steps:
+            ev = self.evaluate()
+            self.eval_steps.append(self.step)
+            for name in EVAL_FIELDS:
+                self.curves[name].append(ev[name])
+            if self.progress is not None:
+                self.progress.last_eval = f"{ev['return_mean'].mean():.1f}"
+            if self.tensorboard is not None:
+                rate = self.step / (self.wall_s + time.perf_counter() - start)
+                self.tensorboard.write(self.seeds, self.step, ev, self.last_metrics, rate)
+            if self.checkpoint_dir is not None and c.checkpoint_every is None:
+                self.save_checkpoint()
+        if (self.checkpoint_dir is not None and c.checkpoint_every
+                and self.step % c.checkpoint_every == 0):  # fmt: skip
+            self.save_checkpoint()
+        if self.progress is not None:
+            self.progress(self.step)
 
     def result(self) -> RunResult:
         curves = {

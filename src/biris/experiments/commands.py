@@ -67,7 +67,8 @@ class SweepCommand:
 
 @dataclass
 class StatusCommand:
-    """What a store holds: its sweeps and their jobs' states, with failures' errors."""
+    """What a store holds: its sweeps and their jobs' states, with failures' errors and the
+    runs that diverged (a NaN loss: recorded, with their evaluations before it)."""
 
     store: tyro.conf.Positional[Path] = DEFAULT_STORE
     forget: tuple[str, ...] = ()
@@ -77,6 +78,7 @@ class StatusCommand:
     """First delete the jobs no sweep holds any more (older versions of a sweep's jobs)."""
 
     def run(self) -> str:
+        from biris.experiments.kinds import diverged_text
         from biris.experiments.store import Store
 
         with Store(self.store, create=False) as st:
@@ -87,12 +89,16 @@ class StatusCommand:
             for sw in st.sweeps():
                 rows.append({"sweep": sw["sweep"], "kind": sw["kind"], "layout": sw["layout"],
                              **st.counts(sw["sweep"])})  # fmt: skip
-                failed += [f"{sw['sweep']}: {j['label']} seeds {j['seeds']}: "
+                failed += [f"failed: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
                            f"{(j['error'] or '').splitlines()[0]}"
                            for j in st.jobs(sw["sweep"], status="failed")]  # fmt: skip
+                failed += [f"diverged: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
+                           + diverged_text(j["info"]["diverged"])
+                           for j in st.jobs(sw["sweep"], status="done")
+                           if j["info"].get("diverged")]  # fmt: skip
         head = "".join(f"forgot sweep {name}\n" for name in self.forget)
         head += "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"
-        return head + markdown_table(rows) + "".join(f"\nfailed: {f}" for f in failed)
+        return head + markdown_table(rows) + "".join(f"\n{f}" for f in failed)
 
 
 @dataclass

@@ -200,6 +200,16 @@ def _experiment_config_type():
     return ExperimentConfig
 
 
+def diverged_text(d: dict) -> str:
+    """One line for a run recorded as diverged (``info["diverged"]`` of a mujoco job)."""
+    kept = (f"evaluations to step {d['last_eval']} kept" if d.get("last_eval") is not None
+            else "no evaluation before it")  # fmt: skip
+    return (
+        f"seed {d['seed']}: {d['loss']} became {d['value']} at step "
+        f"{d['step']} (update {d['update']}); {kept}"
+    )
+
+
 class MujocoKind(Kind):
     name = "mujoco"
     version = "1"
@@ -251,7 +261,12 @@ class MujocoKind(Kind):
     def run(self, params, seeds, context) -> JobResult:
         from pathlib import Path
 
-        from biris.agents.training import CHECKPOINT_FILE, EVAL_FIELDS, Trainer
+        from biris.agents.training import (
+            CHECKPOINT_FILE,
+            EVAL_FIELDS,
+            NonFiniteLossError,
+            Trainer,
+        )
 
         cfg = self.config(params, seeds)
         ck = context.checkpoint_dir
@@ -266,15 +281,30 @@ class MujocoKind(Kind):
                 trainer = Trainer(cfg)
         chunk = max(1000, cfg.steps // 200)
         start = time.perf_counter()
-        while trainer.step < cfg.steps:
-            trainer.run(until=trainer.step + chunk)
-            last = trainer.curves["return_mean"][-1].mean() if trainer.eval_steps else math.nan
-            rate = trainer.step / max(time.perf_counter() - start, 1e-9)
-            context.report(trainer.step / cfg.steps,
-                           f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
-                           f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
+        diverged = None
+        try:
+            while trainer.step < cfg.steps:
+                trainer.run(until=trainer.step + chunk)
+                last = trainer.curves["return_mean"][-1].mean() if trainer.eval_steps else math.nan
+                rate = trainer.step / max(time.perf_counter() - start, 1e-9)
+                context.report(trainer.step / cfg.steps,
+                               f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
+                               f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
+        except NonFiniteLossError as err:
+            # a result, not a failure: the run's evaluations up to there are what it
+            # achieved (its best return stands); the report marks it and the steps it lacks
+            diverged = {
+                "seed": err.seed,
+                "loss": err.loss,
+                "value": str(err.value),
+                "step": err.step,
+                "update": err.update,
+                "last_eval": trainer.eval_steps[-1] if trainer.eval_steps else None,
+            }
         result = trainer.result()
         out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
+        if diverged is not None:
+            out.info["diverged"] = diverged
         for name in EVAL_FIELDS:
             curve = np.asarray(result.curves[name])
             for k, seed in enumerate(result.seeds):
@@ -282,10 +312,12 @@ class MujocoKind(Kind):
                     out.curves.append((cfg.name, seed, name, int(step), float(curve[k, j])))
         ret = np.asarray(result.curves["return_mean"])
         for k, seed in enumerate(result.seeds):
-            out.metrics.append((cfg.name, seed, "best_return", float(ret[k].max())))
-            out.metrics.append((cfg.name, seed, "final_return", float(ret[k, -1])))
-            err = float(np.asarray(result.curves["reuse_error"])[k, -1])
-            out.metrics.append((cfg.name, seed, "final_reuse_error", err))
+            if ret.shape[1]:
+                out.metrics.append((cfg.name, seed, "best_return", float(ret[k].max())))
+            if diverged is None:  # a run stopped early has no final return
+                out.metrics.append((cfg.name, seed, "final_return", float(ret[k, -1])))
+                err = float(np.asarray(result.curves["reuse_error"])[k, -1])
+                out.metrics.append((cfg.name, seed, "final_reuse_error", err))
         return out
 
 

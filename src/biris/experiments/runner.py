@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from biris._provenance import git_revision
-from biris.experiments.kinds import execute
+from biris.experiments.kinds import diverged_text, execute
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep
 
@@ -200,8 +200,11 @@ def run_sweep(
         else:
             store.fail(job, err)
             failed.append((job.label, err))
-        bar.job_finished(job.job_id, err is None, f"{'done' if err is None else 'FAILED'}: "
-                         f"{job.label} seeds {job.seeds[0]}..{job.seeds[-1]}")  # fmt: skip
+        what = "done" if err is None else "FAILED"
+        if err is None and result.info.get("diverged"):
+            what = f"done, diverged ({diverged_text(result.info['diverged'])})"
+        bar.job_finished(job.job_id, err is None, f"{what}: {job.label} seeds "
+                         f"{job.seeds[0]}..{job.seeds[-1]}")  # fmt: skip
 
     with _sigterm_as_interrupt():
         if todo and backend == "ray":

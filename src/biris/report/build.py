@@ -32,6 +32,7 @@ import numpy as np
 from biris import __version__
 from biris._format import count
 from biris._format import format_mean_std as _pm
+from biris.experiments.kinds import diverged_text
 from biris.experiments.store import Store
 from biris.experiments.sweep import canonical_json
 from biris.report.document import Block, Figure, Heading, Para, Table, to_html, to_markdown
@@ -335,7 +336,9 @@ def _grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], di
 
 
 def mujoco_results(store: Store, jobs: list[dict]):
-    """(RunResult, label) per parameter group, seeds of its jobs merged."""
+    """(RunResult, label) per parameter group, seeds of its jobs merged. A job that
+    diverged (a NaN loss) has no evaluations after it: NaN there, and its ``info`` in the
+    result's ``diverged``."""
     from biris.agents.training import EVAL_FIELDS, RunResult
     from biris.experiments.kinds import MujocoKind
 
@@ -344,19 +347,26 @@ def mujoco_results(store: Store, jobs: list[dict]):
     for group in _group_jobs(jobs).values():
         params = group[0]["params"]
         per_seed: dict[int, dict[str, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
-        wall = 0.0
+        wall, diverged = 0.0, []
         for j in group:
             wall += j["wall_s"] or 0.0
+            if j["info"].get("diverged"):
+                diverged.append(j["info"]["diverged"] | {"seeds": j["seeds"]})
             for r in store.curves(j["job_id"]):
                 per_seed[r["seed"]][r["name"]][r["step"]] = _values(r["value"])
         seeds = sorted(per_seed)
-        steps = sorted(set.intersection(*(set(per_seed[s]["return_mean"]) for s in seeds)))
+        steps = sorted(set.union(*(set(per_seed[s]["return_mean"]) for s in seeds)))
         curves = {
             name: np.array([[per_seed[s][name].get(t, math.nan) for t in steps] for s in seeds])
             for name in EVAL_FIELDS
         }
         cfg = kind.config(params, seeds)
-        out.append((RunResult(cfg, seeds, steps, curves, wall_s=wall), group[0]["label"]))
+        out.append(
+            (
+                RunResult(cfg, seeds, steps, curves, wall_s=wall, diverged=diverged),
+                group[0]["label"],
+            )
+        )
     return out
 
 
@@ -371,12 +381,12 @@ def _published_rows(by: dict) -> list[tuple[dict, dict]]:
         if curve is None:
             continue
         warmup = r.config.resolve().warmup
-        done = [t - warmup for t in r.eval_steps if t - warmup in curve]
+        steps, complete = r.complete()
+        done = [t - warmup for t in steps if t - warmup in curve]
         if not done:
             continue
         u = max(done)
-        k = r.eval_steps.index(u + warmup)
-        ret = np.asarray(r.curves["return_mean"])[:, k]
+        ret = complete[:, steps.index(u + warmup)]
         ours, theirs = (float(ret.mean()), float(ret.std())), curve[u]
         rows.append(({"method": name.upper(), "task": env, "updates": u,
                      "steps (ours)": u + warmup, "ours": _pm(ours, len(r.seeds)),
@@ -387,8 +397,27 @@ def _published_rows(by: dict) -> list[tuple[dict, dict]]:
 
 
 def _smoothness(r) -> float:
-    """Mean over evaluations of the across-seed std of the return (C11)."""
-    return float(np.asarray(r.curves["return_mean"]).std(axis=0).mean())
+    """Mean over the evaluations every seed reached of the across-seed std of the return
+    (C11)."""
+    return float(r.complete()[1].std(axis=0).mean())
+
+
+DIVERGED_RULE = (
+    "A run marked diverged stopped on a NaN or infinite loss; it counts with the "
+    "evaluations before that: its seed's best is over the evaluations it reached, the "
+    "across-seed figures over the evaluations every seed reached (the runs are listed "
+    "below the section)."
+)
+
+
+def _n_diverged(r) -> int:
+    return sum(len(d["seeds"]) for d in r.diverged)
+
+
+def _diverged_note(r) -> str:
+    """The note " (k of n diverged)" for a cell with diverged runs, else the empty one."""
+    k = _n_diverged(r)
+    return f" ({k} of {len(r.seeds)} diverged)" if k else ""
 
 
 def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Block], dict]:
@@ -416,14 +445,15 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
                 row[e] = brow[e] = srow[e] = ""
                 continue
             fig, k, smooth = r.table2_figure(), len(r.seeds), _smoothness(r)
-            row[e] = _pm(fig, k) + (f" ({_pm(paper)})" if paper else "")
-            brow[e] = _pm(r.best_per_seed(), k)
+            row[e] = _pm(fig, k) + (f" ({_pm(paper)})" if paper else "") + _diverged_note(r)
+            brow[e] = _pm(r.best_per_seed(), k) + _diverged_note(r)
             srow[e] = smooth if k > 1 else "n/a (1 seed)"
             if fig[0] == best[e]:
                 bold.add((len(table), e))
             data[f"{n}|{e}"] = {"table2": fig, "best_per_seed": r.best_per_seed(),
                                 "smoothness": smooth, "steps": r.config.steps,
-                                "seeds": len(r.seeds), "paper": paper}  # fmt: skip
+                                "seeds": len(r.seeds), "paper": paper,
+                                "diverged": _n_diverged(r)}  # fmt: skip
         table.append(row)
         best_rows.append(brow)
         smooth_rows.append(srow)
@@ -445,6 +475,8 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
         ),  # fmt: skip
         Table(smooth_rows, digits=1),
     ]
+    if any(r.diverged for r, _ in results):
+        blocks.insert(2, Para(DIVERGED_RULE))
     published = _published_rows(by)
     if published:
         blocks += [
@@ -476,8 +508,7 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
     aggregates = {}
     if envs_n:
         scores = {
-            n.upper(): _stack_runs([np.asarray(by[(n, e)].curves["return_mean"]).max(axis=1)
-                                    / norm[e] for e in envs_n])
+            n.upper(): _stack_runs([by[(n, e)].best() / norm[e] for e in envs_n])
             for n in names
         }  # fmt: skip
         iqm = _rliable_iqm(scores, reps, 0)
@@ -560,21 +591,33 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
     results.sort(key=order)
     # rliable's P(row > the same run with BIRIS off), over each seed's best return
     base = [_base_index(r, results) for r, _ in results]
-    best = [np.asarray(r.curves["return_mean"]).max(axis=1)[:, None] for r, _ in results]
+    best = [r.best()[:, None] for r, _ in results]
     pairs = {i: (best[i], best[b]) for i, b in enumerate(base) if b is not None}
     p_vs_base = {i: (p, lo, hi) for i, p, lo, hi in _rliable_pairs(pairs, reps, 2)
                  } if pairs else {}  # fmt: skip
     rows, labels, data = [], [], {}
     for i, (r, label) in enumerate(results):
         key = {k: _ablation_value(r.config, k, label) for k in varied}
+        # the last evaluation, of the seeds that reached it (a diverged one did not)
         final = np.asarray(r.curves["return_mean"])[:, -1]
-        rows.append({**key, "method": r.config.name, "env": r.config.env,
-                     "steps x seeds": f"{r.config.steps} x {len(r.seeds)}",
-                     "best return": _pm(r.table2_figure(), len(r.seeds)),
-                     "best per seed": _pm(r.best_per_seed(), len(r.seeds)),
-                     "final return": _pm((final.mean(), final.std()), len(r.seeds)),
-                     "final reuse error": float(np.asarray(r.curves["reuse_error"])[:, -1]
-                                                .mean())})  # fmt: skip
+        ended = ~np.isnan(final)
+        final = final[ended]
+        rows.append(
+            {
+                **key,
+                "method": r.config.name,
+                "env": r.config.env,
+                "steps x seeds": f"{r.config.steps} x {len(r.seeds)}" + _diverged_note(r),
+                "best return": _pm(r.table2_figure(), len(r.seeds)),
+                "best per seed": _pm(r.best_per_seed(), len(r.seeds)),
+                "final return": _pm((final.mean(), final.std()), len(final))
+                if len(final)
+                else "n/a",
+                "final reuse error": float(np.asarray(r.curves["reuse_error"])[ended, -1].mean())
+                if len(final)
+                else "n/a",
+            }
+        )
         if p_vs_base:
             p, b = p_vs_base.get(i), base[i]
             rows[-1]["P(> BIRIS off) [95% CI] (seeds)"] = (
@@ -585,14 +628,19 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
         labels.append(text)
         data[text] = {"key": key, "table2": r.table2_figure(), "best_per_seed": r.best_per_seed(),
                       "smoothness": _smoothness(r),
-                      "final": [float(final.mean()), float(final.std())],
-                      "steps": r.config.steps, "seeds": len(r.seeds)}  # fmt: skip
+                      "final": [float(final.mean()), float(final.std())] if len(final)
+                               else None,
+                      "steps": r.config.steps, "seeds": len(r.seeds),
+                      "diverged": _n_diverged(r)}  # fmt: skip
         if i in p_vs_base:
             data[text]["p_vs_biris_off"] = {"p": p_vs_base[i][0], "ci": list(p_vs_base[i][1:])}
     path = figs / f"{sweep}_return_mean.png"
     plot_curves([r for r, _ in results], path, labels=labels)
     blocks = [Table(rows, digits=2), Figure(path, f"Test return (mean ± std over seeds) by "
                                                   f"{', '.join(varied)}.")]  # fmt: skip
+    if any(r.diverged for r, _ in results):
+        blocks.insert(0, Para(DIVERGED_RULE + " Its final return is of the seeds that ran "
+                              "to the end."))  # fmt: skip
     return blocks, {"ablation": data}
 
 
@@ -623,12 +671,14 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
         counts = defaultdict(int)
         for j in jobs:
             counts[j["status"]] += 1
+        n_div = sum(1 for j in jobs if j["status"] == "done" and j["info"].get("diverged"))
         revs = sorted({j["git_revision"][:10] for j in jobs if j.get("git_revision")})
         blocks.append(Heading(f"Sweep `{name}` ({layout})"))
         desc = sw["spec"].get("description", "")
         blocks.append(Para(
             (desc + " " if desc else "")
-            + f"{len(jobs)} jobs: {counts['done']} done, {counts['failed']} failed, "
+            + f"{len(jobs)} jobs: {counts['done']} done"
+            + (f" ({n_div} diverged)" if n_div else "") + f", {counts['failed']} failed, "
             f"{counts['pending'] + counts['running']} not finished. Code: "
             + (", ".join(f"`{r}`" for r in revs) if revs else "unknown revision") + "."
         ))  # fmt: skip
@@ -644,6 +694,12 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
             b, data = _ablation_section(store, name, jobs, figs, reps, sw["spec"])
         else:
             b, data = _plain_section(store, name, jobs)
+        diverged = [j for j in jobs if j["status"] == "done" and j["info"].get("diverged")]
+        if diverged:
+            b.append(Para("Diverged runs (counted with their evaluations before it): " + "; ".join(
+                f"{j['label']}{' on ' + j['params']['env'] if 'env' in j['params'] else ''} "
+                f"seeds {j['seeds']}: {diverged_text(j['info']['diverged'])}"
+                for j in diverged)))  # fmt: skip
         failed = [j for j in jobs if j["status"] == "failed"]
         if failed:
             b.append(Para("Failed jobs: " + "; ".join(
