@@ -94,6 +94,14 @@ def test_mujoco_rules():
         "; 1 job of the sweep failed and is not counted (the sweep's section gives the error)"
     )
     assert "too few seeds for a CI (4, at least 5" in rows["C7"]["verdict"]
+    # a diverged run is not a failed job: it counts (5 seeds, a verdict) and is named
+    diverged = mujoco(figs, agg=agg)
+    diverged["t2"]["table2"]["sac+biris|Hopper-v5"]["diverged"] = 2
+    rows = {r["claim"].split()[0]: r for r in claims_table(diverged)}
+    assert rows["C7"]["evidence"].endswith(
+        "; 2 runs diverged (a NaN loss) and count with the evaluations before it"
+    )
+    assert rows["C7"]["verdict"] == "SAC+BIRIS: reproduced"
 
 
 def test_ablation_rules():

@@ -170,6 +170,11 @@ def _mujoco_claims(summary: dict) -> list[dict]:
         verb = "is" if n_failed == 1 else "are"
         failed = (f"; {count(n_failed, 'job')} of the sweep failed and {verb} not counted "
                   "(the sweep's section gives the error)" if n_failed else "")  # fmt: skip
+        n_div = sum(v.get("diverged", 0) for v in data.values())
+        if n_div:
+            failed += (f"; {count(n_div, 'run')} diverged (a NaN loss) and "
+                       f"{'counts' if n_div == 1 else 'count'} with the evaluations before "
+                       "it")  # fmt: skip
         figs = [v["table2"] for v in data.values()]
         saturated = (len(figs) >= 2 and len({round(f[0], 6) for f in figs}) == 1
                      and all(f[1] == 0 for f in figs))  # fmt: skip
