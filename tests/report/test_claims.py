@@ -69,8 +69,10 @@ def test_mujoco_rules():
     agg = {"SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
            "SAC+PER vs SAC": {"p": 0.3, "ci": [0.1, 0.45]}}  # fmt: skip
     v = verdicts(mujoco(figs, agg=agg))
-    assert v["C7"] == "SAC+BIRIS: reproduced"  # TD3 was not run: no TD3 verdict
-    assert v["C8"].startswith("SAC+PER: reproduced")
+    # TD3 was not run: no TD3 verdict; below 1M steps a verdict is one of its budget
+    assert v["C7"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
+    assert v["C8"].startswith("SAC+PER: reproduced at this budget (5 seeds)")
+    assert verdicts(mujoco(figs, agg=agg, steps=1_000_000))["C7"] == "SAC+BIRIS: reproduced"
     assert v["C11"] == "reproduced at this budget (1/1 pairs, 5 seeds)"
     tie = {"sac": (1000.0, 0.0), "sac+biris": (1000.0, 0.0), "sac+per": (800.0, 60.0)}
     v = verdicts(mujoco(tie, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.5, 0.5]}}))
@@ -101,7 +103,7 @@ def test_mujoco_rules():
     assert rows["C7"]["evidence"].endswith(
         "; 2 runs diverged (a NaN loss) and count with the evaluations before it"
     )
-    assert rows["C7"]["verdict"] == "SAC+BIRIS: reproduced"
+    assert rows["C7"]["verdict"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
 
 
 def test_ablation_rules():

@@ -209,7 +209,10 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                 ptxt = "" if p is None else f"; P({x} > {y}) {p['p']:.2f} [{p['ci'][0]:.2f}, " \
                                            f"{p['ci'][1]:.2f}]"  # fmt: skip
                 parts.append(f"{x} vs {y}: {per_env}{ptxt}")
-                verdicts.append(f"{x}: {_p_verdict(p, side, saturated, pair_seeds, tied)}")
+                v = _p_verdict(p, side, saturated, pair_seeds, tied)
+                if v in ("reproduced", "not reproduced") and max(steps) < FULL_STEPS:
+                    v += f" at this budget ({count(pair_seeds, 'seed')})"  # not the 1M claim
+                verdicts.append(f"{x}: {v}")
             if parts:
                 out.append(_row(claim, "; ".join(parts) + failed, budget, "; ".join(verdicts)))
         parts, n, total, pair_seeds = [], 0, 0, []
