@@ -107,9 +107,9 @@ def test_mujoco_rules():
 
 
 def test_ablation_rules():
-    def abl(key, vals, steps):
+    def abl(key, vals, steps, seeds=5):
         data = {f"{key} {k}": {"key": {key: k}, "table2": f, "best_per_seed": f, "steps": steps,
-                               "seeds": 3, "final": [0, 0], "smoothness": 0.0}
+                               "seeds": seeds, "final": [0, 0], "smoothness": 0.0}
                 for k, f in vals.items()}  # fmt: skip
         return {"a": {"layout": "ablation", "ablation": data}}
 
@@ -118,5 +118,19 @@ def test_ablation_rules():
     assert verdicts(abl("biris_beta", clip, 1_000_000))["C9"] == "reproduced"
     no_collapse = clip | {-10.0: (5000.0, 100.0)}
     assert verdicts(abl("biris_beta", no_collapse, 1_000_000))["C9"].startswith("not reproduced")
-    small = verdicts(abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 30_000))
-    assert small["C10"].startswith("not testable at this budget (alike")
+    small = verdicts(abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 30_000,
+                         seeds=3))  # fmt: skip
+    assert (
+        small["C10"]
+        == "not testable at this budget (alike at 30000 steps, but 3 seeds, at least 5)"
+    )
+    five = abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 100_000)
+    assert verdicts(five)["C10"] == "reproduced at this budget (5 seeds)"
+    # of two alpha sweeps the larger budget judges; a sweep varying other keys too does not
+    both = {"b": abl("biris_alpha", {0.01: (1.0, 0.0), 0.1: (9.0, 0.0)}, 30_000)["a"],
+            "c": {"layout": "ablation", "ablation": {"x": {
+                "key": {"biris_alpha": 0.05, "biris_space": "action"}, "table2": (1.0, 0.0),
+                "best_per_seed": (1.0, 0.0), "steps": 10**6, "seeds": 5, "final": [0, 0],
+                "smoothness": 0.0}}}} | five  # fmt: skip
+    row = next(r for r in claims_table(both) if r["claim"].startswith("C10"))
+    assert row["budget"] == "sweep a: 100000 steps, 5 seeds"

@@ -248,12 +248,17 @@ def _mujoco_claims(summary: dict) -> list[dict]:
 
 
 def _ablation_claims(summary: dict) -> list[dict]:
+    def size(data):  # the largest budget judges: most steps, then most seeds
+        return (max(v["steps"] for v in data.values()), min(v["seeds"] for v in data.values()))
+
     found = {"biris_beta": None, "biris_alpha": None}
     for name, v in summary.items():
         if v.get("layout") == "ablation" and v.get("ablation"):
             keys = next(iter(v["ablation"].values()))["key"]
             for k in found:
-                if k in keys and found[k] is None:
+                if set(keys) == {k} and (
+                    found[k] is None or size(v["ablation"]) > size(found[k][1])
+                ):
                     found[k] = (name, v["ablation"])
     out = []
     for key, claim in (("biris_beta", "C9 beta in {-0.5, -1, -2} alike, beta = -10 collapses "
@@ -285,9 +290,15 @@ def _ablation_claims(summary: dict) -> list[dict]:
         if min(seeds) < 2:
             verdict = (f"not testable at this budget ({verdict} by the rule, but one seed gives "
                        "no spread to judge 'alike' against)")  # fmt: skip
-        elif max(steps) < FULL_STEPS:
-            verdict = (f"not testable at this budget ({verdict} at {max(steps)} steps; the "
-                       "claim is about 1M-step runs)")  # fmt: skip
+        elif min(seeds) < MIN_SEEDS:
+            verdict = (f"not testable at this budget ({verdict} at {max(steps)} steps, but "
+                       f"{min(seeds)} seeds, at least {MIN_SEEDS})")  # fmt: skip
+        elif max(steps) < FULL_STEPS:  # as C7's: a verdict of its budget, not the 1M claim
+            verdict = (
+                f"reproduced at this budget ({count(min(seeds), 'seed')})"
+                if ok
+                else f"not reproduced at this budget ({verdict}, {count(min(seeds), 'seed')})"
+            )
         else:
             verdict = "reproduced" if ok else f"not reproduced ({verdict})"
         out.append(_row(claim, ev + f"; spread {spread:.1f} against a largest std of {noise:.1f}",
