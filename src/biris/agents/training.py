@@ -85,10 +85,10 @@ class RunResult:
     git_revision: str | None = None
     diverged: list[dict] = field(default_factory=list)
 
-    def complete(self, name: str = "return_mean") -> tuple[list[int], np.ndarray]:
-        """The evaluations every seed reached: (steps, curve[:, those])."""
-        r = np.asarray(self.curves[name])
-        keep = ~np.isnan(np.asarray(self.curves["return_mean"])).any(axis=0)
+    def complete(self) -> tuple[list[int], np.ndarray]:
+        """The evaluations every seed reached: (steps, return_mean[:, those])."""
+        r = np.asarray(self.curves["return_mean"])
+        keep = ~np.isnan(r).any(axis=0)
         return [t for t, k in zip(self.eval_steps, keep) if k], r[:, keep]
 
     def table2_figure(self) -> tuple[float, float]:

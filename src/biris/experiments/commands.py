@@ -85,20 +85,23 @@ class StatusCommand:
             for name in self.forget:
                 st.forget(name)
             pruned = st.prune() if self.prune else None
-            rows, failed = [], []
+            rows, notes = [], []  # failed and diverged jobs, a line each
             for sw in st.sweeps():
                 rows.append({"sweep": sw["sweep"], "kind": sw["kind"], "layout": sw["layout"],
                              **st.counts(sw["sweep"])})  # fmt: skip
-                failed += [f"failed: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
-                           f"{(j['error'] or '').splitlines()[0]}"
-                           for j in st.jobs(sw["sweep"], status="failed")]  # fmt: skip
-                failed += [f"diverged: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
-                           + diverged_text(j["info"]["diverged"])
-                           for j in st.jobs(sw["sweep"], status="done")
-                           if j["info"].get("diverged")]  # fmt: skip
+                jobs = st.jobs(sw["sweep"])
+                notes += [f"failed: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
+                          f"{(j['error'] or '').splitlines()[0]}"
+                          for j in jobs if j["status"] == "failed"]  # fmt: skip
+                notes += [
+                    f"diverged: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
+                    + diverged_text(j["info"]["diverged"])
+                    for j in jobs
+                    if j["status"] == "done" and j["info"].get("diverged")
+                ]
         head = "".join(f"forgot sweep {name}\n" for name in self.forget)
         head += "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"
-        return head + markdown_table(rows) + "".join(f"\n{f}" for f in failed)
+        return head + markdown_table(rows) + "".join(f"\n{line}" for line in notes)
 
 
 @dataclass

@@ -659,6 +659,12 @@ def _plain_section(store, sweep, jobs) -> tuple[list[Block], dict]:
 # ---- the report --------------------------------------------------------------------
 
 
+def _job_name(j: dict) -> str:
+    """A job as the report names it: "sac on HalfCheetah-v5 seeds [3]"."""
+    env = f" on {j['params']['env']}" if "env" in j["params"] else ""
+    return f"{j['label']}{env} seeds {j['seeds']}"
+
+
 def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block], dict]:
     blocks: list[Block] = []
     summary: dict = {}
@@ -671,7 +677,8 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
         counts = defaultdict(int)
         for j in jobs:
             counts[j["status"]] += 1
-        n_div = sum(1 for j in jobs if j["status"] == "done" and j["info"].get("diverged"))
+        diverged = [j for j in jobs if j["status"] == "done" and j["info"].get("diverged")]
+        n_div = len(diverged)
         revs = sorted({j["git_revision"][:10] for j in jobs if j.get("git_revision")})
         blocks.append(Heading(f"Sweep `{name}` ({layout})"))
         desc = sw["spec"].get("description", "")
@@ -694,17 +701,14 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
             b, data = _ablation_section(store, name, jobs, figs, reps, sw["spec"])
         else:
             b, data = _plain_section(store, name, jobs)
-        diverged = [j for j in jobs if j["status"] == "done" and j["info"].get("diverged")]
         if diverged:
             b.append(Para("Diverged runs (counted with their evaluations before it): " + "; ".join(
-                f"{j['label']}{' on ' + j['params']['env'] if 'env' in j['params'] else ''} "
-                f"seeds {j['seeds']}: {diverged_text(j['info']['diverged'])}"
+                f"{_job_name(j)}: {diverged_text(j['info']['diverged'])}"
                 for j in diverged)))  # fmt: skip
         failed = [j for j in jobs if j["status"] == "failed"]
         if failed:
             b.append(Para("Failed jobs: " + "; ".join(
-                f"{j['label']}{' on ' + j['params']['env'] if 'env' in j['params'] else ''} "
-                f"seeds {j['seeds']}: {(j['error'] or '').splitlines()[0]}"
+                f"{_job_name(j)}: {(j['error'] or '').splitlines()[0]}"
                 for j in failed)))  # fmt: skip
         blocks += b
         summary[name] = {"layout": layout, "counts": dict(counts), **data}
