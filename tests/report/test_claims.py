@@ -104,6 +104,13 @@ def test_mujoco_rules():
         "; 2 runs diverged (a NaN loss) and count with the evaluations before it"
     )
     assert rows["C7"]["verdict"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
+    # one that diverged before its first evaluation has no seed in the figures: named apart
+    diverged["t2"]["table2"]["sac|Hopper-v5"]["diverged_early"] = 1
+    rows = {r["claim"].split()[0]: r for r in claims_table(diverged)}
+    assert rows["C7"]["evidence"].endswith(
+        "; 2 runs diverged (a NaN loss) and count with the evaluations before it; 1 run "
+        "diverged before its first evaluation and is not counted"
+    )
 
 
 def test_ablation_rules():

@@ -314,3 +314,35 @@ def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
     assert r.table2_figure() == (2.0, 1.0)  # only the evaluation both seeds reached
     assert r.best_per_seed() == (4.0, 1.0)  # each seed's own best: 5 and 3
     assert _smoothness(r) == 1.0
+
+
+def test_a_run_that_diverged_before_its_first_evaluation_is_named_not_counted(tmp_path):
+    """A NaN loss before the first evaluation leaves a run with no curve: the cell counts
+    the seeds that have evaluations and says how many more diverged before any; a cell
+    with none at all is left out of the tables, its runs still listed."""
+    from biris.experiments.kinds import JobResult
+
+    sw = expand({"name": "early", "kind": "mujoco", "layout": "table2", "seeds": 2,
+                 "seed_group": 1, "fixed": {**TINY, "eval_every": 150,
+                                            "env": "BirisTestNaNReward-v0"},
+                 "variant": [{"algo": "sac"}, {"algo": "td3"}]})  # fmt: skip
+    with Store(tmp_path / "r.db") as st:
+        out = run_sweep(sw, st, workers=1, progress=False)
+        assert not out.failed, out.summary()
+        for j in st.jobs("early"):  # the reward turns NaN at step 101, before step 150
+            assert j["info"]["diverged"]["last_eval"] is None
+            assert st.curves(j["job_id"]) == []
+        # as if SAC's seed 1 had run to the end: one evaluation at step 150
+        job = next(j for j in sw.jobs if j.label == "sac" and list(j.seeds) == [1])
+        st.record(job, JobResult(metrics=[("sac", 1, "best_return", 3.0)],
+                                 curves=[("sac", 1, "return_mean", 150, 3.0)]))  # fmt: skip
+    build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "4 jobs: 4 done (3 diverged), 0 failed" in md
+    assert "1 more diverged before its first evaluation" in md
+    assert ("td3 on BirisTestNaNReward-v0 seeds [1]: seed 1: critic_loss became nan at step "
+            in md)  # fmt: skip
+    assert "no evaluation before it" in md
+    cells = json.loads((tmp_path / "rep" / "summary.json").read_text())["early"]["table2"]
+    assert list(cells) == ["sac|BirisTestNaNReward-v0"]
+    assert cells["sac|BirisTestNaNReward-v0"]["seeds"] == 1

@@ -338,7 +338,9 @@ def _grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], di
 def mujoco_results(store: Store, jobs: list[dict]):
     """(RunResult, label) per parameter group, seeds of its jobs merged. A job that
     diverged (a NaN loss) has no evaluations after it: NaN there, and its ``info`` in the
-    result's ``diverged``."""
+    result's ``diverged``; one that diverged before its first evaluation has no seed in
+    the result (``counted`` False in its entry), and a group of only such jobs no
+    result."""
     from biris.agents.training import EVAL_FIELDS, RunResult
     from biris.experiments.kinds import MujocoKind
 
@@ -350,11 +352,15 @@ def mujoco_results(store: Store, jobs: list[dict]):
         wall, diverged = 0.0, []
         for j in group:
             wall += j["wall_s"] or 0.0
+            rows = store.curves(j["job_id"])
             if j["info"].get("diverged"):
-                diverged.append(j["info"]["diverged"] | {"seeds": j["seeds"]})
-            for r in store.curves(j["job_id"]):
+                diverged.append(j["info"]["diverged"] | {"seeds": j["seeds"],
+                                                         "counted": bool(rows)})  # fmt: skip
+            for r in rows:
                 per_seed[r["seed"]][r["name"]][r["step"]] = _values(r["value"])
         seeds = sorted(per_seed)
+        if not seeds:  # every run diverged before its first evaluation: nothing to show
+            continue
         steps = sorted(set.union(*(set(per_seed[s]["return_mean"]) for s in seeds)))
         curves = {
             name: np.array([[per_seed[s][name].get(t, math.nan) for t in steps] for s in seeds])
@@ -410,14 +416,21 @@ DIVERGED_RULE = (
 )
 
 
-def _n_diverged(r) -> int:
-    return sum(len(d["seeds"]) for d in r.diverged)
+def _n_diverged(r, counted: bool = True) -> int:
+    """Seeds of ``r`` that diverged (counted: those with evaluations before it, which are
+    among ``r.seeds``; else those that diverged before their first one, which are not)."""
+    return sum(len(d["seeds"]) for d in r.diverged if d.get("counted", True) == counted)
 
 
 def _diverged_note(r) -> str:
-    """The note " (k of n diverged)" for a cell with diverged runs, else the empty one."""
-    k = _n_diverged(r)
-    return f" ({k} of {len(r.seeds)} diverged)" if k else ""
+    """The note " (k of n diverged)" for a cell with diverged runs (and how many more
+    diverged before their first evaluation), else the empty one."""
+    k, m = _n_diverged(r), _n_diverged(r, counted=False)
+    parts = [f"{k} of {len(r.seeds)} diverged"] if k else []
+    if m:
+        parts.append(f"{m} more diverged before {'its' if m == 1 else 'their'} first "
+                     "evaluation, not counted")  # fmt: skip
+    return f" ({'; '.join(parts)})" if parts else ""
 
 
 def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Block], dict]:
@@ -453,7 +466,8 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
             data[f"{n}|{e}"] = {"table2": fig, "best_per_seed": r.best_per_seed(),
                                 "smoothness": smooth, "steps": r.config.steps,
                                 "seeds": len(r.seeds), "paper": paper,
-                                "diverged": _n_diverged(r)}  # fmt: skip
+                                "diverged": _n_diverged(r),
+                                "diverged_early": _n_diverged(r, counted=False)}  # fmt: skip
         table.append(row)
         best_rows.append(brow)
         smooth_rows.append(srow)
@@ -631,7 +645,8 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
                       "final": [float(final.mean()), float(final.std())] if len(final)
                                else None,
                       "steps": r.config.steps, "seeds": len(r.seeds),
-                      "diverged": _n_diverged(r)}  # fmt: skip
+                      "diverged": _n_diverged(r),
+                      "diverged_early": _n_diverged(r, counted=False)}  # fmt: skip
         if i in p_vs_base:
             data[text]["p_vs_biris_off"] = {"p": p_vs_base[i][0], "ci": list(p_vs_base[i][1:])}
     path = figs / f"{sweep}_return_mean.png"

@@ -175,6 +175,11 @@ def _mujoco_claims(summary: dict) -> list[dict]:
             failed += (f"; {count(n_div, 'run')} diverged (a NaN loss) and "
                        f"{'counts' if n_div == 1 else 'count'} with the evaluations before "
                        "it")  # fmt: skip
+        n_early = sum(v.get("diverged_early", 0) for v in data.values())
+        if n_early:
+            its, verb = ("its", "is") if n_early == 1 else ("their", "are")
+            failed += (f"; {count(n_early, 'run')} diverged before {its} first evaluation "
+                       f"and {verb} not counted")  # fmt: skip
         figs = [v["table2"] for v in data.values()]
         saturated = (len(figs) >= 2 and len({round(f[0], 6) for f in figs}) == 1
                      and all(f[1] == 0 for f in figs))  # fmt: skip
