@@ -162,3 +162,11 @@ def test_reduced_100k_sweeps_share_the_table2_jobs():
         j.job_id for j in table2.jobs if j.params["env"] == "HalfCheetah-v5"
     }
     assert len(hc.jobs) == 20
+    # C8 at 100k: the uniform-replay jobs are table2-100k's, so only the PER runs are new
+    per = load_sweep(ROOT / "sweeps/reduced/table2_per_100k.toml")
+    for label in ("sac", "td3"):
+        assert {j.job_id for j in per.jobs if j.label == label} == {
+            j.job_id for j in table2.jobs if j.label == label
+        }, label
+    assert sorted({j.label for j in per.jobs}) == ["sac", "sac+per", "td3", "td3+per"]
+    assert len(per.jobs) == 40
