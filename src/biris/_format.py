@@ -4,6 +4,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Output:
+    """A command's text with a non-zero exit status: what it printed is a result, but not
+    the whole of what was asked (a training run that stopped on a NaN loss)."""
+
+    text: str
+    status: int
 
 
 def format_value(v, digits: int = 4) -> str:

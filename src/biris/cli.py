@@ -1,7 +1,9 @@
 """The ``biris`` command line: one typed config per subcommand, parsed by tyro.
 
 Errors in the arguments (a ``ValueError`` from the library, raised before any work
-starts) are printed as one line and exit with status 2, with no traceback.
+starts) are printed as one line and exit with status 2, with no traceback. A command
+whose result is printed but incomplete (a training run that stopped on a NaN loss)
+exits with status 1.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from typing import Annotated
 
 import tyro
 
+from biris._format import Output
 from biris.agents.commands import Ablate, Table2, Train
 from biris.experiments.commands import (
     ExportCommand,
@@ -55,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM during a sweep: no traceback
         print("biris: interrupted", file=sys.stderr)
         return 130
+    if isinstance(out, Output):
+        print(out.text)
+        return out.status
     if out:
         print(out)
     return 0

@@ -85,3 +85,26 @@ def test_ablate_clip_in_pre_tanh_space(capsys, tmp_path):
     with pytest.raises(SystemExit) as exit_:  # a choice tyro checks while parsing
         main([*argv[:4], "--biris-space", "latent", *argv[6:]])
     assert exit_.value.code == 2 and "pre-tanh" in capsys.readouterr().err
+
+
+def test_a_diverged_run_is_printed_saved_and_exits_1(capsys, tmp_path):
+    """A NaN loss (the task's reward turns NaN after 100 steps) stops the run: its
+    evaluations before it are printed and saved, what stopped it is named, and the
+    command exits 1 (a result, but not the steps asked for)."""
+    out = tmp_path / "run.json"
+    nan = [*TINY, "--steps", "300", "--env", "BirisTestNaNReward-v0"]
+    assert main(["train", *nan, "--out", str(out)]) == 1
+    io = capsys.readouterr()
+    assert "sac on BirisTestNaNReward-v0, seeds 0..0, 300 steps (stopped at step 1" in io.out
+    assert "| 60 " in io.out and "(diverged)" in io.out
+    assert "Stopped on a NaN or infinite loss" in io.out
+    line = "sac on BirisTestNaNReward-v0 diverged: seed 0: critic_loss became nan at step "
+    assert f"- {line}" in io.out and f"biris: {line}" in io.err
+    saved = json.loads(out.read_text())
+    (d,) = saved["diverged"]
+    assert (d["seed"], d["loss"], d["seeds"]) == (0, "critic_loss", [0])
+    assert 100 < d["step"] < 300 and saved["eval_steps"][-1] == d["last_eval"] < d["step"]
+    # a grid command prints every run, marks the diverged ones, and exits 1 as well
+    assert main(["ablate", "clip", "--betas", "-1", "--env", "BirisTestNaNReward-v0", *nan]) == 1
+    text = capsys.readouterr().out
+    assert "(diverged)" in text and "sac+biris on BirisTestNaNReward-v0 diverged" in text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -10,8 +11,8 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import tyro
 
+from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
-from biris._format import markdown_table
 from biris.agents.config import (
     DEFAULT_BIRIS_ALPHA,
     BirisSpace,
@@ -31,18 +32,43 @@ def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=T
          tensorboard_dir=None):  # fmt: skip
     from biris.agents.training import NonFiniteLossError, Trainer
 
+    if resume:
+        if checkpoint_dir is None:
+            raise ValueError("--resume needs --checkpoint-dir")
+        trainer = Trainer.resume(checkpoint_dir, progress=progress,
+                                 tensorboard_dir=tensorboard_dir)  # fmt: skip
+    else:
+        trainer = Trainer(cfg, checkpoint_dir=checkpoint_dir, progress=progress,
+                          tensorboard_dir=tensorboard_dir)  # fmt: skip
     try:
-        if resume:
-            if checkpoint_dir is None:
-                raise ValueError("--resume needs --checkpoint-dir")
-            trainer = Trainer.resume(checkpoint_dir, progress=progress,
-                                     tensorboard_dir=tensorboard_dir)  # fmt: skip
-        else:
-            trainer = Trainer(cfg, checkpoint_dir=checkpoint_dir, progress=progress,
-                              tensorboard_dir=tensorboard_dir)  # fmt: skip
         return trainer.run()
-    except NonFiniteLossError as err:  # one line and exit 2, like bad arguments
-        raise ValueError(str(err)) from None
+    except NonFiniteLossError as err:  # a result, as in a sweep: the evaluations before it
+        result = trainer.result()
+        result.diverged = [err.record(result.eval_steps) | {"seeds": list(result.seeds)}]
+        print(f"biris: {_diverged_lines([result])[0]}", file=sys.stderr)
+        return result
+
+
+def _diverged_lines(results: list[RunResult]) -> list[str]:
+    """One line per run of ``results`` that stopped on a NaN or infinite loss."""
+    from biris.experiments.kinds import diverged_text
+
+    return [f"{r.config.name} on {r.config.env} diverged: {diverged_text(d)}"
+            for r in results for d in r.diverged]  # fmt: skip
+
+
+def _with_diverged(text: str, results: list[RunResult]) -> str | Output:
+    """``text``, and if a run diverged, what stopped it, with exit status 1."""
+    lines = _diverged_lines(results)
+    if not lines:
+        return text
+    rule = ("Stopped on a NaN or infinite loss (the figures above are of the evaluations "
+            "before it; '(diverged)' marks them):")  # fmt: skip
+    return Output("\n".join([text, "", rule, *(f"- {line}" for line in lines)]), 1)
+
+
+def _mark(r: RunResult) -> str:
+    return " (diverged)" if r.diverged else ""
 
 
 def curve_table(result: RunResult) -> str:
@@ -85,8 +111,10 @@ class Train:
         if self.out is not None:
             result.save(self.out)
         c = result.config
+        stop = f" (stopped at step {result.diverged[0]['step']})" if result.diverged else ""
         head = (
-            f"{c.name} on {c.env}, seeds {result.seeds[0]}..{result.seeds[-1]}, {c.steps} steps "
+            f"{c.name} on {c.env}, seeds {result.seeds[0]}..{result.seeds[-1]}, {c.steps} "
+            f"steps{stop} "
             f"({result.steps_per_s:.0f} steps/s per seed), {c.eval_episodes} test episodes "
             "per evaluation. Reuse error = mean Q(s, pi(s)) over buffer states - discounted "
             "MC return of the test episodes (Sec. 4.3); (s0): Q at the test start states."
@@ -94,9 +122,10 @@ class Train:
         t2, best = result.table2_figure(), result.best_per_seed()
         tail = (
             f"Table 2 figure (max over evaluations of the across-seed mean, std at that "
-            f"point): {_pm(t2)}; mean of each seed's best: {_pm(best)}"
+            f"point): {_pm(t2)}{_mark(result)}; mean of each seed's best: {_pm(best)}"
+            f"{_mark(result)}"
         )
-        return f"{head}\n\n{curve_table(result)}\n\n{tail}"
+        return _with_diverged(f"{head}\n\n{curve_table(result)}\n\n{tail}", [result])
 
 
 @dataclass
@@ -167,22 +196,21 @@ class Table2:
             plot_curves(results, self.plot)
         rows, best_rows = {}, {}
         for r in results:
-            rows.setdefault(r.config.name, {"method": r.config.name})[r.config.env] = _pm(
-                r.table2_figure()
-            )
-            best_rows.setdefault(r.config.name, {"method": r.config.name})[r.config.env] = _pm(
-                r.best_per_seed()
-            )
+            name, env = r.config.name, r.config.env
+            rows.setdefault(name, {"method": name})[env] = _pm(r.table2_figure()) + _mark(r)
+            best = _pm(r.best_per_seed()) + _mark(r)
+            best_rows.setdefault(name, {"method": name})[env] = best
         head = (
             f"Table 2 at {self.budget.steps} steps, {self.budget.seeds} seeds, "
             f"BIRIS alpha {self.biris_alpha:g} (SAC's clip in {self.biris_space} space): "
             "max over evaluations of the across-seed mean "
             "return (std over seeds at that evaluation), as Tianshou computes it."
         )
-        return (
+        return _with_diverged(
             f"{head}\n\n{markdown_table(list(rows.values()))}\n\n"
             f"Alternative: mean ± std over seeds of each seed's best evaluation.\n\n"
-            f"{markdown_table(list(best_rows.values()))}"
+            f"{markdown_table(list(best_rows.values()))}",
+            results,
         )
 
 
@@ -190,18 +218,19 @@ def _ablation(label: str, key: str, cfgs: list[ExperimentConfig], budget: Budget
     results = _run_grid(cfgs, budget)
     rows = []
     for r in results:
-        final = r.curves["return_mean"][:, -1]
+        last = -1 if r.eval_steps else slice(0)  # a run that diverged before any: none
+        final = r.curves["return_mean"][:, last]
         rows.append(
             {
                 key: getattr(r.config, key),
-                "Table 2 figure": _pm(r.table2_figure()),
-                "best per seed": _pm(r.best_per_seed()),
-                "final return": _pm((float(np.mean(final)), float(np.std(final)))),
-                "final reuse error": float(r.curves["reuse_error"][:, -1].mean()),
+                "Table 2 figure": _pm(r.table2_figure()) + _mark(r),
+                "best per seed": _pm(r.best_per_seed()) + _mark(r),
+                "final return": _pm((float(np.mean(final)), float(np.std(final)))) + _mark(r),
+                "final reuse error": float(np.mean(r.curves["reuse_error"][:, last])),
             }
         )
     head = f"{label}, {budget.steps} steps, {budget.seeds} seeds."
-    return f"{head}\n\n{markdown_table(rows, digits=3)}"
+    return _with_diverged(f"{head}\n\n{markdown_table(rows, digits=3)}", results)
 
 
 @dataclass

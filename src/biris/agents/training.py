@@ -27,6 +27,7 @@ import os
 import pickle
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,6 +65,18 @@ class NonFiniteLossError(FloatingPointError):
                  update=None):  # fmt: skip
         super().__init__(message)
         self.seed, self.loss, self.value, self.step, self.update = seed, loss, value, step, update
+
+    def record(self, eval_steps: Sequence[int]) -> dict:
+        """What a run that stopped here records (a sweep job's ``info["diverged"]``, an
+        entry of ``RunResult.diverged``), given the evaluations it made before."""
+        return {
+            "seed": self.seed,
+            "loss": self.loss,
+            "value": str(self.value),
+            "step": self.step,
+            "update": self.update,
+            "last_eval": eval_steps[-1] if len(eval_steps) else None,
+        }
 
 
 def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):

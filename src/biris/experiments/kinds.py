@@ -293,14 +293,7 @@ class MujocoKind(Kind):
         except NonFiniteLossError as err:
             # a result, not a failure: the run's evaluations up to there are what it
             # achieved (its best return stands); the report marks it and the steps it lacks
-            diverged = {
-                "seed": err.seed,
-                "loss": err.loss,
-                "value": str(err.value),
-                "step": err.step,
-                "update": err.update,
-                "last_eval": trainer.eval_steps[-1] if trainer.eval_steps else None,
-            }
+            diverged = err.record(trainer.eval_steps)
         result = trainer.result()
         out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
         if diverged is not None:
