@@ -307,13 +307,30 @@ def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
     from biris.report.build import _smoothness
 
     nan = np.nan
-    r = RunResult(make_config("sac"), [0, 1], [10, 20, 30],
+    r = RunResult(make_config("sac", warmup=5), [0, 1], [10, 20, 30],
                   {"return_mean": np.array([[1.0, 5.0, 3.0], [3.0, nan, nan]])},
                   diverged=[{"seeds": [1]}])  # fmt: skip
     assert r.complete() == ([10], pytest.approx(np.array([[1.0], [3.0]])))
     assert r.table2_figure() == (2.0, 1.0)  # only the evaluation both seeds reached
     assert r.best_per_seed() == (4.0, 1.0)  # each seed's own best: 5 and 3
     assert _smoothness(r) == 1.0
+
+
+def test_evaluations_before_the_warm_up_ends_do_not_count():
+    """They test the untrained actor (on Ant-v5 it stands still and scores ~980, more than
+    any run there reaches by 100k steps): the figures are of the evaluations after it."""
+    from biris.agents import make_config
+    from biris.agents.training import RunResult
+    from biris.report.build import _smoothness
+
+    r = RunResult(make_config("sac", warmup=10), [0, 1], [5, 10, 20, 30],
+                  {"return_mean": np.array([[980.0, 970.0, 300.0, 500.0],
+                                            [990.0, 960.0, 100.0, 700.0]])})  # fmt: skip
+    assert r.learned().tolist() == [False, False, True, True]
+    assert r.complete() == ([20, 30], pytest.approx(np.array([[300.0, 500.0], [100.0, 700.0]])))
+    assert r.table2_figure() == (600.0, 100.0)
+    assert r.best_per_seed() == (600.0, 100.0)
+    assert _smoothness(r) == 100.0
 
 
 def test_a_run_that_diverged_before_its_first_evaluation_is_named_not_counted(tmp_path):

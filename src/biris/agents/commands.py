@@ -121,9 +121,9 @@ class Train:
         )
         t2, best = result.table2_figure(), result.best_per_seed()
         tail = (
-            f"Table 2 figure (max over evaluations of the across-seed mean, std at that "
-            f"point): {_pm(t2)}{_mark(result)}; mean of each seed's best: {_pm(best)}"
-            f"{_mark(result)}"
+            f"Table 2 figure (max over the evaluations after the warm-up of the across-seed "
+            f"mean, std at that point): {_pm(t2)}{_mark(result)}; mean of each seed's best: "
+            f"{_pm(best)}{_mark(result)}"
         )
         return _with_diverged(f"{head}\n\n{curve_table(result)}\n\n{tail}", [result])
 
@@ -203,7 +203,7 @@ class Table2:
         head = (
             f"Table 2 at {self.budget.steps} steps, {self.budget.seeds} seeds, "
             f"BIRIS alpha {self.biris_alpha:g} (SAC's clip in {self.biris_space} space): "
-            "max over evaluations of the across-seed mean "
+            "max over the evaluations after the warm-up of the across-seed mean "
             "return (std over seeds at that evaluation), as Tianshou computes it."
         )
         return _with_diverged(

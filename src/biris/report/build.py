@@ -6,9 +6,9 @@ Every sweep in the store gets a section laid out by its ``layout``:
   per-cell details with CIs, the box plots (Fig. 1(b) and the appendix) and rliable's
   probability that X+BIRIS has a smaller |reuse error| (and a larger true improvement)
   than X, cells as tasks, with stratified-bootstrap CIs.
-- ``table2``: Table 2 (max over evaluations of the across-seed mean return, std at that
-  evaluation; the paper's 1M-step figure beside it), learning curves with std bands
-  (Fig. 2), the reuse error curves, SAC and TD3 against Tianshou's published learning
+- ``table2``: Table 2 (max over the evaluations after the warm-up of the across-seed mean
+  return, std at that evaluation; the paper's 1M-step figure beside it), learning curves
+  with std bands (Fig. 2), the reuse error curves, SAC and TD3 against Tianshou's published learning
   curve at the same number of gradient updates, the IQM of scores normalised by the
   paper's SAC figure and the probability of improvement of X+BIRIS (and X+PER) over X.
 - ``ablation``: one row per value of the swept parameter, with curves.
@@ -403,8 +403,8 @@ def _published_rows(by: dict) -> list[tuple[dict, dict]]:
 
 
 def _smoothness(r) -> float:
-    """Mean over the evaluations every seed reached of the across-seed std of the return
-    (C11)."""
+    """Mean over the evaluations after the warm-up that every seed reached of the
+    across-seed std of the return (C11)."""
     return float(r.complete()[1].std(axis=0).mean())
 
 
@@ -476,7 +476,9 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
         Para(
             f"Budget: {budget_text} per cell (the paper: 1M steps, 10 seeds). Best return "
             "as Tianshou computes it: the maximum over evaluations of the across-seed mean "
-            "test return, with the across-seed std at that evaluation; in brackets the "
+            "test return, with the across-seed std at that evaluation; every figure here "
+            "counts the evaluations after the random warm-up only (those before it test "
+            "the untrained actor, the same for every variant of a seed); in brackets the "
             "paper's 1M-step figure, which a smaller budget is not expected to reach. Best "
             "of each column in bold."
         ),  # fmt: skip
@@ -485,7 +487,7 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
         Table(best_rows),
         Para(
             "Curve spread (C11): across-seed std of the test return, averaged over the "
-            "evaluations (lower = smoother across seeds)."
+            "evaluations after the warm-up (lower = smoother across seeds)."
         ),  # fmt: skip
         Table(smooth_rows, digits=1),
     ]
@@ -651,7 +653,10 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
             data[text]["p_vs_biris_off"] = {"p": p_vs_base[i][0], "ci": list(p_vs_base[i][1:])}
     path = figs / f"{sweep}_return_mean.png"
     plot_curves([r for r, _ in results], path, labels=labels)
-    blocks = [Table(rows, digits=2), Figure(path, f"Test return (mean ± std over seeds) by "
+    blocks = [Para("Best return as in Table 2's sections: the maximum over the evaluations "
+                   "after the random warm-up of the across-seed mean test return (best per "
+                   "seed: each seed's own maximum); final return: the last evaluation."),
+              Table(rows, digits=2), Figure(path, f"Test return (mean ± std over seeds) by "
                                                   f"{', '.join(varied)}.")]  # fmt: skip
     if any(r.diverged for r, _ in results):
         blocks.insert(0, Para(DIVERGED_RULE + " Its final return is of the seeds that ran "
