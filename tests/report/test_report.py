@@ -318,7 +318,7 @@ def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
 
 def test_evaluations_before_the_warm_up_ends_do_not_count():
     """They test the untrained actor (on Ant-v5 it stands still and scores ~980, more than
-    any run there reaches by 100k steps): the figures are of the evaluations after it."""
+    most runs there reach by 100k steps): the figures are of the evaluations after it."""
     from biris.agents import make_config
     from biris.agents.training import RunResult
     from biris.report.build import _smoothness
