@@ -50,6 +50,16 @@ def test_overrides():
         apply_overrides(spec(), ["seeds"])
 
 
+def test_a_sweep_loaded_with_overrides_stores_them():
+    path = ROOT / "sweeps" / "smoke.toml"
+    assert "set" not in load_sweep(path).spec
+    sw = load_sweep(path, ["seeds=1", "sleep_s=0"])
+    assert sw.spec["set"] == ["seeds=1", "sleep_s=0"] and sw.spec["seeds"] == [0]
+    # the job ids are those of the same parameters without the record
+    assert [j.job_id for j in sw.jobs] == [j.job_id for j in expand(apply_overrides(
+        load_spec(path), ["seeds=1", "sleep_s=0"])).jobs]  # fmt: skip
+
+
 def test_shipped_sweeps_expand():
     counts = {"table1.toml": 18, "table2.toml": 300, "ablate_clip.toml": 40,
               "ablate_alpha.toml": 30, "smoke.toml": 6, "tradeoff.toml": 6,

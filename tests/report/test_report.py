@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 from biris.cli import main
-from biris.experiments import Store, expand, run_sweep
+from biris.experiments import Store, expand, load_sweep, run_sweep
 from biris.report import build_report
 from biris.report.build import _varied_keys, probability_of_improvement
 
+ROOT = Path(__file__).resolve().parents[2]
 TINY = dict(env="InvertedPendulum-v5", steps=200, warmup=64, batch_size=32, hidden=[16, 16],
             buffer_size=500, eval_every=100, eval_episodes=2, reuse_states=50)  # fmt: skip
 
@@ -255,6 +256,16 @@ def test_failed_jobs_are_listed_with_their_task_and_error(tmp_path):
     assert ("Failed jobs: sac on InvertedPendulum-v5 seeds [1]: NonFiniteLossError: seed 1: "
             "critic_loss became nan at step 150") in md  # fmt: skip
     assert "Traceback" not in md
+
+
+def test_a_sweep_registered_with_overrides_says_so(tmp_path):
+    sw = load_sweep(ROOT / "sweeps" / "smoke.toml", ["seeds=1", "sleep_s=0"])
+    with Store(tmp_path / "r.db") as st:
+        st.add_sweep(sw)
+    build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert ("Registered with `--set seeds=1`, `--set sleep_s=0` over the sweep file. "
+            "3 jobs: 0 done") in md  # fmt: skip
 
 
 def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, capsys):

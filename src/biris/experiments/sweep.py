@@ -32,7 +32,7 @@ import hashlib
 import itertools
 import json
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from biris.experiments.kinds import KINDS, Kind, get_kind
@@ -222,5 +222,10 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
 
 
 def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
+    """A sweep file, with ``--set`` overrides; the stored spec lists them under ``"set"``,
+    so that a report can say the store holds the file as overridden (e.g. one task of two)."""
     spec = apply_overrides(load_spec(path), overrides or [])
-    return expand(spec, source=str(path))
+    sweep = expand(spec, source=str(path))
+    if overrides:
+        sweep = replace(sweep, spec={**sweep.spec, "set": list(overrides)})
+    return sweep

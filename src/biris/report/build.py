@@ -702,6 +702,10 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
         revs = sorted({j["git_revision"][:10] for j in jobs if j.get("git_revision")})
         blocks.append(Heading(f"Sweep `{name}` ({layout})"))
         desc = sw["spec"].get("description", "")
+        sets = sw["spec"].get("set", [])
+        if sets:  # the store holds the file as overridden, which its description may not say
+            desc += (" " if desc else "") + "Registered with " + ", ".join(
+                f"`--set {s}`" for s in sets) + " over the sweep file."  # fmt: skip
         blocks.append(Para(
             (desc + " " if desc else "")
             + f"{len(jobs)} jobs: {counts['done']} done"
