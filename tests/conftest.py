@@ -28,6 +28,33 @@ gym.register(
 )
 
 
+class NaNRewardForSeed(gym.Wrapper):
+    """The same, only in an env instance first reset with ``seed`` (a trainer's env of
+    that seed): one seed of a batch whose loss becomes NaN."""
+
+    def __init__(self, env, seed=1, after=100):
+        super().__init__(env)
+        self.t, self.after, self.seed, self.first_seed = 0, after, seed, None
+
+    def reset(self, *, seed=None, options=None):
+        if self.first_seed is None:
+            self.first_seed = seed
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self.t += 1
+        nan = self.first_seed == self.seed and self.t > self.after
+        return obs, (np.nan if nan else r), term, trunc, info
+
+
+gym.register(
+    "BirisTestNaNRewardSeed1-v0",
+    entry_point=lambda **kw: NaNRewardForSeed(gym.make("InvertedPendulum-v5").unwrapped),
+    max_episode_steps=1000,
+)
+
+
 def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", help="also run the slow tests")
 

@@ -95,7 +95,7 @@ def test_a_diverged_run_is_printed_saved_and_exits_1(capsys, tmp_path):
     nan = [*TINY, "--steps", "300", "--env", "BirisTestNaNReward-v0"]
     assert main(["train", *nan, "--out", str(out)]) == 1
     io = capsys.readouterr()
-    assert "sac on BirisTestNaNReward-v0, seeds 0..0, 300 steps (stopped at step 1" in io.out
+    assert "sac on BirisTestNaNReward-v0, seeds 0..0, 300 steps (seed 0 stopped at step 1" in io.out
     assert "| 60 " in io.out and "(diverged)" in io.out
     assert "Stopped on a NaN or infinite loss" in io.out
     line = "sac on BirisTestNaNReward-v0 diverged: seed 0: critic_loss became nan at step "

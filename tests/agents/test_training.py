@@ -113,6 +113,27 @@ def test_non_finite_loss_names_seed_and_step(tmp_path):
     assert np.isfinite(result.curves["return_mean"]).all() and result.wall_s > 0
 
 
+def test_a_seed_whose_loss_turns_nan_stops_alone_and_the_others_train_on(tmp_path):
+    """In a batch of seeds a NaN loss stops its own seed (no env steps, priorities or
+    evaluations after it) and the others train to the end as they would alone."""
+    short = {**TINY, "env": "BirisTestNaNRewardSeed1-v0", "eval_every": 60}
+    cfg = make_config("sac", "per", **{**short, "seeds": 2})
+    trainer = Trainer(cfg, checkpoint_dir=tmp_path)
+    result = trainer.run()  # no raise: seed 0 is still training
+    (d,) = result.diverged
+    assert (d["seed"], d["seeds"], d["loss"]) == (1, [1], "critic_loss") and 100 < d["step"]
+    assert list(trainer.stopped) == [False, True] and result.eval_steps == [60, 120, 180, 240]
+    r = result.curves["return_mean"]
+    reached = [t <= d["last_eval"] for t in result.eval_steps]
+    assert np.isfinite(r[0]).all() and list(np.isfinite(r[1])) == reached and any(reached)
+    alone = train(make_config("sac", "per", **short))
+    for k in alone.curves:
+        np.testing.assert_allclose(result.curves[k][0], alone.curves[k][0], rtol=1e-3, atol=1e-3)
+    # a checkpoint keeps the stop
+    resumed = Trainer.resume(tmp_path)
+    assert list(resumed.stopped) == [False, True] and resumed.diverged == result.diverged
+
+
 @pytest.mark.parametrize(
     ("fields", "message"),
     [

@@ -281,7 +281,8 @@ def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, ca
         jobs = st.jobs("nan")
         assert [j["status"] for j in jobs] == ["done", "done"]
         for j in jobs:
-            d = j["info"]["diverged"]
+            (d,) = j["info"]["diverged"]
+            assert d["seeds"] == j["seeds"]
             assert (d["seed"], d["loss"], d["value"], d["last_eval"]) == (
                 j["seeds"][0],
                 "critic_loss",
@@ -310,6 +311,35 @@ def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, ca
     cell = json.loads((tmp_path / "rep" / "summary.json").read_text())["nan"]["table2"]
     cell = cell["sac|BirisTestNaNReward-v0"]
     assert cell["seeds"] == 2 and cell["diverged"] == 2
+
+
+def test_one_seed_of_a_job_diverges_and_its_other_seeds_finish(tmp_path, capsys):
+    """A job of two seeds where one's loss turns NaN: that seed is recorded as diverged
+    with its evaluations before it, the other runs to the end with its final return."""
+    sw = expand({"name": "nan2", "kind": "mujoco", "layout": "table2", "seeds": 2,
+                 "seed_group": 2, "fixed": {**TINY, "algo": "sac", "eval_every": 50,
+                                            "env": "BirisTestNaNRewardSeed1-v0"}})  # fmt: skip
+    with Store(tmp_path / "r.db") as st:
+        out = run_sweep(sw, st, workers=1, progress=False)
+        assert not out.failed, out.summary()
+        (j,) = st.jobs("nan2")
+        (d,) = j["info"]["diverged"]
+        assert (d["seed"], d["seeds"], d["last_eval"]) == (1, [1], 100)
+        rows = st.curves(j["job_id"])
+        assert {r["step"] for r in rows if r["seed"] == 0} == {50, 100, 150, 200}
+        assert {r["step"] for r in rows if r["seed"] == 1} == {50, 100}
+        names = {(m["seed"], m["name"]) for m in st.metrics(j["job_id"])}
+        assert (0, "final_return") in names and (1, "final_return") not in names
+        assert (1, "best_return") in names
+    capsys.readouterr()
+    assert main(["status", str(tmp_path / "r.db")]) == 0
+    status = capsys.readouterr().out
+    assert "diverged: nan2: sac seeds [0, 1]: seed 1: critic_loss became nan at step" in status
+    build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "1 job: 1 done (1 diverged), 0 failed" in md and "(1 of 2 diverged)" in md
+    cell = json.loads((tmp_path / "rep" / "summary.json").read_text())["nan2"]["table2"]
+    assert cell["sac|BirisTestNaNRewardSeed1-v0"]["diverged"] == 1
 
 
 def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
@@ -358,7 +388,7 @@ def test_a_run_that_diverged_before_its_first_evaluation_is_named_not_counted(tm
         out = run_sweep(sw, st, workers=1, progress=False)
         assert not out.failed, out.summary()
         for j in st.jobs("early"):  # the reward turns NaN at step 101, before step 150
-            assert j["info"]["diverged"]["last_eval"] is None
+            assert [d["last_eval"] for d in j["info"]["diverged"]] == [None]
             assert st.curves(j["job_id"]) == []
         # as if SAC's seed 1 had run to the end: one evaluation at step 150
         job = next(j for j in sw.jobs if j.label == "sac" and list(j.seeds) == [1])

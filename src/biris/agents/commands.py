@@ -41,12 +41,12 @@ def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=T
         trainer = Trainer(cfg, checkpoint_dir=checkpoint_dir, progress=progress,
                           tensorboard_dir=tensorboard_dir)  # fmt: skip
     try:
-        return trainer.run()
-    except NonFiniteLossError as err:  # a result, as in a sweep: the evaluations before it
+        result = trainer.run()
+    except NonFiniteLossError:  # every seed stopped: a result, as in a sweep
         result = trainer.result()
-        result.diverged = [err.record(result.eval_steps) | {"seeds": list(result.seeds)}]
-        print(f"biris: {_diverged_lines([result])[0]}", file=sys.stderr)
-        return result
+    for line in _diverged_lines([result]):  # a seed stopped: the evaluations before it count
+        print(f"biris: {line}", file=sys.stderr)
+    return result
 
 
 def _diverged_lines(results: list[RunResult]) -> list[str]:
@@ -72,16 +72,18 @@ def _mark(r: RunResult) -> str:
 
 
 def curve_table(result: RunResult) -> str:
+    """One row per evaluation, means over the seeds evaluated there (a seed stopped on a
+    NaN loss has no evaluation after it)."""
     c = result.curves
     rows = [
         {
             "step": step,
-            "return (mean over seeds)": float(c["return_mean"][:, k].mean()),
-            "std over seeds": float(c["return_mean"][:, k].std()),
-            "mean Q(s,pi(s)) buffer": float(c["q_buffer"][:, k].mean()),
-            "MC return (disc.)": float(c["mc_return"][:, k].mean()),
-            "reuse error": float(c["reuse_error"][:, k].mean()),
-            "reuse error (s0)": float(c["reuse_error_init"][:, k].mean()),
+            "return (mean over seeds)": float(np.nanmean(c["return_mean"][:, k])),
+            "std over seeds": float(np.nanstd(c["return_mean"][:, k])),
+            "mean Q(s,pi(s)) buffer": float(np.nanmean(c["q_buffer"][:, k])),
+            "MC return (disc.)": float(np.nanmean(c["mc_return"][:, k])),
+            "reuse error": float(np.nanmean(c["reuse_error"][:, k])),
+            "reuse error (s0)": float(np.nanmean(c["reuse_error_init"][:, k])),
         }
         for k, step in enumerate(result.eval_steps)
     ]
@@ -111,7 +113,8 @@ class Train:
         if self.out is not None:
             result.save(self.out)
         c = result.config
-        stop = f" (stopped at step {result.diverged[0]['step']})" if result.diverged else ""
+        stops = ", ".join(f"seed {d['seed']} stopped at step {d['step']}" for d in result.diverged)
+        stop = f" ({stops})" if stops else ""
         head = (
             f"{c.name} on {c.env}, seeds {result.seeds[0]}..{result.seeds[-1]}, {c.steps} "
             f"steps{stop} "

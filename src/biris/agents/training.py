@@ -58,8 +58,9 @@ EVAL_FIELDS = (
 
 class NonFiniteLossError(FloatingPointError):
     """A loss became NaN or infinite; the message names the seed and the step, and so do
-    the attributes ``seed``, ``loss`` (its name), ``value``, ``step`` and ``update``. The
-    trainer stops there with the evaluations done before it (``Trainer.result()``)."""
+    the attributes ``seed``, ``loss`` (its name), ``value``, ``step`` and ``update``. A
+    trainer of several seeds stops that seed there and trains the others on; it raises
+    this once no seed is left, with the evaluations done before in ``Trainer.result()``."""
 
     def __init__(self, message: str, *, seed=None, loss=None, value=None, step=None,
                  update=None):  # fmt: skip
@@ -67,10 +68,11 @@ class NonFiniteLossError(FloatingPointError):
         self.seed, self.loss, self.value, self.step, self.update = seed, loss, value, step, update
 
     def record(self, eval_steps: Sequence[int]) -> dict:
-        """What a run that stopped here records (a sweep job's ``info["diverged"]``, an
-        entry of ``RunResult.diverged``), given the evaluations it made before."""
+        """What a seed that stopped here records (an entry of ``RunResult.diverged`` and
+        of a sweep job's ``info["diverged"]``), given the evaluations it made before."""
         return {
             "seed": self.seed,
+            "seeds": [self.seed],
             "loss": self.loss,
             "value": str(self.value),
             "step": self.step,
@@ -86,8 +88,8 @@ def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
 @dataclass
 class RunResult:
     """Evaluation curves of one run: ``curves[name]`` has shape (n_seeds, n_evals), NaN
-    where a seed has no evaluation (its run stopped on a NaN loss before that step; each
-    such stop is one dict of ``diverged``, as a sweep records it)."""
+    where a seed has no evaluation (it stopped on a NaN loss before that step; each such
+    stop is one dict of ``diverged``, its ``seeds`` the seeds it stopped)."""
 
     config: ExperimentConfig
     seeds: list[int]
@@ -301,6 +303,10 @@ class Trainer:
         self.curves: dict[str, list] = {k: [] for k in EVAL_FIELDS}
         self.wall_s = 0.0
         self.last_metrics: dict = {}
+        # seeds whose loss turned NaN or infinite: frozen there (no env steps, priorities
+        # or evaluations), each with its entry in ``diverged``; the other seeds train on
+        self.stopped = np.zeros(cfg.seeds, bool)
+        self.diverged: list[dict] = []
 
     # ---- construction ------------------------------------------------------------------
 
@@ -338,6 +344,9 @@ class Trainer:
                      "train_returns", "eval_steps", "curves", "wall_s"):  # fmt: skip
             setattr(self, name, ck[name])
         self.pending = ck["pending"]
+        # checkpoints written before seeds could stop singly lack these: none had stopped
+        self.stopped = ck.get("stopped", self.stopped)
+        self.diverged = ck.get("diverged", self.diverged)
         if self.progress is not None:
             self.progress.start_step = self.step
         return self
@@ -354,7 +363,8 @@ class Trainer:
             "pending": None if self.pending is None else tuple(map(np.asarray, self.pending)),
         }
         for name in ("obs", "buffers", "warmup_rngs", "step", "updates", "episode_return",
-                     "train_returns", "eval_steps", "curves", "wall_s"):  # fmt: skip
+                     "train_returns", "eval_steps", "curves", "wall_s", "stopped",
+                     "diverged"):  # fmt: skip
             ck[name] = getattr(self, name)
         path = self.checkpoint_dir / CHECKPOINT_FILE
         tmp = path.with_suffix(".tmp")
@@ -380,6 +390,9 @@ class Trainer:
     def _env_step(self, action, logp):
         next_obs = np.empty_like(self.obs)
         for i, (env, buf) in enumerate(zip(self.envs, self.buffers)):
+            if self.stopped[i]:  # its actions come from NaN weights: its env stays put
+                next_obs[i] = self.obs[i]
+                continue
             o2, r, term, trunc, _ = env.step(self.spec.to_env(action[i]))
             buf.add(self.obs[i], action[i], r, o2, float(term), logp[i])
             self.episode_return[i] += r
@@ -411,18 +424,19 @@ class Trainer:
         self.updates += 1
         losses = [name for name in ("critic_loss", "actor_loss") if name in metrics]
         for name, values in zip(losses, jax.device_get([metrics[n] for n in losses])):
-            bad = np.flatnonzero(~np.isfinite(values))
-            if bad.size:
-                self._non_finite(name, bad[0], values[bad[0]])
+            for i in np.flatnonzero(~np.isfinite(values) & ~self.stopped):
+                self._non_finite(name, i, values[i])
         if c.replay == "per":
             td = np.asarray(metrics["td_error"])
-            for buf, (_, idx, _), td_i in zip(self.buffers, samples, td):
-                buf.update_priorities(idx, td_i)
+            for i, (buf, (_, idx, _), td_i) in enumerate(zip(self.buffers, samples, td)):
+                if not self.stopped[i]:
+                    buf.update_priorities(idx, td_i)
 
     def _non_finite(self, name, i, value):
+        """Stop seed ``i`` (its entry in ``diverged``); raise once every seed has stopped."""
         ck = self.checkpoint_dir / CHECKPOINT_FILE if self.checkpoint_dir else None
         where = f"last good checkpoint: {ck}" if ck and ck.is_file() else "no checkpoint"
-        raise NonFiniteLossError(
+        err = NonFiniteLossError(
             f"seed {self.seeds[i]}: {name} became {value} at step {self.step} "
             f"(update {self.updates}); {where}",
             seed=int(self.seeds[i]),
@@ -431,6 +445,10 @@ class Trainer:
             step=int(self.step),
             update=int(self.updates),
         )
+        self.stopped[i] = True
+        self.diverged.append(err.record(self.eval_steps))
+        if self.stopped.all():
+            raise err
 
     def evaluate(self) -> dict[str, np.ndarray]:
         """Deterministic test episodes and the reuse error, one value per seed."""
@@ -448,7 +466,7 @@ class Trainer:
         ret = np.zeros((n, e))
         disc = np.zeros((n, e))
         discount = np.ones((n, e))
-        alive = np.ones((n, e), bool)
+        alive = ~self.stopped[:, None].repeat(e, axis=1)  # a stopped seed has no evaluation
         while alive.any():
             actions = np.asarray(self._greedy(self.state, jnp.asarray(obs)))
             for i in range(n):
@@ -467,7 +485,7 @@ class Trainer:
         q_buffer = np.asarray(self._q_of_greedy(self.state, jnp.asarray(buffer_obs)))
         q_init = np.asarray(self._q_of_greedy(self.state, jnp.asarray(init_obs)))
         mc = disc.mean(axis=1)
-        return {
+        out = {
             "return_mean": ret.mean(axis=1),
             "return_std": ret.std(axis=1),
             "q_buffer": q_buffer,
@@ -476,11 +494,15 @@ class Trainer:
             "reuse_error": q_buffer - mc,
             "reuse_error_init": q_init - mc,
         }
+        if self.stopped.any():
+            out = {k: np.where(self.stopped, np.nan, v) for k, v in out.items()}
+        return out
 
     def run(self, until: int | None = None) -> RunResult:
         """Train to ``cfg.steps`` (or stop after step ``until``, e.g. to test resuming).
-        A NaN or infinite loss raises ``NonFiniteLossError``; the trainer keeps what it had
-        done, so ``result()`` then holds the evaluations before it."""
+        A NaN or infinite loss stops its seed (``result().diverged``) and the others go on;
+        once every seed has stopped this raises ``NonFiniteLossError``, and ``result()``
+        holds the evaluations before."""
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
         start = time.perf_counter()
@@ -509,7 +531,7 @@ class Trainer:
             for name in EVAL_FIELDS:
                 self.curves[name].append(ev[name])
             if self.progress is not None:
-                self.progress.last_eval = f"{ev['return_mean'].mean():.1f}"
+                self.progress.last_eval = f"{np.nanmean(ev['return_mean']):.1f}"
             if self.tensorboard is not None:
                 rate = self.step / (self.wall_s + time.perf_counter() - start)
                 self.tensorboard.write(self.seeds, self.step, ev, self.last_metrics, rate)
@@ -534,6 +556,7 @@ class Trainer:
             wall_s=self.wall_s,
             steps_per_s=self.step / self.wall_s if self.wall_s > 0 else 0.0,
             git_revision=git_revision(),
+            diverged=list(self.diverged),
         )
 
 

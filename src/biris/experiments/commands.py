@@ -78,7 +78,7 @@ class StatusCommand:
     """First delete the jobs no sweep holds any more (older versions of a sweep's jobs)."""
 
     def run(self) -> str:
-        from biris.experiments.kinds import diverged_text
+        from biris.experiments.kinds import diverged_records, diverged_text
         from biris.experiments.store import Store
 
         with Store(self.store, create=False) as st:
@@ -94,10 +94,10 @@ class StatusCommand:
                           f"{(j['error'] or '').splitlines()[0]}"
                           for j in jobs if j["status"] == "failed"]  # fmt: skip
                 notes += [
-                    f"diverged: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
-                    + diverged_text(j["info"]["diverged"])
+                    f"diverged: {sw['sweep']}: {j['label']} seeds {j['seeds']}: " + diverged_text(d)
                     for j in jobs
-                    if j["status"] == "done" and j["info"].get("diverged")
+                    if j["status"] == "done"
+                    for d in diverged_records(j["info"], j["seeds"])
                 ]
         head = "".join(f"forgot sweep {name}\n" for name in self.forget)
         head += "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"

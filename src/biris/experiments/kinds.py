@@ -200,8 +200,20 @@ def _experiment_config_type():
     return ExperimentConfig
 
 
+def diverged_records(info: dict, seeds) -> list[dict]:
+    """The seeds of a mujoco job that stopped on a NaN or infinite loss: one entry per
+    stop, its ``seeds`` those it stopped. Jobs recorded before seeds could stop singly hold
+    one entry (a dict, not a list), which stopped every seed of the job (``seeds``)."""
+    d = info.get("diverged")
+    if not d:
+        return []
+    if isinstance(d, dict):
+        return [d | {"seeds": list(seeds)}]
+    return list(d)
+
+
 def diverged_text(d: dict) -> str:
-    """One line for a run recorded as diverged (``info["diverged"]`` of a mujoco job)."""
+    """One line for a seed recorded as diverged (an entry of ``diverged_records``)."""
     kept = (f"evaluations to step {d['last_eval']} kept" if d.get("last_eval") is not None
             else "no evaluation before it")  # fmt: skip
     return (
@@ -281,33 +293,38 @@ class MujocoKind(Kind):
                 trainer = Trainer(cfg)
         chunk = max(1000, cfg.steps // 200)
         start = time.perf_counter()
-        diverged = None
         try:
             while trainer.step < cfg.steps:
                 trainer.run(until=trainer.step + chunk)
-                last = trainer.curves["return_mean"][-1].mean() if trainer.eval_steps else math.nan
+                last = (np.nanmean(trainer.curves["return_mean"][-1]) if trainer.eval_steps
+                        else math.nan)  # fmt: skip
                 rate = trainer.step / max(time.perf_counter() - start, 1e-9)
                 context.report(trainer.step / cfg.steps,
                                f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
                                f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
-        except NonFiniteLossError as err:
-            # a result, not a failure: the run's evaluations up to there are what it
-            # achieved (its best return stands); the report marks it and the steps it lacks
-            diverged = err.record(trainer.eval_steps)
+        except NonFiniteLossError:
+            # every seed stopped: a result, not a failure, like a seed that stopped alone;
+            # the evaluations up to there are what it achieved (its best return stands),
+            # and the report marks it and the steps it lacks
+            pass
         result = trainer.result()
         out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
-        if diverged is not None:
-            out.info["diverged"] = diverged
+        if result.diverged:
+            out.info["diverged"] = result.diverged
+        ret = np.asarray(result.curves["return_mean"])
+        reached = ~np.isnan(ret)  # a stopped seed has no evaluation after its stop
         for name in EVAL_FIELDS:
             curve = np.asarray(result.curves[name])
             for k, seed in enumerate(result.seeds):
                 for j, step in enumerate(result.eval_steps):
-                    out.curves.append((cfg.name, seed, name, int(step), float(curve[k, j])))
-        ret = np.asarray(result.curves["return_mean"])
+                    if reached[k, j]:
+                        out.curves.append((cfg.name, seed, name, int(step),
+                                           float(curve[k, j])))  # fmt: skip
+        stopped = {s for d in result.diverged for s in d["seeds"]}
         for k, seed in enumerate(result.seeds):
-            if ret.shape[1]:
-                out.metrics.append((cfg.name, seed, "best_return", float(ret[k].max())))
-            if diverged is None:  # a run stopped early has no final return
+            if reached[k].any():
+                out.metrics.append((cfg.name, seed, "best_return", float(ret[k, reached[k]].max())))
+            if seed not in stopped:  # a seed stopped early has no final return
                 out.metrics.append((cfg.name, seed, "final_return", float(ret[k, -1])))
                 err = float(np.asarray(result.curves["reuse_error"])[k, -1])
                 out.metrics.append((cfg.name, seed, "final_reuse_error", err))

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from biris._provenance import git_revision
-from biris.experiments.kinds import diverged_text, execute
+from biris.experiments.kinds import diverged_records, diverged_text, execute
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep
 
@@ -201,8 +201,9 @@ def run_sweep(
             store.fail(job, err)
             failed.append((job.label, err))
         what = "done" if err is None else "FAILED"
-        if err is None and result.info.get("diverged"):
-            what = f"done, diverged ({diverged_text(result.info['diverged'])})"
+        stops = diverged_records(result.info, job.seeds) if err is None else []
+        if stops:
+            what = f"done, diverged ({'; '.join(diverged_text(d) for d in stops)})"
         bar.job_finished(job.job_id, err is None, f"{what}: {job.label} seeds "
                          f"{job.seeds[0]}..{job.seeds[-1]}")  # fmt: skip
 

@@ -32,7 +32,7 @@ import numpy as np
 from biris import __version__
 from biris._format import count
 from biris._format import format_mean_std as _pm
-from biris.experiments.kinds import diverged_text
+from biris.experiments.kinds import diverged_records, diverged_text
 from biris.experiments.store import Store
 from biris.experiments.sweep import canonical_json
 from biris.report.document import Block, Figure, Heading, Para, Table, to_html, to_markdown
@@ -336,11 +336,11 @@ def _grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], di
 
 
 def mujoco_results(store: Store, jobs: list[dict]):
-    """(RunResult, label) per parameter group, seeds of its jobs merged. A job that
-    diverged (a NaN loss) has no evaluations after it: NaN there, and its ``info`` in the
-    result's ``diverged``; one that diverged before its first evaluation has no seed in
-    the result (``counted`` False in its entry), and a group of only such jobs no
-    result."""
+    """(RunResult, label) per parameter group, seeds of its jobs merged. A seed that
+    diverged (a NaN loss) has no evaluations after it: NaN there, and its entry of the
+    job's ``info`` in the result's ``diverged``; one that diverged before its first
+    evaluation is not among the result's seeds (``counted`` False in its entry), and a
+    group of only such seeds has no result."""
     from biris.agents.training import EVAL_FIELDS, RunResult
     from biris.experiments.kinds import MujocoKind
 
@@ -353,9 +353,9 @@ def mujoco_results(store: Store, jobs: list[dict]):
         for j in group:
             wall += j["wall_s"] or 0.0
             rows = store.curves(j["job_id"])
-            if j["info"].get("diverged"):
-                diverged.append(j["info"]["diverged"] | {"seeds": j["seeds"],
-                                                         "counted": bool(rows)})  # fmt: skip
+            reached = {r["seed"] for r in rows}
+            diverged += [d | {"counted": bool(reached & set(d["seeds"]))}
+                         for d in diverged_records(j["info"], j["seeds"])]  # fmt: skip
             for r in rows:
                 per_seed[r["seed"]][r["name"]][r["step"]] = _values(r["value"])
         seeds = sorted(per_seed)
@@ -708,7 +708,7 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
                 f"`--set {s}`" for s in sets) + " over the sweep file."  # fmt: skip
         blocks.append(Para(
             (desc + " " if desc else "")
-            + f"{len(jobs)} jobs: {counts['done']} done"
+            + f"{count(len(jobs), 'job')}: {counts['done']} done"
             + (f" ({n_div} diverged)" if n_div else "") + f", {counts['failed']} failed, "
             f"{counts['pending'] + counts['running']} not finished. Code: "
             + (", ".join(f"`{r}`" for r in revs) if revs else "unknown revision") + "."
@@ -727,8 +727,8 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
             b, data = _plain_section(store, name, jobs)
         if diverged:
             b.append(Para("Diverged runs (counted with their evaluations before it): " + "; ".join(
-                f"{_job_name(j)}: {diverged_text(j['info']['diverged'])}"
-                for j in diverged)))  # fmt: skip
+                f"{_job_name(j)}: {diverged_text(d)}"
+                for j in diverged for d in diverged_records(j["info"], j["seeds"]))))  # fmt: skip
         failed = [j for j in jobs if j["status"] == "failed"]
         if failed:
             b.append(Para("Failed jobs: " + "; ".join(
