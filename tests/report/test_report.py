@@ -268,17 +268,23 @@ def test_a_sweep_registered_with_overrides_says_so(tmp_path):
             "3 jobs: 0 done") in md  # fmt: skip
 
 
+def _nan_sweep(db, name: str, env: str, seed_group: int) -> list[dict]:
+    """Run SAC, seeds 0 and 1, on a task whose reward turns NaN; the sweep's jobs."""
+    sw = expand({"name": name, "kind": "mujoco", "layout": "table2", "seeds": 2,
+                 "seed_group": seed_group, "fixed": {**TINY, "algo": "sac", "eval_every": 50,
+                                                     "env": env}})  # fmt: skip
+    with Store(db) as st:
+        out = run_sweep(sw, st, workers=1, progress=False)
+        assert not out.failed, out.summary()
+        return st.jobs(name)
+
+
 def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, capsys):
     """A NaN loss (the task's reward turns NaN after 100 steps) ends a run early: the sweep
     records it as done with the evaluations before it and what diverged; status, the
     section and the claims say so, and it counts with the best return it reached."""
-    sw = expand({"name": "nan", "kind": "mujoco", "layout": "table2", "seeds": 2,
-                 "seed_group": 1, "fixed": {**TINY, "algo": "sac", "eval_every": 50,
-                                            "env": "BirisTestNaNReward-v0"}})  # fmt: skip
+    jobs = _nan_sweep(tmp_path / "r.db", "nan", "BirisTestNaNReward-v0", seed_group=1)
     with Store(tmp_path / "r.db") as st:
-        out = run_sweep(sw, st, workers=1, progress=False)
-        assert not out.failed, out.summary()
-        jobs = st.jobs("nan")
         assert [j["status"] for j in jobs] == ["done", "done"]
         for j in jobs:
             (d,) = j["info"]["diverged"]
@@ -316,13 +322,8 @@ def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, ca
 def test_one_seed_of_a_job_diverges_and_its_other_seeds_finish(tmp_path, capsys):
     """A job of two seeds where one's loss turns NaN: that seed is recorded as diverged
     with its evaluations before it, the other runs to the end with its final return."""
-    sw = expand({"name": "nan2", "kind": "mujoco", "layout": "table2", "seeds": 2,
-                 "seed_group": 2, "fixed": {**TINY, "algo": "sac", "eval_every": 50,
-                                            "env": "BirisTestNaNRewardSeed1-v0"}})  # fmt: skip
+    (j,) = _nan_sweep(tmp_path / "r.db", "nan2", "BirisTestNaNRewardSeed1-v0", seed_group=2)
     with Store(tmp_path / "r.db") as st:
-        out = run_sweep(sw, st, workers=1, progress=False)
-        assert not out.failed, out.summary()
-        (j,) = st.jobs("nan2")
         (d,) = j["info"]["diverged"]
         assert (d["seed"], d["seeds"], d["last_eval"]) == (1, [1], 100)
         rows = st.curves(j["job_id"])
