@@ -74,6 +74,10 @@ def test_mujoco_rules():
     assert v["C8"].startswith("SAC+PER: reproduced at this budget (5 seeds)")
     assert verdicts(mujoco(figs, agg=agg, steps=1_000_000))["C7"] == "SAC+BIRIS: reproduced"
     assert v["C11"] == "reproduced at this budget (1/1 pairs, 5 seeds)"
+    worse = verdicts(mujoco(figs | {"sac+biris": (850.0, 20.0)}, agg=agg))  # smoother, lower
+    assert worse["C11"] == ("reproduced at this budget (1/1 pairs, 5 seeds); in 1 of the 1 "
+                            "lower-spread pairs the +BIRIS best return is lower too (a curve "
+                            "that stays low spreads less)")  # fmt: skip
     tie = {"sac": (1000.0, 0.0), "sac+biris": (1000.0, 0.0), "sac+per": (800.0, 60.0)}
     v = verdicts(mujoco(tie, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.5, 0.5]}}))
     assert v["C7"] == "SAC+BIRIS: not testable at this budget: both score the same in every " \

@@ -220,7 +220,7 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                 verdicts.append(f"{x}: {v}")
             if parts:
                 out.append(_row(claim, "; ".join(parts) + failed, budget, "; ".join(verdicts)))
-        parts, n, total, pair_seeds = [], 0, 0, []
+        parts, n, total, pair_seeds, low = [], 0, 0, [], 0
         for algo in ("sac", "td3"):
             for e in envs:
                 a, b = data.get(f"{algo}+biris|{e}"), data.get(f"{algo}|{e}")
@@ -228,6 +228,8 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                     total += 1
                     pair_seeds.append(min(a["seeds"], b["seeds"]))
                     n += a["smoothness"] < b["smoothness"]
+                    # a curve that stays low spreads less: say where smoother is also worse
+                    low += a["smoothness"] < b["smoothness"] and a["table2"][0] < b["table2"][0]
                     parts.append(f"{algo.upper()} {e}: {a['smoothness']:.1f} vs "
                                  f"{b['smoothness']:.1f}")  # fmt: skip
         # the spread of the whole curve, not its best point: measurable on a saturated task
@@ -240,6 +242,9 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                        "pairs)")  # fmt: skip
         elif max(steps) < FULL_STEPS:
             verdict += f" at this budget ({n}/{total} pairs, {count(min(pair_seeds), 'seed')})"
+        if low:
+            verdict += (f"; in {low} of the {n} lower-spread pairs the +BIRIS best return is "
+                        "lower too (a curve that stays low spreads less)")  # fmt: skip
         c11.append(_row("C11 BIRIS curves are smoother (lower std across seeds)",
                         "mean across-seed std over the curve, +BIRIS vs base: "
                         + "; ".join(parts), budget, verdict))  # fmt: skip
