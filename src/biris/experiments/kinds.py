@@ -320,11 +320,10 @@ class MujocoKind(Kind):
                     if reached[k, j]:
                         out.curves.append((cfg.name, seed, name, int(step),
                                            float(curve[k, j])))  # fmt: skip
-        stopped = {s for d in result.diverged for s in d["seeds"]}
         for k, seed in enumerate(result.seeds):
             if reached[k].any():
                 out.metrics.append((cfg.name, seed, "best_return", float(ret[k, reached[k]].max())))
-            if seed not in stopped:  # a seed stopped early has no final return
+            if not trainer.stopped[k]:  # a seed stopped early has no final return
                 out.metrics.append((cfg.name, seed, "final_return", float(ret[k, -1])))
                 err = float(np.asarray(result.curves["reuse_error"])[k, -1])
                 out.metrics.append((cfg.name, seed, "final_reuse_error", err))
