@@ -45,6 +45,25 @@ def test_failures_are_recorded_and_retried_on_the_next_run(tmp_path):
         assert again.ran == 6 and st.jobs("s")[0]["attempts"] == 2
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_stop_after_starts_no_job_once_its_time_has_passed(tmp_path, workers):
+    """Jobs started before the time finish and are recorded; the rest stay pending, and the
+    next run starts them."""
+    slow = synthetic(sleep_s=1.0)  # each job sleeps 1 s
+    with Store(tmp_path / "t.db") as st:
+        none = run_sweep(slow, st, workers=workers, progress=False, stop_after_s=0)
+        assert (none.ran, none.not_started) == (0, 6) and st.counts("s")["done"] == 0
+        assert "6 not started (the --stop-after time had passed)" in none.summary()
+        # the first `workers` jobs start at once, then the time is up before they finish
+        out = run_sweep(slow, st, workers=workers, progress=False, stop_after_s=0.5)
+        assert (out.ran, out.not_started, out.failed) == (workers, 6 - workers, [])
+        assert st.counts("s") == {"pending": 6 - workers, "running": 0, "done": workers,
+                                  "failed": 0}  # fmt: skip
+        rest = run_sweep(slow, st, workers=workers, progress=False)
+        assert (rest.skipped, rest.ran, rest.not_started) == (workers, 6 - workers, 0)
+        assert "not started" not in rest.summary()
+
+
 def test_bad_runner_arguments(tmp_path):
     with Store(tmp_path / "x.db") as st:
         with pytest.raises(ValueError, match="backend must be one of"):
@@ -53,6 +72,10 @@ def test_bad_runner_arguments(tmp_path):
             run_sweep(synthetic(), st, workers=0)
         with pytest.raises(ValueError, match="--address is for --backend ray"):
             run_sweep(synthetic(), st, address="auto")
+        with pytest.raises(ValueError, match="stop-after must be a time >= 0"):
+            run_sweep(synthetic(), st, stop_after_s=-1)
+        with pytest.raises(ValueError, match="--stop-after is for --backend local"):
+            run_sweep(synthetic(), st, backend="ray", stop_after_s=60)
         assert st.sweeps() == []  # nothing registered
 
 

@@ -13,6 +13,10 @@ def test_sweep_status_export(tmp_path, capsys):
     assert main(["sweep", smoke, "--store", str(store), "--dry-run"]) == 0
     assert "smoke (synthetic): 6 jobs" in capsys.readouterr().out and not store.exists()
     args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--set", "sleep_s=0"]
+    assert main(args + ["--stop-after", "0"]) == 0  # no job starts: all stay pending
+    assert "0 run now (0 failed)" in (out := capsys.readouterr().out) and "6 not started" in out
+    assert main(args + ["--stop-after", "-1"]) == 2
+    assert "--stop-after must be minutes >= 0, got -1" in capsys.readouterr().err
     assert main(args) == 0
     assert "6 run now (0 failed)" in capsys.readouterr().out
     assert main(args) == 0

@@ -36,6 +36,10 @@ class SweepCommand:
     """List the jobs and what the store already holds; run nothing, write nothing."""
     progress: bool = True
     """Show the progress line (jobs done/total, failures, ETA, the running job)."""
+    stop_after: float | None = None
+    """Minutes: start no job after this time (local backend); running jobs finish, the rest
+    stay pending for the next run. For a session or allocation of known length: its length
+    less one job's duration, so that no job is cut off before it finishes."""
 
     def run(self) -> str:
         from biris.experiments.runner import run_sweep
@@ -44,6 +48,11 @@ class SweepCommand:
 
         if isinstance(self.retries, bool) or self.retries < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
+        stop_after_s = None
+        if self.stop_after is not None:
+            if not self.stop_after >= 0:
+                raise ValueError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
+            stop_after_s = 60.0 * self.stop_after
         sweep = load_sweep(self.file, list(self.set))  # every job checked before any work
         if self.dry_run:
             status = {}
@@ -58,7 +67,7 @@ class SweepCommand:
         with Store(self.store) as st:
             outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
                                 address=self.address, retries=self.retries,
-                                progress=self.progress)  # fmt: skip
+                                progress=self.progress, stop_after_s=stop_after_s)  # fmt: skip
         text = outcome.summary() + f"\nstore: {self.store}"
         if outcome.failed:
             raise ValueError(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")

@@ -109,15 +109,19 @@ class SweepOutcome:
     name: str
     total: int
     skipped: int  # already done before this run
-    ran: int
+    ran: int  # run to the end (done or failed) by this process
     failed: list[tuple[str, str]]  # (label, error)
     wall_s: float
+    not_started: int = 0  # left pending because the stop_after time had passed
 
     def summary(self) -> str:
         text = (
             f"sweep {self.name}: {self.total} jobs, {self.skipped} already done, "
             f"{self.ran} run now ({len(self.failed)} failed) in {self.wall_s:.1f} s"
         )
+        if self.not_started:
+            text += (f"; {self.not_started} not started (the --stop-after time had passed): "
+                     "the next run of the same command starts them")  # fmt: skip
         for label, err in self.failed:
             text += f"\n  failed: {label}: {err.splitlines()[-1] if err else ''}"
         return text
@@ -173,14 +177,26 @@ def run_sweep(
     retries: int = 1,
     progress: bool = True,
     stream=None,
+    stop_after_s: float | None = None,
 ) -> SweepOutcome:
-    """Run every job of ``sweep`` that the store does not hold as done."""
+    """Run every job of ``sweep`` that the store does not hold as done.
+
+    ``stop_after_s``: start no job once this many seconds have passed since the call (the
+    local backend only); the jobs running then finish, the rest stay pending. For a
+    session or a cluster allocation of known length, whose end would otherwise kill a job
+    that its checkpoints (on the machine's disk) cannot carry to the next one."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
         raise ValueError(f"workers must be >= 1, got {workers}")
     if address is not None and backend != "ray":
         raise ValueError("--address is for --backend ray")
+    if stop_after_s is not None:
+        if isinstance(stop_after_s, bool) or not stop_after_s >= 0:
+            raise ValueError(f"stop-after must be a time >= 0, got {stop_after_s!r}")
+        if backend != "local":
+            raise ValueError("--stop-after is for --backend local (a Ray run submits every "
+                             "job at once)")  # fmt: skip
     workers = default_workers(sweep.kind) if workers is None else int(workers)
     store.add_sweep(sweep)
     status = store.status(j.job_id for j in sweep.jobs)
@@ -192,8 +208,13 @@ def run_sweep(
     start = time.perf_counter()
     failed: list[tuple[str, str]] = []
     rev = git_revision()
+    ran, left = [0], [0]
+
+    def may_start() -> bool:
+        return stop_after_s is None or time.perf_counter() - start < stop_after_s
 
     def finish(job: Job, result=None, err: str | None = None, ck: str | None = None):
+        ran[0] += 1
         if err is None:
             store.record(job, result, rev)
             _clear_checkpoint(ck)
@@ -211,7 +232,10 @@ def run_sweep(
         if todo and backend == "ray":
             _run_ray(todo, store, finish, workers, address, retries, bar)
         elif todo and workers == 1:
-            for job in todo:
+            for i, job in enumerate(todo):
+                if not may_start():
+                    left[0] = len(todo) - i
+                    break
                 if not store.claim(job):
                     continue
                 ck = _checkpoint_dir(store, job)
@@ -226,10 +250,10 @@ def run_sweep(
                 else:
                     finish(job, result, ck=ck)
         elif todo:
-            _run_pool(todo, store, finish, workers, bar)
+            left[0] = _run_pool(todo, store, finish, workers, bar, may_start)
     bar.show(force=True, newline=True)
-    return SweepOutcome(sweep.name, len(sweep.jobs), skipped, len(todo), failed,
-                        time.perf_counter() - start)  # fmt: skip
+    return SweepOutcome(sweep.name, len(sweep.jobs), skipped, ran[0], failed,
+                        time.perf_counter() - start, left[0])  # fmt: skip
 
 
 # ---- process pool ------------------------------------------------------------------
@@ -267,7 +291,9 @@ def _pool_execute(job: dict, ck: str | None):
     return execute(job, ck, report)
 
 
-def _run_pool(todo, store, finish, workers, bar) -> None:
+def _run_pool(todo, store, finish, workers, bar, may_start) -> int:
+    """Run ``todo`` on ``workers`` processes; returns how many were not started because
+    ``may_start()`` said no."""
     from multiprocessing.managers import SyncManager
 
     ctx = mp.get_context("spawn")  # JAX and fork do not mix
@@ -281,7 +307,7 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
         try:
 
             def submit():  # claim a job only when a worker is free: "running" means running
-                while pending and len(running) < workers:
+                while pending and len(running) < workers and may_start():
                     job = pending.pop(0)
                     if store.claim(job):
                         ck = _checkpoint_dir(store, job)
@@ -314,6 +340,7 @@ def _run_pool(todo, store, finish, workers, bar) -> None:
         pool.shutdown()
     finally:
         manager.shutdown()
+    return len(pending)
 
 
 # ---- ray ---------------------------------------------------------------------------
