@@ -1,10 +1,13 @@
 """The runner on both backends: skipping finished jobs, failures, equal rows everywhere."""
 
 import io
+import os
+import socket
 
 import pytest
 
-from biris.experiments import Store, expand, run_sweep
+from biris.experiments import Store, expand, run_sweep, runner
+from biris.experiments.runner import SweepProgress
 from biris.experiments.store import TABLES
 
 
@@ -46,20 +49,23 @@ def test_failures_are_recorded_and_retried_on_the_next_run(tmp_path):
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_stop_after_starts_no_job_once_its_time_has_passed(tmp_path, workers):
+def test_stop_after_starts_no_job_once_its_time_has_passed(tmp_path, workers, monkeypatch):
     """Jobs started before the time finish and are recorded; the rest stay pending, and the
     next run starts them."""
-    slow = synthetic(sleep_s=1.0)  # each job sleeps 1 s
+    sweep = synthetic()
     with Store(tmp_path / "t.db") as st:
-        none = run_sweep(slow, st, workers=workers, progress=False, stop_after_s=0)
+        none = run_sweep(sweep, st, workers=workers, progress=False, stop_after_s=0)
         assert (none.ran, none.not_started) == (0, 6) and st.counts("s")["done"] == 0
         assert "6 not started (the --stop-after time had passed)" in none.summary()
-        # the first `workers` jobs start at once, then the time is up before they finish
-        out = run_sweep(slow, st, workers=workers, progress=False, stop_after_s=0.5)
+        # a clock on which each finished job takes 10 s: the first `workers` jobs start at
+        # once, and once one has finished the 5 s are up
+        monkeypatch.setattr(runner, "_clock", lambda: 10.0 * st.counts("s")["done"])
+        out = run_sweep(sweep, st, workers=workers, progress=False, stop_after_s=5)
         assert (out.ran, out.not_started, out.failed) == (workers, 6 - workers, [])
         assert st.counts("s") == {"pending": 6 - workers, "running": 0, "done": workers,
                                   "failed": 0}  # fmt: skip
-        rest = run_sweep(slow, st, workers=workers, progress=False)
+        monkeypatch.undo()
+        rest = run_sweep(sweep, st, workers=workers, progress=False)
         assert (rest.skipped, rest.ran, rest.not_started) == (workers, 6 - workers, 0)
         assert "not started" not in rest.summary()
 
@@ -91,6 +97,27 @@ def test_progress_line_counts_jobs(tmp_path):
     text = buf.getvalue()
     assert "[s] 0/6 jobs done, 0 failed" in text and "[s] 6/6 jobs done, 0 failed" in text
     assert "ETA" in text
+
+
+def test_progress_line_counts_other_processes_work(tmp_path):
+    """Two processes on one store: each line counts the jobs the other finished, and the
+    ETA shares the remaining jobs among them."""
+    bar = SweepProgress("s", 6, done=1, stream=io.StringIO(), workers=1, elsewhere=0)
+    bar.start -= 100.0  # one job took 100 s here
+    bar.job_finished("a", True, done=3, elsewhere=1)  # the other process finished one too
+    assert "[s] 3/6 jobs done" in bar.out.getvalue() and bar.eta() == pytest.approx(150, 0.01)
+    sweep = synthetic()
+    with Store(tmp_path / "o.db") as st:
+        st.add_sweep(sweep)
+        other = f"{socket.gethostname()}:{os.getppid()}"  # a live process, not this one
+        st.db.execute("UPDATE jobs SET status = 'running', owner = ? WHERE job_id = ?",
+                      (other, sweep.jobs[0].job_id))  # fmt: skip
+        st.db.commit()
+        assert st.running_elsewhere(j.job_id for j in sweep.jobs) == 1
+        buf = io.StringIO()
+        out = run_sweep(sweep, st, workers=1, stream=buf)
+        assert out.ran == 5 and st.counts("s")["running"] == 1  # its job is left to it
+        assert "[s] 5/6 jobs done" in buf.getvalue()
 
 
 def test_ray_backend_gives_the_rows_of_the_local_one(tmp_path):

@@ -49,8 +49,10 @@ class SweepProgress:
 
     name: str
     total: int
-    done: int = 0  # finished before this run or in it
+    done: int = 0  # finished before this run or in it (by any process, as the store says)
     failed: int = 0
+    workers: int = 1  # jobs this process runs at once
+    elsewhere: int = 0  # jobs of the sweep that other processes are running (the store)
     stream: object = None
     enabled: bool = True
     every_s: float = 1.0
@@ -68,7 +70,9 @@ class SweepProgress:
         elapsed = time.perf_counter() - self.start
         progress = self.finished_here + sum(self.fraction_running.values())
         remaining = self.total - self.done - self.failed - sum(self.fraction_running.values())
-        return elapsed / progress * remaining if progress > 0 else math.inf
+        # other processes on the same store share the remaining jobs, at this one's pace
+        share = self.workers / (self.workers + self.elsewhere)
+        return elapsed / progress * remaining * share if progress > 0 else math.inf
 
     def show(self, force: bool = False, newline: bool = False) -> None:
         if not self.enabled:
@@ -93,13 +97,20 @@ class SweepProgress:
         self.message = message
         self.show()
 
-    def job_finished(self, job_id: str, ok: bool, message: str = "") -> None:
+    def job_finished(self, job_id: str, ok: bool, message: str = "", done: int | None = None,
+                     elsewhere: int | None = None) -> None:  # fmt: skip
+        """``done``, ``elsewhere``: the store's count of the sweep's jobs done (this one
+        included) and run by other processes, so that the line counts their work too."""
         self.fraction_running.pop(job_id, None)
         self.finished_here += 1
         if ok:
             self.done += 1
         else:
             self.failed += 1
+        if done is not None:
+            self.done = done
+        if elsewhere is not None:
+            self.elsewhere = elsewhere
         self.message = message
         self.show(force=True, newline=not ok)
 
@@ -162,6 +173,9 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
+_clock = time.perf_counter  # the sweep's clock (wall_s, --stop-after); tests replace it
+
+
 def default_workers(kind: str) -> int:
     """table1 jobs use every core through XLA already; training jobs one core each."""
     return 1 if kind == "table1" else max(1, os.cpu_count() or 1)
@@ -202,16 +216,18 @@ def run_sweep(
     status = store.status(j.job_id for j in sweep.jobs)
     todo = [j for j in sweep.jobs if status.get(j.job_id) != "done"]
     skipped = len(sweep.jobs) - len(todo)
+    ids = [j.job_id for j in sweep.jobs]
     bar = SweepProgress(sweep.name, len(sweep.jobs), done=skipped, stream=stream,
-                        enabled=progress)  # fmt: skip
+                        enabled=progress, workers=workers,
+                        elsewhere=store.running_elsewhere(ids))  # fmt: skip
     bar.show(force=True)
-    start = time.perf_counter()
+    start = _clock()
     failed: list[tuple[str, str]] = []
     rev = git_revision()
     ran, left = [0], [0]
 
     def may_start() -> bool:
-        return stop_after_s is None or time.perf_counter() - start < stop_after_s
+        return stop_after_s is None or _clock() - start < stop_after_s
 
     def finish(job: Job, result=None, err: str | None = None, ck: str | None = None):
         ran[0] += 1
@@ -225,8 +241,10 @@ def run_sweep(
         stops = diverged_records(result.info, job.seeds) if err is None else []
         if stops:
             what = f"done, diverged ({'; '.join(diverged_text(d) for d in stops)})"
+        done = sum(v == "done" for v in store.status(ids).values())  # other processes' too
         bar.job_finished(job.job_id, err is None, f"{what}: {job.label} seeds "
-                         f"{job.seeds[0]}..{job.seeds[-1]}")  # fmt: skip
+                         f"{job.seeds[0]}..{job.seeds[-1]}", done,
+                         store.running_elsewhere(ids))  # fmt: skip
 
     with _sigterm_as_interrupt():
         if todo and backend == "ray":
@@ -253,7 +271,7 @@ def run_sweep(
             left[0] = _run_pool(todo, store, finish, workers, bar, may_start)
     bar.show(force=True, newline=True)
     return SweepOutcome(sweep.name, len(sweep.jobs), skipped, ran[0], failed,
-                        time.perf_counter() - start, left[0])  # fmt: skip
+                        _clock() - start, left[0])  # fmt: skip
 
 
 # ---- process pool ------------------------------------------------------------------

@@ -255,6 +255,13 @@ class Store:
         out = {r["job_id"]: r["status"] for r in rows}
         return out if job_ids is None else {j: out[j] for j in job_ids if j in out}
 
+    def running_elsewhere(self, job_ids: Iterable[str]) -> int:
+        """How many of these jobs another live process is running."""
+        ids = set(job_ids)
+        rows = self.db.execute("SELECT job_id, owner FROM jobs WHERE status = 'running'")
+        return sum(r["job_id"] in ids and r["owner"] != _owner() and _owner_alive(r["owner"])
+                   for r in rows)  # fmt: skip
+
     def counts(self, sweep: str | None = None) -> dict[str, int]:
         q = "SELECT status, COUNT(*) AS n FROM jobs"
         args: tuple = ()
