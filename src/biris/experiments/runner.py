@@ -224,13 +224,14 @@ def run_sweep(
     start = _clock()
     failed: list[tuple[str, str]] = []
     rev = git_revision()
-    ran, left = [0], [0]
+    ran = left = 0  # jobs run to the end here; jobs not started for --stop-after
 
     def may_start() -> bool:
         return stop_after_s is None or _clock() - start < stop_after_s
 
     def finish(job: Job, result=None, err: str | None = None, ck: str | None = None):
-        ran[0] += 1
+        nonlocal ran
+        ran += 1
         if err is None:
             store.record(job, result, rev)
             _clear_checkpoint(ck)
@@ -252,7 +253,7 @@ def run_sweep(
         elif todo and workers == 1:
             for i, job in enumerate(todo):
                 if not may_start():
-                    left[0] = len(todo) - i
+                    left = len(todo) - i
                     break
                 if not store.claim(job):
                     continue
@@ -268,10 +269,10 @@ def run_sweep(
                 else:
                     finish(job, result, ck=ck)
         elif todo:
-            left[0] = _run_pool(todo, store, finish, workers, bar, may_start)
+            left = _run_pool(todo, store, finish, workers, bar, may_start)
     bar.show(force=True, newline=True)
-    return SweepOutcome(sweep.name, len(sweep.jobs), skipped, ran[0], failed,
-                        _clock() - start, left[0])  # fmt: skip
+    return SweepOutcome(sweep.name, len(sweep.jobs), skipped, ran, failed,
+                        _clock() - start, left)  # fmt: skip
 
 
 # ---- process pool ------------------------------------------------------------------
