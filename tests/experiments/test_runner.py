@@ -102,10 +102,21 @@ def test_progress_line_counts_jobs(tmp_path):
 def test_progress_line_counts_other_processes_work(tmp_path):
     """Two processes on one store: each line counts the jobs the other finished, and the
     ETA shares the remaining jobs among them."""
-    bar = SweepProgress("s", 6, done=1, stream=io.StringIO(), workers=1, elsewhere=0)
+    store = {"done": 1, "elsewhere": 0}  # what the shared store says
+    bar = SweepProgress("s", 6, done=1, stream=io.StringIO(), workers=1,
+                        poll=lambda: (store["done"], store["elsewhere"]))  # fmt: skip
     bar.start -= 100.0  # one job took 100 s here
-    bar.job_finished("a", True, done=3, elsewhere=1)  # the other process finished one too
+    store.update(done=3, elsewhere=1)  # the other process finished one too
+    bar.job_finished("a", True)
     assert "[s] 3/6 jobs done" in bar.out.getvalue() and bar.eta() == pytest.approx(150, 0.01)
+    # a process that starts between two finished jobs is seen at the next poll
+    bar = SweepProgress("s", 6, stream=Terminal(), workers=1, every_s=0.0, poll_every_s=0.0,
+                        poll=lambda: (store["done"], store["elsewhere"]))  # fmt: skip
+    bar.show(force=True)
+    store.update(elsewhere=2)
+    bar.start -= 100.0
+    bar.job_progress("b", 0.5, "")  # half a job in 100 s: 200 s a job, 2.5 jobs left
+    assert bar.elsewhere == 2 and bar.eta() == pytest.approx(200 * 2.5 / 3, 0.01)
     sweep = synthetic()
     with Store(tmp_path / "o.db") as st:
         st.add_sweep(sweep)

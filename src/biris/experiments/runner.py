@@ -24,6 +24,7 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,11 +57,16 @@ class SweepProgress:
     stream: object = None
     enabled: bool = True
     every_s: float = 1.0
+    # () -> (jobs of the sweep done, jobs other processes run), from a store that other
+    # processes share: asked at each finished job and every poll_every_s in between
+    poll: Callable[[], tuple[int, int]] | None = None
+    poll_every_s: float = 30.0
     start: float = field(default_factory=time.perf_counter)
     finished_here: int = 0
     fraction_running: dict = field(default_factory=dict)
     message: str = ""
     _last: float = 0.0
+    _polled: float = -math.inf
 
     @property
     def out(self):
@@ -74,6 +80,12 @@ class SweepProgress:
         share = self.workers / (self.workers + self.elsewhere)
         return elapsed / progress * remaining * share if progress > 0 else math.inf
 
+    def refresh(self) -> None:
+        """Take the counts of jobs done and run elsewhere from ``poll`` (if any)."""
+        if self.poll is not None:
+            self.done, self.elsewhere = self.poll()
+            self._polled = time.perf_counter()
+
     def show(self, force: bool = False, newline: bool = False) -> None:
         if not self.enabled:
             return
@@ -82,6 +94,8 @@ class SweepProgress:
         if not force and now - self._last < (self.every_s if tty else 30.0):
             return
         self._last = now
+        if now - self._polled >= self.poll_every_s:  # a process started or ended since
+            self.refresh()
         line = (
             f"[{self.name}] {self.done}/{self.total} jobs done, {self.failed} failed | "
             f"elapsed {_fmt_s(now - self.start)} | ETA {_fmt_s(self.eta())}"
@@ -97,20 +111,14 @@ class SweepProgress:
         self.message = message
         self.show()
 
-    def job_finished(self, job_id: str, ok: bool, message: str = "", done: int | None = None,
-                     elsewhere: int | None = None) -> None:  # fmt: skip
-        """``done``, ``elsewhere``: the store's count of the sweep's jobs done (this one
-        included) and run by other processes, so that the line counts their work too."""
+    def job_finished(self, job_id: str, ok: bool, message: str = "") -> None:
         self.fraction_running.pop(job_id, None)
         self.finished_here += 1
         if ok:
             self.done += 1
         else:
             self.failed += 1
-        if done is not None:
-            self.done = done
-        if elsewhere is not None:
-            self.elsewhere = elsewhere
+        self.refresh()  # the store's counts, other processes' work included
         self.message = message
         self.show(force=True, newline=not ok)
 
@@ -217,9 +225,13 @@ def run_sweep(
     todo = [j for j in sweep.jobs if status.get(j.job_id) != "done"]
     skipped = len(sweep.jobs) - len(todo)
     ids = [j.job_id for j in sweep.jobs]
+
+    def poll() -> tuple[int, int]:  # other processes may share the store
+        done = sum(v == "done" for v in store.status(ids).values())
+        return done, store.running_elsewhere(ids)
+
     bar = SweepProgress(sweep.name, len(sweep.jobs), done=skipped, stream=stream,
-                        enabled=progress, workers=workers,
-                        elsewhere=store.running_elsewhere(ids))  # fmt: skip
+                        enabled=progress, workers=workers, poll=poll)  # fmt: skip
     bar.show(force=True)
     start = _clock()
     failed: list[tuple[str, str]] = []
@@ -242,10 +254,9 @@ def run_sweep(
         stops = diverged_records(result.info, job.seeds) if err is None else []
         if stops:
             what = f"done, diverged ({'; '.join(diverged_text(d) for d in stops)})"
-        done = sum(v == "done" for v in store.status(ids).values())  # other processes' too
-        bar.job_finished(job.job_id, err is None, f"{what}: {job.label} seeds "
-                         f"{job.seeds[0]}..{job.seeds[-1]}", done,
-                         store.running_elsewhere(ids))  # fmt: skip
+        bar.job_finished(
+            job.job_id, err is None, f"{what}: {job.label} seeds {job.seeds[0]}..{job.seeds[-1]}"
+        )
 
     with _sigterm_as_interrupt():
         if todo and backend == "ray":
