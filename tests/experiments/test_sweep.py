@@ -180,3 +180,17 @@ def test_reduced_100k_sweeps_share_the_table2_jobs():
         }, label
     assert sorted({j.label for j in per.jobs}) == ["sac", "sac+per", "td3", "td3+per"]
     assert len(per.jobs) == 40
+
+
+def test_reduced_200k_sweeps_share_the_table2_jobs():
+    table2 = load_sweep(ROOT / "sweeps/reduced/table2_200k.toml")
+    td3 = load_sweep(ROOT / "sweeps/reduced/table2_td3_200k.toml")
+    assert len(table2.jobs) == 40 and len(td3.jobs) == 20
+    assert {j.job_id for j in td3.jobs} == {
+        j.job_id for j in table2.jobs if j.label.startswith("td3")
+    }
+    assert all(j.params["steps"] == 200_000 for j in table2.jobs)
+    hc = load_sweep(ROOT / "sweeps/reduced/table2_halfcheetah_td3_200k.toml")
+    assert {j.job_id for j in hc.jobs} == {
+        j.job_id for j in td3.jobs if j.params["env"] == "HalfCheetah-v5"
+    }
