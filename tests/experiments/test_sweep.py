@@ -190,6 +190,13 @@ def test_reduced_200k_sweeps_share_the_table2_jobs():
         j.job_id for j in table2.jobs if j.label.startswith("td3")
     }
     assert all(j.params["steps"] == 200_000 for j in table2.jobs)
+    sac = load_sweep(ROOT / "sweeps/reduced/table2_sac_200k.toml")
+    assert len(sac.jobs) == 20
+    assert {j.job_id for j in sac.jobs} == {
+        j.job_id for j in table2.jobs if j.label.startswith("sac")
+    }
+    # whole seeds first: each seed's four jobs (two tasks x two variants) run before the next
+    assert [j.seeds[0] for j in sac.jobs] == [s for s in range(5) for _ in range(4)]
     hc = load_sweep(ROOT / "sweeps/reduced/table2_halfcheetah_td3_200k.toml")
     assert {j.job_id for j in hc.jobs} == {
         j.job_id for j in td3.jobs if j.params["env"] == "HalfCheetah-v5"

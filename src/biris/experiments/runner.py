@@ -295,7 +295,6 @@ def _exit_with_parent(parent: int) -> None:
     """In a helper process of the pool: exit once the sweep ``parent`` that started it is
     gone (killed, Ctrl-C), rather than run on with nobody to write its results. The pid
     comes from the parent: read here, it could already be init's."""
-    import threading
 
     def watch():
         while os.getppid() == parent:
