@@ -73,6 +73,17 @@ def test_console_script_exit_code_and_no_traceback():
     assert "Traceback" not in proc.stderr and "eps must be in" in proc.stderr
 
 
+def test_closed_stdout_stops_quietly_with_status_141():
+    """`biris ... | head` must not end in a BrokenPipeError traceback."""
+    cmd = [sys.executable, "-m", "biris.cli", "bound", "--m", "30", "--eps1", "0.1",
+           "--eps2", "0.2"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # the reader leaves before the first line is written
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == ""
+
+
 def test_parsing_arguments_imports_no_jax():
     """`biris --help` and argument errors stay fast: JAX, scipy and matplotlib load only
     when a command runs (the packages export their names lazily)."""

@@ -3,11 +3,13 @@
 Errors in the arguments (a ``ValueError`` from the library, raised before any work
 starts) are printed as one line and exit with status 2, with no traceback. A command
 whose result is printed but incomplete (a training run that stopped on a NaN loss)
-exits with status 1.
+exits with status 1. When the reader of standard output goes away (``biris ... | head``)
+the command stops quietly with status 141, as a Unix tool killed by SIGPIPE does.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Annotated
 
@@ -52,18 +54,23 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         out = cmd.run()
+        if isinstance(out, Output):
+            print(out.text, flush=True)
+            return out.status
+        if out:
+            print(out, flush=True)
+        return 0
     except ValueError as err:
         print(f"biris: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM during a sweep: no traceback
         print("biris: interrupted", file=sys.stderr)
         return 130
-    if isinstance(out, Output):
-        print(out.text)
-        return out.status
-    if out:
-        print(out)
-    return 0
+    except BrokenPipeError:
+        # Python's documented recipe: point stdout at /dev/null, or the flush at exit
+        # raises a second time and prints "Exception ignored ... BrokenPipeError".
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
