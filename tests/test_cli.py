@@ -79,8 +79,10 @@ def test_closed_stdout_stops_quietly_with_status_141():
            "--eps2", "0.2"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc.stdout.close()  # the reader leaves before the first line is written
+    status = proc.wait(timeout=120)  # what it writes to stderr fits the pipe's buffer
     err = proc.stderr.read()
-    assert proc.wait(timeout=120) == 141, err
+    proc.stderr.close()
+    assert status == 141, err
     assert err == ""
 
 
