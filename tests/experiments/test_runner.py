@@ -70,6 +70,39 @@ def test_stop_after_starts_no_job_once_its_time_has_passed(tmp_path, workers, mo
         assert "not started" not in rest.summary()
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_stop_after_does_not_count_jobs_another_process_took(tmp_path, workers, monkeypatch):
+    """Two processes share a store: of the jobs this one leaves for --stop-after, those the
+    other has finished or is running are not "not started" (the next run would not start
+    them); only the pending rest is."""
+    sweep = synthetic()
+    with Store(tmp_path / "t.db") as st:
+        st.add_sweep(sweep)
+        other = f"{socket.gethostname()}:{os.getppid()}"  # a live process, not this one
+        # the other process has run the last two jobs and is running the one before
+        for job in sweep.jobs[-2:]:
+            st.db.execute("UPDATE jobs SET status = 'done' WHERE job_id = ?", (job.job_id,))
+        st.db.execute("UPDATE jobs SET status = 'running', owner = ? WHERE job_id = ?",
+                      (other, sweep.jobs[-3].job_id))  # fmt: skip
+        st.db.commit()
+        # once this process has finished a job (10 s on this clock), the 5 s are up
+        ran_here = {"n": 0}
+        real = st.record
+
+        def record(*args, **kwargs):
+            ran_here["n"] += 1
+            real(*args, **kwargs)
+
+        monkeypatch.setattr(st, "record", record)
+        monkeypatch.setattr(runner, "_clock", lambda: 10.0 * ran_here["n"])
+        out = run_sweep(sweep, st, workers=workers, progress=False, stop_after_s=5)
+        # it ran `workers` of the first three jobs; the others were taken, or stay pending
+        assert out.ran == workers and out.not_started == 3 - workers
+        assert f"{3 - workers} not started" in out.summary()
+        assert st.counts("s") == {"pending": 3 - workers, "running": 1, "done": 2 + workers,
+                                  "failed": 0}  # fmt: skip
+
+
 def test_bad_runner_arguments(tmp_path):
     with Store(tmp_path / "x.db") as st:
         with pytest.raises(ValueError, match="backend must be one of"):

@@ -131,7 +131,8 @@ class SweepOutcome:
     ran: int  # run to the end (done or failed) by this process
     failed: list[tuple[str, str]]  # (label, error)
     wall_s: float
-    not_started: int = 0  # left pending because the stop_after time had passed
+    not_started: int = 0  # left pending because the stop_after time had passed, and
+    # neither done nor running in another process by the end
 
     def summary(self) -> str:
         text = (
@@ -236,7 +237,8 @@ def run_sweep(
     start = _clock()
     failed: list[tuple[str, str]] = []
     rev = git_revision()
-    ran = left = 0  # jobs run to the end here; jobs not started for --stop-after
+    ran = 0  # jobs run to the end here
+    left: list[Job] = []  # jobs not started here for --stop-after
 
     def may_start() -> bool:
         return stop_after_s is None or _clock() - start < stop_after_s
@@ -264,7 +266,7 @@ def run_sweep(
         elif todo and workers == 1:
             for i, job in enumerate(todo):
                 if not may_start():
-                    left = len(todo) - i
+                    left = todo[i:]
                     break
                 if not store.claim(job):
                     continue
@@ -282,8 +284,13 @@ def run_sweep(
         elif todo:
             left = _run_pool(todo, store, finish, workers, bar, may_start)
     bar.show(force=True, newline=True)
+    # of the jobs this process left, another process sharing the store may have run some
+    # or be running them: only the rest wait for the next run of the command
+    ids = [j.job_id for j in left]
+    elsewhere = store.running_elsewhere(ids)
+    not_started = sum(v != "done" for v in store.status(ids).values()) - elsewhere
     return SweepOutcome(sweep.name, len(sweep.jobs), skipped, ran, failed,
-                        _clock() - start, left)  # fmt: skip
+                        _clock() - start, not_started)  # fmt: skip
 
 
 # ---- process pool ------------------------------------------------------------------
@@ -320,8 +327,8 @@ def _pool_execute(job: dict, ck: str | None):
     return execute(job, ck, report)
 
 
-def _run_pool(todo, store, finish, workers, bar, may_start) -> int:
-    """Run ``todo`` on ``workers`` processes; returns how many were not started because
+def _run_pool(todo, store, finish, workers, bar, may_start) -> list[Job]:
+    """Run ``todo`` on ``workers`` processes; returns the jobs not started because
     ``may_start()`` said no."""
     from multiprocessing.managers import SyncManager
 
@@ -369,7 +376,7 @@ def _run_pool(todo, store, finish, workers, bar, may_start) -> int:
         pool.shutdown()
     finally:
         manager.shutdown()
-    return len(pending)
+    return pending
 
 
 # ---- ray ---------------------------------------------------------------------------
