@@ -152,6 +152,14 @@ def _error_text(err: BaseException) -> str:
     return f"{type(err).__name__}: {err}\n{tb[-4000:]}"
 
 
+def _done_and_elsewhere(store: Store, ids: list[str]) -> tuple[int, int]:
+    """Of these jobs, how many are done and how many another live process is running."""
+    if not ids:
+        return 0, 0
+    done = sum(v == "done" for v in store.status(ids).values())
+    return done, store.running_elsewhere(ids)
+
+
 def _checkpoint_dir(store: Store, job: Job) -> str | None:
     if store.path == ":memory:" or job.kind != "mujoco" or not job.params.get("checkpoint_every"):
         return None
@@ -228,8 +236,7 @@ def run_sweep(
     ids = [j.job_id for j in sweep.jobs]
 
     def poll() -> tuple[int, int]:  # other processes may share the store
-        done = sum(v == "done" for v in store.status(ids).values())
-        return done, store.running_elsewhere(ids)
+        return _done_and_elsewhere(store, ids)
 
     bar = SweepProgress(sweep.name, len(sweep.jobs), done=skipped, stream=stream,
                         enabled=progress, workers=workers, poll=poll)  # fmt: skip
@@ -286,9 +293,8 @@ def run_sweep(
     bar.show(force=True, newline=True)
     # of the jobs this process left, another process sharing the store may have run some
     # or be running them: only the rest wait for the next run of the command
-    ids = [j.job_id for j in left]
-    elsewhere = store.running_elsewhere(ids)
-    not_started = sum(v != "done" for v in store.status(ids).values()) - elsewhere
+    done, elsewhere = _done_and_elsewhere(store, [j.job_id for j in left])
+    not_started = len(left) - done - elsewhere
     return SweepOutcome(sweep.name, len(sweep.jobs), skipped, ran, failed,
                         _clock() - start, not_started)  # fmt: skip
 
