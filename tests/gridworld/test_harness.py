@@ -166,8 +166,12 @@ def test_buffers_are_prefixes_so_a_cell_alone_equals_it_in_a_grid():
     prepared = prepare_cell(TASK, seeds, 60)  # two sampling chunks
     alone = run_cell(TASK, 6, seeds, paper_methods())
     shared = run_cell(TASK, 6, seeds, paper_methods(), prepared=prepared)
-    np.testing.assert_array_equal(alone.j_hat, shared.j_hat)
-    np.testing.assert_array_equal(alone.j, shared.j)
+    # the same buffers exactly (integer visit counts) ...
+    np.testing.assert_array_equal(alone.buffer_return, shared.buffer_return)
+    # ... and the same numbers up to float32 rounding: a grid masks a longer stream, and
+    # XLA may order the reductions of another shape differently on another CPU
+    np.testing.assert_allclose(alone.j_hat, shared.j_hat, rtol=1e-5)
+    np.testing.assert_allclose(alone.j, shared.j, rtol=1e-5)
     small = prepare_cell(TASK, seeds, 6)
     assert small.m == 50 and prepared.m == 100
     np.testing.assert_array_equal(small.counts_u, prepared.counts_u[:, :50])

@@ -4,8 +4,9 @@ Per environment step (after the random warm-up), one compiled call does the grad
 update *and* picks the next behaviour action with the updated actor, so the host loop is
 ``env.step -> buffer.add -> buffer.sample -> step_fn -> update_priorities``. Each seed owns
 its environment, buffer (with its own ``np.random.Generator``), warm-up generator and JAX
-key, so a seed gives the same result trained alone or in a batch (the update is always
-vmapped, also for one seed).
+key, so a seed trained alone or in a batch follows the same course (the update is always
+vmapped, also for one seed); the numbers agree to float rounding, not bit for bit, since XLA
+may order a reduction differently for another batch size.
 
 Every ``eval_every`` steps: ``eval_episodes`` deterministic test episodes per seed, and
 the actor-critic reuse error of Sec. 4.3: mean ``Q(s, pi(s))`` over buffer states minus the

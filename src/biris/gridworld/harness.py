@@ -311,7 +311,8 @@ def prepare_cell(
     Trajectories come in chunks of ``SAMPLE_CHUNK`` per seed, chunk c with the key
     ``fold_in(fold_in(key(seed), 1), c)``: the buffer of size m is the first m
     trajectories of the seed's stream, so buffers of different sizes are nested and a
-    cell gives the same numbers alone or inside a grid.
+    cell alone or inside a grid trains on the same buffers (its numbers then agree to
+    within float32 rounding: the grid's arrays have another shape).
     """
     seeds = tuple(seeds)
     m_stream = -(-m // SAMPLE_CHUNK) * SAMPLE_CHUNK
