@@ -32,7 +32,7 @@ import numpy as np
 import optax
 
 from biris.gridworld import SUPPORTED_TASKS
-from biris.gridworld.harness import paper_methods
+from biris.gridworld.cell import paper_methods
 from biris.gridworld.policy import init_params, make_policy
 from biris.gridworld.table1 import TASK_LABELS, run_grid
 from biris.ope import ordinary_is_from_weights, weighted_is_from_weights

@@ -12,7 +12,7 @@ import pytest
 from scipy.special import softmax
 
 from biris.cli import main
-from biris.theory.commands import StabilityCommand
+from biris.cli.theory import StabilityCommand
 from biris.theory.enumeration import Bandit
 from biris.theory.stability import (
     OffPolicySPG,

@@ -12,17 +12,37 @@ TINY = [
 ]  # fmt: skip
 
 
-def test_train_prints_curve_and_saves_result(capsys, tmp_path):
-    out = tmp_path / "run.json"
+def test_train_prints_curve_records_the_run_and_saves_the_policy(capsys, tmp_path):
+    store, policy = tmp_path / "s.db", tmp_path / "actor.msgpack"
     argv = ["train", "--algo", "td3", "--replay", "per", "--biris-alpha", "0.05"]
-    argv += ["--env", "InvertedPendulum-v5", "--seeds", "2", "--out", str(out), *TINY]
+    argv += ["--env", "InvertedPendulum-v5", "--seeds", "2", "--store", str(store),
+             "--save-policy", str(policy), *TINY]  # fmt: skip
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "td3+per+biris on InvertedPendulum-v5, seeds 0..1" in text
-    assert "reuse error" in text and "Table 2 figure" in text
-    saved = json.loads(out.read_text())
-    assert saved["config"]["biris_alpha"] == 0.05 and saved["eval_steps"] == [60, 120]
-    assert len(saved["curves"]["return_mean"]) == 2
+    assert "reuse error" in text and "Best return" in text
+    assert "recorded as sweep train-td3-per-biris-InvertedPendulum-v5" in text
+    # the store holds the run as a sweep job would: the report shows it
+    assert main(["report", str(store), "--out", str(tmp_path / "r"), "--reps", "50"]) == 0
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert "claims" not in summary  # a user's own task: the paper's claims are not judged
+    (sweep,) = summary.values()
+    assert sweep["layout"] == "curves" and sweep["counts"]["done"] == 1
+    (row,) = sweep["curves"].values()
+    assert row["seeds"] == 2 and row["steps"] == 120
+    # the saved policy: two actors, tested again
+    assert main(["evaluate", str(policy), "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "td3+per+biris on InvertedPendulum-v5, 2 episodes per seed" in out and "| 1 " in out
+
+
+def test_saved_policy_is_refused_when_damaged_or_foreign(tmp_path, capsys):
+    bad = tmp_path / "p.msgpack"
+    bad.write_bytes(b"\x00not msgpack")
+    assert main(["evaluate", str(bad)]) == 2
+    assert "not a biris policy file" in capsys.readouterr().err
+    assert main(["evaluate", str(tmp_path / "missing")]) == 2
+    assert "no saved policy" in capsys.readouterr().err
 
 
 def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
@@ -55,56 +75,51 @@ def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message)
 
 def test_table2_tiny_grid(capsys, tmp_path):
     argv = ["table2", "--envs", "InvertedPendulum-v5", "--seeds", "1", *TINY]
-    png = tmp_path / "fig2.png"
-    assert main([*argv, "--out-dir", str(tmp_path), "--plot", str(png)]) == 0
+    assert main([*argv, "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
-    for name in ("sac", "sac+per", "sac+biris", "td3", "td3+per", "td3+biris"):
+    for name in ("SAC", "SAC+PER", "SAC+BIRIS", "TD3", "TD3+PER", "TD3+BIRIS"):
         assert f"| {name} " in text
-    assert len(list(tmp_path.glob("*.json"))) == 6
+    rows = (tmp_path / "table2.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6
+    png = tmp_path / "figures" / "table2_return_mean.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_ablations_tiny(capsys):
+def test_ablations_tiny(capsys, tmp_path):
     base = ["--env", "InvertedPendulum-v5", "--seeds", "1", *TINY]
-    assert main(["ablate", "clip", "--betas", "-10", *base]) == 0
+    assert main(["ablate", "clip", "--betas", "-10", *base, "--out", str(tmp_path / "c")]) == 0
     text = capsys.readouterr().out
-    assert "clip ablation" in text and "-10" in text
-    assert main(["ablate", "alpha", "--alphas", "0.05", *base]) == 0
-    assert "alpha ablation" in capsys.readouterr().out
-    assert main(["ablate", "clip", "--betas", "1.0", *base]) == 2
+    assert "Sweep `ablate-clip`" in text and "`--set biris_beta=[-10.0]`" in text
+    assert main(["ablate", "alpha", "--alphas", "0.05", *base, "--out", str(tmp_path / "a")]) == 0
+    assert "ablate-alpha" in capsys.readouterr().out
+    assert main(["ablate", "clip", "--betas", "1.0", *base, "--out", str(tmp_path / "x")]) == 2
     assert "biris_beta must be in" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
 
 
 def test_ablate_clip_in_pre_tanh_space(capsys, tmp_path):
     argv = ["ablate", "clip", "--betas", "-1", "--biris-space", "pre-tanh", "--env",
-            "InvertedPendulum-v5", "--seeds", "1", "--out-dir", str(tmp_path), *TINY]  # fmt: skip
+            "InvertedPendulum-v5", "--seeds", "1", "--out", str(tmp_path), *TINY]  # fmt: skip
     assert main(argv) == 0
-    assert "clip in pre-tanh space" in capsys.readouterr().out
-    (saved,) = tmp_path.glob("*.json")
-    assert json.loads(saved.read_text())["config"]["biris_space"] == "pre-tanh"
+    assert "sac+biris (pre-tanh)" in capsys.readouterr().out
     with pytest.raises(SystemExit) as exit_:  # a choice tyro checks while parsing
         main([*argv[:4], "--biris-space", "latent", *argv[6:]])
     assert exit_.value.code == 2 and "pre-tanh" in capsys.readouterr().err
 
 
-def test_a_diverged_run_is_printed_saved_and_exits_1(capsys, tmp_path):
+def test_a_diverged_run_is_printed_recorded_and_exits_1(capsys, tmp_path):
     """A NaN loss (the task's reward turns NaN after 100 steps) stops the run: its
-    evaluations before it are printed and saved, what stopped it is named, and the
+    evaluations before it are printed and recorded, what stopped it is named, and the
     command exits 1 (a result, but not the steps asked for)."""
-    out = tmp_path / "run.json"
+    store = tmp_path / "s.db"
     nan = [*TINY, "--steps", "300", "--env", "BirisTestNaNReward-v0"]
-    assert main(["train", *nan, "--out", str(out)]) == 1
+    assert main(["train", *nan, "--store", str(store)]) == 1
     io = capsys.readouterr()
     assert "sac on BirisTestNaNReward-v0, seeds 0..0, 300 steps (seed 0 stopped at step 1" in io.out
     assert "| 60 " in io.out and "(diverged)" in io.out
     assert "Stopped on a NaN or infinite loss" in io.out
     line = "sac on BirisTestNaNReward-v0 diverged: seed 0: critic_loss became nan at step "
     assert f"- {line}" in io.out and f"biris: {line}" in io.err
-    saved = json.loads(out.read_text())
-    (d,) = saved["diverged"]
-    assert (d["seed"], d["loss"], d["seeds"]) == (0, "critic_loss", [0])
-    assert 100 < d["step"] < 300 and saved["eval_steps"][-1] == d["last_eval"] < d["step"]
-    # a grid command prints every run, marks the diverged ones, and exits 1 as well
-    assert main(["ablate", "clip", "--betas", "-1", "--env", "BirisTestNaNReward-v0", *nan]) == 1
-    text = capsys.readouterr().out
-    assert "(diverged)" in text and "sac+biris on BirisTestNaNReward-v0 diverged" in text
+    assert main(["status", str(store)]) == 0
+    status = capsys.readouterr().out
+    assert "diverged: train-sac-BirisTestNaNReward-v0: sac seeds [0]: seed 0: critic_loss" in status

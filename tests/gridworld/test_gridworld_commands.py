@@ -20,38 +20,67 @@ def _png_ok(path, min_px=200):
 def test_table1_quick_writes_every_output(tmp_path, capsys):
     assert main(["table1", "--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr()
-    assert "[2/2] 8x8 m=30" in out.err  # progress lines
-    md = (tmp_path / "table1.md").read_text()
-    assert "PG+WIS+BIRIS" in md and "(0.57)" in md and "(2.04)" in md
+    assert "[table1-quick] 2/2 jobs done" in out.err  # the sweep's progress line
+    md = (tmp_path / "report.md").read_text()
+    assert "PG+WIS+BIRIS" in md and "(0.57)" in md and "(2.04)" in md and md in out.out
     rows = list(csv.DictReader((tmp_path / "table1.csv").open()))
     assert len(rows) == 8 and {r["task"] for r in rows} == {"5x5", "8x8"}
     for r in rows:
         assert 0.0 <= float(r["bound_coverage"]) <= 1.0 and float(r["mean_j"]) > 0
-    runs = list(csv.DictReader((tmp_path / "runs.csv").open()))
-    assert len(runs) == 2 * 4 * 20
-    _png_ok(tmp_path / "boxplots.png")
-    _png_ok(tmp_path / "fig1b.png")
-    assert not list(tmp_path.glob("*.tmp*"))
+    _png_ok(tmp_path / "figures" / "table1-quick_boxplots.png")
+    _png_ok(tmp_path / "figures" / "table1-quick_fig1b.png")
+    assert not list(tmp_path.rglob("*.tmp*"))
+
+
+def test_table1_resumes_from_its_store(tmp_path, capsys):
+    """--store keeps the jobs: the same command again runs nothing and gives the same table."""
+    argv = ["table1", "--tasks", T5, "--sizes", "3", "--seeds", "2", "--steps", "2",
+            "--store", str(tmp_path / "s.db"), "--no-progress"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    a, b = ((tmp_path / d / "table1.csv").read_text() for d in "ab")
+    assert a == b
+    assert main(["status", str(tmp_path / "s.db")]) == 0
+    assert "| table1 " in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("flag", [["--tasks", T5], ["--sizes", "40"], ["--seeds", "3"]])
+def test_quick_with_explicit_tasks_sizes_or_seeds_is_refused(flag, tmp_path, capsys):
+    assert main(["table1", "--quick", *flag, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("biris: error: --quick fixes") and flag[0] in err[-1]
+    assert not (tmp_path / "o").exists()
 
 
 def test_tradeoff_and_grad_steps_small(tmp_path):
     argv = ["tradeoff", "--tasks", T5, "--seeds", "3", "--alphas", "0.1", "1",
             "--step-counts", "5", "--lrs", "5e-5", "--out", str(tmp_path / "t")]  # fmt: skip
     assert main(argv) == 0
-    text = (tmp_path / "t" / "tradeoff.md").read_text()
+    text = (tmp_path / "t" / "report.md").read_text()
     assert "verdict" in text
-    fam = {
-        r["method"]: r["family"] for r in csv.DictReader((tmp_path / "t" / "tradeoff.csv").open())
-    }
-    assert fam["IS+BIRIS a=0"] == "base" and fam["IS+BIRIS a=0.1"] == "BIRIS (alpha)"
-    assert fam["IS steps=5"] == "fewer steps" and fam["WIS lr=5e-05"] == "smaller lr"
-    _png_ok(tmp_path / "t" / "tradeoff.png")
+    verdicts = list(csv.DictReader((tmp_path / "t" / "tradeoff.csv").open()))
+    assert {float(r["alpha"]) for r in verdicts} == {0.1, 1.0}
+    assert {r["estimator"] for r in verdicts} == {"is", "wis"}
+    _png_ok(tmp_path / "t" / "figures" / "tradeoff_tradeoff.png")
     argv = ["grad-steps", "--tasks", T5, "--seeds", "3", "--checkpoints", "5", "15",
             "--out", str(tmp_path / "g")]  # fmt: skip
     assert main(argv) == 0
     rows = list(csv.DictReader((tmp_path / "g" / "grad_steps.csv").open()))
     assert sorted({int(r["steps"]) for r in rows}) == [5, 15] and len(rows) == 8
-    _png_ok(tmp_path / "g" / "grad_steps.png")
+    _png_ok(tmp_path / "g" / "figures" / "grad-steps_grad_steps.png")
+
+
+def test_tradeoff_recipes_and_their_families():
+    from biris.gridworld.cell import sweep_methods
+    from biris.gridworld.tradeoff import _family
+
+    methods = sweep_methods(("is",), (0.0, 0.1), (5,), (5e-5,), 1e-4, 20)
+    names = [m.name for m in methods]
+    assert names == ["IS+BIRIS a=0", "IS+BIRIS a=0.1", "IS steps=5", "IS lr=5e-05"]
+    assert [(m.alpha, m.lr, m.steps) for m in methods] == [
+        (0.0, 1e-4, 20), (0.1, 1e-4, 20), (0.0, 1e-4, 5), (0.0, 5e-5, 20)]  # fmt: skip
+    assert [_family(n) for n in names[1:]] == ["BIRIS (alpha)", "fewer steps", "smaller lr"]
 
 
 @pytest.mark.parametrize(
@@ -59,7 +88,7 @@ def test_tradeoff_and_grad_steps_small(tmp_path):
     [
         (["table1", "--tasks", "MiniGrid-Nope-v0"], "Supported task ids"),
         (["table1", "--tasks", "MiniGrid-DoorKey-5x5-v0"], "DoorKey"),
-        (["table1", "--sizes", "1"], "m (buffer size) must be an integer >= 2"),
+        (["table1", "--sizes", "1"], "m must be an integer >= 2"),
         (["table1", "--seeds", "0"], "seeds must be an integer >= 1"),
         (["table1", "--alpha", "-1"], "alpha must be in"),
         (["table1", "--delta", "0"], "delta must be in"),
@@ -99,6 +128,6 @@ def test_random_layout_task_needs_a_layout_seed(tmp_path, capsys):
     assert "layout" in capsys.readouterr().err
     argv = ["table1", "--tasks", fr, "--layout-seed", "0", "--sizes", "2", "--seeds", "2",
             "--steps", "2", "--out", str(tmp_path / "b")]  # fmt: skip
-    assert main(argv) == 0
+    assert main([*argv, "--no-progress"]) == 0
     rows = list(csv.DictReader((tmp_path / "b" / "table1.csv").open()))
     assert len(rows) == 4 and all(float(r["mean_j"]) > 0 for r in rows)

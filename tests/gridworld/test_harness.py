@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from biris.gridworld import build_mdp
-from biris.gridworld.harness import Method, _log_weights, _tables, paper_methods, run_cell
+from biris.gridworld.cell import Method, paper_methods
+from biris.gridworld.harness import _log_weights, _tables, run_cell
 from biris.gridworld.policy import PatchConv2x2, _max_pool_2x2, init_params, make_policy
 from biris.ope import trajectory_log_weights
 

@@ -17,7 +17,8 @@ import pytest
 from biris.cli import main
 from biris.experiments import Store, expand, load_sweep, run_sweep
 from biris.report import build_report
-from biris.report.build import _varied_keys, probability_of_improvement
+from biris.report.aggregates import probability_of_improvement
+from biris.report.mujoco import _varied_keys
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = dict(env="InvertedPendulum-v5", steps=200, warmup=64, batch_size=32, hidden=[16, 16],
@@ -118,7 +119,7 @@ def test_report_sections_tables_and_figures(report):
 
 
 def test_ablation_sets_biris_runs_against_the_same_run_without_it(store, report):
-    from biris.report.build import mujoco_results
+    from biris.report.mujoco import mujoco_results
 
     out = report[0]
     onoff = json.loads((out / "summary.json").read_text())["onoff"]["ablation"]
@@ -188,23 +189,23 @@ def test_probability_of_improvement_is_rliables():
 
 
 def test_bootstrap_cis_repeat_and_leave_numpys_global_state_alone():
-    from biris.report.build import _rliable_pairs
+    from biris.report.aggregates import rliable_pairs
 
     rng = np.random.default_rng(1)
     pairs = {"a": (rng.normal(size=(6, 3)), rng.normal(size=(6, 3)))}
     np.random.seed(123)  # noqa: NPY002
     before = np.random.random()  # noqa: NPY002
     np.random.seed(123)  # noqa: NPY002
-    first = _rliable_pairs(pairs, 100, 0)
+    first = rliable_pairs(pairs, 100, 0)
     assert np.random.random() == before  # noqa: NPY002
-    assert _rliable_pairs(pairs, 100, 0) == first
-    assert _rliable_pairs(pairs, 100, 1) != first
+    assert rliable_pairs(pairs, 100, 0) == first
+    assert rliable_pairs(pairs, 100, 1) != first
 
 
 def test_published_curve_rows_compare_at_equal_updates():
     from biris.agents import RunResult, make_config
-    from biris.agents.config import TIANSHOU_CURVES
-    from biris.report.build import _published_rows
+    from biris.published import TIANSHOU_CURVES
+    from biris.report.mujoco import _published_rows
 
     def run(algo, env, warmup, eval_steps, returns):
         cfg = make_config(algo, env=env, steps=eval_steps[-1], warmup=warmup, eval_every=5000)
@@ -298,8 +299,7 @@ def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, ca
             assert 100 < d["step"] < 150
             rows = st.curves(j["job_id"])
             assert {r["step"] for r in rows} == {50, 100}
-            names = {r["name"] for r in st.metrics(j["job_id"])}
-            assert names == {"best_return"}  # no final return: it did not get to the end
+            assert not st.metrics(j["job_id"])  # a training job's results are its curves
     capsys.readouterr()
     assert main(["status", str(tmp_path / "r.db")]) == 0
     status = capsys.readouterr().out
@@ -329,9 +329,6 @@ def test_one_seed_of_a_job_diverges_and_its_other_seeds_finish(tmp_path, capsys)
         rows = st.curves(j["job_id"])
         assert {r["step"] for r in rows if r["seed"] == 0} == {50, 100, 150, 200}
         assert {r["step"] for r in rows if r["seed"] == 1} == {50, 100}
-        names = {(m["seed"], m["name"]) for m in st.metrics(j["job_id"])}
-        assert (0, "final_return") in names and (1, "final_return") not in names
-        assert (1, "best_return") in names
     capsys.readouterr()
     assert main(["status", str(tmp_path / "r.db")]) == 0
     status = capsys.readouterr().out
@@ -345,8 +342,8 @@ def test_one_seed_of_a_job_diverges_and_its_other_seeds_finish(tmp_path, capsys)
 
 def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
     from biris.agents import make_config
-    from biris.agents.training import RunResult
-    from biris.report.build import _smoothness
+    from biris.agents.result import RunResult
+    from biris.report.mujoco import _smoothness
 
     nan = np.nan
     r = RunResult(make_config("sac", warmup=5), [0, 1], [10, 20, 30],
@@ -362,8 +359,8 @@ def test_evaluations_before_the_warm_up_ends_do_not_count():
     """They test the untrained actor (on Ant-v5 it stands still and scores ~980, more than
     most runs there reach by 100k steps): the figures are of the evaluations after it."""
     from biris.agents import make_config
-    from biris.agents.training import RunResult
-    from biris.report.build import _smoothness
+    from biris.agents.result import RunResult
+    from biris.report.mujoco import _smoothness
 
     r = RunResult(make_config("sac", warmup=10), [0, 1], [5, 10, 20, 30],
                   {"return_mean": np.array([[980.0, 970.0, 300.0, 500.0],

@@ -33,59 +33,6 @@ PAPER_TASKS = (
 )
 """Gymnasium MuJoCo v5 tasks (Table 2 has the first five; Hopper is extra)."""
 
-# The paper's Table 2 (best return, mean +- std over 10 seeds, 1M steps), by our config name.
-_PAPER_TABLE2_ROWS = {
-    "sac": [(5797.9, 492.1), (12096.6, 597.7), (5145.4, 567.4), (4581.1, 541.4), (1000.0, 0.0)],
-    "sac+per": [(6133.5, 269.0), (11695.1, 603.2), (4860.8, 1117.1), (4320.5, 392.5),
-                (1000.0, 0.0)],
-    "sac+biris": [(5843.8, 159.9), (12516.5, 613.3), (5466.1, 493.9), (4836.3, 405.6),
-                  (1000.0, 0.0)],
-    "td3": [(5215.7, 488.2), (10147.6, 1291.6), (5012.9, 211.1), (4223.0, 350.5),
-            (1000.0, 0.0)],
-    "td3+per": [(5351.1, 530.1), (10091.4, 830.3), (4365.5, 608.3), (3879.6, 557.2),
-                (1000.0, 0.0)],
-    "td3+biris": [(5675.1, 132.6), (10774.2, 907.0), (5117.9, 181.6), (4189.4, 485.9),
-                  (1000.0, 0.0)],
-}  # fmt: skip
-PAPER_TABLE2: dict[tuple[str, str], tuple[float, float]] = {
-    (name, env): v
-    for name, row in _PAPER_TABLE2_ROWS.items()
-    for env, v in zip(PAPER_TASKS[:5], row)
-}
-"""(config name, task) -> the paper's (mean, std); Table 2's columns are PAPER_TASKS[:5]."""
-
-# Tianshou's published MuJoCo learning curves (mean +- std over 10 seeds of the test return),
-# read off thu-ml/tianshou docs/_static/js/mujoco/benchmark/<task>-v3/result.json. Their x
-# axis counts environment steps *after* the random warm-up (10k for SAC, 25k for TD3), that
-# is gradient updates; the tasks are the v3 versions of our v5 ones. Kept at the update
-# counts that laptop budgets reach.
-_TIANSHOU_UPDATES = (5_000, 10_000, 15_000, 20_000, 25_000, 30_000, 50_000, 75_000, 90_000,
-                     100_000, 150_000, 175_000, 190_000, 200_000)  # fmt: skip
-_TIANSHOU_ROWS = {
-    ("sac", "HalfCheetah-v5"): [(10.2, 23.2), (865.4, 486.6), (1814.3, 570.1), (2641.1, 503.3),
-                                (3365.0, 417.6), (3525.4, 501.1), (4747.2, 345.0),
-                                (5851.5, 371.9), (6212.8, 437.2), (6514.6, 514.2),
-                                (7464.9, 720.8), (7943.5, 887.9), (7877.4, 762.8),
-                                (8207.6, 928.3)],
-    ("td3", "HalfCheetah-v5"): [(-491.8, 108.8), (-262.0, 291.8), (939.4, 527.7),
-                                (1252.1, 495.5), (2023.2, 523.9), (2470.4, 572.3),
-                                (3891.1, 538.9), (4715.3, 387.3), (5098.3, 380.6),
-                                (5335.8, 376.5), (6110.8, 399.8), (6488.1, 564.2),
-                                (6623.9, 606.1), (6720.7, 617.2)],
-    ("sac", "Walker2d-v5"): [(384.2, 91.1), (311.5, 92.5), (341.6, 61.7), (332.7, 100.0),
-                             (381.5, 156.4), (397.0, 101.5), (695.4, 413.9), (887.8, 670.6),
-                             (843.5, 707.1), (1305.2, 795.1), (1981.0, 1216.3),
-                             (2230.1, 1255.8), (2449.8, 1421.6), (2530.5, 1300.1)],
-    ("td3", "Walker2d-v5"): [(158.8, 149.1), (328.1, 149.4), (233.9, 69.3), (201.1, 80.6),
-                             (225.4, 94.8), (239.6, 96.1), (302.3, 90.5), (372.7, 84.5),
-                             (388.8, 102.2), (483.2, 173.9), (734.8, 482.4),
-                             (661.2, 281.8), (824.0, 398.4), (941.3, 365.0)],
-}  # fmt: skip
-TIANSHOU_CURVES: dict[tuple[str, str], dict[int, tuple[float, float]]] = {
-    key: dict(zip(_TIANSHOU_UPDATES, row, strict=True)) for key, row in _TIANSHOU_ROWS.items()
-}
-"""(algo, task) -> {gradient updates: Tianshou's (mean, std) test return} (see above)."""
-
 _ALGO_DEFAULTS = {
     "sac": {"actor_lr": 1e-3, "critic_lr": 1e-3, "warmup": 10_000},
     "td3": {"actor_lr": 3e-4, "critic_lr": 3e-4, "warmup": 25_000},

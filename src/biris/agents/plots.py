@@ -7,7 +7,7 @@ import os
 import numpy as np
 
 from biris._plotting import new_figure, save_png
-from biris.agents.training import RunResult
+from biris.agents.result import RunResult
 
 
 def plot_curves(

@@ -20,9 +20,7 @@ exact MuJoCo state and the curves; resuming continues bit for bit.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import functools
-import json
 import math
 import os
 import pickle
@@ -41,20 +39,12 @@ from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig
 from biris.agents.envs import TaskSpec, make_env, restore, snapshot, supports_snapshot, task_spec
 from biris.agents.networks import uniform_log_density
+from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
 
 CHECKPOINT_FILE = "checkpoint.pkl"
-EVAL_FIELDS = (
-    "return_mean",
-    "return_std",
-    "q_buffer",
-    "q_init",
-    "mc_return",
-    "reuse_error",
-    "reuse_error_init",
-)
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -84,76 +74,6 @@ class NonFiniteLossError(FloatingPointError):
 
 def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
     return (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
-
-
-@dataclass
-class RunResult:
-    """Evaluation curves of one run: ``curves[name]`` has shape (n_seeds, n_evals), NaN
-    where a seed has no evaluation (it stopped on a NaN loss before that step; each such
-    stop is one dict of ``diverged``, its ``seeds`` the seeds it stopped)."""
-
-    config: ExperimentConfig
-    seeds: list[int]
-    eval_steps: list[int]
-    curves: dict[str, np.ndarray]
-    wall_s: float = 0.0
-    steps_per_s: float = 0.0
-    git_revision: str | None = None
-    diverged: list[dict] = field(default_factory=list)
-
-    def learned(self) -> np.ndarray:
-        """Which evaluations come after the random warm-up (step > warmup): those of an
-        actor that has learned. The ones before test the untrained actor, the same for
-        every variant of a seed; on Ant-v5 it stands still and scores ~980, more than
-        most runs there reach by 100k steps, so the figures leave them out."""
-        return np.asarray(self.eval_steps, dtype=np.int64) > self.config.resolve().warmup
-
-    def complete(self) -> tuple[list[int], np.ndarray]:
-        """The evaluations after the warm-up that every seed reached: (steps,
-        return_mean[:, those])."""
-        r = np.asarray(self.curves["return_mean"])
-        keep = ~np.isnan(r).any(axis=0) & self.learned()
-        return [t for t, k in zip(self.eval_steps, keep) if k], r[:, keep]
-
-    def table2_figure(self) -> tuple[float, float]:
-        """Tianshou's figure: max over evaluations of the across-seed mean return, with the
-        across-seed std at that evaluation (over the evaluations after the warm-up that
-        every seed reached)."""
-        _, r = self.complete()
-        if not r.shape[1]:
-            return math.nan, math.nan
-        mean = r.mean(axis=0)
-        k = int(np.argmax(mean))
-        return float(mean[k]), float(r[:, k].std())
-
-    def best_per_seed(self) -> tuple[float, float]:
-        """Each seed's best evaluation (of those after the warm-up it reached), then mean
-        and std over seeds."""
-        best = self.best()
-        return float(best.mean()), float(best.std())
-
-    def best(self) -> np.ndarray:
-        """Each seed's best evaluation return, over the evaluations after the warm-up that
-        it reached."""
-        r = np.asarray(self.curves["return_mean"])[:, self.learned()]
-        return np.array([row[~np.isnan(row)].max() if (~np.isnan(row)).any() else math.nan
-                         for row in r])  # fmt: skip
-
-    def to_json(self) -> dict:
-        return {
-            "config": dataclasses.asdict(self.config),
-            "name": self.config.name,
-            "seeds": self.seeds,
-            "eval_steps": self.eval_steps,
-            "curves": {k: np.asarray(v).tolist() for k, v in self.curves.items()},
-            "wall_s": self.wall_s,
-            "steps_per_s": self.steps_per_s,
-            "git_revision": self.git_revision,
-            "diverged": self.diverged,
-        }
-
-    def save(self, path: str | os.PathLike) -> None:
-        Path(path).write_text(json.dumps(self.to_json(), indent=1))
 
 
 class _Scalars:

@@ -18,7 +18,6 @@ that only reads its file, does not pay for them.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -27,6 +26,8 @@ from typing import Any
 import numpy as np
 
 from biris._checks import check_int, check_real
+from biris.agents.result import EVAL_FIELDS
+from biris.gridworld.cell import check_cell, paper_methods, sweep_methods
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
 
@@ -117,52 +118,33 @@ class Table1Kind(Kind):
     params = Table1Params
 
     def normalise(self, params: dict) -> dict:
-        from biris.gridworld.commands import check_tasks
-        from biris.gridworld.harness import INITS, SAMPLERS, paper_methods
-
         listed = ("methods", "alphas", "step_counts", "lrs", "checkpoints")
         tuples = {k: tuple(params[k]) for k in listed if params.get(k) is not None}
         p = Table1Params(**{**params, **tuples})
         if p.recipe not in RECIPES:
             raise ValueError(f"recipe must be one of {RECIPES}, got {p.recipe!r}")
-        if p.recipe == "tradeoff":
-            for a in p.alphas:
-                check_real("alphas", a, low=0.0)
-            for n in p.step_counts:
-                check_int("step_counts", n, minimum=0)
-            for lr in p.lrs:
-                check_real("lrs", lr, low=0.0)
-        check_int("m", p.m, minimum=2)
-        check_int("steps", p.steps, minimum=0)
-        check_real("alpha", p.alpha, low=0.0)
-        check_real("lr", p.lr, low=0.0)
-        check_real("delta", p.delta, low=0.0, high=1.0, low_open=True, high_open=True)
-        if p.init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, got {p.init!r}")
-        if p.sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {p.sampler!r}")
         known = [mt.name for mt in paper_methods()]
         if p.recipe == "paper" and (not p.methods or any(m not in known for m in p.methods)):
             raise ValueError(f"methods must be a non-empty subset of {known}, got {p.methods}")
-        check_tasks([p.task], p.layout_seed)
-        d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(p).items()}
         if p.checkpoints is not None:
             if p.recipe != "paper":
                 raise ValueError("checkpoints go with recipe = 'paper'")
-            cks = [check_int("checkpoint", c, minimum=1) for c in p.checkpoints]
-            if not cks or cks != sorted(set(cks)):
-                raise ValueError(f"checkpoints must be increasing step counts, got {cks}")
+            for c in p.checkpoints:
+                check_int("checkpoint", c, minimum=1)
+        d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(p).items()}
         for k in _UNUSED[p.recipe] + (("checkpoints",) if p.checkpoints is None else ()):
             d.pop(k)
+        # the one check of a cell's arguments, as run_cell makes it (the methods check
+        # their alpha, lr and steps)
+        check_cell(p.task, p.m, (0,), self.methods(d), init=p.init, sampler=p.sampler,
+                   delta=p.delta, checkpoints=p.checkpoints,
+                   layout_seed=p.layout_seed)  # fmt: skip
         return d
 
     def label(self, params: dict) -> str:
         return f"{params['task']} m={params['m']}"
 
     def methods(self, params: dict):
-        from biris.gridworld.commands import sweep_methods
-        from biris.gridworld.harness import paper_methods
-
         if params.get("recipe", "paper") == "tradeoff":
             alphas = tuple(params["alphas"])
             alphas = alphas if 0.0 in alphas else (0.0, *alphas)  # the base recipe anchors both
@@ -198,28 +180,6 @@ def _experiment_config_type():
     from biris.agents.config import ExperimentConfig
 
     return ExperimentConfig
-
-
-def diverged_records(info: dict, seeds) -> list[dict]:
-    """The seeds of a mujoco job that stopped on a NaN or infinite loss: one entry per
-    stop, its ``seeds`` those it stopped. Jobs recorded before seeds could stop singly hold
-    one entry (a dict, not a list), which stopped every seed of the job (``seeds``)."""
-    d = info.get("diverged")
-    if not d:
-        return []
-    if isinstance(d, dict):
-        return [d | {"seeds": list(seeds)}]
-    return list(d)
-
-
-def diverged_text(d: dict) -> str:
-    """One line for a seed recorded as diverged (an entry of ``diverged_records``)."""
-    kept = (f"evaluations to step {d['last_eval']} kept" if d.get("last_eval") is not None
-            else "no evaluation before it")  # fmt: skip
-    return (
-        f"seed {d['seed']}: {d['loss']} became {d['value']} at step "
-        f"{d['step']} (update {d['update']}); {kept}"
-    )
 
 
 class MujocoKind(Kind):
@@ -270,64 +230,41 @@ class MujocoKind(Kind):
         if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
             raise ValueError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
 
-    def run(self, params, seeds, context) -> JobResult:
-        from pathlib import Path
+    def params_of(self, cfg) -> dict:
+        """A config's parameters as a job holds them (normalised; seeds apart)."""
+        d = dataclasses.asdict(cfg)
+        d.pop("seed")
+        d.pop("seeds")
+        return self.normalise(d)
 
-        from biris.agents.training import (
-            CHECKPOINT_FILE,
-            EVAL_FIELDS,
-            NonFiniteLossError,
-            Trainer,
-        )
+    def run(self, params, seeds, context) -> JobResult:
+        from biris.agents.driver import run_training
+        from biris.agents.envs import make_env, supports_snapshot
 
         cfg = self.config(params, seeds)
         ck = context.checkpoint_dir
-        if ck is not None and (Path(ck) / CHECKPOINT_FILE).exists():
-            trainer = Trainer.resume(ck)
-        else:
-            try:
-                trainer = Trainer(cfg, checkpoint_dir=ck)
-            except ValueError:  # a task without MuJoCo snapshots: run without checkpoints
-                if ck is None:
-                    raise
-                trainer = Trainer(cfg)
-        chunk = max(1000, cfg.steps // 200)
-        start = time.perf_counter()
-        try:
-            while trainer.step < cfg.steps:
-                trainer.run(until=trainer.step + chunk)
-                last = (np.nanmean(trainer.curves["return_mean"][-1]) if trainer.eval_steps
-                        else math.nan)  # fmt: skip
-                rate = trainer.step / max(time.perf_counter() - start, 1e-9)
-                context.report(trainer.step / cfg.steps,
-                               f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
-                               f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
-        except NonFiniteLossError:
-            # every seed stopped: a result, not a failure, like a seed that stopped alone;
-            # the evaluations up to there are what it achieved (its best return stands),
-            # and the report marks it and the steps it lacks
-            pass
-        result = trainer.result()
-        out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
-        if result.diverged:
-            out.info["diverged"] = result.diverged
-        ret = np.asarray(result.curves["return_mean"])
-        reached = ~np.isnan(ret)  # a stopped seed has no evaluation after its stop
-        for name in EVAL_FIELDS:
-            curve = np.asarray(result.curves[name])
-            for k, seed in enumerate(result.seeds):
-                for j, step in enumerate(result.eval_steps):
-                    if reached[k, j]:
-                        out.curves.append((cfg.name, seed, name, int(step),
-                                           float(curve[k, j])))  # fmt: skip
+        if ck is not None and not supports_snapshot(make_env(cfg.env)):
+            ck = None  # a task without exact snapshots runs without checkpoints
+        return mujoco_job_result(run_training(cfg, checkpoint_dir=ck, progress=context.report))
+
+
+def mujoco_job_result(result) -> JobResult:
+    """What the store keeps of a training run (a ``RunResult``): its evaluation curves,
+    each seed's up to where it stopped, and in ``info`` the wall time, the speed and the
+    seeds that diverged."""
+    out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
+    if result.diverged:
+        out.info["diverged"] = result.diverged
+    name = result.config.name
+    ret = np.asarray(result.curves["return_mean"])
+    reached = ~np.isnan(ret)  # a stopped seed has no evaluation after its stop
+    for field_name in EVAL_FIELDS:
+        curve = np.asarray(result.curves[field_name])
         for k, seed in enumerate(result.seeds):
-            if reached[k].any():
-                out.metrics.append((cfg.name, seed, "best_return", float(ret[k, reached[k]].max())))
-            if not trainer.stopped[k]:  # a seed stopped early has no final return
-                out.metrics.append((cfg.name, seed, "final_return", float(ret[k, -1])))
-                err = float(np.asarray(result.curves["reuse_error"])[k, -1])
-                out.metrics.append((cfg.name, seed, "final_reuse_error", err))
-        return out
+            for j, step in enumerate(result.eval_steps):
+                if reached[k, j]:
+                    out.curves.append((name, seed, field_name, int(step), float(curve[k, j])))
+    return out
 
 
 # ---- synthetic ---------------------------------------------------------------------

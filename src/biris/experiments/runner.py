@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from biris._provenance import git_revision
-from biris.experiments.kinds import diverged_records, diverged_text, execute
+from biris.agents.result import diverged_records, diverged_text
+from biris.experiments.kinds import execute
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep
 

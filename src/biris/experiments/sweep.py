@@ -37,7 +37,7 @@ from pathlib import Path
 
 from biris.experiments.kinds import KINDS, Kind, get_kind
 
-LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "plain")
+LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "plain")
 TOP_KEYS = ("name", "kind", "layout", "description", "seeds", "seed_group", "fixed", "grid",
             "variant")  # fmt: skip
 

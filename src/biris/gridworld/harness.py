@@ -22,105 +22,28 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from biris._checks import check_int, check_real
+from biris.gridworld.cell import (
+    ESTIMATORS,
+    CellResult,
+    Method,
+    check_cell,
+    task_mdp,
+)
 from biris.gridworld.exact import exact_evaluation
-from biris.gridworld.mdp import GridMDP, build_mdp
-from biris.gridworld.policy import INITS, init_params, make_policy
+from biris.gridworld.mdp import GridMDP
+from biris.gridworld.policy import init_params, make_policy
 from biris.gridworld.sampling import sample_visit_counts, sample_visit_counts_env
 from biris.ope import ordinary_is_from_weights, weighted_is_from_weights
 from biris.regularizers import biris_penalty_from_weights
-from biris.theory import theorem4_bound
-
-Estimator = Literal["is", "wis"]
-ESTIMATORS: tuple[str, ...] = ("is", "wis")
-SAMPLERS: tuple[str, ...] = ("tables", "env")
-
-
-@dataclass(frozen=True)
-class Method:
-    """One training recipe: estimator, BIRIS weight alpha (0 = off), Adam lr, steps."""
-
-    name: str
-    estimator: Estimator = "is"
-    alpha: float = 0.0
-    lr: float = 1e-4
-    steps: int = 20
-
-    def __post_init__(self):
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
-        check_real("alpha", self.alpha, low=0.0)
-        check_real("lr", self.lr, low=0.0)
-        check_int("steps", self.steps, minimum=0)
-
-
-def paper_methods(alpha: float = 0.1, lr: float = 1e-4, steps: int = 20) -> tuple[Method, ...]:
-    """PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS with the paper's code defaults."""
-    check_real("alpha", alpha, low=0.0)
-    return (
-        Method("PG+IS", "is", 0.0, lr, steps),
-        Method("PG+WIS", "wis", 0.0, lr, steps),
-        Method("PG+IS+BIRIS", "is", alpha, lr, steps),
-        Method("PG+WIS+BIRIS", "wis", alpha, lr, steps),
-    )
-
-
-@dataclass
-class CellResult:
-    """Per-run records of one cell; arrays are (n_methods, n_seeds) unless noted."""
-
-    task: str
-    m: int
-    seeds: tuple[int, ...]
-    methods: tuple[Method, ...]
-    delta: float
-    j: np.ndarray  # exact J of the trained policy
-    j_hat: np.ndarray  # J_hat on the training buffer with the method's own estimator
-    j_hat_is: np.ndarray  # ... with IS (Theorem 4 is stated for IS)
-    j_hat_wis: np.ndarray
-    p_goal: np.ndarray
-    eps1: np.ndarray  # exact KL[p^pi || p^pi_hat]
-    eps2: np.ndarray  # L(pi, B) = mean_i |1 - w_i|
-    ess: np.ndarray  # effective sample size of the buffer weights
-    j_behavior: np.ndarray  # (n_seeds,) exact J(pi_hat)
-    buffer_return: np.ndarray  # (n_seeds,) mean return in the buffer
-    bound: np.ndarray = field(init=False)
-    bound_held: np.ndarray = field(init=False)
-
-    def __post_init__(self):
-        eps1 = np.where(np.isfinite(self.eps1), self.eps1, np.inf)
-        bound = np.full(self.j.shape, np.inf)
-        for idx in np.ndindex(self.j.shape):
-            if np.isfinite(eps1[idx]) and np.isfinite(self.eps2[idx]):
-                bound[idx] = theorem4_bound(
-                    self.m, float(max(eps1[idx], 0.0)), float(self.eps2[idx]), self.delta
-                )
-        self.bound = bound
-        self.bound_held = np.abs(self.j_hat_is - self.j) <= bound
-
-    @property
-    def reuse_error(self) -> np.ndarray:
-        return self.j_hat - self.j
-
-    @property
-    def improvement(self) -> np.ndarray:
-        """True improvement J(trained) - J(pi_hat), per method and seed."""
-        return self.j - self.j_behavior[None, :]
-
-    def method_index(self, name: str) -> int:
-        names = [m.name for m in self.methods]
-        if name not in names:
-            raise KeyError(f"no method {name!r} in this cell; methods: {names}")
-        return names.index(name)
 
 
 @dataclass(frozen=True)
@@ -287,16 +210,6 @@ class PreparedCell:
     returns: jax.Array  # (N, m)
 
 
-def task_mdp(task: str, layout_seed: int | None = None) -> GridMDP:
-    """The task's MDP; with ``layout_seed``, the one layout of ``reset(seed=layout_seed)``.
-
-    A fixed layout makes tasks whose grid is random per reset (e.g. FourRooms) enumerable.
-    """
-    if layout_seed is None:
-        return build_mdp(task)
-    return build_mdp(task, check_int("layout_seed", layout_seed, minimum=0), fixed_seed=True)
-
-
 def prepare_cell(
     task: str,
     seeds: Sequence[int],
@@ -380,24 +293,11 @@ def run_cell(
     checkpoint instead, evaluating the same training runs after that many steps; the
     methods' own ``steps`` are then ignored.
     """
-    m = check_int("m", m, minimum=2)
-    seeds = tuple(check_int("seed", s, minimum=0) for s in seeds)
-    if not seeds:
-        raise ValueError("seeds must list at least one seed")
-    if max(seeds) >= 2**31:
-        raise ValueError(f"seeds must be < 2**31, got {max(seeds)}")
-    methods = tuple(methods)
-    if not methods:
-        raise ValueError("methods must list at least one method")
-    if init not in INITS:
-        raise ValueError(f"init must be one of {INITS}, got {init!r}")
-    if sampler not in SAMPLERS:
-        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
-    delta = check_real("delta", delta, low=0.0, high=1.0, low_open=True, high_open=True)
-    if checkpoints is not None:
-        checkpoints = [check_int("checkpoint", c, minimum=0) for c in checkpoints]
-        if checkpoints != sorted(set(checkpoints)) or not checkpoints:
-            raise ValueError(f"checkpoints must be increasing, got {checkpoints}")
+    args = check_cell(None if prepared is not None else task, m, seeds, methods, init=init,
+                      sampler=sampler, delta=delta, checkpoints=checkpoints,
+                      layout_seed=layout_seed)  # fmt: skip
+    m, seeds, methods, delta = args["m"], args["seeds"], args["methods"], args["delta"]
+    checkpoints = None if args["checkpoints"] is None else list(args["checkpoints"])
     if prepared is None:
         prepared = prepare_cell(task, seeds, m, init=init, sampler=sampler, layout_seed=layout_seed)
     elif (prepared.task, prepared.seeds, prepared.init, prepared.layout_seed) != (

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Literal
 
 import flax.linen as nn
 import jax
@@ -22,8 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-Init = Literal["torch", "flax"]
-INITS: tuple[str, ...] = ("torch", "flax")
+from biris.gridworld.cell import INITS, Init
 
 
 def _torch_uniform(fan_in: int):

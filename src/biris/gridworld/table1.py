@@ -1,4 +1,4 @@
-"""Table 1, Figure 1(b) and the appendix box plots, from ``run_cell`` results.
+"""Table 1, Figure 1(b) and the appendix box plots, from cell results (no JAX).
 
 Per cell (task, m) and method: the relative reuse bias as the paper computes it
 (``(mean J_hat - mean J) / mean J`` over the runs, with a paired bootstrap CI), the mean
@@ -10,16 +10,16 @@ from __future__ import annotations
 
 import csv
 import math
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from biris._format import format_value
 from biris._plotting import new_figure, save_png
-from biris.gridworld.harness import CellResult, Method, prepare_cell, run_cell
-from biris.ope import relative_reuse_bias, reuse_bias
+from biris.gridworld.cell import CellResult
+from biris.ope.reuse import relative_reuse_bias, reuse_bias
+from biris.published import PAPER_TABLE1
 
 TASK_LABELS = {
     "MiniGrid-Empty-5x5-v0": "5x5",
@@ -29,36 +29,6 @@ TASK_LABELS = {
     "MiniGrid-Empty-8x8-v0": "8x8",
     "MiniGrid-Empty-16x16-v0": "16x16",
 }
-PAPER_METHODS = ("PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS")
-
-# The paper's Table 1 (relative reuse bias), columns in TASK_LABELS order.
-_PAPER_ROWS = {
-    30: [
-        [0.57, 0.26, 0.86, 0.55, 2.04, 19.04],
-        [0.36, 0.24, 0.72, 0.43, 1.50, 5.75],
-        [0.19, 0.08, 0.11, 0.25, 0.47, 0.43],
-        [0.16, 0.12, 0.17, 0.28, 0.23, 0.05],
-    ],
-    40: [
-        [0.38, 0.24, 0.67, 0.29, 1.99, 80.62],
-        [0.20, 0.21, 0.49, 0.32, 1.20, 4.75],
-        [0.23, 0.18, 0.29, 0.25, 0.39, 0.44],
-        [0.21, 0.14, 0.25, 0.24, 0.26, 0.51],
-    ],
-    50: [
-        [0.44, 0.21, 0.60, 0.42, 2.01, 13.40],
-        [0.26, 0.22, 0.51, 0.31, 1.22, 4.65],
-        [0.23, 0.20, 0.17, 0.11, 0.23, 0.26],
-        [0.14, 0.18, 0.25, 0.16, 0.24, 0.21],
-    ],
-}
-PAPER_TABLE1: dict[tuple[str, int, str], float] = {
-    (task, m, method): rows[i][j]
-    for m, rows in _PAPER_ROWS.items()
-    for i, method in enumerate(PAPER_METHODS)
-    for j, task in enumerate(TASK_LABELS)
-}
-
 CSV_FIELDS = (
     "task", "m", "method", "estimator", "alpha", "lr", "steps", "seeds",
     "rel_bias", "rel_bias_lo", "rel_bias_hi", "rel_bias_mean_of_ratios", "paper_rel_bias",
@@ -112,44 +82,6 @@ def summarise(cell: CellResult, confidence: float = 0.95, seed: int = 0) -> list
     return rows
 
 
-def run_grid(
-    tasks: Sequence[str],
-    sizes: Sequence[int],
-    seeds: Sequence[int],
-    methods: Sequence[Method],
-    *,
-    init: str = "torch",
-    sampler: str = "tables",
-    delta: float = 0.05,
-    log: Callable[[str], None] | None = None,
-    layout_seed: int | None = None,
-) -> list[CellResult]:
-    """Every (task, m) cell, with one progress line per cell."""
-    cells = []
-    total = len(tasks) * len(sizes)
-    start = time.perf_counter()
-    seeds = tuple(seeds)
-    for task in tasks:
-        prepared = prepare_cell(
-            task, seeds, max(sizes), init=init, sampler=sampler, layout_seed=layout_seed
-        )
-        for m in sizes:
-            t0 = time.perf_counter()
-            cell = run_cell(task, m, seeds, methods, init=init, sampler=sampler, delta=delta,
-                            prepared=prepared, layout_seed=layout_seed)  # fmt: skip
-            cells.append(cell)
-            if log is not None:
-                done = len(cells)
-                elapsed = time.perf_counter() - start
-                eta = elapsed / done * (total - done)
-                log(
-                    f"[{done}/{total}] {TASK_LABELS.get(task, task)} m={m}: "
-                    f"{len(methods)} methods x {len(seeds)} seeds in "
-                    f"{time.perf_counter() - t0:.1f} s (elapsed {elapsed:.0f} s, ETA {eta:.0f} s)"
-                )
-    return cells
-
-
 def write_csv(rows: Sequence[dict], path: Path) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     with tmp.open("w", newline="") as f:
@@ -158,24 +90,6 @@ def write_csv(rows: Sequence[dict], path: Path) -> None:
         for r in rows:
             writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     tmp.replace(path)  # never leave a half-written file behind
-
-
-def write_runs_csv(cells: Sequence[CellResult], path: Path) -> None:
-    """Every run: task, m, method, seed, J, J_hat (own, IS, WIS), eps1, eps2, bound, held."""
-    rows = []
-    for c in cells:
-        for i, mt in enumerate(c.methods):
-            for k, seed in enumerate(c.seeds):
-                rows.append(
-                    dict(
-                        task=TASK_LABELS.get(c.task, c.task), m=c.m, method=mt.name, seed=seed,
-                        j=c.j[i, k], j_hat=c.j_hat[i, k], j_hat_is=c.j_hat_is[i, k],
-                        j_hat_wis=c.j_hat_wis[i, k], j_behavior=c.j_behavior[k],
-                        p_goal=c.p_goal[i, k], eps1=c.eps1[i, k], eps2=c.eps2[i, k],
-                        ess=c.ess[i, k], bound=c.bound[i, k], bound_held=bool(c.bound_held[i, k]),
-                    )
-                )  # fmt: skip
-    write_csv(rows, path)
 
 
 def _cell_text(row: dict) -> str:
@@ -209,41 +123,6 @@ def paper_layout(rows: Sequence[dict]) -> tuple[list[dict], set[tuple[int, str]]
                     bold.add((len(out), t))
             out.append(row)
     return out, bold
-
-
-def markdown(rows: Sequence[dict], header: str = "") -> str:
-    """Table 1 in the paper's layout ("ours (paper)"), then per-cell details."""
-    layout, bold = paper_layout(rows)
-    lines = [header] if header else []
-    lines.append(
-        "Relative reuse bias (mean J_hat - mean J) / mean J, ours (paper). "
-        "Lowest of each column in bold."
-    )
-    lines.append("")
-    keys = list(layout[0])
-    lines.append("| " + " | ".join(keys) + " |")
-    lines.append("|---|---|" + "---|" * (len(keys) - 2))
-    for i, row in enumerate(layout):
-        cells = [f"**{row[k]}**" if (i, k) in bold else str(row[k]) for k in keys]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Per cell: 95% bootstrap CI of the relative reuse bias, true improvement "
-              "J(trained) - J(pi_hat) with its CI, and Theorem 4 coverage "
-              "(fraction of runs with |J_hat_IS - J| <= bound).", ""]  # fmt: skip
-    lines.append(
-        "| task | m | method | rel. bias [CI] | mean of ratios | J | J_hat | "
-        "improvement [CI] | eps1 | eps2 | coverage |"
-    )
-    lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        f = lambda key, d=3, r=r: format_value(float(r[key]), d)  # noqa: E731
-        lines.append(
-            f"| {r['task']} | {r['m']} | {r['method']} | {f('rel_bias', 2)} "
-            f"[{f('rel_bias_lo', 2)}, {f('rel_bias_hi', 2)}] | "
-            f"{f('rel_bias_mean_of_ratios', 2)} | {f('mean_j', 4)} | {f('mean_j_hat', 4)} | "
-            f"{f('improvement', 4)} [{f('improvement_lo', 4)}, {f('improvement_hi', 4)}] | "
-            f"{f('mean_eps1')} | {f('mean_eps2')} | {f('bound_coverage', 2)} |"
-        )
-    return "\n".join(lines) + "\n"
 
 
 def box_plots(cells: Sequence[CellResult], path: Path, methods: Sequence[str] | None = None):

@@ -11,16 +11,11 @@ along the remedies' curve), its relative reuse bias is smaller in absolute value
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
 
 import numpy as np
 
-from biris._checks import check_int, check_real
-from biris._format import markdown_table
 from biris._plotting import new_figure, save_png
-from biris.gridworld.harness import Method, paper_methods, run_cell
-from biris.gridworld.table1 import TASK_LABELS, summarise, write_csv
+from biris.gridworld.table1 import summarise
 
 
 def _family(name: str) -> str:
@@ -81,43 +76,6 @@ def tradeoff_rows(cells) -> list[dict]:
     return rows
 
 
-def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
-    from biris.gridworld.commands import check_tasks, sweep_methods
-
-    tasks = check_tasks(cfg.tasks)
-    m = check_int("m", cfg.m, minimum=2)
-    seeds = range(check_int("seeds", cfg.seeds, minimum=2))
-    alphas = tuple(check_real("alpha", a, low=0.0) for a in cfg.alphas)
-    if 0.0 not in alphas:
-        alphas = (0.0, *alphas)  # the base recipe anchors both curves
-    methods = sweep_methods(("is", "wis"), alphas, cfg.step_counts, cfg.lrs, cfg.lr, cfg.steps)
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    cells = []
-    start = time.perf_counter()
-    for k, task in enumerate(tasks):
-        t0 = time.perf_counter()
-        cells.append(run_cell(task, m, seeds, methods, init=cfg.init))
-        if log:
-            log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: {len(methods)} recipes x "
-                f"{len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
-    rows = tradeoff_rows(cells)
-    write_csv(rows, cfg.out / "tradeoff.csv")
-    table = verdicts(rows)
-    tradeoff_plot(rows, cfg.out / "tradeoff.png")
-    wins = sum(v["verdict"] == "BIRIS lower" for v in table)
-    comparable = sum(v["verdict"] != "outside the remedies' range" for v in table)
-    text = (
-        f"# Reuse bias vs true improvement (m = {m}, {len(seeds)} seeds, base: lr {cfg.lr:g}, "
-        f"{cfg.steps} steps; {time.perf_counter() - start:.0f} s)\n\n"
-        "A BIRIS point is compared with the no-BIRIS remedies (fewer steps, smaller lr) "
-        "at the same true improvement J(trained) - J(pi_hat); lower = smaller |bias|.\n\n"
-        f"{markdown_table(table)}\n\nBIRIS has the lower bias in {wins} of {comparable} "
-        "comparable points.\n"
-    )
-    (cfg.out / "tradeoff.md").write_text(text)
-    return text + f"\nwrote {cfg.out}/tradeoff.csv, tradeoff.md, tradeoff.png"
-
-
 def tradeoff_plot(rows, path) -> None:
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, axes = new_figure(2, len(tasks), figsize=(3.3 * len(tasks), 6.0))
@@ -141,37 +99,6 @@ def tradeoff_plot(rows, path) -> None:
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     save_png(fig, path)
-
-
-def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
-    from biris.gridworld.commands import check_tasks
-
-    tasks = check_tasks(cfg.tasks)
-    m = check_int("m", cfg.m, minimum=2)
-    seeds = range(check_int("seeds", cfg.seeds, minimum=2))
-    checkpoints = sorted({check_int("checkpoint", c, minimum=1) for c in cfg.checkpoints})
-    methods: list[Method] = list(paper_methods(alpha=cfg.alpha, lr=cfg.lr))
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for k, task in enumerate(tasks):
-        t0 = time.perf_counter()
-        cells = run_cell(task, m, seeds, methods, init=cfg.init, checkpoints=checkpoints)
-        for n, cell in zip(checkpoints, cells):
-            for r in summarise(cell):
-                r["steps"] = n
-                rows.append(r)
-        if log:
-            log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: up to {checkpoints[-1]} "
-                f"steps, {len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
-    write_csv(rows, cfg.out / "grad_steps.csv")
-    grad_steps_plot(rows, cfg.out / "grad_steps.png")
-    table = grad_steps_table(rows)
-    text = (
-        f"# Reuse bias over gradient steps (m = {m}, {len(seeds)} seeds, lr {cfg.lr:g}, "
-        f"BIRIS alpha {cfg.alpha:g})\n\n{markdown_table(table)}\n"
-    )
-    (cfg.out / "grad_steps.md").write_text(text)
-    return text + f"\nwrote {cfg.out}/grad_steps.csv, grad_steps.md, grad_steps.png"
 
 
 def grad_steps_table(rows: list[dict]) -> list[dict]:

@@ -1,5 +1,8 @@
 """The ``biris`` command line: one typed config per subcommand, parsed by tyro.
 
+The command modules live here, at the edge: they parse, call the library and print.
+No library package imports them.
+
 Errors in the arguments (a ``ValueError`` from the library, raised before any work
 starts) are printed as one line and exit with status 2, with no traceback. A command
 whose result is printed but incomplete (a training run that stopped on a NaN loss)
@@ -16,16 +19,17 @@ from typing import Annotated
 import tyro
 
 from biris._format import Output
-from biris.agents.commands import Ablate, Table2, Train
-from biris.experiments.commands import (
+from biris.cli._pipeline import CommandFailed
+from biris.cli.experiments import (
     ExportCommand,
     ImportCommand,
     ReportCommand,
     StatusCommand,
     SweepCommand,
 )
-from biris.gridworld.commands import GradStepsCommand, Table1Command, TradeoffCommand
-from biris.theory.commands import Bound, Theory
+from biris.cli.minigrid import GradStepsCommand, Table1Command, TradeoffCommand
+from biris.cli.mujoco import Ablate, Evaluate, Table2, Train
+from biris.cli.theory import Bound, Theory
 
 Command = (
     Annotated[Table1Command, tyro.conf.subcommand("table1")]
@@ -34,6 +38,7 @@ Command = (
     | Annotated[Theory, tyro.conf.subcommand("theory")]
     | Annotated[Bound, tyro.conf.subcommand("bound")]
     | Annotated[Train, tyro.conf.subcommand("train")]
+    | Annotated[Evaluate, tyro.conf.subcommand("evaluate")]
     | Annotated[Table2, tyro.conf.subcommand("table2")]
     | Annotated[Ablate, tyro.conf.subcommand("ablate")]
     | Annotated[SweepCommand, tyro.conf.subcommand("sweep")]
@@ -63,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"biris: error: {err}", file=sys.stderr)
         return 2
+    except CommandFailed as err:  # e.g. jobs of a sweep failed: said, not a traceback
+        print(f"biris: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM during a sweep: no traceback
         print("biris: interrupted", file=sys.stderr)
         return 130

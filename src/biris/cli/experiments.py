@@ -9,6 +9,7 @@ from typing import Literal
 import tyro
 
 from biris._format import markdown_table
+from biris.cli._pipeline import CommandFailed, shipped_sweep_path
 
 DEFAULT_STORE = Path("out/biris.db")
 
@@ -18,7 +19,8 @@ class SweepCommand:
     """Run a sweep file; finished jobs in the store are skipped, so a killed sweep resumes."""
 
     file: tyro.conf.Positional[Path]
-    """The sweep's TOML file (see sweeps/ for Table 1, Table 2 and the ablations)."""
+    """The sweep's TOML file, or the name of a shipped one (table1, table2, tradeoff,
+    grad_steps, ablate_clip, ablate_alpha, smoke, reduced/...: see sweeps/)."""
     store: Path = DEFAULT_STORE
     """SQLite results store (created if missing)."""
     backend: Literal["local", "ray"] = "local"
@@ -53,7 +55,10 @@ class SweepCommand:
             if not self.stop_after >= 0:
                 raise ValueError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
             stop_after_s = 60.0 * self.stop_after
-        sweep = load_sweep(self.file, list(self.set))  # every job checked before any work
+        path = self.file
+        if not path.exists() and path.suffix == "":  # the name of a shipped sweep
+            path = shipped_sweep_path(str(path))
+        sweep = load_sweep(path, list(self.set))  # every job checked before any work
         if self.dry_run:
             status = {}
             if self.store.exists():
@@ -70,7 +75,7 @@ class SweepCommand:
                                 progress=self.progress, stop_after_s=stop_after_s)  # fmt: skip
         text = outcome.summary() + f"\nstore: {self.store}"
         if outcome.failed:
-            raise ValueError(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")
+            raise CommandFailed(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")
         return text
 
 
@@ -87,7 +92,7 @@ class StatusCommand:
     """First delete the jobs no sweep holds any more (older versions of a sweep's jobs)."""
 
     def run(self) -> str:
-        from biris.experiments.kinds import diverged_records, diverged_text
+        from biris.agents.result import diverged_records, diverged_text
         from biris.experiments.store import Store
 
         with Store(self.store, create=False) as st:

@@ -1,0 +1,84 @@
+"""The one driver of a training run: ``biris train``, the ``mujoco`` job kind of a sweep
+and a user's own script all go through ``run_training``.
+
+It builds the ``Trainer`` (or resumes it from its checkpoint folder), trains in chunks
+so that a caller sees progress, and treats a run whose every seed stopped on a NaN or
+infinite loss as a result rather than a failure: the evaluations before the stop are
+what it achieved, and ``RunResult.diverged`` says where each seed stopped.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from biris.agents.config import ExperimentConfig
+from biris.agents.result import RunResult
+from biris.agents.training import CHECKPOINT_FILE, NonFiniteLossError, Trainer
+
+Progress = Callable[[float, str], None]  # (fraction done, message)
+
+
+def has_checkpoint(checkpoint_dir: str | os.PathLike | None) -> bool:
+    return checkpoint_dir is not None and (Path(checkpoint_dir) / CHECKPOINT_FILE).exists()
+
+
+def make_trainer(
+    cfg: ExperimentConfig,
+    *,
+    checkpoint_dir: str | os.PathLike | None = None,
+    resume: bool | None = None,
+    **trainer_kwargs,
+) -> Trainer:
+    """The trainer of ``cfg``, or the one saved in ``checkpoint_dir``.
+
+    ``resume``: True continues the run saved in ``checkpoint_dir`` (its config is used,
+    not ``cfg``); False starts afresh; None (the default) resumes where a checkpoint
+    exists. ``trainer_kwargs`` go to ``Trainer`` (``progress`` for its own progress line,
+    ``tensorboard_dir``).
+    """
+    if resume and checkpoint_dir is None:
+        raise ValueError("resuming needs a checkpoint folder (--checkpoint-dir)")
+    if resume or (resume is None and has_checkpoint(checkpoint_dir)):
+        return Trainer.resume(checkpoint_dir, **trainer_kwargs)
+    return Trainer(cfg, checkpoint_dir=checkpoint_dir, **trainer_kwargs)
+
+
+def train_to_end(trainer: Trainer, progress: Progress | None = None) -> RunResult:
+    """Train to the config's last step; ``progress(fraction, message)`` is called after
+    each chunk of steps (1/200 of the run, at least 1000 steps)."""
+    cfg = trainer.cfg
+    chunk = max(1000, cfg.steps // 200)
+    start, start_step = time.perf_counter(), trainer.step
+    try:
+        while trainer.step < cfg.steps:
+            trainer.run(until=trainer.step + chunk)
+            if progress is not None:
+                last = (np.nanmean(trainer.curves["return_mean"][-1]) if trainer.eval_steps
+                        else math.nan)  # fmt: skip
+                rate = (trainer.step - start_step) / max(time.perf_counter() - start, 1e-9)
+                progress(trainer.step / cfg.steps,
+                         f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
+                         f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
+    except NonFiniteLossError:
+        pass  # every seed stopped: the result holds the evaluations before, and why
+    return trainer.result()
+
+
+def run_training(
+    cfg: ExperimentConfig,
+    *,
+    checkpoint_dir: str | os.PathLike | None = None,
+    resume: bool | None = None,
+    progress: Progress | None = None,
+    **trainer_kwargs,
+) -> RunResult:
+    """``make_trainer`` then ``train_to_end``: a run of ``cfg`` from start (or its last
+    checkpoint) to end."""
+    trainer = make_trainer(cfg, checkpoint_dir=checkpoint_dir, resume=resume, **trainer_kwargs)
+    return train_to_end(trainer, progress)

@@ -1,0 +1,7 @@
+"""``python -m biris.cli``."""
+
+import sys
+
+from biris.cli import main
+
+sys.exit(main())

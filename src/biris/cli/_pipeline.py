@@ -1,0 +1,114 @@
+"""The one pipeline behind ``biris table1 / tradeoff / grad-steps / table2 / ablate``:
+the command's shipped sweep (``biris/sweeps/*.toml``, its flags applied), run into a store,
+then that sweep's section of the report (Markdown, HTML, figures, CSV).
+
+Every check happens before any work: the sweep is expanded (every job's parameters
+checked by its kind) and the output folder tested before a job starts. Without
+``--store`` the jobs run into a temporary store; with one, finished jobs are skipped,
+so the same command resumes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import tempfile
+from dataclasses import replace
+from importlib import resources
+from pathlib import Path
+
+from biris.experiments.sweep import Sweep, expand, load_spec
+
+
+class CommandFailed(Exception):
+    """A command ran but did not do all that was asked (e.g. some jobs failed); its
+    message says what, and the command exits with status 1."""
+
+
+def shipped_sweep_path(name: str) -> Path:
+    """The file of a sweep shipped with biris (``name``: e.g. "table1", "reduced/x")."""
+    path = Path(str(resources.files("biris") / "sweeps" / f"{name}.toml"))
+    if not path.is_file():
+        raise ValueError(f"no shipped sweep {name!r} (looked for {path})")
+    return path
+
+
+def shipped_spec(name: str) -> dict:
+    return load_spec(shipped_sweep_path(name))
+
+
+def sweep_of(spec: dict, source: str, shipped: dict | None = None) -> Sweep:
+    """The sweep of a spec built by a command: every job checked, nothing run yet. With
+    the ``shipped`` spec it started from, the stored spec lists what the flags changed
+    (as ``--set`` overrides do), so that the report does not describe the shipped sweep
+    alone."""
+    sweep = expand(spec, source=source)
+    if shipped is not None:
+        changed = [f"{k}={_toml(v)}" for k, v in _flat(spec).items() if _flat(shipped).get(k) != v]
+        if changed:
+            sweep = replace(sweep, spec={**sweep.spec, "set": changed})
+    return sweep
+
+
+def _flat(spec: dict) -> dict:
+    out = {k: v for k, v in spec.items() if k not in ("fixed", "grid", "variant", "description")}
+    for table in ("fixed", "grid"):
+        out.update(spec.get(table, {}))
+    for i, v in enumerate(spec.get("variant", [])):
+        out.update({f"variant{i + 1}.{k}": x for k, x in v.items()})
+    return out
+
+
+def _toml(v) -> str:
+    return json.dumps(v) if isinstance(v, str | list) else str(v).lower() if isinstance(
+        v, bool) else str(v)  # fmt: skip
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r} is a file; it must be a folder (new or existing)")
+
+
+def write_rows_csv(rows: list[dict], path: Path) -> Path:
+    """Rows (dicts with the same keys) as CSV, written atomically."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    tmp.replace(path)
+    return path
+
+
+def run_and_report(
+    sweep: Sweep,
+    *,
+    store: Path | None,
+    out: Path,
+    workers: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> tuple[str, dict, list[Path]]:
+    """Run ``sweep`` into ``store`` (a temporary one if None), then write its report into
+    ``out``. Returns (the report's Markdown, the sweep's summary, the files written)."""
+    from biris.experiments.runner import run_sweep
+    from biris.experiments.store import Store
+    from biris.report import build_report
+
+    _check_out(out)
+    with tempfile.TemporaryDirectory(prefix="biris-") as tmp:
+        path = Path(tmp) / "store.db" if store is None else store
+        with Store(path) as st:
+            outcome = run_sweep(sweep, st, workers=workers, progress=progress)
+        if outcome.failed:
+            where = "" if store is None else f"; store: {store} (re-run to retry them)"
+            raise CommandFailed(outcome.summary() + where)
+        written = build_report(path, out, sweeps=[sweep.name], title=f"biris: {sweep.name}",
+                               command=command)  # fmt: skip
+    summary = _read_summary(out)
+    return (out / "report.md").read_text(), summary.get(sweep.name, {}), written
+
+
+def _read_summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())

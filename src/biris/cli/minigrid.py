@@ -1,0 +1,177 @@
+"""``biris table1``, ``biris tradeoff`` and ``biris grad-steps``: the MiniGrid experiments.
+
+Each runs its shipped sweep (``sweeps/table1.toml``, ``tradeoff.toml``,
+``grad_steps.toml``) with its flags applied, into ``--store``, and writes that sweep's
+report section to ``--out``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from biris._checks import check_int
+from biris.cli._pipeline import run_and_report, shipped_spec, sweep_of, write_rows_csv
+
+QUICK_TASKS = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
+QUICK = {"tasks": QUICK_TASKS, "sizes": (30,), "seeds": 20}
+
+
+@dataclass
+class _Run:
+    """Where a MiniGrid command runs and writes."""
+
+    store: Path | None = None
+    """Results store: finished jobs there are skipped, so the command resumes (default: a
+    temporary store, gone when the command ends)."""
+    progress: bool = True
+    """Show the progress line on stderr."""
+
+
+def _seeds(first: int, n: int, minimum: int = 1) -> list[int]:
+    first = check_int("first_seed", first, minimum=0)
+    return list(range(first, first + check_int("seeds", n, minimum=minimum)))
+
+
+def _finish(spec: dict, source: str, out: Path, run: _Run, csv_name: str, rows_of) -> str:
+    shipped = shipped_spec(spec["name"].removesuffix("-quick").replace("-", "_"))
+    sweep = sweep_of(spec, source, shipped)  # every job checked before any work
+    text, data, written = run_and_report(sweep, store=run.store, out=out, progress=run.progress,
+                                         command=source)  # fmt: skip
+    rows = rows_of(data)
+    if rows:
+        written.append(write_rows_csv(rows, out / csv_name))
+    return text + "\nwrote " + ", ".join(str(p) for p in written)
+
+
+@dataclass
+class Table1Command(_Run):
+    """Table 1: relative reuse bias of PG+IS/WIS with and without BIRIS on MiniGrid (Sec. 5.2)."""
+
+    tasks: tuple[str, ...] | None = None
+    """MiniGrid task ids (any deterministic MiniGrid task over a fixed grid; default: the
+    paper's six Empty tasks)."""
+    sizes: tuple[int, ...] | None = None
+    """Replay buffer sizes m (trajectories), each >= 2 (default: 30 40 50)."""
+    seeds: int | None = None
+    """Runs per cell; seed k fixes network init and buffer; methods share both (default 50)."""
+    first_seed: int = 0
+    """Seeds are first_seed ... first_seed + seeds - 1."""
+    alpha: float = 0.1
+    """BIRIS weight of the +BIRIS methods (>= 0); the paper's code default."""
+    lr: float = 1e-4
+    """Adam learning rate."""
+    steps: int = 20
+    """Full-batch gradient steps on the buffer."""
+    init: Literal["torch", "flax"] = "torch"
+    """CNN initialisation: PyTorch's default (the paper's) or flax's default."""
+    sampler: Literal["tables", "env"] = "tables"
+    """Sample buffers from the enumerated tables (fast) or the real gymnasium env."""
+    delta: float = 0.05
+    """Theorem 4's failure probability, in (0, 1)."""
+    layout_seed: int | None = None
+    """Use the one layout of reset(seed=layout_seed): makes random-layout tasks such as
+    MiniGrid-FourRooms-v0 enumerable. Default: the task's own (fixed) grid."""
+    quick: bool = False
+    """A small subset (5x5 and 8x8, m = 30, 20 seeds) in well under a minute; refused
+    together with --tasks, --sizes or --seeds."""
+    out: Path = Path("out/table1")
+    """Output folder: report.md, report.html, summary.json, table1.csv, figures/."""
+
+    def run(self) -> str:
+        given = [f"--{k}" for k in QUICK if getattr(self, k) is not None]
+        if self.quick and given:
+            raise ValueError(f"--quick fixes the tasks, sizes and seeds; drop {', '.join(given)}"
+                             " or --quick")  # fmt: skip
+        pick = {k: (QUICK[k] if self.quick else getattr(self, k)) for k in QUICK}
+        spec = shipped_spec("table1")
+        if self.quick:
+            spec["name"] = "table1-quick"
+        if pick["tasks"] is not None:
+            spec["grid"]["task"] = list(pick["tasks"])
+        if pick["sizes"] is not None:
+            spec["grid"]["m"] = list(pick["sizes"])
+        seeds = _seeds(self.first_seed, spec["seeds"] if pick["seeds"] is None else pick["seeds"])
+        spec.update(seeds=seeds, seed_group=len(seeds))
+        spec["fixed"].update(alpha=self.alpha, lr=self.lr, steps=self.steps, init=self.init,
+                             sampler=self.sampler, delta=self.delta)  # fmt: skip
+        if self.layout_seed is not None:
+            spec["fixed"]["layout_seed"] = self.layout_seed
+        return _finish(spec, "biris table1", self.out, self, "table1.csv",
+                       lambda data: data.get("table1_rows", []))  # fmt: skip
+
+
+@dataclass
+class TradeoffCommand(_Run):
+    """Reuse bias against true improvement: BIRIS over alpha vs fewer or smaller steps."""
+
+    tasks: tuple[str, ...] | None = None
+    """MiniGrid task ids (default: the paper's six Empty tasks)."""
+    m: int = 30
+    """Replay buffer size."""
+    seeds: int = 50
+    """Runs per point (paired: every point of a task shares the seeds' networks and buffers)."""
+    first_seed: int = 0
+    """Seeds are first_seed ... first_seed + seeds - 1."""
+    alphas: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
+    """BIRIS weights (at the base lr and steps)."""
+    step_counts: tuple[int, ...] = (1, 2, 5, 10)
+    """Fewer gradient steps, without BIRIS (at the base lr)."""
+    lrs: tuple[float, ...] = (1e-5, 2e-5, 5e-5)
+    """Smaller learning rates, without BIRIS (at the base steps)."""
+    lr: float = 1e-4
+    """Base Adam learning rate."""
+    steps: int = 20
+    """Base number of gradient steps."""
+    init: Literal["torch", "flax"] = "torch"
+    """CNN initialisation."""
+    out: Path = Path("out/tradeoff")
+    """Output folder: report.md, report.html, summary.json, tradeoff.csv, figures/."""
+
+    def run(self) -> str:
+        spec = shipped_spec("tradeoff")
+        if self.tasks is not None:
+            spec["grid"]["task"] = list(self.tasks)
+        seeds = _seeds(self.first_seed, self.seeds, minimum=2)
+        spec.update(seeds=seeds, seed_group=len(seeds))
+        spec["fixed"].update(m=self.m, alphas=list(self.alphas), step_counts=list(self.step_counts),
+                             lrs=list(self.lrs), lr=self.lr, steps=self.steps,
+                             init=self.init)  # fmt: skip
+        return _finish(spec, "biris tradeoff", self.out, self, "tradeoff.csv",
+                       lambda data: data.get("tradeoff", {}).get("verdicts", []))  # fmt: skip
+
+
+@dataclass
+class GradStepsCommand(_Run):
+    """Beyond the paper: reuse bias as the policy leaves pi_hat, over 20 ... 2000 steps."""
+
+    tasks: tuple[str, ...] | None = None
+    """MiniGrid task ids (default: Empty-5x5 and Empty-8x8)."""
+    m: int = 30
+    """Replay buffer size."""
+    seeds: int = 20
+    """Runs per point."""
+    first_seed: int = 0
+    """Seeds are first_seed ... first_seed + seeds - 1."""
+    checkpoints: tuple[int, ...] = (20, 50, 100, 200, 500, 1000, 2000)
+    """Gradient-step counts at which the same training runs are evaluated."""
+    alpha: float = 0.1
+    """BIRIS weight of the +BIRIS curves."""
+    lr: float = 1e-4
+    """Adam learning rate."""
+    init: Literal["torch", "flax"] = "torch"
+    """CNN initialisation."""
+    out: Path = Path("out/grad_steps")
+    """Output folder: report.md, report.html, summary.json, grad_steps.csv, figures/."""
+
+    def run(self) -> str:
+        spec = shipped_spec("grad_steps")
+        if self.tasks is not None:
+            spec["grid"]["task"] = list(self.tasks)
+        seeds = _seeds(self.first_seed, self.seeds, minimum=2)
+        spec.update(seeds=seeds, seed_group=len(seeds))
+        spec["fixed"].update(m=self.m, checkpoints=sorted(set(self.checkpoints)),
+                             alpha=self.alpha, lr=self.lr, init=self.init)  # fmt: skip
+        return _finish(spec, "biris grad-steps", self.out, self, "grad_steps.csv",
+                       lambda data: data.get("grad_steps", []))  # fmt: skip

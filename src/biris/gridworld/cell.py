@@ -1,0 +1,187 @@
+"""A MiniGrid cell's plain data, without JAX: its methods, the one check of its
+arguments, and its result.
+
+A *cell* is (task, buffer size m, a list of methods, a list of seeds); ``run_cell`` in
+``biris.gridworld.harness`` trains it. ``check_cell`` is the one validation of a cell's
+arguments: the harness, the ``table1`` job kind and the commands all call it, so bad
+input fails the same way everywhere, before any work.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from biris._checks import check_int, check_real
+from biris.gridworld.mdp import GridMDP, build_mdp
+from biris.theory.bounds import theorem4_bound
+
+Init = Literal["torch", "flax"]
+INITS: tuple[str, ...] = ("torch", "flax")
+
+Estimator = Literal["is", "wis"]
+ESTIMATORS: tuple[str, ...] = ("is", "wis")
+SAMPLERS: tuple[str, ...] = ("tables", "env")
+
+
+@dataclass(frozen=True)
+class Method:
+    """One training recipe: estimator, BIRIS weight alpha (0 = off), Adam lr, steps."""
+
+    name: str
+    estimator: Estimator = "is"
+    alpha: float = 0.0
+    lr: float = 1e-4
+    steps: int = 20
+
+    def __post_init__(self):
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+        check_real("alpha", self.alpha, low=0.0)
+        check_real("lr", self.lr, low=0.0)
+        check_int("steps", self.steps, minimum=0)
+
+
+def paper_methods(alpha: float = 0.1, lr: float = 1e-4, steps: int = 20) -> tuple[Method, ...]:
+    """PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS with the paper's code defaults."""
+    check_real("alpha", alpha, low=0.0)
+    return (
+        Method("PG+IS", "is", 0.0, lr, steps),
+        Method("PG+WIS", "wis", 0.0, lr, steps),
+        Method("PG+IS+BIRIS", "is", alpha, lr, steps),
+        Method("PG+WIS+BIRIS", "wis", alpha, lr, steps),
+    )
+
+
+@dataclass
+class CellResult:
+    """Per-run records of one cell; arrays are (n_methods, n_seeds) unless noted."""
+
+    task: str
+    m: int
+    seeds: tuple[int, ...]
+    methods: tuple[Method, ...]
+    delta: float
+    j: np.ndarray  # exact J of the trained policy
+    j_hat: np.ndarray  # J_hat on the training buffer with the method's own estimator
+    j_hat_is: np.ndarray  # ... with IS (Theorem 4 is stated for IS)
+    j_hat_wis: np.ndarray
+    p_goal: np.ndarray
+    eps1: np.ndarray  # exact KL[p^pi || p^pi_hat]
+    eps2: np.ndarray  # L(pi, B) = mean_i |1 - w_i|
+    ess: np.ndarray  # effective sample size of the buffer weights
+    j_behavior: np.ndarray  # (n_seeds,) exact J(pi_hat)
+    buffer_return: np.ndarray  # (n_seeds,) mean return in the buffer
+    bound: np.ndarray = field(init=False)
+    bound_held: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        eps1 = np.where(np.isfinite(self.eps1), self.eps1, np.inf)
+        bound = np.full(self.j.shape, np.inf)
+        for idx in np.ndindex(self.j.shape):
+            if np.isfinite(eps1[idx]) and np.isfinite(self.eps2[idx]):
+                bound[idx] = theorem4_bound(
+                    self.m, float(max(eps1[idx], 0.0)), float(self.eps2[idx]), self.delta
+                )
+        self.bound = bound
+        self.bound_held = np.abs(self.j_hat_is - self.j) <= bound
+
+    @property
+    def reuse_error(self) -> np.ndarray:
+        return self.j_hat - self.j
+
+    @property
+    def improvement(self) -> np.ndarray:
+        """True improvement J(trained) - J(pi_hat), per method and seed."""
+        return self.j - self.j_behavior[None, :]
+
+    def method_index(self, name: str) -> int:
+        names = [m.name for m in self.methods]
+        if name not in names:
+            raise KeyError(f"no method {name!r} in this cell; methods: {names}")
+        return names.index(name)
+
+
+def task_mdp(task: str, layout_seed: int | None = None) -> GridMDP:
+    """The task's MDP; with ``layout_seed``, the one layout of ``reset(seed=layout_seed)``.
+
+    A fixed layout makes tasks whose grid is random per reset (e.g. FourRooms) enumerable.
+    """
+    if layout_seed is None:
+        return build_mdp(task)
+    return build_mdp(task, check_int("layout_seed", layout_seed, minimum=0), fixed_seed=True)
+
+
+def sweep_methods(estimators, alphas, step_counts, lrs, base_lr, base_steps) -> list[Method]:
+    """BIRIS over alpha, and the simpler remedies (fewer steps, smaller lr) without it."""
+    methods = []
+    for e in estimators:
+        tag = e.upper()
+        for a in alphas:
+            methods.append(Method(f"{tag}+BIRIS a={a:g}", e, a, base_lr, base_steps))
+        for n in step_counts:
+            methods.append(Method(f"{tag} steps={n}", e, 0.0, base_lr, n))
+        for lr in lrs:
+            methods.append(Method(f"{tag} lr={lr:g}", e, 0.0, lr, base_steps))
+    return methods
+
+
+def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
+    """Unknown or non-enumerable tasks fail here, before any training starts."""
+    tasks = tuple(tasks)
+    if not tasks:
+        raise ValueError("tasks must list at least one task")
+    for t in tasks:
+        try:  # raises ValueError naming the supported ids, or why it cannot be enumerated
+            task_mdp(t, layout_seed)
+        except ValueError as err:
+            if "layout changes" in str(err):
+                raise ValueError(f"{err}; on the command line: --layout-seed N") from None
+            raise
+    return tasks
+
+
+def check_seeds(seeds) -> tuple[int, ...]:
+    seeds = tuple(check_int("seed", s, minimum=0) for s in seeds)
+    if not seeds:
+        raise ValueError("seeds must list at least one seed")
+    if max(seeds) >= 2**31:
+        raise ValueError(f"seeds must be < 2**31, got {max(seeds)}")
+    return seeds
+
+
+def check_cell(
+    task: str | None,
+    m: int,
+    seeds: Sequence[int],
+    methods: Sequence[Method],
+    *,
+    init: str = "torch",
+    sampler: str = "tables",
+    delta: float = 0.05,
+    checkpoints: Sequence[int] | None = None,
+    layout_seed: int | None = None,
+) -> dict:
+    """Every argument of a cell checked (``task`` None: not checked, e.g. when a prepared
+    cell already holds it); returns them normalised (tuples, ints, floats)."""
+    m = check_int("m", m, minimum=2)
+    seeds = check_seeds(seeds)
+    methods = tuple(methods)
+    if not methods:
+        raise ValueError("methods must list at least one method")
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+    delta = check_real("delta", delta, low=0.0, high=1.0, low_open=True, high_open=True)
+    if checkpoints is not None:
+        checkpoints = tuple(check_int("checkpoint", c, minimum=0) for c in checkpoints)
+        if not checkpoints or list(checkpoints) != sorted(set(checkpoints)):
+            raise ValueError(f"checkpoints must be increasing step counts, got {list(checkpoints)}")
+    if task is not None:
+        check_tasks([task], layout_seed)
+    return dict(m=m, seeds=seeds, methods=methods, init=init, sampler=sampler, delta=delta,
+                checkpoints=checkpoints)  # fmt: skip

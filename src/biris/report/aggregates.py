@@ -1,0 +1,61 @@
+"""rliable's aggregates with stratified-bootstrap CIs: the probability of improvement and
+the IQM, over (runs x tasks) score matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
+    """P(X > Y) averaged over tasks, ties counting one half: rliable's
+    ``metrics.probability_of_improvement`` (the Mann-Whitney U over nx * ny per task),
+    computed with one broadcast comparison instead of a scipy call per task, which makes
+    its 2000-resample bootstrap over 18 cells take a second rather than a minute."""
+    x, y = np.asarray(scores_x)[:, None, :], np.asarray(scores_y)[None, :, :]
+    return float(((x > y).mean(axis=(0, 1)) + 0.5 * (x == y).mean(axis=(0, 1))).mean())
+
+
+def interval_estimates(scores: dict, func, reps: int, seed: int):
+    """rliable's stratified bootstrap (runs resampled within each task), 95% CIs."""
+    import warnings
+
+    from rliable import library as rly
+
+    # rliable's StratifiedIndependentBootstrap (the two-sample one, used for the
+    # probability of improvement) draws with np.random.choice, ignoring random_state:
+    # seed NumPy's global generator for the call, and give the caller's state back.
+    saved = np.random.get_state()  # noqa: NPY002
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():  # arch's notice about RandomState, not ours to fix
+            warnings.simplefilter("ignore", FutureWarning)
+            return rly.get_interval_estimates(scores, func, reps=reps,
+                                              random_state=np.random.RandomState(seed))  # fmt: skip
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+
+
+def rliable_pairs(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int, seed: int):
+    """{label: (scores_x, scores_y)} -> [(label, P(X > Y), lo, hi)], runs x tasks each."""
+    est, ci = interval_estimates(pairs, probability_of_improvement, reps, seed)
+    return [(k, float(est[k]), *map(float, np.ravel(ci[k]))) for k in pairs]
+
+
+def rliable_iqm(scores: dict[str, np.ndarray], reps: int, seed: int):
+    from rliable import metrics
+
+    def agg(x):
+        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+
+    est, ci = interval_estimates(scores, agg, reps, seed)
+    return {k: (est[k], ci[k]) for k in scores}
+
+
+def stack_runs(columns: list[np.ndarray]) -> np.ndarray:
+    """Tasks' run vectors as a (runs, tasks) matrix, cut to the fewest runs of a task."""
+    n = min(len(c) for c in columns)
+    return np.stack([np.asarray(c[:n], np.float64) for c in columns], axis=1)
+
+
+def finite(x: np.ndarray, fill: float) -> np.ndarray:
+    return np.nan_to_num(np.asarray(x, np.float64), nan=fill, posinf=-fill, neginf=fill)
