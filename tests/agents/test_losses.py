@@ -83,7 +83,9 @@ def test_tanh_gaussian_sample_density_matches_change_of_variables():
 
 def test_sac_critic_loss_hand_computed():
     cfg = make_config("sac", gamma=0.9).resolve()
-    critic_loss, _, _ = make_sac_losses(gaussian_actor_apply, critic_apply, cfg, ACT)
+    critic_loss, _, _ = make_sac_losses(
+        gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma, biris=cfg.biris
+    )
     critic = twins(critic_params(1), critic_params(2))
     target = twins(critic_params(3), critic_params(4))
     log_alpha = jnp.log(0.2)
@@ -117,7 +119,9 @@ def test_sac_actor_loss_with_biris_hand_computed(clip, space):
     cfg = make_config(
         "sac", biris_alpha=alpha_b, biris_beta=beta, biris_clip=clip, biris_space=space
     ).resolve()
-    _, actor_loss, _ = make_sac_losses(gaussian_actor_apply, critic_apply, cfg, ACT)
+    _, actor_loss, _ = make_sac_losses(
+        gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma, biris=cfg.biris
+    )
     critic = twins(critic_params(1), critic_params(2))
     key = jax.random.key(11)
     loss, aux = actor_loss(ACTOR, critic, jnp.log(0.2), BATCH, key)
@@ -160,11 +164,23 @@ def test_pre_tanh_ratio_of_an_edge_action_is_bounded():
 
 def test_sac_alpha_loss_sign():
     cfg = make_config("sac", auto_entropy=True).resolve()
-    _, _, alpha_loss = make_sac_losses(gaussian_actor_apply, critic_apply, cfg, ACT)
+    _, _, alpha_loss = make_sac_losses(
+        gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma, biris=cfg.biris
+    )
     logp = jnp.asarray([1.0, 3.0])  # entropy -2 < target -ACT = -2? mean(logp + target) = 0
     assert float(jax.grad(alpha_loss)(0.0, logp)) == pytest.approx(0.0, abs=1e-7)
     # entropy too low (logp high) -> gradient descent raises log_alpha
     assert float(jax.grad(alpha_loss)(0.0, logp + 1)) < 0
+
+
+def _sac(cfg):
+    return make_sac_losses(gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma,
+                           biris=cfg.biris)  # fmt: skip
+
+
+def _td3(cfg):
+    return dict(gamma=cfg.gamma, policy_noise=cfg.policy_noise, noise_clip=cfg.noise_clip,
+                biris=cfg.biris)  # fmt: skip
 
 
 def det_actor_apply(p, obs):
@@ -173,7 +189,7 @@ def det_actor_apply(p, obs):
 
 def test_td3_critic_loss_hand_computed_and_noise_clip():
     cfg = make_config("td3", gamma=0.95, policy_noise=0.0).resolve()
-    critic_loss, _ = make_td3_losses(det_actor_apply, critic_apply, cfg)
+    critic_loss, _ = make_td3_losses(det_actor_apply, critic_apply, **_td3(cfg))
     critic = twins(critic_params(5), critic_params(6))
     target = twins(critic_params(7), critic_params(8))
     key = jax.random.key(2)
@@ -188,7 +204,7 @@ def test_td3_critic_loss_hand_computed_and_noise_clip():
 
     # huge smoothing noise clipped at +-0.5, then the action clipped to [-1, 1]
     cfg = make_config("td3", gamma=0.95, policy_noise=100.0, noise_clip=0.5).resolve()
-    critic_loss, _ = make_td3_losses(det_actor_apply, critic_apply, cfg)
+    critic_loss, _ = make_td3_losses(det_actor_apply, critic_apply, **_td3(cfg))
     loss, _ = critic_loss(critic, target, ACTOR, BATCH, key)
     eps = np.sign(np.asarray(jax.random.normal(key, BATCH.action.shape)))
     a2 = np.clip(np.tanh(BATCH.next_obs @ np.asarray(ACTOR["M"])) + 0.5 * eps, -1, 1)
@@ -201,7 +217,7 @@ def test_td3_critic_loss_hand_computed_and_noise_clip():
 @pytest.mark.parametrize("sigma", [1.0, 0.1])
 def test_td3_actor_loss_with_biris_is_the_gaussian_ratio(sigma):
     cfg = make_config("td3", biris_alpha=0.1, biris_sigma=sigma).resolve()
-    _, actor_loss = make_td3_losses(det_actor_apply, critic_apply, cfg)
+    _, actor_loss = make_td3_losses(det_actor_apply, critic_apply, **_td3(cfg))
     critic = twins(critic_params(5), critic_params(6))
     mu_hat = np.tanh(BATCH.obs @ np.array([[0.2, -0.1], [0.3, 0.3]], np.float32))
     stored = gaussian_log_density(BATCH.action, mu_hat, sigma)  # what explore() stores

@@ -4,9 +4,12 @@
   config per {sac, td3} x {uniform, per} x {BIRIS alpha or off} run, Tianshou's defaults.
 - ``make_sac`` / ``make_td3``: the agents as pure functions (``state, metrics =
   update(state, batch, key, actor_step)``); ``make_sac_losses`` / ``make_td3_losses`` the
-  pure losses.
+  pure losses, which read only gamma, the noises and the ``BirisSettings``.
 - ``Trainer`` / ``train``: N seeds in one process with a vmapped update, evaluation with
   the reuse error of Sec. 4.3, checkpoints that resume exactly.
+- ``run_training``: the one driver of a run (``biris train`` and the sweep's jobs);
+  ``RunResult``: its result as plain data; ``save_policy`` / ``evaluate_policy``: a
+  trained actor saved as data and tested again.
 """
 
 import lazy_loader
@@ -18,6 +21,7 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
         "common": ["Agent", "Batch"],
         "config": [
             "DEFAULT_BIRIS_ALPHA",
+            "BirisSettings",
             "PAPER_TASKS",
             "ExperimentConfig",
             "all_combinations",
@@ -26,6 +30,9 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
         ],
         "sac": ["SACState", "make_sac", "make_sac_losses"],
         "td3": ["TD3State", "make_td3", "make_td3_losses"],
-        "training": ["NonFiniteLossError", "RunResult", "Trainer", "make_agent", "train"],
+        "driver": ["make_trainer", "run_training", "train_to_end"],
+        "result": ["EVAL_FIELDS", "RunResult", "diverged_records", "diverged_text"],
+        "saved_policy": ["evaluate_policy", "load_policy", "save_policy"],
+        "training": ["NonFiniteLossError", "Trainer", "make_agent", "train"],
     },
 )

@@ -33,6 +33,27 @@ PAPER_TASKS = (
 )
 """Gymnasium MuJoCo v5 tasks (Table 2 has the first five; Hopper is extra)."""
 
+
+@dataclass(frozen=True)
+class BirisSettings:
+    """What the BIRIS term of an actor loss reads (``ExperimentConfig.biris`` gives a
+    config's): off when ``alpha`` is 0."""
+
+    alpha: float = 0.0
+    """Weight of alpha * L_BR in the actor loss."""
+    beta: float = -1.0
+    """SAC: log pi_hat is clipped to [beta, 0] (the paper's formula)."""
+    clip: bool = True
+    """SAC: apply that clip (False: the plain ratio)."""
+    space: BirisSpace = "action"
+    """SAC: clip the densities of the action or of u = atanh(a)."""
+    sigma: float = 1.0
+    """TD3: sigma of the Gaussian ratio (1 = the paper's formula)."""
+
+
+NO_BIRIS = BirisSettings()
+"""BIRIS off (alpha 0), the loss factories' default."""
+
 _ALGO_DEFAULTS = {
     "sac": {"actor_lr": 1e-3, "critic_lr": 1e-3, "warmup": 10_000},
     "td3": {"actor_lr": 3e-4, "critic_lr": 3e-4, "warmup": 25_000},
@@ -131,6 +152,12 @@ class ExperimentConfig:
             raise ValueError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
         fill = {k: v for k, v in _ALGO_DEFAULTS[self.algo].items() if getattr(self, k) is None}
         return dataclasses.replace(self, **fill)
+
+    @property
+    def biris(self) -> BirisSettings:
+        """The BIRIS settings the actor loss reads."""
+        return BirisSettings(self.biris_alpha, self.biris_beta, self.biris_clip,
+                             self.biris_space, self.biris_sigma)  # fmt: skip
 
     @property
     def name(self) -> str:

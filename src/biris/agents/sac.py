@@ -24,7 +24,7 @@ import optax
 from flax import struct
 
 from biris.agents.common import Agent, Batch
-from biris.agents.config import ExperimentConfig
+from biris.agents.config import NO_BIRIS, BirisSettings, ExperimentConfig
 from biris.agents.networks import (
     Critic,
     GaussianActor,
@@ -58,13 +58,17 @@ def sac_biris_log_densities(mean, log_std, action, behavior_logp, space: str):
     return pre_tanh_log_prob(mean, log_std, action), behavior_logp + tanh_log_det(action)
 
 
-def make_sac_losses(actor_apply, critic_apply, cfg: ExperimentConfig, act_dim: int):
+def make_sac_losses(
+    actor_apply, critic_apply, act_dim: int, *, gamma: float = 0.99,
+    biris: BirisSettings = NO_BIRIS,
+):  # fmt: skip
     """The three pure SAC losses ``(critic_loss, actor_loss, alpha_loss)``.
 
     ``actor_apply(params, obs) -> (mean, log_std)``; ``critic_apply(params, obs, action) -> (B,)``
-    for one critic (ensembles are vmapped here). Each loss returns ``(loss, aux)``.
+    for one critic (ensembles are vmapped here). Each loss returns ``(loss, aux)``. The
+    actor loss adds ``biris.alpha * L_BR`` when ``biris.alpha > 0`` (Sec. 4.3).
     """
-    gamma, biris_alpha = cfg.gamma, cfg.biris_alpha
+    biris_alpha = biris.alpha
     target_entropy = -float(act_dim)
     ensemble = jax.vmap(critic_apply, (0, None, None))
 
@@ -89,9 +93,9 @@ def make_sac_losses(actor_apply, critic_apply, cfg: ExperimentConfig, act_dim: i
         aux = {"entropy": -jnp.mean(logp), "logp": logp}
         if biris_alpha > 0:
             log_pi, log_pi_hat = sac_biris_log_densities(
-                mean, log_std, batch.action, batch.behavior_logp, cfg.biris_space
+                mean, log_std, batch.action, batch.behavior_logp, biris.space
             )
-            log_ratio = sac_log_ratio(log_pi, log_pi_hat, beta=cfg.biris_beta, clip=cfg.biris_clip)
+            log_ratio = sac_log_ratio(log_pi, log_pi_hat, beta=biris.beta, clip=biris.clip)
             penalty = state_biris_penalty(log_ratio)
             aux["biris_penalty"] = penalty
             loss = biris_loss(loss, penalty, biris_alpha)
@@ -110,7 +114,7 @@ def make_sac(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
     actor_net = GaussianActor(cfg.hidden, act_dim)
     critic_net = Critic(cfg.hidden)
     critic_loss, actor_loss, alpha_loss = make_sac_losses(
-        actor_net.apply, critic_net.apply, cfg, act_dim
+        actor_net.apply, critic_net.apply, act_dim, gamma=cfg.gamma, biris=cfg.biris
     )
     actor_tx = optax.adam(cfg.actor_lr)
     critic_tx = optax.adam(cfg.critic_lr)

@@ -19,7 +19,7 @@ import optax
 from flax import struct
 
 from biris.agents.common import Agent, Batch
-from biris.agents.config import ExperimentConfig
+from biris.agents.config import NO_BIRIS, BirisSettings, ExperimentConfig
 from biris.agents.networks import (
     Critic,
     DeterministicActor,
@@ -40,17 +40,22 @@ class TD3State:
     critic_opt: optax.OptState
 
 
-def make_td3_losses(actor_apply, critic_apply, cfg: ExperimentConfig):
+def make_td3_losses(
+    actor_apply, critic_apply, *, gamma: float = 0.99, policy_noise: float = 0.2,
+    noise_clip: float = 0.5, biris: BirisSettings = NO_BIRIS,
+):  # fmt: skip
     """The two pure TD3 losses ``(critic_loss, actor_loss)``, each returning ``(loss, aux)``.
 
     ``actor_apply(params, obs) -> action``; ``critic_apply(params, obs, action) -> (B,)``.
+    The target action gets ``policy_noise`` clipped at ``noise_clip``; the actor loss adds
+    ``biris.alpha * L_BR`` with the Gaussian ratio of width ``biris.sigma`` (Sec. 4.3).
     """
-    gamma, biris_alpha = cfg.gamma, cfg.biris_alpha
+    biris_alpha = biris.alpha
     ensemble = jax.vmap(critic_apply, (0, None, None))
 
     def critic_loss(critic, target_critic, target_actor, batch: Batch, key):
-        noise = cfg.policy_noise * jax.random.normal(key, batch.action.shape)
-        noise = jnp.clip(noise, -cfg.noise_clip, cfg.noise_clip)
+        noise = policy_noise * jax.random.normal(key, batch.action.shape)
+        noise = jnp.clip(noise, -noise_clip, noise_clip)
         next_action = jnp.clip(actor_apply(target_actor, batch.next_obs) + noise, -1.0, 1.0)
         q = ensemble(critic, batch.obs, batch.action)
         q_next = jnp.min(
@@ -67,7 +72,7 @@ def make_td3_losses(actor_apply, critic_apply, cfg: ExperimentConfig):
         loss = -jnp.mean(q1)
         aux = {}
         if biris_alpha > 0:
-            log_pi = gaussian_log_density(batch.action, mu, cfg.biris_sigma)
+            log_pi = gaussian_log_density(batch.action, mu, biris.sigma)
             penalty = state_biris_penalty(log_pi - batch.behavior_logp)
             aux["biris_penalty"] = penalty
             loss = biris_loss(loss, penalty, biris_alpha)
@@ -82,7 +87,10 @@ def make_td3(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
     cfg = cfg.resolve()
     actor_net = DeterministicActor(cfg.hidden, act_dim)
     critic_net = Critic(cfg.hidden)
-    critic_loss, actor_loss = make_td3_losses(actor_net.apply, critic_net.apply, cfg)
+    critic_loss, actor_loss = make_td3_losses(
+        actor_net.apply, critic_net.apply, gamma=cfg.gamma, policy_noise=cfg.policy_noise,
+        noise_clip=cfg.noise_clip, biris=cfg.biris,
+    )  # fmt: skip
     actor_tx = optax.adam(cfg.actor_lr)
     critic_tx = optax.adam(cfg.critic_lr)
 
