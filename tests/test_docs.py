@@ -1,0 +1,63 @@
+"""The documentation matches the code: README's Python example runs, every `biris ...`
+command shown in README.md and docs/guide.md parses, and docs/api.md is current."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import tyro
+
+from biris.cli import Command
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", ROOT / "docs" / "guide.md"]
+
+
+def _blocks(path: Path, lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", path.read_text(), flags=re.S)
+
+
+def _commands(path: Path) -> list[str]:
+    """Every `biris ...` command of the file's bash blocks (continuations joined)."""
+    out = []
+    for block in _blocks(path, "bash"):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = line.split("#")[0].strip()
+            for part in line.split("&&"):
+                part = part.strip()
+                if part.startswith("biris "):
+                    out.append(part)
+    return out
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.name)
+def test_every_documented_command_parses(path):
+    commands = _commands(path)
+    assert commands, f"no biris command found in {path.name}"
+    for cmd in commands:
+        args = shlex.split(cmd)[1:]
+        try:
+            tyro.cli(Command, args=args, config=(tyro.conf.OmitSubcommandPrefixes,))
+        except SystemExit as err:
+            pytest.fail(f"{path.name}: `{cmd}` does not parse (exit {err.code})")
+
+
+def test_readme_python_example_runs():
+    (code,) = _blocks(ROOT / "README.md", "python")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert [ln.split()[0] for ln in lines] == ["PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS"]
+    assert all(float(ln.split()[1]) > 0 for ln in lines[:2])  # the reuse bias is optimistic
+
+
+def test_api_reference_is_current():
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "api_reference.py"),
+                           "--check"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
