@@ -18,6 +18,8 @@ that only reads its file, does not pay for them.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import importlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -42,6 +44,20 @@ class JobResult:
 
 
 class Kind:
+    """What a job runs. A kind of one's own subclasses this and sets:
+
+    - ``name`` and ``version`` (bump the version when a change alters the numbers a job
+      gives: it enters every job id, so the store re-runs those jobs);
+    - ``params``: a dataclass whose fields are the parameters, with their defaults;
+    - ``normalise(params) -> dict``: the defaults filled in and every value checked
+      (raise ``ValueError`` naming the field): called for every job before any runs;
+    - ``run(params, seeds, context) -> JobResult``: the job's metrics and curves;
+      ``context.report(fraction, message)`` shows progress, ``context.checkpoint_dir``
+      (or None) is where it may keep a checkpoint.
+
+    A sweep names it by its dotted path, ``kind = "mypkg.kinds:MyKind"``.
+    """
+
     name: str = ""
     version: str = "1"
     params: type  # a dataclass whose fields are the parameters, with their defaults
@@ -322,9 +338,28 @@ KINDS: dict[str, Any] = {"table1": Table1Kind, "mujoco": MujocoKind, "synthetic"
 
 
 def get_kind(name: str) -> Kind:
-    if name not in KINDS:
-        raise ValueError(f"kind must be one of {sorted(KINDS)}, got {name!r}")
-    return KINDS[name]()
+    """A built-in kind by name, or a user's own by its dotted path ``"module:Class"``: a
+    subclass of ``Kind`` in a module that this process (and every worker: installed, or on
+    ``PYTHONPATH``) can import. See ``examples/bandit_kind.py``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"kind must be a name or 'module:Class', got {name!r}")
+    if name in KINDS:
+        return KINDS[name]()
+    module, sep, attr = name.partition(":")
+    if not sep:
+        close = difflib.get_close_matches(name, list(KINDS), n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"kind must be one of {sorted(KINDS)} or a dotted path "
+                         f"'module:Class' to a Kind of your own, got {name!r}{hint}")  # fmt: skip
+    try:
+        cls = getattr(importlib.import_module(module), attr, None)
+    except ImportError as err:
+        raise ValueError(f"kind {name!r}: cannot import module {module!r} ({err}); it must be "
+                         "installed or on PYTHONPATH") from None  # fmt: skip
+    if not (isinstance(cls, type) and issubclass(cls, Kind)):
+        raise ValueError(f"kind {name!r}: {module}.{attr} must be a subclass of "
+                         "biris.experiments.kinds.Kind")  # fmt: skip
+    return cls()
 
 
 def execute(job: dict, checkpoint_dir: str | None = None, progress: Progress | None = None):

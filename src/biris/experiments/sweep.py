@@ -35,7 +35,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from biris.experiments.kinds import KINDS, Kind, get_kind
+from biris.experiments.kinds import Kind, get_kind
 
 LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "plain")
 TOP_KEYS = ("name", "kind", "layout", "description", "seeds", "seed_group", "fixed", "grid",
@@ -166,10 +166,10 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
     if not isinstance(name, str) or not name:
         raise ValueError(f"{source}: 'name' must be a non-empty string")
     kind_name = spec.get("kind")
-    if kind_name not in KINDS:
-        raise ValueError(f"{source}: kind must be one of {sorted(KINDS)}, got {kind_name!r}"
-                         + (did_you_mean(str(kind_name), KINDS) if kind_name else ""))  # fmt: skip
-    kind: Kind = get_kind(kind_name)
+    try:
+        kind: Kind = get_kind(kind_name)
+    except ValueError as err:
+        raise ValueError(f"{source}: {err}") from None
     layout = spec.get("layout", "plain")
     if layout not in LAYOUTS:
         raise ValueError(f"{source}: layout must be one of {LAYOUTS}, got {layout!r}")
