@@ -40,7 +40,7 @@ class SweepCommand:
     """Show the progress line (jobs done/total, failures, ETA, the running job)."""
     stop_after: float | None = None
     """Minutes: start no job after this time (local backend); running jobs finish, the rest
-    stay pending for the next run. For a session or allocation of known length: its length
+    stay pending for the next run. For a machine or allocation of known length: its length
     less one job's duration, so that no job is cut off before it finishes."""
 
     def run(self) -> str:

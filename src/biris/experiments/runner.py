@@ -215,7 +215,7 @@ def run_sweep(
 
     ``stop_after_s``: start no job once this many seconds have passed since the call (the
     local backend only); the jobs running then finish, the rest stay pending. For a
-    session or a cluster allocation of known length, whose end would otherwise kill a job
+    machine or a cluster allocation of known length, whose end would otherwise kill a job
     that its checkpoints (on the machine's disk) cannot carry to the next one."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
