@@ -53,8 +53,8 @@ def test_probability_verdicts():
                                                        False, seeds=1)  # fmt: skip
 
 
-def mujoco(figs, steps=20_000, agg=None, seeds=5):
-    data = {f"{n}|Hopper-v5": {"table2": f, "best_per_seed": f, "smoothness": f[1],
+def mujoco(figs, steps=20_000, agg=None, seeds=5, env="Walker2d-v5"):
+    data = {f"{n}|{env}": {"table2": f, "best_per_seed": f, "smoothness": f[1],
                                "steps": steps, "seeds": seeds, "paper": None}
             for n, f in figs.items()}  # fmt: skip
     return {"t2": {"layout": "table2", "table2": data, "aggregates": agg or {}}}
@@ -102,14 +102,14 @@ def test_mujoco_rules():
     assert "too few seeds for a CI (4, at least 5" in rows["C7"]["verdict"]
     # a diverged run is not a failed job: it counts (5 seeds, a verdict) and is named
     diverged = mujoco(figs, agg=agg)
-    diverged["t2"]["table2"]["sac+biris|Hopper-v5"]["diverged"] = 2
+    diverged["t2"]["table2"]["sac+biris|Walker2d-v5"]["diverged"] = 2
     rows = {r["claim"].split()[0]: r for r in claims_table(diverged)}
     assert rows["C7"]["evidence"].endswith(
         "; 2 runs diverged (a NaN loss) and count with the evaluations before it"
     )
     assert rows["C7"]["verdict"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
     # one that diverged before its first evaluation has no seed in the figures: named apart
-    diverged["t2"]["table2"]["sac|Hopper-v5"]["diverged_early"] = 1
+    diverged["t2"]["table2"]["sac|Walker2d-v5"]["diverged_early"] = 1
     rows = {r["claim"].split()[0]: r for r in claims_table(diverged)}
     assert rows["C7"]["evidence"].endswith(
         "; 2 runs diverged (a NaN loss) and count with the evaluations before it; 1 run "
@@ -127,6 +127,10 @@ def test_ablation_rules():
     clip = {-0.5: (5000.0, 300.0), -1.0: (5200.0, 300.0), -2.0: (4900.0, 250.0),
             -10.0: (1000.0, 100.0)}  # fmt: skip
     assert verdicts(abl("biris_beta", clip, 1_000_000))["C9"] == "reproduced"
+    mine = abl("biris_beta", clip, 1_000_000)  # the same ablation on a task of one's own
+    for row in mine["a"]["ablation"].values():
+        row["env"] = "Pendulum-v1"
+    assert verdicts(mine)["C9"] == "not testable: not run"
     no_collapse = clip | {-10.0: (5000.0, 100.0)}
     assert verdicts(abl("biris_beta", no_collapse, 1_000_000))["C9"].startswith("not reproduced")
     small = verdicts(abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 30_000,
@@ -145,3 +149,15 @@ def test_ablation_rules():
                 "smoothness": 0.0}}}} | five  # fmt: skip
     row = next(r for r in claims_table(both) if r["claim"].startswith("C10"))
     assert row["budget"] == "sweep a: 100000 steps, 5 seeds"
+
+
+def test_a_sweep_on_a_task_of_ones_own_is_not_judged_as_the_papers():
+    figs = {"sac": (100.0, 1.0), "sac+biris": (200.0, 1.0)}
+    agg = {"SAC+BIRIS vs SAC": {"p": 1.0, "ci": [0.9, 1.0]}}
+    mine = mujoco(figs, agg=agg, env="Pendulum-v1")
+    assert verdicts(mine)["C7"] == "not testable: not run"
+    paper = mujoco(figs, agg=agg)
+    assert verdicts(paper)["C7"].startswith("SAC+BIRIS: reproduced")
+    # run, but without a CI: never "not run"
+    v = verdicts(mujoco(figs))["C7"]
+    assert "not run" not in v and "no CI" in v

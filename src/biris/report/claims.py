@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 from biris._format import count, format_mean_std
+from biris.published import PAPER_TABLE2_TASKS
 
 FULL_STEPS = 1_000_000
 MIN_SEEDS = 5
@@ -132,8 +133,11 @@ def _p_verdict(p: dict | None, claimed_side: str, saturated: bool, seeds: int = 
         return "not testable at this budget: every method reaches the same score (saturated)"
     if tied:
         return "not testable at this budget: both score the same in every seed (saturated)"
-    if p is None:
-        return "not testable at this budget: the pair was not run"
+    if p is None:  # the pair ran, but rliable had no scores: a task without the paper's figure
+        return (
+            "not testable at this budget: no CI (rliable scores need every variant of the "
+            "sweep on a task of Table 2)"
+        )
     lo, hi = p["ci"]
     if seeds < MIN_SEEDS:
         way = ("neither way" if p["p"] == 0.5 else "the claimed way"
@@ -158,9 +162,13 @@ def _p_verdict(p: dict | None, claimed_side: str, saturated: bool, seeds: int = 
 
 def _mujoco_claims(summary: dict) -> list[dict]:
     out, c11 = [], []
-    t2s = [(k, v) for k, v in summary.items() if v.get("layout") == "table2" and v.get("table2")]
-    for name, t2 in t2s:
-        data, agg = t2["table2"], t2.get("aggregates", {})
+    # the claims are the paper's: judged on its tasks only (a sweep on a task of one's own
+    # has its own section, and no verdict here)
+    t2s = [(k, v, paper) for k, v in summary.items() if v.get("layout") == "table2"
+           and (paper := {c: x for c, x in (v.get("table2") or {}).items()
+                          if c.split("|")[1] in PAPER_TABLE2_TASKS})]  # fmt: skip
+    for name, t2, data in t2s:
+        agg = t2.get("aggregates", {})
         envs = sorted({k.split("|")[1] for k in data})
         steps = sorted({v["steps"] for v in data.values()})
         seeds = sorted({v["seeds"] for v in data.values()})
@@ -263,7 +271,15 @@ def _ablation_claims(summary: dict) -> list[dict]:
 
     found = {"biris_beta": None, "biris_alpha": None}
     for name, v in summary.items():
-        if v.get("layout") == "ablation" and v.get("ablation"):
+        # the paper's ablations only: on its tasks (every row's env one of Table 2's)
+        if (
+            v.get("layout") == "ablation"
+            and v.get("ablation")
+            and all(
+                r.get("env", PAPER_TABLE2_TASKS[0]) in PAPER_TABLE2_TASKS
+                for r in v["ablation"].values()
+            )
+        ):
             keys = next(iter(v["ablation"].values()))["key"]
             for k in found:
                 if set(keys) == {k} and (

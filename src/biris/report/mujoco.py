@@ -322,7 +322,7 @@ def ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
                       "smoothness": _smoothness(r),
                       "final": [float(final.mean()), float(final.std())] if len(final)
                                else None,
-                      "steps": r.config.steps, "seeds": len(r.seeds),
+                      "steps": r.config.steps, "seeds": len(r.seeds), "env": r.config.env,
                       "diverged": _n_diverged(r),
                       "diverged_early": _n_diverged(r, counted=False)}  # fmt: skip
         if i in p_vs_base:
