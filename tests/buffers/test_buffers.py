@@ -1,7 +1,5 @@
 """Replay buffers: ring semantics, sum tree, PER frequencies and importance weights."""
 
-import pickle
-
 import numpy as np
 import pytest
 from scipy import stats
@@ -39,15 +37,19 @@ def test_batch_larger_than_filled_buffer_is_an_error():
         ReplayBuffer(10, 3, 2, rng=0)
 
 
-def test_buffer_own_generator_and_pickle_roundtrip():
+def test_buffer_own_generator_and_state_dict_roundtrip():
     a = ReplayBuffer(50, 3, 2, np.random.default_rng(7))
     b = ReplayBuffer(50, 3, 2, np.random.default_rng(7))
     fill(a, 20)
     fill(b, 20)
     a.sample(8)
     b.sample(8)
-    c = pickle.loads(pickle.dumps(a))
-    assert c.obs.shape == (50, 3) and len(c) == 20
+    state = a.state_dict()
+    assert state["obs"].shape == (20, 3)  # the filled part only
+    c = ReplayBuffer(50, 3, 2, np.random.default_rng(99))
+    fill(c, 30)  # contents that the state replaces
+    c.load_state_dict(state)
+    assert c.obs.shape == (50, 3) and len(c) == 20 and c.ptr == 20 and (c.obs[20:] == 0).all()
     first = a.sample(16)[1]
     np.testing.assert_array_equal(first, c.sample(16)[1])
     np.testing.assert_array_equal(first, b.sample(16)[1])
@@ -101,11 +103,17 @@ def test_per_importance_weights_formula_and_new_transitions_at_max_priority():
     assert buf.max_priority == pytest.approx((3.0 + buf.eps) ** 0.5)
 
 
-def test_per_pickle_roundtrip_continues_identically():
+def test_per_state_dict_roundtrip_continues_identically():
     buf = PrioritizedReplayBuffer(32, 3, 2, np.random.default_rng(5))
-    fill(buf, 20)
-    buf.update_priorities(np.arange(20), np.linspace(0, 3, 20))
-    copy = pickle.loads(pickle.dumps(buf))
+    fill(buf, 40)  # wrapped
+    buf.update_priorities(np.arange(32), np.linspace(0, 3, 32))
+    buf.update_priorities([3, 3, 9], [7.0, 0.5, 2.0])
+    copy = PrioritizedReplayBuffer(32, 3, 2, np.random.default_rng(0), alpha=0.1)
+    copy.load_state_dict(buf.state_dict())
+    assert copy.alpha == buf.alpha and copy.max_priority == buf.max_priority
+    # the tree rebuilt from its leaves is the incrementally updated one, bit for bit
+    np.testing.assert_array_equal(copy.tree.sums, buf.tree.sums)
+    np.testing.assert_array_equal(copy.tree.mins, buf.tree.mins)
     for _ in range(3):
         _, i1, w1 = buf.sample(10)
         _, i2, w2 = copy.sample(10)
@@ -113,3 +121,44 @@ def test_per_pickle_roundtrip_continues_identically():
         np.testing.assert_array_equal(w1, w2)
         buf.update_priorities(i1, w1)
         copy.update_priorities(i2, w2)
+        buf.add(np.ones(3), np.ones(2), 1.0, np.ones(3), 0.0, 0.0)
+        copy.add(np.ones(3), np.ones(2), 1.0, np.ones(3), 0.0, 0.0)
+
+
+@pytest.mark.parametrize("capacity", [1, 2, 7, 64])
+def test_sum_tree_set_leaves_equals_updates(capacity):
+    rng = np.random.default_rng(capacity)
+    tree, rebuilt = SumTree(capacity), SumTree(capacity)
+    n = max(1, capacity - 1)
+    tree.update(np.arange(n), rng.uniform(0, 3, n))  # each stored transition has a priority
+    for _ in range(5):
+        tree.update(rng.integers(0, n, 4), rng.uniform(0, 3, 4))
+    rebuilt.set_leaves(tree.leaves(n))
+    np.testing.assert_array_equal(rebuilt.sums, tree.sums)
+    np.testing.assert_array_equal(rebuilt.mins, tree.mins)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        ({"capacity": 64}, "capacity is 64, the buffer's 32"),
+        ({"size": 33}, r"size must be an integer in \[0, 32\]"),
+        ({"ptr": 3}, "ptr 3 does not fit size 20"),
+        ({"obs": np.zeros((20, 4), np.float32)}, r"obs must be a float32 array of shape \(20, 3\)"),
+        ({"reward": np.zeros(20)}, "reward must be a float32 array"),
+        ({"rng": {"bit_generator": "MT19937"}}, "the RNG state is not a PCG64 state"),
+        ({"priorities": np.full(20, np.nan)}, "priorities must be a float64 array, finite"),
+        ({"beta": 2.0}, r"beta must be in \[0, 1\]"),
+    ],
+)
+def test_a_state_that_does_not_fit_is_refused_and_changes_nothing(edit, message):
+    buf = PrioritizedReplayBuffer(32, 3, 2, np.random.default_rng(5))
+    fill(buf, 20)
+    other = PrioritizedReplayBuffer(32, 3, 2, np.random.default_rng(6))
+    fill(other, 5)
+    before = other.state_dict()
+    with pytest.raises(ValueError, match=message):
+        other.load_state_dict({**buf.state_dict(), **edit})
+    after = other.state_dict()
+    assert after["size"] == 5 and after["rng"] == before["rng"]
+    np.testing.assert_array_equal(after["priorities"], before["priorities"])

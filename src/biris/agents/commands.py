@@ -98,7 +98,8 @@ class Train:
     out: Path | None = None
     """Write the result (config, git revision, curves) as JSON to this file."""
     checkpoint_dir: Path | None = None
-    """Write checkpoint.pkl here (every --checkpoint-every steps, else at each evaluation)."""
+    """Write checkpoint.npz here (every --checkpoint-every steps, else at each evaluation):
+    arrays and JSON only, so that reading one cannot run code."""
     resume: bool = False
     """Continue the run saved in --checkpoint-dir (its config is used; other options ignored)."""
     progress: bool = True

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import functools
 import sys
 from dataclasses import dataclass
@@ -10,6 +9,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from biris._rng_state import rng_state, set_rng_state
 from biris.agents.config import PAPER_TASKS
 
 
@@ -98,28 +98,87 @@ def _time_limit(env):
     return None
 
 
-def snapshot(env) -> dict:
-    """Everything a MuJoCo task needs to continue bit for bit: MjData, its RNG, the time limit.
+# MjData scalars restored with its arrays (the sleep bookkeeping and the clock); the
+# counts of the arena (contacts, constraints) are not: the next mj_step rebuilds the arena
+_SCALARS = ("time", "nbody_awake", "ntree_awake", "nv_awake", "nparent_awake")
+# arrays never restored from a file: plugin instance pointers
+_NOT_RESTORED = ("plugin_data",)
 
-    (qpos/qvel alone are not enough: the tasks read kinematics left by the last mj_step.)
+
+def _array_fields(data) -> dict[str, np.ndarray]:
+    out = {}
+    for name in dir(data):
+        if name.startswith("_") or name in _NOT_RESTORED:
+            continue
+        try:
+            value = getattr(data, name)
+        except Exception:  # an attribute MuJoCo cannot give for this model
+            continue
+        if isinstance(value, np.ndarray) and value.flags.writeable:
+            out[name] = value
+    return out
+
+
+def snapshot(env) -> dict:
+    """Everything a MuJoCo task needs to continue bit for bit, as arrays and scalars: every
+    MjData array whose size the model fixes (qpos, qvel, the warm start, and the kinematics
+    left by the last mj_step, which the tasks read: qpos/qvel alone are not enough), the
+    task's RNG state and the time limit's step count. The arena (contacts, constraint
+    rows) is left out: every mj_step rebuilds it.
     """
+    import mujoco
+
     data = _mujoco_data(env)
     if data is None:
         raise ValueError(f"checkpoints support MuJoCo tasks only, not {env.spec.id!r}")
+    fresh = _array_fields(mujoco.MjData(env.unwrapped.model))
+    arrays = {name: value.copy() for name, value in _array_fields(data).items()
+              if name in fresh and fresh[name].shape == value.shape}  # fmt: skip
     limit = _time_limit(env)
     return {
-        "data": copy.copy(data),
-        "rng": copy.deepcopy(env.unwrapped.np_random.bit_generator.state),
+        "mujoco": mujoco.__version__,
+        "arrays": arrays,
+        "scalars": {name: getattr(data, name) for name in _SCALARS if hasattr(data, name)},
+        "rng": rng_state(env.unwrapped.np_random),
         "elapsed": None if limit is None else limit._elapsed_steps,
     }
 
 
 def restore(env, snap: dict) -> None:
-    """Put ``env`` (made by ``make_env`` and reset once) into the snapshot's state."""
+    """Put ``env`` (made by ``make_env`` and reset once) into the snapshot's state.
+
+    ValueError if the snapshot does not fit the task (another task, another MuJoCo)."""
     import mujoco
 
-    mujoco.mj_copyData(env.unwrapped.data, env.unwrapped.model, snap["data"])
-    env.unwrapped.np_random.bit_generator.state = snap["rng"]
+    if snap.get("mujoco") != mujoco.__version__:
+        raise ValueError(
+            f"the checkpoint's environment state was saved by MuJoCo {snap.get('mujoco')}, "
+            f"this is MuJoCo {mujoco.__version__}: it does not carry across versions"
+        )
+    if not (isinstance(snap.get("arrays"), dict) and isinstance(snap.get("scalars"), dict)
+            and (snap.get("elapsed") is None or type(snap.get("elapsed")) is int)):  # fmt: skip
+        raise ValueError(f"the checkpoint's environment state of {env.spec.id} is damaged")
+    model, data = env.unwrapped.model, env.unwrapped.data
+    mujoco.mj_resetData(model, data)  # an empty arena, array sizes those of the model
+    fields = _array_fields(data)
+    for name, value in snap["arrays"].items():
+        target = fields.get(name)
+        if not isinstance(value, np.ndarray):
+            raise ValueError(f"the checkpoint's environment state has no array MjData.{name}")
+        if target is None or target.shape != value.shape or target.dtype != value.dtype:
+            raise ValueError(
+                f"the checkpoint's environment state does not fit {env.spec.id}: MjData.{name} "
+                f"is {value.dtype}{list(value.shape)}"
+                + ("" if target is None else f", the task's {target.dtype}{list(target.shape)}")
+            )
+        target[...] = value
+    for name, value in snap["scalars"].items():
+        if name not in _SCALARS or not hasattr(data, name) or not isinstance(value, int | float):
+            raise ValueError(
+                f"the checkpoint's environment state has an unknown field {name!r} = {value!r}"
+            )
+        setattr(data, name, type(getattr(data, name))(value))
+    set_rng_state(env.unwrapped.np_random, snap["rng"], f"the checkpoint of {env.spec.id}")
     limit = _time_limit(env)
     if limit is not None:
         limit._elapsed_steps = snap["elapsed"]

@@ -14,7 +14,9 @@ discounted Monte-Carlo return of the test episodes (``reuse_error``), and the sa
 ``Q`` at the test episodes' initial states (``reuse_error_init``).
 
 Checkpoints hold parameters, optimiser states, buffers, every RNG, the environments'
-exact MuJoCo state and the curves; resuming continues bit for bit.
+exact MuJoCo state, the curves and the wall time so far, as arrays and JSON in one
+``checkpoint.npz`` (``biris.agents.checkpoint``: nothing in it can run code when read);
+resuming continues bit for bit.
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ import functools
 import json
 import math
 import os
-import pickle
 import sys
 import time
 from collections.abc import Sequence
@@ -37,6 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from biris._provenance import git_revision
+from biris._rng_state import rng_state, set_rng_state
+from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir
 from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig
 from biris.agents.envs import TaskSpec, make_env, restore, snapshot, supports_snapshot, task_spec
@@ -45,7 +48,6 @@ from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
 
-CHECKPOINT_FILE = "checkpoint.pkl"
 EVAL_FIELDS = (
     "return_mean",
     "return_std",
@@ -84,6 +86,31 @@ class NonFiniteLossError(FloatingPointError):
 
 def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
     return (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
+
+
+def _config_to_json(cfg: ExperimentConfig) -> dict:
+    return {**dataclasses.asdict(cfg), "hidden": list(cfg.hidden)}
+
+
+def _config_from_json(d) -> ExperimentConfig:
+    """The config a checkpoint holds; TypeError or KeyError if it is not one."""
+    if not isinstance(d, dict):
+        raise TypeError("not a table of fields")
+    names = {f.name for f in dataclasses.fields(ExperimentConfig)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise KeyError(f"unknown fields {unknown}")
+    if not isinstance(d.get("hidden"), list):
+        raise TypeError("hidden must be a list of widths")
+    return ExperimentConfig(**{**d, "hidden": tuple(d["hidden"])})
+
+
+def _check_array(name: str, x, shape, dtype) -> None:
+    if not isinstance(x, np.ndarray) or x.shape != tuple(shape) or x.dtype != np.dtype(dtype):
+        got = f"{x.dtype}{list(x.shape)}" if isinstance(x, np.ndarray) else type(x).__name__
+        raise ValueError(
+            f"{name} must be a {np.dtype(dtype)} array of shape {list(shape)}, got {got}"
+        )
 
 
 @dataclass
@@ -224,6 +251,9 @@ class _Progress:
         print(line, end="", file=self.stream or sys.stderr, flush=True)
 
 
+_clock = time.perf_counter  # the clock of wall_s; tests replace it
+
+
 @functools.cache
 def _programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: bool):
     """The agent and its compiled, seed-vmapped functions (shared by runs of one agent)."""
@@ -260,7 +290,7 @@ def _programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: boo
 class Trainer:
     """Trains ``cfg.seeds`` seeds of one config; ``run()`` returns the ``RunResult``.
 
-    ``checkpoint_dir``: where ``checkpoint.pkl`` is written (every ``checkpoint_every``
+    ``checkpoint_dir``: where ``checkpoint.npz`` is written (every ``checkpoint_every``
     steps, else at each evaluation); ``Trainer.resume(dir)`` continues from it.
     ``progress=True`` prints a progress line (steps/s, ETA, last evaluation) to stderr.
     ``tensorboard_dir``: write TensorBoard scalars there (one run folder per seed, needs
@@ -279,6 +309,8 @@ class Trainer:
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
         self.spec: TaskSpec = task_spec(cfg.env)
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
+        self._run_start = None  # when the run() in progress began (for wall_s)
         self.progress = _Progress(cfg.steps) if progress else None
         self.seeds = [cfg.seed + i for i in range(cfg.seeds)]
         programs = _programs(cfg.agent_key(), self.spec.obs_dim, self.spec.act_dim, fast_compile())
@@ -330,49 +362,118 @@ class Trainer:
         progress: bool = False,
         tensorboard_dir: str | os.PathLike | None = None,
     ) -> Trainer:
-        path = Path(checkpoint_dir) / CHECKPOINT_FILE
-        if not path.is_file():
-            raise ValueError(f"no checkpoint to resume: {path} does not exist")
-        with open(path, "rb") as f:
-            ck = pickle.load(f)
-        self = cls(ck["config"], checkpoint_dir=checkpoint_dir, progress=progress,
+        """The trainer saved in ``checkpoint_dir``, ready to ``run()`` on bit for bit.
+
+        ValueError if there is no checkpoint, or it is damaged, of another format version,
+        or not a checkpoint at all (a pickle is refused, never loaded)."""
+        where = CheckpointDir(checkpoint_dir)
+        ck = where.load()
+        try:
+            cfg = _config_from_json(ck["config"])
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"{where} is a damaged checkpoint (its config: {err})") from None
+        self = cls(cfg, checkpoint_dir=checkpoint_dir, progress=progress,
                    tensorboard_dir=tensorboard_dir)  # fmt: skip
-        self.state = jax.tree.map(jnp.array, ck["state"])
-        self.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
-        for env, snap in zip(self.envs, ck["envs"]):
-            restore(env, snap)
-        for name in ("obs", "buffers", "warmup_rngs", "step", "updates", "episode_return",
-                     "train_returns", "eval_steps", "curves", "wall_s"):  # fmt: skip
-            setattr(self, name, ck[name])
-        self.pending = ck["pending"]
-        # checkpoints written before seeds could stop singly lack these: none had stopped
-        self.stopped = ck.get("stopped", self.stopped)
-        self.diverged = ck.get("diverged", self.diverged)
+        try:
+            self._load_state(ck)
+        except (KeyError, TypeError, IndexError) as err:
+            raise ValueError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})"
+                             ) from None  # fmt: skip
+        except ValueError as err:
+            raise ValueError(f"{where}: {err}") from None
         if self.progress is not None:
             self.progress.start_step = self.step
         return self
 
-    def save_checkpoint(self) -> Path:
+    def _load_state(self, ck: dict) -> None:
+        n = self.cfg.seeds
+        leaves, treedef = jax.tree.flatten(self.state)
+        saved = ck["state"]
+        if len(saved) != len(leaves):
+            raise ValueError(f"its network state has {len(saved)} arrays, this config's "
+                             f"{len(leaves)}")  # fmt: skip
+        for i, (x, ref) in enumerate(zip(saved, leaves)):
+            _check_array(f"network state array {i}", x, ref.shape, ref.dtype)
+        keys = jax.random.key_data(self.keys)
+        _check_array("keys", ck["keys"], keys.shape, keys.dtype)
+        _check_array("obs", ck["obs"], self.obs.shape, self.obs.dtype)
+        _check_array("episode_return", ck["episode_return"], (n,), np.float64)
+        _check_array("stopped", ck["stopped"], (n,), np.bool_)
+        for name in ("envs", "buffers", "warmup_rngs", "train_returns"):
+            if not isinstance(ck[name], list) or len(ck[name]) != n:
+                raise ValueError(f"{name} must be a list of one per seed ({n})")
+        eval_steps = ck["eval_steps"]
+        if not (isinstance(eval_steps, list) and all(type(t) is int for t in eval_steps)):
+            raise ValueError("eval_steps must be a list of steps")
+        curves = {}
+        for name in EVAL_FIELDS:
+            c = ck["curves"][name]
+            if not (isinstance(c, np.ndarray) and c.shape == (len(eval_steps), n)):
+                raise ValueError(f"curve {name} must be an array of shape "
+                                 f"{(len(eval_steps), n)}")  # fmt: skip
+            curves[name] = list(c)
+        pending = ck["pending"]
+        if pending is not None:
+            _check_array("pending action", pending[0], (n, self.spec.act_dim), np.float32)
+            _check_array("pending log-density", pending[1], (n,), np.float32)
+            pending = (pending[0], pending[1])
+        for name in ("step", "updates"):
+            if type(ck[name]) is not int or ck[name] < 0:
+                raise ValueError(f"{name} must be an integer >= 0")
+        if not (isinstance(ck["diverged"], list)
+                and all(isinstance(d, dict) for d in ck["diverged"])):  # fmt: skip
+            raise ValueError("diverged must be a list of records")
+        wall_s = ck["wall_s"]
+        if not (isinstance(wall_s, int | float) and math.isfinite(wall_s) and wall_s >= 0):
+            raise ValueError(f"wall_s must be a time >= 0, got {wall_s!r}")
+        # every check passed: take the state
+        self.state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in saved])
+        self.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
+        for env, snap in zip(self.envs, ck["envs"]):
+            restore(env, snap)
+        for buf, state in zip(self.buffers, ck["buffers"]):
+            buf.load_state_dict(state)
+        for i, (rng, state) in enumerate(zip(self.warmup_rngs, ck["warmup_rngs"])):
+            set_rng_state(rng, state, f"warm-up generator {i}")
+        self.obs = ck["obs"]
+        self.episode_return = ck["episode_return"]
+        self.stopped = ck["stopped"]
+        self.step, self.updates, self.wall_s = ck["step"], ck["updates"], float(wall_s)
+        self.train_returns = [[float(r) for r in rs] for rs in ck["train_returns"]]
+        self.eval_steps, self.curves, self.pending = eval_steps, curves, pending
+        self.diverged = list(ck["diverged"])
+
+    def save_checkpoint(self) -> Path | str:
+        """Write the checkpoint (atomically: a reader sees this one or the one before);
+        returns where it went."""
         if self.checkpoint_dir is None:
             raise ValueError("no checkpoint_dir was given")
-        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        wall_s = self.wall_s
+        if self._run_start is not None:  # inside run(): the time of this run so far too
+            wall_s += _clock() - self._run_start
+        curves = {k: (np.stack(v) if v else np.zeros((0, self.cfg.seeds)))
+                  for k, v in self.curves.items()}  # fmt: skip
         ck = {
-            "config": self.cfg,
-            "state": jax.device_get(self.state),
+            "config": _config_to_json(self.cfg),
+            "state": [np.asarray(x) for x in jax.tree.leaves(jax.device_get(self.state))],
             "keys": np.asarray(jax.random.key_data(self.keys)),
             "envs": [snapshot(env) for env in self.envs],
-            "pending": None if self.pending is None else tuple(map(np.asarray, self.pending)),
+            "buffers": [buf.state_dict() for buf in self.buffers],
+            "warmup_rngs": [rng_state(rng) for rng in self.warmup_rngs],
+            "pending": None if self.pending is None else [np.asarray(x) for x in self.pending],
+            "obs": np.asarray(self.obs),
+            "episode_return": np.asarray(self.episode_return, np.float64),
+            "stopped": np.asarray(self.stopped, np.bool_),
+            "step": self.step,
+            "updates": self.updates,
+            "wall_s": wall_s,
+            "train_returns": self.train_returns,
+            "eval_steps": [int(t) for t in self.eval_steps],
+            "curves": curves,
+            "diverged": self.diverged,
         }
-        for name in ("obs", "buffers", "warmup_rngs", "step", "updates", "episode_return",
-                     "train_returns", "eval_steps", "curves", "wall_s", "stopped",
-                     "diverged"):  # fmt: skip
-            ck[name] = getattr(self, name)
-        path = self.checkpoint_dir / CHECKPOINT_FILE
-        tmp = path.with_suffix(".tmp")
-        with open(tmp, "wb") as f:
-            pickle.dump(ck, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-        return path
+        self._checkpoints.save(ck)
+        return self.checkpoint_dir / CHECKPOINT_FILE
 
     # ---- the loop ----------------------------------------------------------------------
 
@@ -435,8 +536,8 @@ class Trainer:
 
     def _non_finite(self, name, i, value):
         """Stop seed ``i`` (its entry in ``diverged``); raise once every seed has stopped."""
-        ck = self.checkpoint_dir / CHECKPOINT_FILE if self.checkpoint_dir else None
-        where = f"last good checkpoint: {ck}" if ck and ck.is_file() else "no checkpoint"
+        ck = self._checkpoints
+        where = f"last good checkpoint: {ck}" if ck is not None and ck.exists() else "no checkpoint"
         err = NonFiniteLossError(
             f"seed {self.seeds[i]}: {name} became {value} at step {self.step} "
             f"(update {self.updates}); {where}",
@@ -506,12 +607,13 @@ class Trainer:
         holds the evaluations before."""
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
-        start = time.perf_counter()
+        start = self._run_start = _clock()
         try:
             while self.step < stop:
                 self._one_step(start)
         finally:  # a NaN loss too: result() has the right wall time
-            self.wall_s += time.perf_counter() - start
+            self.wall_s += _clock() - start
+            self._run_start = None
         if self.tensorboard is not None:
             self.tensorboard.flush()
         if self.progress is not None:
@@ -534,7 +636,7 @@ class Trainer:
             if self.progress is not None:
                 self.progress.last_eval = f"{np.nanmean(ev['return_mean']):.1f}"
             if self.tensorboard is not None:
-                rate = self.step / (self.wall_s + time.perf_counter() - start)
+                rate = self.step / (self.wall_s + _clock() - start)
                 self.tensorboard.write(self.seeds, self.step, ev, self.last_metrics, rate)
             if self.checkpoint_dir is not None and c.checkpoint_every is None:
                 self.save_checkpoint()

@@ -54,6 +54,31 @@ class SumTree:
             self.sums[node] = self.sums[2 * node] + self.sums[2 * node + 1]
             self.mins[node] = np.minimum(self.mins[2 * node], self.mins[2 * node + 1])
 
+    def leaves(self, n: int) -> np.ndarray:
+        """The first ``n`` leaves (the priorities of the stored transitions)."""
+        return self.sums[self.n_leaves : self.n_leaves + n].copy()
+
+    def set_leaves(self, values) -> None:
+        """Reset the tree to these first leaves (the rest unset) and rebuild every node
+        above them. The result equals, bit for bit, the tree that ``update`` left with those
+        leaves (each set at least once, as a buffer's stored transitions are): every node
+        holds the sum (min) of its two children, whatever the order of the updates."""
+        values = np.asarray(values, np.float64).reshape(-1)
+        if values.size > self.capacity:
+            raise ValueError(f"at most {self.capacity} leaves, got {values.size}")
+        if (values < 0).any() or not np.isfinite(values).all():
+            raise ValueError("priorities must be finite and >= 0")
+        n = self.n_leaves
+        self.sums[:] = 0.0
+        self.mins[:] = np.inf
+        self.sums[n : n + values.size] = values
+        self.mins[n : n + values.size] = values
+        while n > 1:
+            n >>= 1
+            node = np.arange(n, 2 * n)
+            self.sums[node] = self.sums[2 * node] + self.sums[2 * node + 1]
+            self.mins[node] = np.minimum(self.mins[2 * node], self.mins[2 * node + 1])
+
     def find(self, u) -> np.ndarray:
         """Leaf index for each prefix-sum query ``u`` in ``[0, total)``."""
         u = np.array(u, np.float64).reshape(-1)
@@ -108,6 +133,33 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         idx = np.minimum(self.tree.find(u), self.size - 1)
         weights = (self.tree[idx] / self.tree.min) ** (-self.beta)
         return self.gather(idx), idx, weights.astype(np.float32)
+
+    def state_dict(self) -> dict:
+        """The uniform buffer's state, with the priorities of the stored transitions (the
+        sum tree's leaves), ``max_priority`` and the exponents."""
+        return {**super().state_dict(), "priorities": self.tree.leaves(self.size),
+                "max_priority": self.max_priority, "alpha": self.alpha, "beta": self.beta,
+                "eps": self.eps}  # fmt: skip
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)  # checks the priorities and exponents too
+        self.tree.set_leaves(state["priorities"])
+        for name in ("alpha", "beta", "eps", "max_priority"):
+            setattr(self, name, float(state[name]))
+
+    def _check_state(self, state) -> None:
+        super()._check_state(state)
+        what = "the prioritized replay buffer's state"
+        priorities = state.get("priorities")
+        if not (isinstance(priorities, np.ndarray) and priorities.dtype == np.float64
+                and priorities.shape == (state["size"],) and np.isfinite(priorities).all()
+                and (priorities >= 0).all()):  # fmt: skip
+            raise ValueError(f"{what}: priorities must be a float64 array, finite and >= 0, "
+                             "of one per stored transition")  # fmt: skip
+        for name, check in (("alpha", dict(low=0.0)), ("beta", dict(low=0.0, high=1.0)),
+                            ("eps", dict(low=0.0, low_open=True)),
+                            ("max_priority", dict(low=0.0, low_open=True))):  # fmt: skip
+            check_real(f"{what}: {name}", state.get(name), **check)
 
     def update_priorities(self, indices, td_errors) -> None:
         """``p_i = (|delta_i| + eps)^alpha`` for the sampled ``indices``."""

@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from biris._checks import check_int
+from biris._rng_state import rng_state, set_rng_state
 
 
 class Transition(NamedTuple):
@@ -100,20 +101,52 @@ class ReplayBuffer:
     def update_priorities(self, indices, td_errors) -> None:
         """Uniform replay ignores TD errors (kept so both buffers share one interface)."""
 
-    # Checkpoints hold only the filled part of the storage.
+    # ---- checkpoints: plain arrays and scalars, no pickle ---------------------------------
+
     _ARRAYS = ("obs", "next_obs", "action", "reward", "terminated", "behavior_logp")
 
-    def __getstate__(self):
-        state = self.__dict__.copy()
+    def state_dict(self) -> dict:
+        """The buffer as arrays (the filled part of the storage) and JSON-able scalars
+        (the generator's state among them); ``load_state_dict`` puts it back exactly."""
+        state = {"capacity": self.capacity, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                 "ptr": self.ptr, "size": self.size, "rng": rng_state(self.rng)}  # fmt: skip
         for name in self._ARRAYS:
-            state[name] = state[name][: self.size].copy()
+            state[name] = getattr(self, name)[: self.size]
         return state
 
-    def __setstate__(self, state):
-        state = dict(state)
+    def load_state_dict(self, state: dict) -> None:
+        """Take the contents of a buffer of the same capacity and dimensions from
+        ``state_dict``'s form; ValueError naming the field if it does not fit (and the
+        buffer unchanged)."""
+        self._check_state(state)
+        set_rng_state(self.rng, state["rng"], "the replay buffer's state")
+        size = state["size"]
         for name in self._ARRAYS:
-            part = state[name]
-            full = np.zeros((state["capacity"], *part.shape[1:]), np.float32)
-            full[: len(part)] = part
-            state[name] = full
-        self.__dict__.update(state)
+            target = getattr(self, name)
+            target[:size] = state[name]
+            target[size:] = 0
+        self.ptr, self.size = state["ptr"], size
+
+    def _check_state(self, state) -> None:
+        what = "the replay buffer's state"
+        if not isinstance(state, dict):
+            raise ValueError(f"{what} must be a dict")
+        for name in ("capacity", "obs_dim", "act_dim"):
+            if state.get(name) != getattr(self, name):
+                raise ValueError(f"{what}: {name} is {state.get(name)!r}, the buffer's "
+                                 f"{getattr(self, name)}")  # fmt: skip
+        size, ptr = state.get("size"), state.get("ptr")
+        if not (type(size) is int and 0 <= size <= self.capacity):
+            raise ValueError(f"{what}: size must be an integer in [0, {self.capacity}], "
+                             f"got {size!r}")  # fmt: skip
+        full = size == self.capacity
+        if not (type(ptr) is int and 0 <= ptr < self.capacity and (full or ptr == size)):
+            raise ValueError(f"{what}: ptr {ptr!r} does not fit size {size}")
+        for name in self._ARRAYS:
+            value, target = state.get(name), getattr(self, name)
+            shape = (size, *target.shape[1:])
+            if not (isinstance(value, np.ndarray) and value.shape == shape
+                    and value.dtype == target.dtype):  # fmt: skip
+                raise ValueError(f"{what}: {name} must be a {target.dtype} array of shape "
+                                 f"{shape}")  # fmt: skip
+        set_rng_state(np.random.default_rng(), state.get("rng"), what)  # a trial run
