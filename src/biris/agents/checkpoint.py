@@ -14,8 +14,10 @@ header and the arrays, and back.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import uuid
 import zipfile
 from pathlib import Path
@@ -110,24 +112,103 @@ def read(f, where: str) -> dict:
         raise ValueError(f"{where} is a damaged checkpoint ({err})") from None
 
 
+def is_uri(where) -> bool:
+    """A ``scheme://...`` location (a filesystem of pyarrow or fsspec), not a local path."""
+    return isinstance(where, str) and "://" in where
+
+
+def join(root: str | os.PathLike, name: str) -> str:
+    """``root/name`` for a local path or a URI (a URI's ``?query`` stays at the end)."""
+    if not is_uri(root):
+        return str(Path(root) / name)
+    base, sep, query = str(root).partition("?")
+    return f"{base.rstrip('/')}/{name}{sep}{query}"
+
+
+def filesystem(uri: str):
+    """``(pyarrow.fs.FileSystem, path)`` of a URI: pyarrow's own schemes (file, s3, gs,
+    hdfs, ...), else any fsspec scheme wrapped for pyarrow. ValueError if neither knows it."""
+    try:
+        import pyarrow
+        import pyarrow.fs as pafs
+    except ImportError:
+        raise ValueError(f"a checkpoint URI ({uri}) needs pyarrow: python -m pip install "
+                         "pyarrow") from None  # fmt: skip
+    try:
+        return pafs.FileSystem.from_uri(uri)
+    except pyarrow.ArrowInvalid as err:
+        if "Unrecognized filesystem type" not in str(err):
+            raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+    except (OSError, pyarrow.ArrowException) as err:
+        raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+    try:
+        import fsspec
+    except ImportError:
+        fsspec = None
+    if fsspec is not None:
+        try:
+            fs, path = fsspec.core.url_to_fs(uri)
+        except (ValueError, ImportError, OSError) as err:
+            raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+        return pafs.PyFileSystem(pafs.FSSpecHandler(fs)), path
+    raise ValueError(
+        f"checkpoint location {uri!r}: unknown scheme; allowed: a local folder, or a URI of "
+        "pyarrow.fs (file://, s3://, gs://, hdfs://) or, with fsspec installed, of fsspec"
+    )
+
+
 class CheckpointDir:
-    """The folder of one run's checkpoint (``CHECKPOINT_FILE`` in it), on local disk."""
+    """The folder of one run's checkpoint (``CHECKPOINT_FILE`` in it): a local folder, or
+    a URI of any filesystem pyarrow or fsspec knows (``s3://bucket/ckpt/job``)."""
 
     def __init__(self, where: str | os.PathLike):
         self.where = where
-        self.path = Path(where)
-        self.file = self.path / CHECKPOINT_FILE
+        self.uri = is_uri(where)
+        if self.uri:
+            self._fs = None
+            self.file = join(where, CHECKPOINT_FILE)
+        else:
+            self.path = Path(where)
+            self.file = self.path / CHECKPOINT_FILE
 
     def __str__(self) -> str:
         return str(self.file)
 
+    @property
+    def fs(self):
+        """(pyarrow filesystem, the folder's path on it), for a URI."""
+        if self._fs is None:
+            self._fs = filesystem(self.where)
+        return self._fs
+
     def exists(self) -> bool:
-        return self.file.is_file()
+        if not self.uri:
+            return self.file.is_file()
+        import pyarrow.fs as pafs
+
+        fs, path = self.fs
+        return fs.get_file_info(f"{path}/{CHECKPOINT_FILE}").type == pafs.FileType.File
 
     def save(self, state: dict) -> None:
-        """Write the checkpoint atomically (a temporary file beside it, then a rename)."""
+        """Write the checkpoint atomically: a temporary file beside it, then a rename (on an
+        object store, pyarrow's move: a copy of the whole object, then a delete), so that a
+        reader sees the previous checkpoint or this one, never a part."""
+        tmp_name = f".{CHECKPOINT_FILE}.{uuid.uuid4().hex}.tmp"
+        if self.uri:
+            fs, path = self.fs
+            fs.create_dir(path, recursive=True)
+            tmp = f"{path}/{tmp_name}"
+            try:
+                with fs.open_output_stream(tmp) as f:
+                    write(f, state)
+                fs.move(tmp, f"{path}/{CHECKPOINT_FILE}")
+            except BaseException:
+                with contextlib.suppress(Exception):
+                    fs.delete_file(tmp)
+                raise
+            return
         self.path.mkdir(parents=True, exist_ok=True)
-        tmp = self.path / f".{CHECKPOINT_FILE}.{uuid.uuid4().hex}.tmp"
+        tmp = self.path / tmp_name
         try:
             with open(tmp, "wb") as f:
                 write(f, state)
@@ -140,17 +221,41 @@ class CheckpointDir:
     def load(self) -> dict:
         if not self.exists():
             raise ValueError(self._missing())
+        if self.uri:
+            fs, path = self.fs
+            with fs.open_input_file(f"{path}/{CHECKPOINT_FILE}") as f:
+                return read(f, str(self.file))
         with open(self.file, "rb") as f:
             return read(f, str(self.file))
 
     def _missing(self) -> str:
         text = f"no checkpoint to resume: {self.file} does not exist"
-        if (self.path / "checkpoint.pkl").exists():
+        if not self.uri and (self.path / "checkpoint.pkl").exists():
             text += " (checkpoint.pkl files of earlier versions are not read: they could run code)"
         return text
 
     def remove(self) -> None:
         """Delete the folder and everything in it (the job it served is done)."""
-        import shutil
-
+        if self.uri:
+            fs, path = self.fs
+            with contextlib.suppress(OSError):  # gone already, or the store refuses: no matter
+                fs.delete_dir(path)
+            return
         shutil.rmtree(self.path, ignore_errors=True)
+
+
+def check_root(root: str | os.PathLike) -> str:
+    """A checkpoint root as jobs on any node receive it (a local path made absolute, since
+    a worker's folder is not the driver's); ValueError if it cannot hold checkpoints."""
+    if is_uri(root):
+        filesystem(str(root))  # an unknown scheme, or one whose library is missing
+        return str(root)
+    path = Path(root).expanduser().absolute()
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"checkpoint root {str(root)!r} exists and is not a folder")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"checkpoint root {str(root)!r}: cannot write in {parent}")
+    return str(path)

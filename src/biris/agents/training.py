@@ -39,7 +39,7 @@ import numpy as np
 
 from biris._provenance import git_revision
 from biris._rng_state import rng_state, set_rng_state
-from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir
+from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
 from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig
 from biris.agents.envs import TaskSpec, make_env, restore, snapshot, supports_snapshot, task_spec
@@ -291,7 +291,8 @@ class Trainer:
     """Trains ``cfg.seeds`` seeds of one config; ``run()`` returns the ``RunResult``.
 
     ``checkpoint_dir``: where ``checkpoint.npz`` is written (every ``checkpoint_every``
-    steps, else at each evaluation); ``Trainer.resume(dir)`` continues from it.
+    steps, else at each evaluation), a local folder or a pyarrow/fsspec URI such as
+    ``s3://bucket/ckpt/run1``; ``Trainer.resume(dir)`` continues from it.
     ``progress=True`` prints a progress line (steps/s, ETA, last evaluation) to stderr.
     ``tensorboard_dir``: write TensorBoard scalars there (one run folder per seed, needs
     ``tensorboardX``): the evaluation fields, the last update's losses, and steps/s.
@@ -308,7 +309,8 @@ class Trainer:
         self.cfg = cfg = cfg.validate()
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
         self.spec: TaskSpec = task_spec(cfg.env)
-        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        self.checkpoint_dir = (checkpoint_dir if checkpoint_dir is None or is_uri(checkpoint_dir)
+                               else Path(checkpoint_dir))  # fmt: skip
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
         self._run_start = None  # when the run() in progress began (for wall_s)
         self.progress = _Progress(cfg.steps) if progress else None
@@ -473,7 +475,7 @@ class Trainer:
             "diverged": self.diverged,
         }
         self._checkpoints.save(ck)
-        return self.checkpoint_dir / CHECKPOINT_FILE
+        return self._checkpoints.file
 
     # ---- the loop ----------------------------------------------------------------------
 

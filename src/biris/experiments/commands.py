@@ -40,6 +40,16 @@ class SweepCommand:
     """Minutes: start no job after this time (local backend); running jobs finish, the rest
     stay pending for the next run. For a session or allocation of known length: its length
     less one job's duration, so that no job is cut off before it finishes."""
+    checkpoint_root: str | None = None
+    """Where MuJoCo jobs with checkpoint_every keep checkpoints, ROOT/<job_id>, and resume
+    from them on any node: a folder every node reaches, or a pyarrow/fsspec URI (s3://...,
+    gs://...). Default: the sweep file's checkpoint_root, else STORE.checkpoints."""
+    cpus_per_job: float | None = None
+    """Ray: CPUs each job's task asks for (fractions allowed; default: the sweep file's,
+    else 1)."""
+    gpus_per_job: float | None = None
+    """Ray: GPUs each job's task asks for (e.g. 0.25: four jobs share a GPU; default: the
+    sweep file's, else none). On a GPU, batch a cell's seeds in one job (seed_group)."""
 
     def run(self) -> str:
         from biris.experiments.runner import run_sweep
@@ -64,14 +74,31 @@ class SweepCommand:
             return f"sweep {sweep.name} ({sweep.kind}): {len(sweep.jobs)} jobs\n\n" + (
                 markdown_table(rows)
             )
+        run = _run_settings(self, sweep)  # checked before the store is opened
         with Store(self.store) as st:
             outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
                                 address=self.address, retries=self.retries,
-                                progress=self.progress, stop_after_s=stop_after_s)  # fmt: skip
+                                progress=self.progress, stop_after_s=stop_after_s,
+                                **run)  # fmt: skip
         text = outcome.summary() + f"\nstore: {self.store}"
         if outcome.failed:
             raise ValueError(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")
         return text
+
+
+def _run_settings(cmd: SweepCommand, sweep) -> dict:
+    """--checkpoint-root, --cpus-per-job and --gpus-per-job, checked (ValueError)."""
+    from biris.agents.checkpoint import check_root
+    from biris.experiments.runner import check_resource
+
+    if cmd.backend != "ray" and (cmd.cpus_per_job is not None or cmd.gpus_per_job is not None):
+        raise ValueError("--cpus-per-job and --gpus-per-job are for --backend ray")
+    root = cmd.checkpoint_root if cmd.checkpoint_root is not None else sweep.checkpoint_root
+    return {
+        "checkpoint_root": None if root is None else check_root(root),
+        "cpus_per_job": check_resource("cpus_per_job", cmd.cpus_per_job),
+        "gpus_per_job": check_resource("gpus_per_job", cmd.gpus_per_job),
+    }
 
 
 @dataclass

@@ -271,19 +271,15 @@ class MujocoKind(Kind):
             raise ValueError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
 
     def run(self, params, seeds, context) -> JobResult:
-        from pathlib import Path
-
-        from biris.agents.training import (
-            CHECKPOINT_FILE,
-            EVAL_FIELDS,
-            NonFiniteLossError,
-            Trainer,
-        )
+        from biris.agents.checkpoint import CheckpointDir
+        from biris.agents.training import EVAL_FIELDS, NonFiniteLossError, Trainer
 
         cfg = self.config(params, seeds)
         ck = context.checkpoint_dir
-        if ck is not None and (Path(ck) / CHECKPOINT_FILE).exists():
+        resumed_from = None
+        if ck is not None and CheckpointDir(ck).exists():
             trainer = Trainer.resume(ck)
+            resumed_from = trainer.step
         else:
             try:
                 trainer = Trainer(cfg, checkpoint_dir=ck)
@@ -292,13 +288,13 @@ class MujocoKind(Kind):
                     raise
                 trainer = Trainer(cfg)
         chunk = max(1000, cfg.steps // 200)
-        start = time.perf_counter()
+        start, start_step = time.perf_counter(), trainer.step
         try:
             while trainer.step < cfg.steps:
                 trainer.run(until=trainer.step + chunk)
                 last = (np.nanmean(trainer.curves["return_mean"][-1]) if trainer.eval_steps
                         else math.nan)  # fmt: skip
-                rate = trainer.step / max(time.perf_counter() - start, 1e-9)
+                rate = (trainer.step - start_step) / max(time.perf_counter() - start, 1e-9)
                 context.report(trainer.step / cfg.steps,
                                f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
                                f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
@@ -309,6 +305,8 @@ class MujocoKind(Kind):
             pass
         result = trainer.result()
         out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
+        if resumed_from is not None:  # the step of the checkpoint this run went on from
+            out.info["resumed_from"] = resumed_from
         if result.diverged:
             out.info["diverged"] = result.diverged
         ret = np.asarray(result.curves["return_mean"])

@@ -18,7 +18,6 @@ import contextlib
 import math
 import multiprocessing as mp
 import os
-import shutil
 import signal
 import sys
 import threading
@@ -29,7 +28,10 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from biris._checks import check_real
 from biris._provenance import git_revision
+from biris.agents.checkpoint import CheckpointDir, check_root
+from biris.agents.checkpoint import join as join_location
 from biris.experiments.kinds import diverged_records, diverged_text, execute
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep
@@ -147,6 +149,10 @@ class SweepOutcome:
         return text
 
 
+def _first(*values):
+    return next((v for v in values if v is not None), None)
+
+
 def _error_text(err: BaseException) -> str:
     tb = "".join(traceback.format_exception(type(err), err, err.__traceback__))
     return f"{type(err).__name__}: {err}\n{tb[-4000:]}"
@@ -160,15 +166,33 @@ def _done_and_elsewhere(store: Store, ids: list[str]) -> tuple[int, int]:
     return done, store.running_elsewhere(ids)
 
 
-def _checkpoint_dir(store: Store, job: Job) -> str | None:
-    if store.path == ":memory:" or job.kind != "mujoco" or not job.params.get("checkpoint_every"):
+def _checkpoint_dir(store: Store, job: Job, root: str | None = None) -> str | None:
+    """ROOT/<job_id> of a MuJoCo job with checkpoint_every (ROOT: ``root``, by default the
+    folder STORE.checkpoints beside the store, made absolute for jobs on other nodes)."""
+    if job.kind != "mujoco" or not job.params.get("checkpoint_every"):
         return None
-    return str(Path(store.path + ".checkpoints") / job.job_id)
+    if root is None:
+        if store.path == ":memory:":
+            return None
+        root = str(Path(store.path + ".checkpoints").absolute())
+    return join_location(root, job.job_id)
 
 
 def _clear_checkpoint(path: str | None) -> None:
     if path is not None:
-        shutil.rmtree(path, ignore_errors=True)
+        CheckpointDir(path).remove()
+
+
+def check_resource(name: str, value) -> float | None:
+    """A job's share of CPUs (> 0) or GPUs (>= 0) as Ray takes it: a fraction up to 1 or a
+    whole number."""
+    if value is None:
+        return None
+    gpus = name == "gpus_per_job"
+    value = check_real(name, value, low=0.0, high=math.inf, low_open=not gpus, high_open=True)
+    if value > 1 and value != int(value):
+        raise ValueError(f"{name} must be a fraction in (0, 1] or a whole number, got {value:g}")
+    return value
 
 
 @contextlib.contextmanager
@@ -209,8 +233,17 @@ def run_sweep(
     progress: bool = True,
     stream=None,
     stop_after_s: float | None = None,
+    checkpoint_root: str | None = None,
+    cpus_per_job: float | None = None,
+    gpus_per_job: float | None = None,
 ) -> SweepOutcome:
     """Run every job of ``sweep`` that the store does not hold as done.
+
+    ``checkpoint_root`` (else the sweep file's, else STORE.checkpoints): where each MuJoCo
+    job with checkpoint_every keeps its checkpoint, ROOT/<job_id>, and resumes from it
+    wherever it runs: a folder every node can reach, or a pyarrow/fsspec URI (s3://...).
+    ``cpus_per_job``/``gpus_per_job`` (else the sweep file's; Ray only, fractions allowed):
+    what each Ray task asks for (default 1 CPU, no GPU).
 
     ``stop_after_s``: start no job once this many seconds have passed since the call (the
     local backend only); the jobs running then finish, the rest stay pending. For a
@@ -228,6 +261,14 @@ def run_sweep(
         if backend != "local":
             raise ValueError("--stop-after is for --backend local (a Ray run submits every "
                              "job at once)")  # fmt: skip
+    if backend != "ray" and (cpus_per_job is not None or gpus_per_job is not None):
+        raise ValueError("--cpus-per-job and --gpus-per-job are for --backend ray")
+    resources = {
+        "num_cpus": check_resource("cpus_per_job", _first(cpus_per_job, sweep.cpus_per_job)),
+        "num_gpus": check_resource("gpus_per_job", _first(gpus_per_job, sweep.gpus_per_job)),
+    }
+    root = _first(checkpoint_root, sweep.checkpoint_root)
+    root = None if root is None else check_root(root)
     workers = default_workers(sweep.kind) if workers is None else int(workers)
     store.add_sweep(sweep)
     status = store.status(j.job_id for j in sweep.jobs)
@@ -269,7 +310,7 @@ def run_sweep(
 
     with _sigterm_as_interrupt():
         if todo and backend == "ray":
-            _run_ray(todo, store, finish, workers, address, retries, bar)
+            _run_ray(todo, store, finish, workers, address, retries, bar, root, resources)
         elif todo and workers == 1:
             for i, job in enumerate(todo):
                 if not may_start():
@@ -277,7 +318,7 @@ def run_sweep(
                     break
                 if not store.claim(job):
                     continue
-                ck = _checkpoint_dir(store, job)
+                ck = _checkpoint_dir(store, job, root)
                 try:
                     result = execute(job.to_json(), ck, lambda f, m, j=job: bar.job_progress(
                         j.job_id, f, m))  # fmt: skip
@@ -289,7 +330,7 @@ def run_sweep(
                 else:
                     finish(job, result, ck=ck)
         elif todo:
-            left = _run_pool(todo, store, finish, workers, bar, may_start)
+            left = _run_pool(todo, store, finish, workers, bar, may_start, root)
     bar.show(force=True, newline=True)
     # of the jobs this process left, another process sharing the store may have run some
     # or be running them: only the rest wait for the next run of the command
@@ -333,7 +374,7 @@ def _pool_execute(job: dict, ck: str | None):
     return execute(job, ck, report)
 
 
-def _run_pool(todo, store, finish, workers, bar, may_start) -> list[Job]:
+def _run_pool(todo, store, finish, workers, bar, may_start, root=None) -> list[Job]:
     """Run ``todo`` on ``workers`` processes; returns the jobs not started because
     ``may_start()`` said no."""
     from multiprocessing.managers import SyncManager
@@ -352,7 +393,7 @@ def _run_pool(todo, store, finish, workers, bar, may_start) -> list[Job]:
                 while pending and len(running) < workers and may_start():
                     job = pending.pop(0)
                     if store.claim(job):
-                        ck = _checkpoint_dir(store, job)
+                        ck = _checkpoint_dir(store, job, root)
                         payload = job.to_json() | {"job_id": job.job_id}
                         running[pool.submit(_pool_execute, payload, ck)] = (job, ck)
 
@@ -388,53 +429,116 @@ def _run_pool(todo, store, finish, workers, bar, may_start) -> list[Job]:
 # ---- ray ---------------------------------------------------------------------------
 
 
-def _ray_execute(job: dict, queue):
-    """A Ray task: run the job, sending its progress through a Ray queue to the driver."""
+def _ray_execute(job: dict, queue, checkpoint_dir: str | None = None, gpu_share: float = 0.0):
+    """A Ray task: run the job (resuming from ``checkpoint_dir`` if it holds a checkpoint),
+    sending its progress through a Ray queue to the driver; its info names the node and
+    the resources Ray gave it."""
+    import ray
 
+    if 0 < gpu_share < 1:  # JAX takes 75 % of a GPU at start: leave the other jobs theirs
+        os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 * gpu_share:.3f}")
     job_id = job["job_id"]
 
     def report(fraction, message):
         try:
             queue.put_nowait((job_id, fraction, message))
-        except Exception:  # a full or closed queue must not fail the job
+        except Exception:  # a full or closed queue, or one lost with its node: no matter
             pass
 
-    return execute(job, None, report)
+    result = execute(job, checkpoint_dir, report)
+    context = ray.get_runtime_context()
+    result.info["ray_node"] = context.get_node_id()
+    result.info["ray_resources"] = context.get_assigned_resources()
+    return result
 
 
-def _run_ray(todo, store, finish, workers, address, retries, bar) -> None:
+def _init_local_ray(ray, workers: int) -> None:
+    """Start a Ray instance for this sweep alone, every server of it listening on
+    127.0.0.1 only. Ray turns a node address of 127.0.0.1 into the machine's outside
+    address unless clusters are off (its setting for machines that cannot host one), so it
+    is off while this instance starts: nothing from another machine can reach it."""
+    from ray._private import ray_constants
+
+    kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False,
+                  num_cpus=workers, _node_ip_address="127.0.0.1")  # fmt: skip
+    old = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        ray.init(**kwargs)
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = old
+
+
+def _task_options(resources: dict, retries: int) -> dict:
+    """``ray.remote`` options of a job's task (a GPU task gets a fresh worker process, Ray's
+    default, so that JAX starts on the GPU Ray gave it and frees it at the end)."""
+    opts = {"num_cpus": 1 if resources.get("num_cpus") is None else resources["num_cpus"],
+            "max_retries": retries}  # fmt: skip
+    if resources.get("num_gpus"):
+        opts["num_gpus"] = resources["num_gpus"]
+    return opts
+
+
+def _check_feasible(ray, opts: dict) -> None:
+    """A job that asks for more CPUs or GPUs than the Ray cluster has would wait forever."""
+    have = ray.cluster_resources()
+    for key, name in (("num_cpus", "CPU"), ("num_gpus", "GPU")):
+        if opts.get(key, 0) > have.get(name, 0):
+            flag = "--cpus-per-job" if name == "CPU" else "--gpus-per-job"
+            raise ValueError(f"{flag} {opts[key]:g}: the Ray cluster has {have.get(name, 0):g} "
+                             f"{name}s in all, so no job could start")  # fmt: skip
+
+
+def _run_ray(todo, store, finish, workers, address, retries, bar, root=None, resources=None):
     try:
         import ray
         from ray.util.queue import Queue
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
     except ImportError:
         raise ValueError("--backend ray needs Ray: python -m pip install -e '.[ray]'") from None
+    resources = resources or {}
     started_here = not ray.is_initialized()
     if started_here:
-        kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
         if address is None:
-            kwargs["num_cpus"] = workers
-        ray.init(address=address, **kwargs)
+            _init_local_ray(ray, workers)
+        else:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                     configure_logging=False)  # fmt: skip
     try:
-        queue = Queue(maxsize=10_000, actor_options={"num_cpus": 0})
-        remote = ray.remote(num_cpus=1, max_retries=retries)(_ray_execute)
+        # the progress queue lives on the driver's node, so that losing a worker node does
+        # not lose it
+        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=True)
+        queue = Queue(maxsize=10_000,
+                      actor_options={"num_cpus": 0, "scheduling_strategy": here})  # fmt: skip
+        opts = _task_options(resources, retries)
+        _check_feasible(ray, opts)
+        remote = ray.remote(**opts)(_ray_execute)
+        share = opts.get("num_gpus", 0.0)
         refs = {}
         for job in todo:
             if store.claim(job):
-                refs[remote.remote(job.to_json() | {"job_id": job.job_id}, queue)] = job
+                ck = _checkpoint_dir(store, job, root)
+                payload = job.to_json() | {"job_id": job.job_id}
+                refs[remote.remote(payload, queue, ck, share)] = (job, ck)
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
-            n = queue.qsize()
-            for job_id, fraction, message in queue.get_nowait_batch(n) if n else []:
+            try:
+                n = queue.qsize()
+                messages = queue.get_nowait_batch(n) if n else []
+            except Exception:  # the queue's actor is gone: the jobs go on, unseen
+                messages = []
+            for job_id, fraction, message in messages:
                 bar.job_progress(job_id, fraction, message)
             for ref in done:
-                job = refs.pop(ref)
+                job, ck = refs.pop(ref)
                 try:
                     result = ray.get(ref)
                 except Exception as err:  # RayTaskError wraps the job's own exception
                     finish(job, err=_error_text(err))
                 else:
-                    finish(job, result)
-        queue.shutdown()
+                    finish(job, result, ck=ck)
+        with contextlib.suppress(Exception):
+            queue.shutdown()
     finally:
         if started_here:
             ray.shutdown()

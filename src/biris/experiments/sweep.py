@@ -38,8 +38,11 @@ from pathlib import Path
 from biris.experiments.kinds import KINDS, Kind, get_kind
 
 LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "plain")
+RUN_KEYS = ("checkpoint_root", "cpus_per_job", "gpus_per_job")
+"""Where and with what a sweep runs, not what its jobs compute (no part of a job's id);
+the command line's --checkpoint-root, --cpus-per-job and --gpus-per-job win over them."""
 TOP_KEYS = ("name", "kind", "layout", "description", "seeds", "seed_group", "fixed", "grid",
-            "variant")  # fmt: skip
+            "variant", *RUN_KEYS)  # fmt: skip
 
 
 def did_you_mean(word: str, choices) -> str:
@@ -91,6 +94,9 @@ class Sweep:
     description: str
     jobs: tuple[Job, ...]
     spec: dict  # the expanded TOML (after --set overrides), stored with the sweep
+    checkpoint_root: str | None = None
+    cpus_per_job: float | None = None
+    gpus_per_job: float | None = None
 
 
 def _parse_value(text: str):
@@ -218,7 +224,24 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
                 seen.add(job.job_id)
                 jobs.append(job)
     stored = {**spec, "seeds": seeds, "seed_group": group, "layout": layout}
-    return Sweep(name, kind_name, layout, spec.get("description", ""), tuple(jobs), stored)
+    return Sweep(name, kind_name, layout, spec.get("description", ""), tuple(jobs), stored,
+                 **_run_settings(spec, source))  # fmt: skip
+
+
+def _run_settings(spec: dict, source: str) -> dict:
+    from biris.experiments.runner import check_resource
+
+    root = spec.get("checkpoint_root")
+    if root is not None and (not isinstance(root, str) or not root):
+        raise ValueError(f"{source}: checkpoint_root must be a folder or a URI, got {root!r}")
+    out = {"checkpoint_root": root}
+    for key in ("cpus_per_job", "gpus_per_job"):
+        value = spec.get(key)
+        try:
+            out[key] = check_resource(key, value)
+        except ValueError as err:
+            raise ValueError(f"{source}: {err}") from None
+    return out
 
 
 def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
