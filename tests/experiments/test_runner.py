@@ -113,8 +113,6 @@ def test_bad_runner_arguments(tmp_path):
             run_sweep(synthetic(), st, address="auto")
         with pytest.raises(ValueError, match="stop-after must be a time >= 0"):
             run_sweep(synthetic(), st, stop_after_s=-1)
-        with pytest.raises(ValueError, match="--stop-after is for --backend local"):
-            run_sweep(synthetic(), st, backend="ray", stop_after_s=60)
         assert st.sweeps() == []  # nothing registered
 
 
@@ -178,6 +176,9 @@ def test_ray_backend_gives_the_rows_of_the_local_one(tmp_path):
             assert out.ran == 6 and "| synthetic" in buf.getvalue()  # a running job's progress
             failed = run_sweep(synthetic(fail=True), b, backend="ray", progress=False)
             assert len(failed.failed) == 6 and "synthetic failure" in failed.failed[0][1]
+            # --stop-after: no job starts once its time has passed; they stay pending
+            none = run_sweep(synthetic(curve_points=3), b, backend="ray", stop_after_s=0)
+            assert (none.ran, none.not_started) == (0, 6) and b.counts("s")["pending"] == 6
         assert ray.is_initialized()  # a sweep leaves a Ray instance it did not start alone
     finally:
         ray.shutdown()

@@ -37,8 +37,8 @@ class SweepCommand:
     progress: bool = True
     """Show the progress line (jobs done/total, failures, ETA, the running job)."""
     stop_after: float | None = None
-    """Minutes: start no job after this time (local backend); running jobs finish, the rest
-    stay pending for the next run. For a session or allocation of known length: its length
+    """Minutes: start no job after this time; running jobs finish, the rest stay pending
+    for the next run. For a session or allocation of known length: its length
     less one job's duration, so that no job is cut off before it finishes."""
     checkpoint_root: str | None = None
     """Where MuJoCo jobs with checkpoint_every keep checkpoints, ROOT/<job_id>, and resume

@@ -3,9 +3,10 @@
 Backends
 - ``local``: jobs in this process (``workers = 1``) or in a pool of ``workers`` spawned
   processes; seeds of a job are batched inside it (one vmapped update).
-- ``ray``: one Ray task per job on a local Ray instance or the cluster at ``address``;
-  Ray retries a task whose worker died (``retries`` times). Every node needs biris
-  installed.
+- ``ray``: one Ray task per job on a local Ray instance or the cluster at ``address``,
+  as many at once as the cluster holds; Ray retries a task whose worker or node died
+  (``retries`` times), and a MuJoCo job resumes from its checkpoint wherever the retry
+  lands. Every node needs biris installed.
 
 Whatever the backend, only this process writes the store, one transaction per finished
 job, so a sweep killed at any moment and run again ends with exactly the rows of an
@@ -245,10 +246,10 @@ def run_sweep(
     ``cpus_per_job``/``gpus_per_job`` (else the sweep file's; Ray only, fractions allowed):
     what each Ray task asks for (default 1 CPU, no GPU).
 
-    ``stop_after_s``: start no job once this many seconds have passed since the call (the
-    local backend only); the jobs running then finish, the rest stay pending. For a
-    session or a cluster allocation of known length, whose end would otherwise kill a job
-    that its checkpoints (on the machine's disk) cannot carry to the next one."""
+    ``stop_after_s``: start no job once this many seconds have passed since the call; the
+    jobs running then finish, the rest stay pending. For a session or a cluster allocation
+    of known length, whose end would otherwise cut a job off (its checkpoints save the
+    work, but only where the next run can reach them)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
@@ -258,9 +259,6 @@ def run_sweep(
     if stop_after_s is not None:
         if isinstance(stop_after_s, bool) or not stop_after_s >= 0:
             raise ValueError(f"stop-after must be a time >= 0, got {stop_after_s!r}")
-        if backend != "local":
-            raise ValueError("--stop-after is for --backend local (a Ray run submits every "
-                             "job at once)")  # fmt: skip
     if backend != "ray" and (cpus_per_job is not None or gpus_per_job is not None):
         raise ValueError("--cpus-per-job and --gpus-per-job are for --backend ray")
     resources = {
@@ -310,7 +308,8 @@ def run_sweep(
 
     with _sigterm_as_interrupt():
         if todo and backend == "ray":
-            _run_ray(todo, store, finish, workers, address, retries, bar, root, resources)
+            left = _run_ray(todo, store, finish, workers, address, retries, bar, root,
+                            resources, may_start)  # fmt: skip
         elif todo and workers == 1:
             for i, job in enumerate(todo):
                 if not may_start():
@@ -489,7 +488,21 @@ def _check_feasible(ray, opts: dict) -> None:
                              f"{name}s in all, so no job could start")  # fmt: skip
 
 
-def _run_ray(todo, store, finish, workers, address, retries, bar, root=None, resources=None):
+def _run_ray(
+    todo,
+    store,
+    finish,
+    workers,
+    address,
+    retries,
+    bar,
+    root=None,
+    resources=None,
+    may_start=lambda: True,
+) -> list[Job]:
+    """Run ``todo`` as Ray tasks, as many at once as the cluster's CPUs and GPUs hold (a
+    job is claimed when its task is submitted, so another driver sharing the store takes
+    the rest); returns the jobs not started because ``may_start()`` said no."""
     try:
         import ray
         from ray.util.queue import Queue
@@ -504,22 +517,36 @@ def _run_ray(todo, store, finish, workers, address, retries, bar, root=None, res
         else:
             ray.init(address=address, include_dashboard=False, log_to_driver=False,
                      configure_logging=False)  # fmt: skip
+    refs = {}
     try:
+        opts = _task_options(resources, retries)
+        _check_feasible(ray, opts)
         # the progress queue lives on the driver's node, so that losing a worker node does
         # not lose it
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=True)
         queue = Queue(maxsize=10_000,
                       actor_options={"num_cpus": 0, "scheduling_strategy": here})  # fmt: skip
-        opts = _task_options(resources, retries)
-        _check_feasible(ray, opts)
         remote = ray.remote(**opts)(_ray_execute)
         share = opts.get("num_gpus", 0.0)
-        refs = {}
-        for job in todo:
-            if store.claim(job):
-                ck = _checkpoint_dir(store, job, root)
-                payload = job.to_json() | {"job_id": job.job_id}
-                refs[remote.remote(payload, queue, ck, share)] = (job, ck)
+        pending = list(todo)
+
+        def capacity() -> int:  # jobs the cluster runs at once (nodes may join or leave)
+            have = ray.cluster_resources()
+            n = have.get("CPU", 0) / opts["num_cpus"]
+            if share:
+                n = min(n, have.get("GPU", 0) / share)
+            return max(1, int(n + 1e-9))
+
+        def submit():
+            room = capacity()
+            while pending and len(refs) < room and may_start():
+                job = pending.pop(0)
+                if store.claim(job):
+                    ck = _checkpoint_dir(store, job, root)
+                    payload = job.to_json() | {"job_id": job.job_id}
+                    refs[remote.remote(payload, queue, ck, share)] = (job, ck)
+
+        submit()
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
             try:
@@ -537,8 +564,14 @@ def _run_ray(todo, store, finish, workers, address, retries, bar, root=None, res
                     finish(job, err=_error_text(err))
                 else:
                     finish(job, result, ck=ck)
+            submit()
         with contextlib.suppress(Exception):
             queue.shutdown()
+        return pending
+    except BaseException:  # Ctrl-C, SIGTERM: the jobs in flight are pending again
+        for job, _ in refs.values():
+            store.release(job)
+        raise
     finally:
         if started_here:
             ray.shutdown()
