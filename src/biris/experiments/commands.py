@@ -33,7 +33,9 @@ class SweepCommand:
     set: tuple[str, ...] = ()
     """Overrides, key=value (TOML values): seeds=3, steps=20000, env='["Hopper-v5"]'."""
     dry_run: bool = False
-    """List the jobs and what the store already holds; run nothing, write nothing."""
+    """List the jobs, what the store already holds and each job's estimated time (from the
+    steps/s that done jobs of the same kind measured, in the store and in the committed
+    docs/results/store), with the total; run nothing, write nothing."""
     progress: bool = True
     """Show the progress line (jobs done/total, failures, ETA, the running job)."""
     stop_after: float | None = None
@@ -65,15 +67,16 @@ class SweepCommand:
             stop_after_s = 60.0 * self.stop_after
         sweep = load_sweep(self.file, list(self.set))  # every job checked before any work
         if self.dry_run:
+            from biris.experiments.estimate import dry_run_text
+
             status = {}
             if self.store.exists():
                 with Store(self.store, create=False) as st:
                     status = st.status()
-            rows = [{"job": j.job_id, "label": j.label, "seeds": f"{j.seeds[0]}..{j.seeds[-1]}",
-                     "status": status.get(j.job_id, "new")} for j in sweep.jobs]  # fmt: skip
-            return f"sweep {sweep.name} ({sweep.kind}): {len(sweep.jobs)} jobs\n\n" + (
-                markdown_table(rows)
-            )
+            run = _run_settings(self, sweep)
+            return dry_run_text(sweep, status, self.store, backend=self.backend,
+                                workers=self.workers, cpus_per_job=run["cpus_per_job"],
+                                gpus_per_job=run["gpus_per_job"])  # fmt: skip
         run = _run_settings(self, sweep)  # checked before the store is opened
         with Store(self.store) as st:
             outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
