@@ -61,3 +61,12 @@ def test_api_reference_is_current():
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "api_reference.py"),
                            "--check"], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    setup = _blocks(ROOT / "README.md", "bash")
+    test_line = [line for block in setup for line in block.splitlines() if "pytest" in line]
+    assert len(test_line) == 1
+    command = test_line[0].split("&&")[-1].strip()
+    ci_lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert command in ci_lines

@@ -13,19 +13,19 @@ import math
 import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
+from biris.agents.checkpoint import CheckpointDir
 from biris.agents.config import ExperimentConfig
 from biris.agents.result import RunResult
-from biris.agents.training import CHECKPOINT_FILE, NonFiniteLossError, Trainer
+from biris.agents.training import NonFiniteLossError, Trainer
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
 
 
 def has_checkpoint(checkpoint_dir: str | os.PathLike | None) -> bool:
-    return checkpoint_dir is not None and (Path(checkpoint_dir) / CHECKPOINT_FILE).exists()
+    return checkpoint_dir is not None and CheckpointDir(checkpoint_dir).exists()
 
 
 def make_trainer(

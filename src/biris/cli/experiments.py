@@ -35,13 +35,25 @@ class SweepCommand:
     set: tuple[str, ...] = ()
     """Overrides, key=value (TOML values): seeds=3, steps=20000, env='["Hopper-v5"]'."""
     dry_run: bool = False
-    """List the jobs and what the store already holds; run nothing, write nothing."""
+    """List the jobs, what the store already holds and each job's estimated time (from the
+    steps/s that done jobs of the same kind measured, in the store and in the committed
+    docs/results/store), with the total; run nothing, write nothing."""
     progress: bool = True
     """Show the progress line (jobs done/total, failures, ETA, the running job)."""
     stop_after: float | None = None
-    """Minutes: start no job after this time (local backend); running jobs finish, the rest
-    stay pending for the next run. For a machine or allocation of known length: its length
+    """Minutes: start no job after this time; running jobs finish, the rest stay pending
+    for the next run. For a machine or allocation of known length: its length
     less one job's duration, so that no job is cut off before it finishes."""
+    checkpoint_root: str | None = None
+    """Where MuJoCo jobs with checkpoint_every keep checkpoints, ROOT/<job_id>, and resume
+    from them on any node: a folder every node reaches, or a pyarrow/fsspec URI (s3://...,
+    gs://...). Default: the sweep file's checkpoint_root, else STORE.checkpoints."""
+    cpus_per_job: float | None = None
+    """Ray: CPUs each job's task asks for (fractions allowed; default: the sweep file's,
+    else 1)."""
+    gpus_per_job: float | None = None
+    """Ray: GPUs each job's task asks for (e.g. 0.25: four jobs share a GPU; default: the
+    sweep file's, else none). On a GPU, batch a cell's seeds in one job (seed_group)."""
 
     def run(self) -> str:
         from biris.experiments.runner import run_sweep
@@ -60,23 +72,41 @@ class SweepCommand:
             path = shipped_sweep_path(str(path))
         sweep = load_sweep(path, list(self.set))  # every job checked before any work
         if self.dry_run:
+            from biris.experiments.estimate import dry_run_text
+
             status = {}
             if self.store.exists():
                 with Store(self.store, create=False) as st:
                     status = st.status()
-            rows = [{"job": j.job_id, "label": j.label, "seeds": f"{j.seeds[0]}..{j.seeds[-1]}",
-                     "status": status.get(j.job_id, "new")} for j in sweep.jobs]  # fmt: skip
-            return f"sweep {sweep.name} ({sweep.kind}): {len(sweep.jobs)} jobs\n\n" + (
-                markdown_table(rows)
-            )
+            run = _run_settings(self, sweep)
+            return dry_run_text(sweep, status, self.store, backend=self.backend,
+                                workers=self.workers, cpus_per_job=run["cpus_per_job"],
+                                gpus_per_job=run["gpus_per_job"])  # fmt: skip
+        run = _run_settings(self, sweep)  # checked before the store is opened
         with Store(self.store) as st:
             outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
                                 address=self.address, retries=self.retries,
-                                progress=self.progress, stop_after_s=stop_after_s)  # fmt: skip
+                                progress=self.progress, stop_after_s=stop_after_s,
+                                **run)  # fmt: skip
         text = outcome.summary() + f"\nstore: {self.store}"
         if outcome.failed:
             raise CommandFailed(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")
         return text
+
+
+def _run_settings(cmd: SweepCommand, sweep) -> dict:
+    """--checkpoint-root, --cpus-per-job and --gpus-per-job, checked (ValueError)."""
+    from biris.agents.checkpoint import check_root
+    from biris.experiments.runner import check_resource
+
+    if cmd.backend != "ray" and (cmd.cpus_per_job is not None or cmd.gpus_per_job is not None):
+        raise ValueError("--cpus-per-job and --gpus-per-job are for --backend ray")
+    root = cmd.checkpoint_root if cmd.checkpoint_root is not None else sweep.checkpoint_root
+    return {
+        "checkpoint_root": None if root is None else check_root(root),
+        "cpus_per_job": check_resource("cpus_per_job", cmd.cpus_per_job),
+        "gpus_per_job": check_resource("gpus_per_job", cmd.gpus_per_job),
+    }
 
 
 @dataclass

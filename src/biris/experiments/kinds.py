@@ -254,14 +254,20 @@ class MujocoKind(Kind):
         return self.normalise(d)
 
     def run(self, params, seeds, context) -> JobResult:
-        from biris.agents.driver import run_training
+        from biris.agents.driver import has_checkpoint, make_trainer, train_to_end
         from biris.agents.envs import make_env, supports_snapshot
 
         cfg = self.config(params, seeds)
         ck = context.checkpoint_dir
         if ck is not None and not supports_snapshot(make_env(cfg.env)):
             ck = None  # a task without exact snapshots runs without checkpoints
-        return mujoco_job_result(run_training(cfg, checkpoint_dir=ck, progress=context.report))
+        resumed = has_checkpoint(ck)
+        trainer = make_trainer(cfg, checkpoint_dir=ck)
+        resumed_from = trainer.step if resumed else None
+        out = mujoco_job_result(train_to_end(trainer, context.report))
+        if resumed_from is not None:  # the step of the checkpoint this run went on from
+            out.info["resumed_from"] = resumed_from
+        return out
 
 
 def mujoco_job_result(result) -> JobResult:

@@ -1,0 +1,261 @@
+"""Checkpoint files that hold data only: reading one can never run code.
+
+A checkpoint is one ``.npz`` archive (``CHECKPOINT_FILE``): the arrays, each a member, and
+a JSON header member (``meta.npy``, UTF-8 bytes) with the scalars, lists, RNG states and
+the format's name and version. It is read with ``numpy.load(allow_pickle=False)`` and
+``json.loads``, neither of which runs code; a pickle, or anything else that is not such an
+archive, is refused with a ``ValueError``. Being one file, it is replaced atomically:
+written under a temporary name beside it, then renamed over the old one, so that a reader
+(a resumed run, a job on another node) sees the old checkpoint or the new one, never half.
+
+``pack``/``unpack`` turn a nested state (dicts, lists, scalars, numpy arrays) into the
+header and the arrays, and back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import uuid
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+CHECKPOINT_FILE = "checkpoint.npz"
+FORMAT = "biris-checkpoint"
+VERSION = 1
+"""The format version: a checkpoint of another version is refused, not guessed at."""
+_META = "meta"
+_ARRAY = "__array__"
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
+def pack(state, arrays: dict[str, np.ndarray], prefix: str = "a"):
+    """The JSON-able form of ``state``: every numpy array moved into ``arrays`` (under a
+    key derived from its place) and replaced by ``{"__array__": key}``."""
+    if isinstance(state, np.ndarray):
+        if state.dtype.hasobject:
+            raise TypeError(f"{prefix}: object arrays cannot go into a checkpoint")
+        arrays[prefix] = state
+        return {_ARRAY: prefix}
+    if isinstance(state, dict):
+        if not all(isinstance(k, str) for k in state):
+            raise TypeError(f"{prefix}: checkpoint dict keys must be strings")
+        return {k: pack(v, arrays, f"{prefix}.{k}") for k, v in state.items()}
+    if isinstance(state, list | tuple):
+        return [pack(v, arrays, f"{prefix}.{i}") for i, v in enumerate(state)]
+    if isinstance(state, np.bool_):
+        return bool(state)
+    if isinstance(state, np.integer):
+        return int(state)
+    if isinstance(state, np.floating):
+        return float(state)
+    if state is None or isinstance(state, str | bool | int | float):
+        return state
+    raise TypeError(f"{prefix}: a {type(state).__name__} cannot go into a checkpoint")
+
+
+def unpack(state, arrays: dict[str, np.ndarray]):
+    """The inverse of ``pack`` (lists stay lists); a missing array raises ValueError."""
+    if isinstance(state, dict):
+        if set(state) == {_ARRAY}:
+            key = state[_ARRAY]
+            if not isinstance(key, str) or key not in arrays:
+                raise ValueError(f"the array {key!r} is missing")
+            return arrays[key]
+        return {k: unpack(v, arrays) for k, v in state.items()}
+    if isinstance(state, list):
+        return [unpack(v, arrays) for v in state]
+    return state
+
+
+def write(f, state: dict) -> None:
+    """Write ``state`` (a dict for ``pack``) to the binary file object ``f``."""
+    arrays: dict[str, np.ndarray] = {}
+    meta = {"format": FORMAT, "version": VERSION, "state": pack(state, arrays)}
+    header = np.frombuffer(json.dumps(meta, allow_nan=True).encode(), np.uint8)
+    if _META in arrays:
+        raise ValueError(f"{_META!r} is reserved in a checkpoint")
+    np.savez(f, allow_pickle=False, **{_META: header}, **arrays)
+
+
+def read(f, where: str) -> dict:
+    """The state written by ``write``, from the binary file object ``f`` (``where`` names
+    it in errors). ValueError for anything but a checkpoint of this format and version."""
+    head = f.read(len(_ZIP_MAGIC))
+    if head != _ZIP_MAGIC:
+        raise ValueError(
+            f"{where} is not a biris checkpoint (not an .npz archive; pickle files are never "
+            "read, as loading one can run code)"
+        )
+    f.seek(0)
+    try:
+        with np.load(f, allow_pickle=False) as z:
+            arrays = {name: z[name] for name in z.files}
+        meta = json.loads(bytes(arrays.pop(_META)).decode())
+    except (zipfile.BadZipFile, OSError, EOFError, KeyError, ValueError, UnicodeError) as err:
+        raise ValueError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ValueError(f"{where} is not a biris checkpoint (no {FORMAT!r} header)")
+    if meta.get("version") != VERSION:
+        raise ValueError(
+            f"{where} is a checkpoint of format version {meta.get('version')!r}; this biris "
+            f"reads version {VERSION} only (start the run again, or resume it with the biris "
+            "that wrote it)"
+        )
+    try:
+        return unpack(meta["state"], arrays)
+    except (KeyError, ValueError) as err:
+        raise ValueError(f"{where} is a damaged checkpoint ({err})") from None
+
+
+def is_uri(where) -> bool:
+    """A ``scheme://...`` location (a filesystem of pyarrow or fsspec), not a local path."""
+    return isinstance(where, str) and "://" in where
+
+
+def join(root: str | os.PathLike, name: str) -> str:
+    """``root/name`` for a local path or a URI (a URI's ``?query`` stays at the end)."""
+    if not is_uri(root):
+        return str(Path(root) / name)
+    base, sep, query = str(root).partition("?")
+    return f"{base.rstrip('/')}/{name}{sep}{query}"
+
+
+def filesystem(uri: str):
+    """``(pyarrow.fs.FileSystem, path)`` of a URI: pyarrow's own schemes (file, s3, gs,
+    hdfs, ...), else any fsspec scheme wrapped for pyarrow. ValueError if neither knows it."""
+    try:
+        import pyarrow
+        import pyarrow.fs as pafs
+    except ImportError:
+        raise ValueError(f"a checkpoint URI ({uri}) needs pyarrow: python -m pip install "
+                         "pyarrow") from None  # fmt: skip
+    try:
+        return pafs.FileSystem.from_uri(uri)
+    except pyarrow.ArrowInvalid as err:
+        if "Unrecognized filesystem type" not in str(err):
+            raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+    except (OSError, pyarrow.ArrowException) as err:
+        raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+    try:
+        import fsspec
+    except ImportError:
+        fsspec = None
+    if fsspec is not None:
+        try:
+            fs, path = fsspec.core.url_to_fs(uri)
+        except (ValueError, ImportError, OSError) as err:
+            raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+        return pafs.PyFileSystem(pafs.FSSpecHandler(fs)), path
+    raise ValueError(
+        f"checkpoint location {uri!r}: unknown scheme; allowed: a local folder, or a URI of "
+        "pyarrow.fs (file://, s3://, gs://, hdfs://) or, with fsspec installed, of fsspec"
+    )
+
+
+class CheckpointDir:
+    """The folder of one run's checkpoint (``CHECKPOINT_FILE`` in it): a local folder, or
+    a URI of any filesystem pyarrow or fsspec knows (``s3://bucket/ckpt/job``)."""
+
+    def __init__(self, where: str | os.PathLike):
+        self.where = where
+        self.uri = is_uri(where)
+        if self.uri:
+            self._fs = None
+            self.file = join(where, CHECKPOINT_FILE)
+        else:
+            self.path = Path(where)
+            self.file = self.path / CHECKPOINT_FILE
+
+    def __str__(self) -> str:
+        return str(self.file)
+
+    @property
+    def fs(self):
+        """(pyarrow filesystem, the folder's path on it), for a URI."""
+        if self._fs is None:
+            self._fs = filesystem(self.where)
+        return self._fs
+
+    def exists(self) -> bool:
+        if not self.uri:
+            return self.file.is_file()
+        import pyarrow.fs as pafs
+
+        fs, path = self.fs
+        return fs.get_file_info(f"{path}/{CHECKPOINT_FILE}").type == pafs.FileType.File
+
+    def save(self, state: dict) -> None:
+        """Write the checkpoint atomically: a temporary file beside it, then a rename (on an
+        object store, pyarrow's move: a copy of the whole object, then a delete), so that a
+        reader sees the previous checkpoint or this one, never a part."""
+        tmp_name = f".{CHECKPOINT_FILE}.{uuid.uuid4().hex}.tmp"
+        if self.uri:
+            fs, path = self.fs
+            fs.create_dir(path, recursive=True)
+            tmp = f"{path}/{tmp_name}"
+            try:
+                with fs.open_output_stream(tmp) as f:
+                    write(f, state)
+                fs.move(tmp, f"{path}/{CHECKPOINT_FILE}")
+            except BaseException:
+                with contextlib.suppress(Exception):
+                    fs.delete_file(tmp)
+                raise
+            return
+        self.path.mkdir(parents=True, exist_ok=True)
+        tmp = self.path / tmp_name
+        try:
+            with open(tmp, "wb") as f:
+                write(f, state)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.file)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    def load(self) -> dict:
+        if not self.exists():
+            raise ValueError(self._missing())
+        if self.uri:
+            fs, path = self.fs
+            with fs.open_input_file(f"{path}/{CHECKPOINT_FILE}") as f:
+                return read(f, str(self.file))
+        with open(self.file, "rb") as f:
+            return read(f, str(self.file))
+
+    def _missing(self) -> str:
+        text = f"no checkpoint to resume: {self.file} does not exist"
+        if not self.uri and (self.path / "checkpoint.pkl").exists():
+            text += " (checkpoint.pkl files of earlier versions are not read: they could run code)"
+        return text
+
+    def remove(self) -> None:
+        """Delete the folder and everything in it (the job it served is done)."""
+        if self.uri:
+            fs, path = self.fs
+            with contextlib.suppress(OSError):  # gone already, or the store refuses: no matter
+                fs.delete_dir(path)
+            return
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def check_root(root: str | os.PathLike) -> str:
+    """A checkpoint root as jobs on any node receive it (a local path made absolute, since
+    a worker's folder is not the driver's); ValueError if it cannot hold checkpoints."""
+    if is_uri(root):
+        filesystem(str(root))  # an unknown scheme, or one whose library is missing
+        return str(root)
+    path = Path(root).expanduser().absolute()
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"checkpoint root {str(root)!r} exists and is not a folder")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"checkpoint root {str(root)!r}: cannot write in {parent}")
+    return str(path)
