@@ -44,6 +44,7 @@ from biris.agents.networks import uniform_log_density
 from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
+from biris.diagnostics import evenly_spaced, mean_q, reuse_error_parts, rollout
 
 CHECKPOINT_FILE = "checkpoint.pkl"
 EVAL_FIELDS = (
@@ -241,7 +242,8 @@ def _programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: boo
         return state, key, action, logp, metrics
 
     def q_of_greedy(state, obs):
-        return jnp.mean(agent.q_value(state, obs, agent.greedy(state, obs)))
+        return mean_q(functools.partial(agent.greedy, state),
+                      functools.partial(agent.q_value, state), obs)  # fmt: skip
 
     steps = {
         flag: jit(jax.vmap(lambda s, b, o, k, f=flag: fused(s, b, o, k, f)), donate_argnums=(0,))
@@ -458,42 +460,27 @@ class Trainer:
         if not hasattr(self, "_eval_envs"):
             self._eval_envs = [[make_env(c.env) for _ in range(e)] for _ in range(n)]
         k = len(self.eval_steps)
-        obs = np.zeros((n, e, self.spec.obs_dim), np.float32)
-        for i, s in enumerate(self.seeds):
-            for j in range(e):
-                seed = int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
-                obs[i, j] = self._eval_envs[i][j].reset(seed=seed)[0]
-        init_obs = obs.copy()
-        ret = np.zeros((n, e))
-        disc = np.zeros((n, e))
-        discount = np.ones((n, e))
-        alive = ~self.stopped[:, None].repeat(e, axis=1)  # a stopped seed has no evaluation
-        while alive.any():
-            actions = np.asarray(self._greedy(self.state, jnp.asarray(obs)))
-            for i in range(n):
-                for j in np.flatnonzero(alive[i]):
-                    o2, r, term, trunc, _ = self._eval_envs[i][j].step(
-                        self.spec.to_env(actions[i, j])
-                    )
-                    ret[i, j] += r
-                    disc[i, j] += discount[i, j] * r
-                    discount[i, j] *= c.gamma
-                    obs[i, j] = o2
-                    alive[i, j] = not (term or trunc)
-        size = len(self.buffers[0])
-        idx = np.unique(np.linspace(0, size - 1, min(c.reuse_states, size)).astype(np.int64))
+        envs = [env for row in self._eval_envs for env in row]
+        seeds = [int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
+                 for s in self.seeds for j in range(e)]  # fmt: skip
+
+        def greedy(obs):  # all seeds' test episodes, (n * e, obs_dim), in one vmapped call
+            actions = self._greedy(self.state, jnp.asarray(obs.reshape(n, e, -1)))
+            return np.asarray(actions).reshape(n * e, -1)
+
+        active = ~self.stopped.repeat(e)  # a stopped seed has no evaluation
+        runs = rollout(greedy, envs, gamma=c.gamma, seeds=seeds, to_env=self.spec.to_env,
+                       active=active)  # fmt: skip
+        ret = runs.returns.reshape(n, e)
+        init_obs = runs.initial_obs.reshape(n, e, -1)
+        idx = evenly_spaced(len(self.buffers[0]), c.reuse_states)
         buffer_obs = np.stack([buf.obs[idx] for buf in self.buffers])
         q_buffer = np.asarray(self._q_of_greedy(self.state, jnp.asarray(buffer_obs)))
         q_init = np.asarray(self._q_of_greedy(self.state, jnp.asarray(init_obs)))
-        mc = disc.mean(axis=1)
         out = {
             "return_mean": ret.mean(axis=1),
             "return_std": ret.std(axis=1),
-            "q_buffer": q_buffer,
-            "q_init": q_init,
-            "mc_return": mc,
-            "reuse_error": q_buffer - mc,
-            "reuse_error_init": q_init - mc,
+            **reuse_error_parts(q_buffer, q_init, runs.discounted_returns.reshape(n, e)),
         }
         if self.stopped.any():
             out = {k: np.where(self.stopped, np.nan, v) for k, v in out.items()}

@@ -1,0 +1,288 @@
+"""The actor-critic reuse error of Sec. 4.3 for any agent, from plain callables.
+
+An actor-critic agent trained on a replay buffer judges its own policy with its critic on
+the buffer's states. The *actor-critic reuse error* compares that judgement with the truth:
+
+    reuse_error = mean_{s in B} Q(s, pi(s)) - mean_k sum_t gamma^t r_{k,t},
+
+the mean critic value over buffer states against the discounted Monte-Carlo return of
+test episodes of the same (deterministic) policy. ``reuse_error_init`` takes Q at the
+test episodes' own initial states instead of the buffer's, which compares like with like
+where the buffer's state distribution differs from the start distribution.
+
+- ``actor_critic_reuse_error(policy, q_fn, states, env_fn, ...)``: the whole figure with a
+  bootstrap CI, for any agent (numpy, JAX or torch behind the callables).
+- ``rollout``: test episodes of a batched policy in several environments stepped together.
+- ``mean_q``: ``mean Q(s, pi(s))``, traceable under ``jax.jit``/``jax.vmap``.
+- ``reuse_error_parts``: the aggregation of those parts into the reuse error.
+- ``evenly_spaced``: the buffer indices the figure reads (``max_states`` of them).
+
+``biris.agents.Trainer`` computes its ``reuse_error`` with these same functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from biris._checks import check_int, check_real
+
+
+@dataclass(frozen=True)
+class Rollouts:
+    """Test episodes, one per environment: shapes ``(k,)`` and ``(k, *obs_shape)``."""
+
+    returns: np.ndarray
+    """Undiscounted return of each episode."""
+    discounted_returns: np.ndarray
+    """``sum_t gamma^t r_t`` of each episode."""
+    initial_obs: np.ndarray
+    """The observation each episode started from."""
+    lengths: np.ndarray
+    """Steps of each episode."""
+
+
+def rollout(
+    policy: Callable,
+    envs: Sequence,
+    *,
+    gamma: float,
+    seeds: Sequence[int] | None = None,
+    to_env: Callable | None = None,
+    active=None,
+    dtype=np.float32,
+    max_steps: int | None = None,
+) -> Rollouts:
+    """One episode in each of ``envs`` (Gymnasium API), all stepped together.
+
+    ``policy(obs) -> actions`` takes the observations of every env stacked, shape
+    ``(k, *obs_shape)`` in ``dtype``, and returns one action per env (finished envs' rows
+    are computed and ignored). ``to_env(action)`` maps a policy action to the env's (for
+    a policy acting in a normalised box); ``seeds`` are the reset seeds, one per env;
+    ``active`` (bool, ``(k,)``) leaves the envs where it is False reset but unstepped
+    (return 0). An episode ends at termination, truncation or after ``max_steps`` steps.
+    """
+    gamma = check_real("gamma", gamma, low=0.0, high=1.0)
+    k = len(envs)
+    if k == 0:
+        raise ValueError("envs must hold at least one environment")
+    if seeds is not None and len(seeds) != k:
+        raise ValueError(f"seeds must hold one reset seed per env ({k}), got {len(seeds)}")
+    if max_steps is not None:
+        check_int("max_steps", max_steps, minimum=1)
+    alive = np.ones(k, bool) if active is None else np.array(active, bool).reshape(-1)
+    if alive.shape != (k,):
+        raise ValueError(f"active must have shape ({k},), got {np.shape(active)}")
+    first = [env.reset(seed=None if seeds is None else int(s))[0]
+             for env, s in zip(envs, seeds if seeds is not None else [None] * k)]  # fmt: skip
+    obs = np.zeros((k, *np.shape(first[0])), dtype)
+    for j, o in enumerate(first):
+        obs[j] = o
+    initial_obs = obs.copy()
+    ret, disc, discount = np.zeros(k), np.zeros(k), np.ones(k)
+    lengths = np.zeros(k, np.int64)
+    to_env = to_env or (lambda a: a)
+    while alive.any():
+        actions = np.asarray(policy(obs))
+        if actions.shape[:1] != (k,):
+            raise ValueError(
+                f"policy must return one action per observation ({k}), got shape "
+                f"{tuple(actions.shape)}"
+            )
+        for j in np.flatnonzero(alive):
+            o2, r, term, trunc, _ = envs[j].step(to_env(actions[j]))
+            ret[j] += r
+            disc[j] += discount[j] * r
+            discount[j] *= gamma
+            obs[j] = o2
+            lengths[j] += 1
+            alive[j] = not (term or trunc or (max_steps is not None and lengths[j] >= max_steps))
+    return Rollouts(ret, disc, initial_obs, lengths)
+
+
+def mean_q(policy: Callable, q_fn: Callable, states):
+    """``mean_s Q(s, pi(s))`` over ``states`` (a batch); pure JAX, so usable under
+    ``jax.jit`` and ``jax.vmap`` with JAX callables."""
+    import jax.numpy as jnp
+
+    return jnp.mean(jnp.reshape(q_fn(states, policy(states)), (-1,)))
+
+
+def reuse_error_parts(q_buffer, q_init, discounted_returns) -> dict[str, np.ndarray]:
+    """The reuse error of Sec. 4.3 from its parts: ``q_buffer`` (mean Q(s, pi(s)) over buffer
+    states), ``q_init`` (the same over the test episodes' initial states) and the test
+    episodes' ``discounted_returns`` (episodes on the last axis; leading axes, e.g. seeds,
+    as in the Q values). Returns ``q_buffer``, ``q_init``, ``mc_return`` (their mean),
+    ``reuse_error = q_buffer - mc_return`` and ``reuse_error_init = q_init - mc_return``."""
+    mc = np.mean(np.asarray(discounted_returns), axis=-1)
+    return {
+        "q_buffer": q_buffer,
+        "q_init": q_init,
+        "mc_return": mc,
+        "reuse_error": q_buffer - mc,
+        "reuse_error_init": q_init - mc,
+    }
+
+
+def evenly_spaced(size: int, count: int) -> np.ndarray:
+    """``min(count, size)`` distinct indices spread evenly over ``range(size)``, both ends
+    included: the buffer states the reuse error reads."""
+    check_int("size", size, minimum=1)
+    check_int("count", count, minimum=1)
+    return np.unique(np.linspace(0, size - 1, min(count, size)).astype(np.int64))
+
+
+@dataclass(frozen=True)
+class ReuseErrorEstimate:
+    """The actor-critic reuse error and its parts (see ``actor_critic_reuse_error``)."""
+
+    reuse_error: float
+    """``q_buffer - mc_return``."""
+    ci_low: float
+    """Bootstrap CI of ``reuse_error`` (NaN when ``confidence`` is None)."""
+    ci_high: float
+    q_buffer: float
+    """Mean Q(s, pi(s)) over the buffer states."""
+    mc_return: float
+    """Mean discounted Monte-Carlo return of the test episodes."""
+    q_init: float
+    """Mean Q(s, pi(s)) over the test episodes' initial states."""
+    reuse_error_init: float
+    """``q_init - mc_return``."""
+    return_mean: float
+    """Mean undiscounted return of the test episodes."""
+    n_states: int
+    n_episodes: int
+    confidence: float | None
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _q_values(policy, q_fn, states, what: str) -> np.ndarray:
+    q = np.asarray(q_fn(states, policy(states)), np.float64).reshape(-1)
+    if q.shape != (len(states),):
+        raise ValueError(
+            f"q_fn must return one value per state ({len(states)} {what}), got {q.size} values"
+        )
+    if not np.isfinite(q).all():
+        raise ValueError(f"q_fn returned non-finite values on the {what}")
+    return q
+
+
+def actor_critic_reuse_error(
+    policy: Callable,
+    q_fn: Callable,
+    states,
+    env_fn: Callable | str,
+    episodes: int = 10,
+    gamma: float = 0.99,
+    *,
+    seed: int = 0,
+    reset_seeds: Sequence[int] | None = None,
+    to_env: Callable | None = None,
+    max_states: int | None = None,
+    max_steps: int | None = None,
+    confidence: float | None = 0.95,
+    n_resamples: int = 2000,
+) -> ReuseErrorEstimate:
+    """The actor-critic reuse error of Sec. 4.3 of any agent, with a bootstrap CI.
+
+    - ``policy(obs) -> actions``: the deterministic test-time policy on a batch of
+      observations (e.g. ``lambda o: model.predict(o, deterministic=True)[0]``).
+    - ``q_fn(obs, actions) -> (B,)``: the critic's value of those actions (for twin critics,
+      whichever value the agent reports: their mean or their minimum).
+    - ``states``: buffer states, shape ``(N, *obs_shape)``; ``max_states`` keeps that many
+      of them, evenly spaced (``evenly_spaced``), as the trainer's ``reuse_states`` does.
+    - ``env_fn()``: a fresh test env (Gymnasium API), or a task id for ``gymnasium.make``;
+      ``episodes`` envs are made and run together, each for one episode.
+    - ``reset_seeds``: one reset seed per episode (default ``seed, seed+1, ...``);
+      ``to_env(action)`` maps a policy action to the env's action (default: unchanged);
+      ``max_steps`` caps an episode's length.
+    - ``confidence``: the CI's level; a percentile bootstrap that resamples the states and
+      the episodes independently (``n_resamples`` times). None: no CI (NaN).
+
+    Values are computed in float64 from whatever the callables return (numpy, JAX or
+    torch-to-numpy arrays).
+    """
+    episodes = check_int("episodes", episodes, minimum=1)
+    gamma = check_real("gamma", gamma, low=0.0, high=1.0)
+    check_int("seed", seed, minimum=0)
+    check_int("n_resamples", n_resamples, minimum=1)
+    if confidence is not None:
+        check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
+        if episodes < 2:
+            raise ValueError(
+                f"a CI needs at least 2 test episodes, got episodes={episodes}; "
+                "pass confidence=None for the figure alone"
+            )
+    states = np.asarray(states)
+    if states.ndim < 1 or len(states) == 0:
+        raise ValueError(f"states must be a non-empty batch (N, *obs_shape), got {states.shape}")
+    if max_states is not None:
+        states = states[evenly_spaced(len(states), check_int("max_states", max_states, minimum=1))]
+    if reset_seeds is None:
+        reset_seeds = [seed + j for j in range(episodes)]
+    elif len(reset_seeds) != episodes:
+        raise ValueError(
+            f"reset_seeds must hold one seed per episode ({episodes}), got {len(reset_seeds)}"
+        )
+    if isinstance(env_fn, str):
+        import gymnasium as gym
+
+        env_id = env_fn
+        env_fn = lambda: gym.make(env_id)  # noqa: E731
+    q_buf = _q_values(policy, q_fn, states, "buffer states")
+    envs = [env_fn() for _ in range(episodes)]
+    try:
+        runs = rollout(policy, envs, gamma=gamma, seeds=reset_seeds, to_env=to_env,
+                       dtype=states.dtype, max_steps=max_steps)  # fmt: skip
+    finally:
+        for env in envs:
+            env.close()
+    q_init = _q_values(policy, q_fn, runs.initial_obs, "test episodes' initial states")
+    parts = reuse_error_parts(q_buf.mean(), q_init.mean(), runs.discounted_returns)
+    lo = hi = float("nan")
+    if confidence is not None:
+        from scipy import stats
+
+        # one state: its Q is a constant of the resampling (scipy wants two or more)
+        q_sample = q_buf if len(q_buf) > 1 else np.repeat(q_buf, 2)
+        res = stats.bootstrap(
+            (q_sample, runs.discounted_returns),
+            lambda q, g, axis: np.mean(q, axis=axis) - np.mean(g, axis=axis),
+            paired=False,
+            vectorized=True,
+            confidence_level=confidence,
+            n_resamples=n_resamples,
+            method="percentile",
+            rng=np.random.default_rng(seed),
+        )
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return ReuseErrorEstimate(
+        reuse_error=float(parts["reuse_error"]),
+        ci_low=lo,
+        ci_high=hi,
+        q_buffer=float(parts["q_buffer"]),
+        mc_return=float(parts["mc_return"]),
+        q_init=float(parts["q_init"]),
+        reuse_error_init=float(parts["reuse_error_init"]),
+        return_mean=float(np.mean(runs.returns)),
+        n_states=len(states),
+        n_episodes=episodes,
+        confidence=confidence,
+    )
+
+
+__all__ = [
+    "ReuseErrorEstimate",
+    "Rollouts",
+    "actor_critic_reuse_error",
+    "evenly_spaced",
+    "mean_q",
+    "reuse_error_parts",
+    "rollout",
+]
