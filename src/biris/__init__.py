@@ -7,6 +7,7 @@ Reference implementation of "On the Reuse Bias in Off-Policy Reinforcement Learn
   (Definition 1).
 - ``biris.regularizers``: the BIRIS penalty terms (Sec. 4.2-4.3, Appendix F).
 - ``biris.diagnostics``: the actor-critic reuse error (Sec. 4.3) of any agent.
+- ``biris.data``: logged episodes as the padded arrays the estimators take.
 - ``biris.theory``: the paper's bounds and executable versions of its theorems.
 """
 

@@ -1,0 +1,311 @@
+"""Logged data as the padded ``(n, T)`` arrays the estimators of ``biris.ope`` take.
+
+Importance sampling needs, for every stored step, the behaviour log-density
+``log pi_hat(a_t|s_t)`` of the action actually taken. ``Episodes`` holds a batch of
+episodes of unequal length padded to the longest (padding is 0; ``lengths`` says where
+each episode ends, so pass ``lengths=episodes.lengths`` to the estimators):
+
+- ``from_episodes(list)``: episodes as mappings (or objects) with ``observations``,
+  ``actions``, ``rewards`` and the behaviour log-density;
+- ``from_buffer(buffer)``: the episodes of a ``biris.buffers`` replay buffer;
+- ``from_minari(dataset, behavior_logp_key=...)``: a Minari dataset (``pip install -e
+  '.[minari]'``) whose step infos hold the log-density under the key the user names.
+
+``RecordBehaviorLogProb`` is a Gymnasium wrapper that puts that log-density into each
+step's info at collection, so that a ``minari.DataCollector`` records it. Data without it
+cannot be reweighted: either log it when collecting, or fit a behaviour model pi_hat to
+the data's (s, a) pairs (behaviour cloning) and compute it; biris does not build one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+DEFAULT_KEY = "behavior_logp"
+
+_WAYS_OUT = (
+    "Either log it at collection (wrap the env in biris.data.RecordBehaviorLogProb, which "
+    "puts log pi_hat(a|s) into each step's info; with minari.DataCollector pass "
+    "record_infos=True), or fit a behaviour model pi_hat to the data's (s, a) pairs "
+    "(behaviour cloning) and compute log pi_hat(a|s) with it: biris does not build one."
+)
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """``n`` episodes padded to the longest, ``T`` steps (padding holds 0).
+
+    ``observations[i, t]`` is the state the action ``actions[i, t]`` was taken in (an
+    episode's final next state is not kept); ``behavior_logp[i, t] = log pi_hat(a_t|s_t)``.
+    """
+
+    observations: np.ndarray
+    """(n, T, *obs_shape)"""
+    actions: np.ndarray
+    """(n, T, *act_shape)"""
+    rewards: np.ndarray
+    """(n, T) float32"""
+    behavior_logp: np.ndarray
+    """(n, T) float32"""
+    lengths: np.ndarray
+    """(n,) int64: the steps of each episode"""
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(n, T) bool: True on the stored steps, False on the padding."""
+        return np.arange(self.rewards.shape[1])[None, :] < self.lengths[:, None]
+
+    def __len__(self) -> int:
+        return len(self.lengths)
+
+    def log_prob(self, fn: Callable) -> np.ndarray:
+        """``log pi(a_t|s_t)`` of a target policy on every stored step, shape (n, T), 0 on
+        the padding: ``fn(observations, actions) -> log-densities`` takes the valid steps
+        flattened, ``(N, *obs_shape)`` and ``(N, *act_shape)``, and returns ``(N,)``."""
+        mask = self.mask
+        values = np.asarray(fn(self.observations[mask], self.actions[mask]), np.float32)
+        if values.shape != (int(mask.sum()),):
+            raise ValueError(
+                f"fn must return one log-density per stored step ({int(mask.sum())}), got "
+                f"shape {tuple(values.shape)}"
+            )
+        out = np.zeros(mask.shape, np.float32)
+        out[mask] = values
+        return out
+
+    def split(self, fraction: float = 0.5, *, seed: int = 0) -> tuple[Episodes, Episodes]:
+        """Two disjoint halves of the episodes (a ``fraction`` of them first), shuffled by
+        ``seed``: e.g. a buffer to train on and a held-out one to judge with."""
+        if not 0.0 < fraction < 1.0:
+            raise ValueError(f"fraction must be in (0, 1), got {fraction}")
+        n = len(self)
+        k = int(round(fraction * n))
+        if not 0 < k < n:
+            raise ValueError(f"{n} episodes cannot be split into two non-empty parts at {fraction}")
+        order = np.random.default_rng(seed).permutation(n)
+        return self.select(np.sort(order[:k])), self.select(np.sort(order[k:]))
+
+    def select(self, indices) -> Episodes:
+        """The episodes at ``indices``, padded to their own longest."""
+        idx = np.asarray(indices, np.int64)
+        horizon = int(self.lengths[idx].max()) if idx.size else 0
+        return Episodes(
+            self.observations[idx, :horizon],
+            self.actions[idx, :horizon],
+            self.rewards[idx, :horizon],
+            self.behavior_logp[idx, :horizon],
+            self.lengths[idx],
+        )
+
+
+def _field(episode, name: str):
+    if isinstance(episode, Mapping):
+        if name not in episode:
+            return None
+        return episode[name]
+    return getattr(episode, name, None)
+
+
+def _missing_key(where: str, key: str, present) -> ValueError:
+    have = ", ".join(map(repr, sorted(present))) or "none"
+    return ValueError(
+        f"{where} has no behaviour log-density under {key!r} (it holds: {have}). BIRIS and "
+        f"importance sampling need log pi_hat(a|s) of every stored action. {_WAYS_OUT}"
+    )
+
+
+def _pad(rows: list[np.ndarray], horizon: int, dtype) -> np.ndarray:
+    out = np.zeros((len(rows), horizon, *rows[0].shape[1:]), dtype)
+    for i, row in enumerate(rows):
+        out[i, : len(row)] = row
+    return out
+
+
+def from_episodes(episodes: Sequence, *, behavior_logp_key: str = DEFAULT_KEY) -> Episodes:
+    """Padded arrays from a list of episodes of unequal length.
+
+    Each episode is a mapping (or an object with attributes) holding ``observations``
+    (``T`` or ``T + 1`` entries: a final next state is dropped), ``actions`` (``T``),
+    ``rewards`` (``T``) and ``behavior_logp_key`` (``T`` log-densities, or ``T + 1`` when
+    the first is a reset's placeholder, as in infos recorded at reset).
+    """
+    episodes = list(episodes)
+    if not episodes:
+        raise ValueError("episodes must hold at least one episode")
+    obs_rows, act_rows, rew_rows, logp_rows = [], [], [], []
+    for i, ep in enumerate(episodes):
+        got = {n: _field(ep, n) for n in ("observations", "actions", "rewards")}
+        for name, value in got.items():
+            if value is None:
+                raise ValueError(f"episode {i} has no {name!r}")
+        logp = _field(ep, behavior_logp_key)
+        if logp is None:
+            present = ep.keys() if isinstance(ep, Mapping) else getattr(ep, "__dict__", {}).keys()
+            raise _missing_key(f"episode {i}", behavior_logp_key, present)
+        actions = np.asarray(got["actions"])
+        rewards = np.asarray(got["rewards"], np.float32).reshape(-1)
+        obs = np.asarray(got["observations"])
+        logp = np.asarray(logp, np.float32).reshape(-1)
+        horizon = len(actions)
+        if horizon == 0:
+            raise ValueError(f"episode {i} has no steps")
+        if len(rewards) != horizon:
+            raise ValueError(
+                f"episode {i}: rewards must have one entry per action ({horizon}), got "
+                f"{len(rewards)}"
+            )
+        if len(obs) not in (horizon, horizon + 1):
+            raise ValueError(
+                f"episode {i}: observations must have {horizon} or {horizon + 1} entries "
+                f"(one per action, or with the final next state), got {len(obs)}"
+            )
+        if len(logp) == horizon + 1:  # the reset's placeholder first
+            logp = logp[1:]
+        if len(logp) != horizon:
+            raise ValueError(
+                f"episode {i}: {behavior_logp_key!r} must have one entry per action "
+                f"({horizon}), got {len(logp)}"
+            )
+        if not np.isfinite(logp).all() or not np.isfinite(rewards).all():
+            what = behavior_logp_key if not np.isfinite(logp).all() else "rewards"
+            raise ValueError(f"episode {i}: {what!r} has non-finite entries")
+        obs_rows.append(obs[:horizon])
+        act_rows.append(actions)
+        rew_rows.append(rewards)
+        logp_rows.append(logp)
+    for name, rows in (("observations", obs_rows), ("actions", act_rows)):
+        shapes = {r.shape[1:] for r in rows}
+        if len(shapes) > 1:
+            raise ValueError(f"{name} must have one shape per step in every episode, got {shapes}")
+    lengths = np.array([len(r) for r in rew_rows], np.int64)
+    horizon = int(lengths.max())
+    return Episodes(
+        _pad(obs_rows, horizon, np.result_type(*obs_rows)),
+        _pad(act_rows, horizon, np.result_type(*act_rows)),
+        _pad(rew_rows, horizon, np.float32),
+        _pad(logp_rows, horizon, np.float32),
+        lengths,
+    )
+
+
+def from_buffer(buffer, *, keep_partial: bool = False) -> Episodes:
+    """The episodes stored in a ``biris.buffers`` replay buffer, oldest first.
+
+    The buffer stores transitions, not episodes: a new episode starts after a terminal
+    transition or where a transition's ``next_obs`` is not the next one's ``obs`` (a reset:
+    exact with continuous observations). Unless ``keep_partial``, the first episode of a
+    full buffer (its start may have been overwritten) and the last one, unless it ended
+    in a terminal state (it may be unfinished), are left out.
+    """
+    size = len(buffer)
+    if size == 0:
+        raise ValueError("the buffer is empty")
+    wrapped = size == buffer.capacity and buffer.ptr != 0
+    order = (buffer.ptr + np.arange(size)) % buffer.capacity if wrapped else np.arange(size)
+    obs, next_obs = buffer.obs[order], buffer.next_obs[order]
+    term = buffer.terminated[order] > 0
+    ends = term[:-1] | (next_obs[:-1] != obs[1:]).reshape(size - 1, -1).any(axis=1)
+    starts = np.concatenate([[0], np.flatnonzero(ends) + 1])
+    stops = np.concatenate([starts[1:], [size]])
+    keep = np.ones(len(starts), bool)
+    if not keep_partial:
+        if size == buffer.capacity:
+            keep[0] = False
+        if not term[-1]:
+            keep[-1] = False
+    if not keep.any():
+        raise ValueError(
+            f"the buffer holds no complete episode ({len(starts)} partial or unfinished); "
+            "pass keep_partial=True to take them as they are"
+        )
+    episodes = [
+        {
+            "observations": obs[a:b],
+            "actions": buffer.action[order[a:b]],
+            "rewards": buffer.reward[order[a:b]],
+            DEFAULT_KEY: buffer.behavior_logp[order[a:b]],
+        }
+        for a, b, k in zip(starts, stops, keep)
+        if k
+    ]
+    return from_episodes(episodes)
+
+
+def from_minari(dataset, *, behavior_logp_key: str = DEFAULT_KEY, episode_indices=None) -> Episodes:
+    """The episodes of a Minari dataset (a ``minari.MinariDataset`` or a local dataset id),
+    with ``log pi_hat(a_t|s_t)`` read from each step's info under ``behavior_logp_key``.
+
+    Needs the ``minari`` extra. The dataset must have been collected with
+    ``record_infos=True`` and the key in every step's info (``RecordBehaviorLogProb``
+    does that); ``episode_indices`` picks episodes (default: all).
+    """
+    try:
+        import minari
+    except ImportError:
+        raise ValueError(
+            "reading Minari datasets needs minari: python -m pip install -e '.[minari]'"
+        ) from None
+    if isinstance(dataset, str):
+        dataset = minari.load_dataset(dataset)
+    name = getattr(getattr(dataset, "spec", None), "dataset_id", None) or "the dataset"
+    episodes = list(dataset.iterate_episodes(episode_indices))
+    if not episodes:
+        raise ValueError(f"dataset {name!r} holds no episodes")
+    rows = []
+    for ep in episodes:
+        infos = ep.infos or {}
+        if behavior_logp_key not in infos:
+            raise _missing_key(f"dataset {name!r} (episode {ep.id}'s step infos)",
+                               behavior_logp_key, infos.keys())  # fmt: skip
+        rows.append({
+            "observations": ep.observations,
+            "actions": ep.actions,
+            "rewards": ep.rewards,
+            DEFAULT_KEY: infos[behavior_logp_key],
+        })  # fmt: skip
+    return from_episodes(rows)
+
+
+class RecordBehaviorLogProb(gym.Wrapper):
+    """Puts ``log pi_hat(a|s)`` of each action into the step's info under ``key``.
+
+    ``log_prob(obs, action) -> float`` is the behaviour policy's log-density of ``action``
+    in state ``obs`` (the observation before the step), in the action space the env takes.
+    The reset's info gets NaN under the same key (one info structure for every step, as
+    ``minari.DataCollector`` wants; ``from_minari`` drops it).
+    """
+
+    def __init__(self, env: gym.Env, log_prob: Callable, *, key: str = DEFAULT_KEY):
+        super().__init__(env)
+        if not callable(log_prob):
+            raise ValueError(
+                f"log_prob must be a callable (obs, action) -> float, got {log_prob!r}"
+            )
+        self.log_prob, self.key, self._obs = log_prob, key, None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, {**info, self.key: np.float64(np.nan)}
+
+    def step(self, action):
+        if self._obs is None:
+            raise ValueError("call reset() before step()")
+        logp = np.float64(self.log_prob(self._obs, action))
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._obs = obs
+        return obs, reward, terminated, truncated, {**info, self.key: logp}
+
+
+__all__ = [
+    "DEFAULT_KEY",
+    "Episodes",
+    "RecordBehaviorLogProb",
+    "from_buffer",
+    "from_episodes",
+    "from_minari",
+]
