@@ -42,6 +42,7 @@ def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
         (["--env", "CartPole-v1"], "Box (continuous) action space"),
         (["--batch-size", "100"], "batch_size must be <= the transitions stored"),
         (["--resume"], "no checkpoint to resume"),
+        (["--log-every", "0"], "log_every must be an integer >= 1"),
     ],
 )
 def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message):
@@ -51,6 +52,28 @@ def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message)
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("biris: error: ") and message in err[-1]
+
+
+def test_train_says_when_its_steps_do_not_exceed_the_warm_up(capsys):
+    argv = ["train", "--env", "InvertedPendulum-v5", *TINY, "--warmup", "120"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "biris: warning: --steps 120 does not exceed the warm-up of 120" in err
+    assert main(["train", "--env", "InvertedPendulum-v5", *TINY]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_default_warm_up_scales_with_the_run():
+    from biris.agents import make_config
+
+    def warmup(algo, steps, **kw):
+        return make_config(algo, steps=steps, **kw).resolve().warmup
+
+    assert warmup("sac", 1_000_000) == 10_000 and warmup("td3", 1_000_000) == 25_000
+    assert warmup("sac", 100_000) == 10_000 and warmup("td3", 200_000) == 20_000
+    assert warmup("sac", 10_000) == 1_000 and warmup("td3", 20_000) == 2_000
+    assert warmup("sac", 1_000) == 256 and warmup("sac", 1_000, batch_size=32) == 100
+    assert warmup("td3", 30_000, warmup=5_000) == 5_000  # an explicit one stays
 
 
 def test_table2_tiny_grid(capsys, tmp_path):

@@ -204,6 +204,65 @@ def test_progress_rate_follows_the_current_phase(monkeypatch):
         clock[0] += 1.0
         step += rate
         progress(step)
-    last = out.getvalue().split("\r")[-1]
+    assert out.getvalue() == ""  # off a terminal: only evaluations print
+    progress.evaluated(step, "12.5")
+    last = out.getvalue()
     assert "| 100 steps/s |" in last, last
     assert f"ETA {time.strftime('%H:%M:%S', time.gmtime((100_000 - step) / 100))}" in last
+    assert last.endswith("| last eval 12.5\n") and "\r" not in last
+
+
+def test_progress_off_a_terminal_is_one_plain_line_per_evaluation(capsys):
+    cfg = make_config("sac", "uniform", 0.0, **TINY)
+    Trainer(cfg, progress=True).run()
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    lines = err.splitlines()
+    assert [line.split(" | ")[0] for line in lines] == ["step 120/240", "step 240/240"], lines
+    assert all("steps/s | ETA " in line and "| last eval " in line for line in lines)
+
+
+def test_progress_on_a_terminal_is_a_bar(monkeypatch):
+    import io
+
+    from biris.agents import training
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    clock = [0.0]
+    monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
+    out = Terminal()
+    progress = training._Progress(1000, stream=out, start=0.0)
+    assert progress.tty
+    for step in range(1, 501):
+        clock[0] += 0.01
+        progress(step)
+    progress.evaluated(500, "-3.5")
+    clock[0] += 5.0
+    progress.close(1000)
+    text = out.getvalue()
+    assert "1000/1000" in text and "100 steps/s" in text and "last eval -3.5" in text
+    assert "\x1b[" in text  # drawn with terminal control codes
+
+
+def test_tensorboard_training_scalars_every_log_every_steps(tmp_path):
+    pytest.importorskip("tensorboardX")
+    for algo in ("sac", "td3"):
+        folder = tmp_path / algo
+        cfg = make_config(algo, "uniform", 0.05, **TINY)
+        trainer = Trainer(cfg, tensorboard_dir=folder, log_every=60)
+        trainer.run()
+        scalars = read_scalars(folder / "seed_0")
+        steps = {t: sorted(s for tag, s, _ in scalars if tag == t) for t, _, _ in scalars}
+        # learning starts at step 64 (the warm-up): losses from the log at 120 on
+        for tag in ("train/critic_loss", "train/actor_loss", "train/biris_penalty"):
+            assert steps[tag] == [120, 180, 240], (algo, tag)
+        assert steps["eval/reuse_error"] == [120, 240]
+        returns = [v for t, _, v in scalars if t == "train/episode_return"]
+        finished = trainer.train_returns[0]
+        assert returns and np.isfinite(returns).all() and len(returns) <= len(finished)
+        assert min(finished) - 1e-4 <= min(returns) and max(returns) <= max(finished) + 1e-4
+    with pytest.raises(ValueError, match="log_every must be an integer >= 1"):
+        Trainer(cfg, log_every=0)

@@ -156,6 +156,25 @@ def test_committed_jobs_keep_their_ids():
         assert job.job_id == row["job_id"], (row["kind"], row["label"])
 
 
+def test_committed_sweep_files_still_hold_their_finished_jobs():
+    """Each sweep file of sweeps/ whose sweep the committed store holds expands to the job
+    ids stored for it: a changed default (such as the warm-up's) must not turn finished
+    jobs into new ones (the files set such values explicitly)."""
+    import csv
+
+    with open(ROOT / "docs/results/store/sweep_jobs.csv", newline="") as f:
+        stored: dict[str, set] = {}
+        for row in csv.DictReader(f):
+            stored.setdefault(row["sweep"], set()).add(row["job_id"])
+    checked = 0
+    for path in sorted((ROOT / "sweeps").rglob("*.toml")):
+        sweep = load_sweep(path)
+        if sweep.name in stored:
+            assert stored[sweep.name] <= {j.job_id for j in sweep.jobs}, path.name
+            checked += 1
+    assert checked >= 10
+
+
 def test_reduced_100k_sweeps_share_the_table2_jobs():
     space = load_sweep(ROOT / "sweeps/reduced/sac_biris_space_100k.toml")
     table2 = load_sweep(ROOT / "sweeps/reduced/table2_100k.toml")

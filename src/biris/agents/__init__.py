@@ -21,6 +21,7 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
             "PAPER_TASKS",
             "ExperimentConfig",
             "all_combinations",
+            "default_warmup",
             "make_config",
             "table2_configs",
         ],

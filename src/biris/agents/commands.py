@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import tyro
 
+from biris._checks import check_int
 from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
 from biris.agents.config import (
@@ -29,7 +30,7 @@ TABLE2_TASKS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "Walker2d-v5", "Inver
 
 
 def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=True,
-         tensorboard_dir=None):  # fmt: skip
+         tensorboard_dir=None, log_every=1000):  # fmt: skip
     from biris.agents.training import NonFiniteLossError, Trainer
 
     if resume:
@@ -37,9 +38,10 @@ def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=T
             raise ValueError("--resume needs --checkpoint-dir")
         trainer = Trainer.resume(checkpoint_dir, progress=progress,
                                  tensorboard_dir=tensorboard_dir)  # fmt: skip
+        trainer.log_every = log_every
     else:
         trainer = Trainer(cfg, checkpoint_dir=checkpoint_dir, progress=progress,
-                          tensorboard_dir=tensorboard_dir)  # fmt: skip
+                          tensorboard_dir=tensorboard_dir, log_every=log_every)  # fmt: skip
     try:
         result = trainer.run()
     except NonFiniteLossError:  # every seed stopped: a result, as in a sweep
@@ -102,14 +104,28 @@ class Train:
     resume: bool = False
     """Continue the run saved in --checkpoint-dir (its config is used; other options ignored)."""
     progress: bool = True
-    """Print a progress line (steps/s, ETA, last evaluation) to stderr."""
+    """Show the progress on stderr (steps, steps/s, ETA, last evaluation): a bar on a
+    terminal, one plain line per evaluation in a log file or pipe."""
     tensorboard: Path | None = None
-    """Write TensorBoard scalars here (seed_<s>/ per seed; needs the tensorboard extra)."""
+    """Write TensorBoard scalars here (seed_<s>/ per seed; needs the tensorboard extra): the
+    evaluations, and every --log-every steps the losses, the BIRIS penalty and the returns
+    of the training episodes."""
+    log_every: int = 1000
+    """With --tensorboard: write the training scalars every this many steps."""
 
     def run(self) -> str:
+        check_int("log_every", self.log_every, minimum=1)
         cfg = self.config.validate() if not self.resume else self.config
+        if not self.resume and cfg.steps <= cfg.warmup:
+            print(
+                f"biris: warning: --steps {cfg.steps} does not exceed the warm-up of "
+                f"{cfg.warmup} uniform random steps: the actor never learns (lower --warmup "
+                "or raise --steps)",
+                file=sys.stderr,
+            )
         result = _run(cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume,
-                      progress=self.progress, tensorboard_dir=self.tensorboard)  # fmt: skip
+                      progress=self.progress, tensorboard_dir=self.tensorboard,
+                      log_every=self.log_every)  # fmt: skip
         if self.out is not None:
             result.save(self.out)
         c = result.config
@@ -140,7 +156,8 @@ class Budget:
     seeds: int = 10
     """Seeds per config (trained together in one process)."""
     warmup: int | None = None
-    """Random warm-up steps (None: 10k for SAC, 25k for TD3)."""
+    """Random warm-up steps (None: Tianshou's 10k for SAC and 25k for TD3, or 10% of --steps
+    if less, but at least --batch-size)."""
     batch_size: int = 256
     buffer_size: int = 1_000_000
     hidden: tuple[int, ...] = (256, 256)
@@ -149,7 +166,7 @@ class Budget:
     out_dir: Path | None = None
     """Write each run's result JSON into this folder."""
     progress: bool = True
-    """Print a progress line per run to stderr."""
+    """Show each run's progress on stderr (a bar on a terminal, a line per evaluation else)."""
 
     def fields(self) -> dict:
         d = dataclasses.asdict(self)

@@ -5,7 +5,9 @@ batch 256, buffer 1M, gamma 0.99, tau 0.005, one update per environment step; SA
 lr 1e-3, a fixed entropy coefficient 0.2 and 10k random warm-up steps; TD3 with lr 3e-4,
 25k warm-up steps, exploration noise 0.1, target policy noise 0.2 clipped at 0.5 and an
 actor delay of 2 (noises in units of the action half-range). Fields left ``None`` take
-the algorithm's default (see ``resolve``).
+the algorithm's default (see ``resolve``); the warm-up's scales with a short run
+(``default_warmup``: at most 10% of the steps), while the Table 2 sweep files set
+Tianshou's explicitly.
 
 BIRIS is on when ``biris_alpha > 0``. ``DEFAULT_BIRIS_ALPHA = 0.05`` is what
 ``table2_configs`` uses: the paper found 0.01, 0.05 and 0.1 alike (TD3 on HalfCheetah).
@@ -92,6 +94,16 @@ _ALGO_DEFAULTS = {
 }
 
 
+def default_warmup(algo: str, steps: int, batch_size: int) -> int:
+    """The warm-up when none is given: Tianshou's (10k random steps for SAC, 25k for TD3),
+    or 10% of the run if that is less, but at least one batch. A run of 1M steps keeps
+    Tianshou's; one of 20k steps learns after 2k."""
+    tianshou = _ALGO_DEFAULTS[algo]["warmup"]
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        return tianshou  # validate() names the bad --steps
+    return min(tianshou, max(steps // 10, batch_size if isinstance(batch_size, int) else 0))
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     """A training run of one algorithm x replay x BIRIS setting on one task, N seeds."""
@@ -127,7 +139,8 @@ class ExperimentConfig:
     critic_lr: float | None = None
     """Critic learning rate (None: 1e-3 for SAC, 3e-4 for TD3)."""
     warmup: int | None = None
-    """Uniform random steps before learning starts (None: 10k for SAC, 25k for TD3)."""
+    """Uniform random steps before learning starts (None: Tianshou's 10k for SAC and 25k for
+    TD3, or 10% of --steps if less, but at least --batch-size)."""
 
     # SAC
     entropy_coef: float = 0.2
@@ -183,6 +196,8 @@ class ExperimentConfig:
         if self.algo not in _ALGO_DEFAULTS:
             raise ValueError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
         fill = {k: v for k, v in _ALGO_DEFAULTS[self.algo].items() if getattr(self, k) is None}
+        if "warmup" in fill:
+            fill["warmup"] = default_warmup(self.algo, self.steps, self.batch_size)
         return dataclasses.replace(self, **fill)
 
     @property

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from biris._checks import check_int
 from biris._provenance import git_revision
 from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig
@@ -158,7 +159,11 @@ class RunResult:
 
 
 class _Scalars:
-    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed."""
+    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed: ``eval/*`` and
+    ``perf/steps_per_s`` at each evaluation (``write``); ``train/*`` (the last update's
+    losses, the BIRIS penalty, ...) and ``train/episode_return`` (the mean return of the
+    training episodes finished since the last such point) every ``log_every`` steps
+    (``write_train``)."""
 
     def __init__(self, root: str | os.PathLike):
         try:
@@ -170,29 +175,56 @@ class _Scalars:
         self.root = Path(root)
         self._writer = SummaryWriter
         self.writers: dict[int, object] = {}
+        self.returns_seen: list[int] | None = None  # training episodes already written
 
-    def write(self, seeds, step: int, ev: dict, metrics: dict, steps_per_s: float) -> None:
+    def _w(self, s: int):
+        if s not in self.writers:
+            self.writers[s] = self._writer(str(self.root / f"seed_{s}"))
+        return self.writers[s]
+
+    def write(self, seeds, step: int, ev: dict, steps_per_s: float) -> None:
         for i, s in enumerate(seeds):
-            if s not in self.writers:
-                self.writers[s] = self._writer(str(self.root / f"seed_{s}"))
-            w = self.writers[s]
+            w = self._w(s)
             for name, values in ev.items():
                 w.add_scalar(f"eval/{name}", float(np.asarray(values)[i]), step)
+            w.add_scalar("perf/steps_per_s", steps_per_s, step)
+
+    def write_train(self, seeds, step: int, metrics: dict, train_returns: Sequence[list]) -> None:
+        if self.returns_seen is None:
+            self.returns_seen = [0] * len(seeds)
+        metrics = jax.device_get(metrics)
+        for i, s in enumerate(seeds):
+            w = self._w(s)
             for name, values in metrics.items():
                 v = np.asarray(values)
                 if v.ndim >= 1 and v.shape[0] == len(seeds):
                     w.add_scalar(f"train/{name}", float(np.mean(v[i])), step)
-            w.add_scalar("perf/steps_per_s", steps_per_s, step)
+            new = train_returns[i][self.returns_seen[i] :]
+            if new:
+                w.add_scalar("train/episode_return", float(np.mean(new)), step)
+            self.returns_seen[i] = len(train_returns[i])
 
-    def flush(self) -> None:
+    def close(self) -> None:
+        """Write every pending event (tensorboardX's ``flush`` does not wait for its queue)
+        and close the writers; a later ``write`` opens new event files in the same folders."""
         for w in self.writers.values():
-            w.flush()
+            w.close()
+        self.writers = {}
+
+
+def _clock(seconds: float) -> str:
+    return "?" if not math.isfinite(seconds) else time.strftime("%H:%M:%S", time.gmtime(seconds))
 
 
 @dataclass
 class _Progress:
-    """A one-line progress display: steps/s over the last ``window_s`` seconds (so the fast
-    warm-up does not inflate the rate and the ETA of the learning phase), ETA, last eval."""
+    """The progress of a run on stderr (or ``stream``): steps, steps/s over the last
+    ``window_s`` seconds (so the fast warm-up does not inflate the rate and the ETA of the
+    learning phase), ETA and the last evaluation.
+
+    On a terminal a progress bar (rich), redrawn at most every ``every_s`` seconds; anywhere
+    else (a log file, a pipe) one plain line per evaluation, never a carriage return.
+    ``tty=None`` asks the stream."""
 
     total: int
     stream: object = None
@@ -203,6 +235,40 @@ class _Progress:
     start_step: int = 0
     last_eval: str = "-"
     history: collections.deque = field(default_factory=collections.deque)
+    tty: bool | None = None
+    _bar: object = None
+
+    def __post_init__(self):
+        if self.tty is None:
+            isatty = getattr(self.out, "isatty", None)
+            self.tty = bool(isatty()) if callable(isatty) else False
+
+    @property
+    def out(self):
+        return self.stream or sys.stderr
+
+    def _sample(self, step: int, now: float) -> None:
+        if not self.history:
+            self.history.append((self.start, self.start_step))
+        self.last = now
+        self.history.append((now, step))
+        while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
+            self.history.popleft()
+
+    def rate(self, step: int) -> float:
+        """Steps per second over the window, up to ``step`` (the last sample)."""
+        if not self.history:
+            return 0.0
+        t0, step0 = self.history[0]
+        return (step - step0) / max(self.history[-1][0] - t0, 1e-9)
+
+    def status(self, step: int) -> str:
+        rate = self.rate(step)
+        eta = (self.total - step) / rate if rate > 0 else math.inf
+        return f"{rate:.0f} steps/s | ETA {_clock(eta)} | last eval {self.last_eval}"
+
+    def line(self, step: int) -> str:
+        return f"step {step}/{self.total} | {self.status(step)}"
 
     def __call__(self, step: int, force: bool = False) -> None:
         now = time.perf_counter()
@@ -210,19 +276,41 @@ class _Progress:
             self.history.append((self.start, self.start_step))
         if not force and now - self.last < self.every_s:
             return
-        self.last = now
-        self.history.append((now, step))
-        while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
-            self.history.popleft()
-        t0, step0 = self.history[0]
-        rate = (step - step0) / max(now - t0, 1e-9)
-        eta = (self.total - step) / rate if rate > 0 else math.inf
-        eta_s = "?" if not math.isfinite(eta) else time.strftime("%H:%M:%S", time.gmtime(eta))
-        line = (
-            f"\rstep {step}/{self.total} | {rate:.0f} steps/s | ETA {eta_s} | "
-            f"last eval {self.last_eval}"
-        )
-        print(line, end="", file=self.stream or sys.stderr, flush=True)
+        self._sample(step, now)
+        if self.tty:
+            self._draw(step)
+
+    def evaluated(self, step: int, value: str) -> None:
+        """Record the evaluation at ``step``; off a terminal, print its line."""
+        self.last_eval = value
+        self._sample(step, time.perf_counter())
+        if self.tty:
+            self._draw(step)
+        else:
+            print(self.line(step), file=self.out, flush=True)
+
+    def _draw(self, step: int) -> None:
+        if self._bar is None:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+            console = Console(file=self.out, force_terminal=True)
+            self._bar = Progress(
+                TextColumn("step"), MofNCompleteColumn(), BarColumn(),
+                TextColumn("{task.fields[status]}"), console=console, auto_refresh=False,
+            )  # fmt: skip
+            self._task = self._bar.add_task("train", total=self.total, status="")
+            self._bar.start()
+        self._bar.update(self._task, completed=step, status=self.status(step))
+        self._bar.refresh()
+
+    def close(self, step: int) -> None:
+        """The final state; on a terminal, leave the bar drawn and release the display."""
+        if self.tty:
+            self._sample(step, time.perf_counter())
+            self._draw(step)
+            self._bar.stop()
+            self._bar = None
 
 
 @functools.cache
@@ -264,9 +352,12 @@ class Trainer:
 
     ``checkpoint_dir``: where ``checkpoint.pkl`` is written (every ``checkpoint_every``
     steps, else at each evaluation); ``Trainer.resume(dir)`` continues from it.
-    ``progress=True`` prints a progress line (steps/s, ETA, last evaluation) to stderr.
-    ``tensorboard_dir``: write TensorBoard scalars there (one run folder per seed, needs
-    ``tensorboardX``): the evaluation fields, the last update's losses, and steps/s.
+    ``progress=True`` shows the progress on stderr (steps, steps/s, ETA, last evaluation): a
+    bar on a terminal, one line per evaluation elsewhere. ``tensorboard_dir``: write
+    TensorBoard scalars there (one run folder per seed, needs ``tensorboardX``): the
+    evaluation fields and steps/s at each evaluation, and every ``log_every`` steps (an
+    attribute too) the last update's losses and BIRIS penalty and the mean return of the
+    training episodes finished since.
     """
 
     def __init__(
@@ -276,9 +367,12 @@ class Trainer:
         checkpoint_dir: str | os.PathLike | None = None,
         progress: bool = False,
         tensorboard_dir: str | os.PathLike | None = None,
+        log_every: int = 1000,
     ):
         self.cfg = cfg = cfg.validate()
+        self.log_every = check_int("log_every", log_every, minimum=1)
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
+        self._tb_metrics: dict = {}  # the latest value of each metric (TD3: actor steps too)
         self.spec: TaskSpec = task_spec(cfg.env)
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
         self.progress = _Progress(cfg.steps) if progress else None
@@ -494,16 +588,17 @@ class Trainer:
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
         start = time.perf_counter()
+        if self.tensorboard is not None and self.tensorboard.returns_seen is None:
+            self.tensorboard.returns_seen = [len(r) for r in self.train_returns]  # resumed
         try:
             while self.step < stop:
                 self._one_step(start)
         finally:  # a NaN loss too: result() has the right wall time
             self.wall_s += time.perf_counter() - start
-        if self.tensorboard is not None:
-            self.tensorboard.flush()
-        if self.progress is not None:
-            self.progress(self.step, force=True)
-            print(file=self.progress.stream or sys.stderr)
+            if self.progress is not None:
+                self.progress.close(self.step)
+            if self.tensorboard is not None:
+                self.tensorboard.close()
         return self.result()
 
     def _one_step(self, start: float) -> None:
@@ -513,16 +608,22 @@ class Trainer:
         self.step += 1
         if self.step >= c.warmup:
             self._learn()
+            if self.tensorboard is not None:
+                self._tb_metrics.update(self.last_metrics)
+        if self.tensorboard is not None and (self.step % self.log_every == 0
+                                             or self.step == c.steps):  # fmt: skip
+            self.tensorboard.write_train(self.seeds, self.step, self._tb_metrics,
+                                         self.train_returns)  # fmt: skip
         if self.step % c.eval_every == 0 or self.step == c.steps:
             ev = self.evaluate()
             self.eval_steps.append(self.step)
             for name in EVAL_FIELDS:
                 self.curves[name].append(ev[name])
             if self.progress is not None:
-                self.progress.last_eval = f"{np.nanmean(ev['return_mean']):.1f}"
+                self.progress.evaluated(self.step, f"{np.nanmean(ev['return_mean']):.1f}")
             if self.tensorboard is not None:
                 rate = self.step / (self.wall_s + time.perf_counter() - start)
-                self.tensorboard.write(self.seeds, self.step, ev, self.last_metrics, rate)
+                self.tensorboard.write(self.seeds, self.step, ev, rate)
             if self.checkpoint_dir is not None and c.checkpoint_every is None:
                 self.save_checkpoint()
         if (self.checkpoint_dir is not None and c.checkpoint_every
