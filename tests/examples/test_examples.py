@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -27,3 +29,14 @@ def test_sac_biris_jax_trains_and_reports_its_reuse_error():
     assert [line.split(":")[0] for line in logged] == ["step 150", "step 300"]
     assert any("episodic return" in line for line in lines)
     assert lines[-1].startswith("reuse error ") and "mean Q(s, pi(s))" in lines[-1]
+
+
+def test_pendulum_offline_reuse_records_trains_and_measures():
+    pytest.importorskip("minari")
+    out = run("pendulum_offline_reuse.py", "--runs", "3", "--episodes-per-half", "5",
+              "--true-episodes", "40", "--steps", "30")  # fmt: skip
+    lines = out.splitlines()
+    assert lines[0] == "dataset: 30 episodes of 20 steps, log pi_hat logged"
+    assert [line.split(":")[0] for line in lines[1:4]] == ["run 0", "run 1", "run 2"]
+    assert lines[-2].startswith("reuse bias, training half - J: ")
+    assert lines[-1].startswith("held-out half - J: ")
