@@ -17,7 +17,8 @@ from pathlib import Path
 
 PACKAGES = ("ope", "regularizers", "theory", "gridworld", "agents", "buffers", "experiments",
             "report")  # fmt: skip
-MODULES = ("biris.gridworld.cell", "biris.gridworld.harness", "biris.published")
+MODULES = ("biris.diagnostics", "biris.data", "biris.gridworld.cell", "biris.gridworld.harness",
+           "biris.published")  # fmt: skip
 OUT = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
 

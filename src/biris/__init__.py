@@ -6,6 +6,8 @@ Reference implementation of "On the Reuse Bias in Off-Policy Reinforcement Learn
 - ``biris.ope``: importance-sampling estimators (eq. 1) and the reuse-bias metrics
   (Definition 1).
 - ``biris.regularizers``: the BIRIS penalty terms (Sec. 4.2-4.3, Appendix F).
+- ``biris.diagnostics``: the actor-critic reuse error (Sec. 4.3) of any agent.
+- ``biris.data``: logged episodes as the padded arrays the estimators take.
 - ``biris.theory``: the paper's bounds and executable versions of its theorems.
 - ``biris.gridworld``: exact MiniGrid MDPs and the Table 1 harness (Sec. 5.2).
 - ``biris.agents``: SAC and TD3 with prioritized replay and BIRIS, the trainer (Sec. 5.3).
@@ -13,6 +15,8 @@ Reference implementation of "On the Reuse Bias in Off-Policy Reinforcement Learn
 - ``biris.experiments``: sweeps, the results store and the runner (local or Ray).
 - ``biris.report``: tables, figures and rliable aggregates read from a store.
 - ``biris.published``: the paper's and Tianshou's published numbers.
+- ``biris.integrations``: torch forms of the BIRIS terms and Stable-Baselines3's SAC and
+  TD3 with BIRIS (the ``sb3`` extra).
 
 The command line (``biris ...``) lives in ``biris.cli``, which the library never imports.
 """
@@ -26,8 +30,11 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
     submodules=[
         "agents",
         "buffers",
+        "data",
+        "diagnostics",
         "experiments",
         "gridworld",
+        "integrations",
         "ope",
         "published",
         "regularizers",

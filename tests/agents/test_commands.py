@@ -10,6 +10,7 @@ TINY = [
     "--steps", "120", "--warmup", "64", "--batch-size", "32", "--hidden", "16", "16",
     "--buffer-size", "500", "--eval-every", "60", "--eval-episodes", "2", "--no-progress",
 ]  # fmt: skip
+GRID = ["--workers", "1"]  # tiny runs: one process shares the compiled programs
 
 
 def test_train_prints_curve_records_the_run_and_saves_the_policy(capsys, tmp_path):
@@ -62,6 +63,7 @@ def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
         (["--env", "CartPole-v1"], "Box (continuous) action space"),
         (["--batch-size", "100"], "batch_size must be <= the transitions stored"),
         (["--resume"], "no checkpoint to resume"),
+        (["--log-every", "0"], "log_every must be an integer >= 1"),
     ],
 )
 def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message):
@@ -73,8 +75,30 @@ def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message)
     assert err[-1].startswith("biris: error: ") and message in err[-1]
 
 
+def test_train_says_when_its_steps_do_not_exceed_the_warm_up(capsys):
+    argv = ["train", "--env", "InvertedPendulum-v5", *TINY, "--warmup", "120"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "biris: warning: --steps 120 does not exceed the warm-up of 120" in err
+    assert main(["train", "--env", "InvertedPendulum-v5", *TINY]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_default_warm_up_scales_with_the_run():
+    from biris.agents import make_config
+
+    def warmup(algo, steps, **kw):
+        return make_config(algo, steps=steps, **kw).resolve().warmup
+
+    assert warmup("sac", 1_000_000) == 10_000 and warmup("td3", 1_000_000) == 25_000
+    assert warmup("sac", 100_000) == 10_000 and warmup("td3", 200_000) == 20_000
+    assert warmup("sac", 10_000) == 1_000 and warmup("td3", 20_000) == 2_000
+    assert warmup("sac", 1_000) == 256 and warmup("sac", 1_000, batch_size=32) == 100
+    assert warmup("td3", 30_000, warmup=5_000) == 5_000  # an explicit one stays
+
+
 def test_table2_tiny_grid(capsys, tmp_path):
-    argv = ["table2", "--envs", "InvertedPendulum-v5", "--seeds", "1", *TINY]
+    argv = ["table2", "--envs", "InvertedPendulum-v5", "--seeds", "1", *TINY, *GRID]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     for name in ("SAC", "SAC+PER", "SAC+BIRIS", "TD3", "TD3+PER", "TD3+BIRIS"):
@@ -86,7 +110,7 @@ def test_table2_tiny_grid(capsys, tmp_path):
 
 
 def test_ablations_tiny(capsys, tmp_path):
-    base = ["--env", "InvertedPendulum-v5", "--seeds", "1", *TINY]
+    base = ["--env", "InvertedPendulum-v5", "--seeds", "1", *TINY, *GRID]
     assert main(["ablate", "clip", "--betas", "-10", *base, "--out", str(tmp_path / "c")]) == 0
     text = capsys.readouterr().out
     assert "Sweep `ablate-clip`" in text and "`--set biris_beta=[-10.0]`" in text
@@ -99,7 +123,8 @@ def test_ablations_tiny(capsys, tmp_path):
 
 def test_ablate_clip_in_pre_tanh_space(capsys, tmp_path):
     argv = ["ablate", "clip", "--betas", "-1", "--biris-space", "pre-tanh", "--env",
-            "InvertedPendulum-v5", "--seeds", "1", "--out", str(tmp_path), *TINY]  # fmt: skip
+            "InvertedPendulum-v5", "--seeds", "1", "--out", str(tmp_path), *TINY,
+            *GRID]  # fmt: skip
     assert main(argv) == 0
     assert "sac+biris (pre-tanh)" in capsys.readouterr().out
     with pytest.raises(SystemExit) as exit_:  # a choice tyro checks while parsing

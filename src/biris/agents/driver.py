@@ -50,12 +50,14 @@ def make_trainer(
 
 
 def train_to_end(trainer: Trainer, progress: Progress | None = None) -> RunResult:
-    """Train to the config's last step; ``progress(fraction, message)`` is called after
-    each chunk of steps (1/200 of the run, at least 1000 steps)."""
+    """Train to the config's last step; ``progress(fraction, message)``, if given, is
+    called after each chunk of steps (1/200 of the run, at least 1000 steps)."""
     cfg = trainer.cfg
     chunk = max(1000, cfg.steps // 200)
     start, start_step = time.perf_counter(), trainer.step
     try:
+        if progress is None:  # one run: the trainer's own progress bar spans all of it
+            trainer.run()
         while trainer.step < cfg.steps:
             trainer.run(until=trainer.step + chunk)
             if progress is not None:

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from biris._checks import check_int
 from biris._provenance import git_revision
 from biris._rng_state import rng_state, set_rng_state
 from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
@@ -47,6 +48,7 @@ from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
+from biris.diagnostics import evenly_spaced, mean_q, reuse_error_parts, rollout
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -104,7 +106,11 @@ def _check_array(name: str, x, shape, dtype) -> None:
 
 
 class _Scalars:
-    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed."""
+    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed: ``eval/*`` and
+    ``perf/steps_per_s`` at each evaluation (``write``); ``train/*`` (the last update's
+    losses, the BIRIS penalty, ...) and ``train/episode_return`` (the mean return of the
+    training episodes finished since the last such point) every ``log_every`` steps
+    (``write_train``)."""
 
     def __init__(self, root: str | os.PathLike):
         try:
@@ -116,29 +122,56 @@ class _Scalars:
         self.root = Path(root)
         self._writer = SummaryWriter
         self.writers: dict[int, object] = {}
+        self.returns_seen: list[int] | None = None  # training episodes already written
 
-    def write(self, seeds, step: int, ev: dict, metrics: dict, steps_per_s: float) -> None:
+    def _w(self, s: int):
+        if s not in self.writers:
+            self.writers[s] = self._writer(str(self.root / f"seed_{s}"))
+        return self.writers[s]
+
+    def write(self, seeds, step: int, ev: dict, steps_per_s: float) -> None:
         for i, s in enumerate(seeds):
-            if s not in self.writers:
-                self.writers[s] = self._writer(str(self.root / f"seed_{s}"))
-            w = self.writers[s]
+            w = self._w(s)
             for name, values in ev.items():
                 w.add_scalar(f"eval/{name}", float(np.asarray(values)[i]), step)
+            w.add_scalar("perf/steps_per_s", steps_per_s, step)
+
+    def write_train(self, seeds, step: int, metrics: dict, train_returns: Sequence[list]) -> None:
+        if self.returns_seen is None:
+            self.returns_seen = [0] * len(seeds)
+        metrics = jax.device_get(metrics)
+        for i, s in enumerate(seeds):
+            w = self._w(s)
             for name, values in metrics.items():
                 v = np.asarray(values)
                 if v.ndim >= 1 and v.shape[0] == len(seeds):
                     w.add_scalar(f"train/{name}", float(np.mean(v[i])), step)
-            w.add_scalar("perf/steps_per_s", steps_per_s, step)
+            new = train_returns[i][self.returns_seen[i] :]
+            if new:
+                w.add_scalar("train/episode_return", float(np.mean(new)), step)
+            self.returns_seen[i] = len(train_returns[i])
 
-    def flush(self) -> None:
+    def close(self) -> None:
+        """Write every pending event (tensorboardX's ``flush`` does not wait for its queue)
+        and close the writers; a later ``write`` opens new event files in the same folders."""
         for w in self.writers.values():
-            w.flush()
+            w.close()
+        self.writers = {}
+
+
+def _hms(seconds: float) -> str:
+    return "?" if not math.isfinite(seconds) else time.strftime("%H:%M:%S", time.gmtime(seconds))
 
 
 @dataclass
 class _Progress:
-    """A one-line progress display: steps/s over the last ``window_s`` seconds (so the fast
-    warm-up does not inflate the rate and the ETA of the learning phase), ETA, last eval."""
+    """The progress of a run on stderr (or ``stream``): steps, steps/s over the last
+    ``window_s`` seconds (so the fast warm-up does not inflate the rate and the ETA of the
+    learning phase), ETA and the last evaluation.
+
+    On a terminal a progress bar (rich), redrawn at most every ``every_s`` seconds; anywhere
+    else (a log file, a pipe) one plain line per evaluation, never a carriage return.
+    ``tty=None`` asks the stream."""
 
     total: int
     stream: object = None
@@ -149,6 +182,40 @@ class _Progress:
     start_step: int = 0
     last_eval: str = "-"
     history: collections.deque = field(default_factory=collections.deque)
+    tty: bool | None = None
+    _bar: object = None
+
+    def __post_init__(self):
+        if self.tty is None:
+            isatty = getattr(self.out, "isatty", None)
+            self.tty = bool(isatty()) if callable(isatty) else False
+
+    @property
+    def out(self):
+        return self.stream or sys.stderr
+
+    def _sample(self, step: int, now: float) -> None:
+        if not self.history:
+            self.history.append((self.start, self.start_step))
+        self.last = now
+        self.history.append((now, step))
+        while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
+            self.history.popleft()
+
+    def rate(self, step: int) -> float:
+        """Steps per second over the window, up to ``step`` (the last sample)."""
+        if not self.history:
+            return 0.0
+        t0, step0 = self.history[0]
+        return (step - step0) / max(self.history[-1][0] - t0, 1e-9)
+
+    def status(self, step: int) -> str:
+        rate = self.rate(step)
+        eta = (self.total - step) / rate if rate > 0 else math.inf
+        return f"{rate:.0f} steps/s | ETA {_hms(eta)} | last eval {self.last_eval}"
+
+    def line(self, step: int) -> str:
+        return f"step {step}/{self.total} | {self.status(step)}"
 
     def __call__(self, step: int, force: bool = False) -> None:
         now = time.perf_counter()
@@ -156,19 +223,41 @@ class _Progress:
             self.history.append((self.start, self.start_step))
         if not force and now - self.last < self.every_s:
             return
-        self.last = now
-        self.history.append((now, step))
-        while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
-            self.history.popleft()
-        t0, step0 = self.history[0]
-        rate = (step - step0) / max(now - t0, 1e-9)
-        eta = (self.total - step) / rate if rate > 0 else math.inf
-        eta_s = "?" if not math.isfinite(eta) else time.strftime("%H:%M:%S", time.gmtime(eta))
-        line = (
-            f"\rstep {step}/{self.total} | {rate:.0f} steps/s | ETA {eta_s} | "
-            f"last eval {self.last_eval}"
-        )
-        print(line, end="", file=self.stream or sys.stderr, flush=True)
+        self._sample(step, now)
+        if self.tty:
+            self._draw(step)
+
+    def evaluated(self, step: int, value: str) -> None:
+        """Record the evaluation at ``step``; off a terminal, print its line."""
+        self.last_eval = value
+        self._sample(step, time.perf_counter())
+        if self.tty:
+            self._draw(step)
+        else:
+            print(self.line(step), file=self.out, flush=True)
+
+    def _draw(self, step: int) -> None:
+        if self._bar is None:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+            console = Console(file=self.out, force_terminal=True)
+            self._bar = Progress(
+                TextColumn("step"), MofNCompleteColumn(), BarColumn(),
+                TextColumn("{task.fields[status]}"), console=console, auto_refresh=False,
+            )  # fmt: skip
+            self._task = self._bar.add_task("train", total=self.total, status="")
+            self._bar.start()
+        self._bar.update(self._task, completed=step, status=self.status(step))
+        self._bar.refresh()
+
+    def close(self, step: int) -> None:
+        """The final state; on a terminal, leave the bar drawn and release the display."""
+        if self.tty:
+            self._sample(step, time.perf_counter())
+            self._draw(step)
+            self._bar.stop()
+            self._bar = None
 
 
 _clock = time.perf_counter  # the clock of wall_s; tests replace it
@@ -191,7 +280,8 @@ def _programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: boo
         return state, key, action, logp, metrics
 
     def q_of_greedy(state, obs):
-        return jnp.mean(agent.q_value(state, obs, agent.greedy(state, obs)))
+        return mean_q(functools.partial(agent.greedy, state),
+                      functools.partial(agent.q_value, state), obs)  # fmt: skip
 
     steps = {
         flag: jit(jax.vmap(lambda s, b, o, k, f=flag: fused(s, b, o, k, f)), donate_argnums=(0,))
@@ -213,9 +303,12 @@ class Trainer:
     ``checkpoint_dir``: where ``checkpoint.npz`` is written (every ``checkpoint_every``
     steps, else at each evaluation), a local folder or a pyarrow/fsspec URI such as
     ``s3://bucket/ckpt/run1``; ``Trainer.resume(dir)`` continues from it.
-    ``progress=True`` prints a progress line (steps/s, ETA, last evaluation) to stderr.
-    ``tensorboard_dir``: write TensorBoard scalars there (one run folder per seed, needs
-    ``tensorboardX``): the evaluation fields, the last update's losses, and steps/s.
+    ``progress=True`` shows the progress on stderr (steps, steps/s, ETA, last evaluation): a
+    bar on a terminal, one line per evaluation elsewhere. ``tensorboard_dir``: write
+    TensorBoard scalars there (one run folder per seed, needs ``tensorboardX``): the
+    evaluation fields and steps/s at each evaluation, and every ``log_every`` steps (an
+    attribute too) the last update's losses and BIRIS penalty and the mean return of the
+    training episodes finished since.
     """
 
     def __init__(
@@ -225,9 +318,12 @@ class Trainer:
         checkpoint_dir: str | os.PathLike | None = None,
         progress: bool = False,
         tensorboard_dir: str | os.PathLike | None = None,
+        log_every: int = 1000,
     ):
         self.cfg = cfg = cfg.validate()
+        self.log_every = check_int("log_every", log_every, minimum=1)
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
+        self._tb_metrics: dict = {}  # the latest value of each metric (TD3: actor steps too)
         self.spec: TaskSpec = task_spec(cfg.env)
         self.checkpoint_dir = (checkpoint_dir if checkpoint_dir is None or is_uri(checkpoint_dir)
                                else Path(checkpoint_dir))  # fmt: skip
@@ -481,42 +577,27 @@ class Trainer:
         if not hasattr(self, "_eval_envs"):
             self._eval_envs = [[make_env(c.env) for _ in range(e)] for _ in range(n)]
         k = len(self.eval_steps)
-        obs = np.zeros((n, e, self.spec.obs_dim), np.float32)
-        for i, s in enumerate(self.seeds):
-            for j in range(e):
-                seed = int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
-                obs[i, j] = self._eval_envs[i][j].reset(seed=seed)[0]
-        init_obs = obs.copy()
-        ret = np.zeros((n, e))
-        disc = np.zeros((n, e))
-        discount = np.ones((n, e))
-        alive = ~self.stopped[:, None].repeat(e, axis=1)  # a stopped seed has no evaluation
-        while alive.any():
-            actions = np.asarray(self._greedy(self.state, jnp.asarray(obs)))
-            for i in range(n):
-                for j in np.flatnonzero(alive[i]):
-                    o2, r, term, trunc, _ = self._eval_envs[i][j].step(
-                        self.spec.to_env(actions[i, j])
-                    )
-                    ret[i, j] += r
-                    disc[i, j] += discount[i, j] * r
-                    discount[i, j] *= c.gamma
-                    obs[i, j] = o2
-                    alive[i, j] = not (term or trunc)
-        size = len(self.buffers[0])
-        idx = np.unique(np.linspace(0, size - 1, min(c.reuse_states, size)).astype(np.int64))
+        envs = [env for row in self._eval_envs for env in row]
+        seeds = [int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
+                 for s in self.seeds for j in range(e)]  # fmt: skip
+
+        def greedy(obs):  # all seeds' test episodes, (n * e, obs_dim), in one vmapped call
+            actions = self._greedy(self.state, jnp.asarray(obs.reshape(n, e, -1)))
+            return np.asarray(actions).reshape(n * e, -1)
+
+        active = ~self.stopped.repeat(e)  # a stopped seed has no evaluation
+        runs = rollout(greedy, envs, gamma=c.gamma, seeds=seeds, to_env=self.spec.to_env,
+                       active=active)  # fmt: skip
+        ret = runs.returns.reshape(n, e)
+        init_obs = runs.initial_obs.reshape(n, e, -1)
+        idx = evenly_spaced(len(self.buffers[0]), c.reuse_states)
         buffer_obs = np.stack([buf.obs[idx] for buf in self.buffers])
         q_buffer = np.asarray(self._q_of_greedy(self.state, jnp.asarray(buffer_obs)))
         q_init = np.asarray(self._q_of_greedy(self.state, jnp.asarray(init_obs)))
-        mc = disc.mean(axis=1)
         out = {
             "return_mean": ret.mean(axis=1),
             "return_std": ret.std(axis=1),
-            "q_buffer": q_buffer,
-            "q_init": q_init,
-            "mc_return": mc,
-            "reuse_error": q_buffer - mc,
-            "reuse_error_init": q_init - mc,
+            **reuse_error_parts(q_buffer, q_init, runs.discounted_returns.reshape(n, e)),
         }
         if self.stopped.any():
             out = {k: np.where(self.stopped, np.nan, v) for k, v in out.items()}
@@ -530,17 +611,18 @@ class Trainer:
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
         start = self._run_start = _clock()
+        if self.tensorboard is not None and self.tensorboard.returns_seen is None:
+            self.tensorboard.returns_seen = [len(r) for r in self.train_returns]  # resumed
         try:
             while self.step < stop:
                 self._one_step(start)
         finally:  # a NaN loss too: result() has the right wall time
             self.wall_s += _clock() - start
             self._run_start = None
-        if self.tensorboard is not None:
-            self.tensorboard.flush()
-        if self.progress is not None:
-            self.progress(self.step, force=True)
-            print(file=self.progress.stream or sys.stderr)
+            if self.progress is not None:
+                self.progress.close(self.step)
+            if self.tensorboard is not None:
+                self.tensorboard.close()
         return self.result()
 
     def _one_step(self, start: float) -> None:
@@ -550,16 +632,22 @@ class Trainer:
         self.step += 1
         if self.step >= c.warmup:
             self._learn()
+            if self.tensorboard is not None:
+                self._tb_metrics.update(self.last_metrics)
+        if self.tensorboard is not None and (self.step % self.log_every == 0
+                                             or self.step == c.steps):  # fmt: skip
+            self.tensorboard.write_train(self.seeds, self.step, self._tb_metrics,
+                                         self.train_returns)  # fmt: skip
         if self.step % c.eval_every == 0 or self.step == c.steps:
             ev = self.evaluate()
             self.eval_steps.append(self.step)
             for name in EVAL_FIELDS:
                 self.curves[name].append(ev[name])
             if self.progress is not None:
-                self.progress.last_eval = f"{np.nanmean(ev['return_mean']):.1f}"
+                self.progress.evaluated(self.step, f"{np.nanmean(ev['return_mean']):.1f}")
             if self.tensorboard is not None:
                 rate = self.step / (self.wall_s + _clock() - start)
-                self.tensorboard.write(self.seeds, self.step, ev, self.last_metrics, rate)
+                self.tensorboard.write(self.seeds, self.step, ev, rate)
             if self.checkpoint_dir is not None and c.checkpoint_every is None:
                 self.save_checkpoint()
         if (self.checkpoint_dir is not None and c.checkpoint_every

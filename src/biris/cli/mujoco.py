@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import tyro
 
+from biris._checks import check_int
 from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, BirisSpace, ExperimentConfig
@@ -88,17 +89,28 @@ class Train:
     resume: bool = False
     """Continue the run saved in --checkpoint-dir (its config is used; other options ignored)."""
     progress: bool = True
-    """Print a progress line (steps/s, ETA, last evaluation) to stderr."""
+    """Show the progress on stderr (steps, steps/s, ETA, last evaluation): a bar on a
+    terminal, one plain line per evaluation in a log file or pipe."""
     tensorboard: Path | None = None
-    """Write TensorBoard scalars here (seed_<s>/ per seed; needs the tensorboard extra)."""
+    """Write TensorBoard scalars here (seed_<s>/ per seed; needs the tensorboard extra): the
+    evaluations, and every --log-every steps the losses, the BIRIS penalty and the returns
+    of the training episodes."""
+    log_every: int = 1000
+    """With --tensorboard: write the training scalars every this many steps."""
 
     def run(self) -> str | Output:
+        check_int("log_every", self.log_every, minimum=1)
         cfg = self.config if self.resume else self.config.validate()
+        if not self.resume and cfg.steps <= cfg.warmup:
+            print(f"biris: warning: --steps {cfg.steps} does not exceed the warm-up of "
+                  f"{cfg.warmup} uniform random steps: the actor never learns (lower --warmup "
+                  "or raise --steps)", file=sys.stderr)  # fmt: skip
         from biris.agents.driver import make_trainer, train_to_end  # JAX: after the checks
 
         trainer = make_trainer(cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume,
                                progress=self.progress,
                                tensorboard_dir=self.tensorboard)  # fmt: skip
+        trainer.log_every = self.log_every
         result = train_to_end(trainer)
         lines = _diverged_lines(result)
         for line in lines:  # a seed stopped: the evaluations before it count
@@ -171,7 +183,8 @@ class Budget:
     seed_group: int = 1
     """Seeds per job, trained together in one process (CPU: 1; GPU: all of a config's)."""
     warmup: int | None = None
-    """Random warm-up steps (None: 10k for SAC, 25k for TD3)."""
+    """Random warm-up steps (None: the shipped sweep's, Tianshou's 10k for SAC and 25k for
+    TD3)."""
     batch_size: int = 256
     buffer_size: int = 1_000_000
     hidden: tuple[int, ...] = (256, 256)
@@ -190,8 +203,10 @@ class Budget:
         fixed = {"steps": self.steps, "batch_size": self.batch_size,
                  "buffer_size": self.buffer_size, "hidden": list(self.hidden),
                  "eval_every": self.eval_every, "eval_episodes": self.eval_episodes}  # fmt: skip
-        if self.warmup is not None:
+        if self.warmup is not None:  # over the sweep's own, also where a variant sets one
             fixed["warmup"] = self.warmup
+            for v in spec.get("variant", []):
+                v.pop("warmup", None)
         spec.setdefault("fixed", {}).update(fixed)
         return spec
 

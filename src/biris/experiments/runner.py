@@ -29,14 +29,13 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from biris._checks import check_real
 from biris._provenance import git_revision
 from biris.agents.checkpoint import CheckpointDir, check_root
 from biris.agents.checkpoint import join as join_location
 from biris.agents.result import diverged_records, diverged_text
 from biris.experiments.kinds import execute
 from biris.experiments.store import Store
-from biris.experiments.sweep import Job, Sweep
+from biris.experiments.sweep import Job, Sweep, check_resource
 
 BACKENDS = ("local", "ray")
 
@@ -183,18 +182,6 @@ def _checkpoint_dir(store: Store, job: Job, root: str | None = None) -> str | No
 def _clear_checkpoint(path: str | None) -> None:
     if path is not None:
         CheckpointDir(path).remove()
-
-
-def check_resource(name: str, value) -> float | None:
-    """A job's share of CPUs (> 0) or GPUs (>= 0) as Ray takes it: a fraction up to 1 or a
-    whole number."""
-    if value is None:
-        return None
-    gpus = name == "gpus_per_job"
-    value = check_real(name, value, low=0.0, high=math.inf, low_open=not gpus, high_open=True)
-    if value > 1 and value != int(value):
-        raise ValueError(f"{name} must be a fraction in (0, 1] or a whole number, got {value:g}")
-    return value
 
 
 @contextlib.contextmanager

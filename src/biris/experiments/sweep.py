@@ -31,10 +31,12 @@ import difflib
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from biris._checks import check_real
 from biris.experiments.kinds import Kind, get_kind
 
 LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "plain")
@@ -228,9 +230,19 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
                  **_run_settings(spec, source))  # fmt: skip
 
 
-def _run_settings(spec: dict, source: str) -> dict:
-    from biris.experiments.runner import check_resource
+def check_resource(name: str, value) -> float | None:
+    """A job's share of CPUs (> 0) or GPUs (>= 0) as Ray takes it: a fraction up to 1 or a
+    whole number."""
+    if value is None:
+        return None
+    gpus = name == "gpus_per_job"
+    value = check_real(name, value, low=0.0, high=math.inf, low_open=not gpus, high_open=True)
+    if value > 1 and value != int(value):
+        raise ValueError(f"{name} must be a fraction in (0, 1] or a whole number, got {value:g}")
+    return value
 
+
+def _run_settings(spec: dict, source: str) -> dict:
     root = spec.get("checkpoint_root")
     if root is not None and (not isinstance(root, str) or not root):
         raise ValueError(f"{source}: checkpoint_root must be a folder or a URI, got {root!r}")
