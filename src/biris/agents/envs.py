@@ -59,24 +59,49 @@ def make_env(env_id: str) -> gym.Env:
         ) from None
 
 
+def build_env(env_id: str, env_fn=None, wrappers=()) -> gym.Env:
+    """A training or test env: ``env_fn()`` (a factory of one's own) or the registered
+    ``env_id``, then each of ``wrappers`` (callables ``env -> env``, e.g. gymnasium's)."""
+    if env_fn is None:
+        env = make_env(env_id)
+    else:
+        if not callable(env_fn):
+            raise ValueError(f"env_fn must be a callable returning a gymnasium.Env, got {env_fn!r}")
+        env = env_fn()
+    for wrap in wrappers:
+        if not callable(wrap):
+            raise ValueError(f"wrappers must be callables env -> env, got {wrap!r}")
+        env = wrap(env)
+    if not isinstance(env, gym.Env):
+        raise ValueError(f"the env of {env_id!r} must be a gymnasium.Env, got "
+                         f"{type(env).__name__}")  # fmt: skip
+    return env
+
+
 def task_spec(env_id: str) -> TaskSpec:
     """Check the task exists and has Box observation and action spaces with finite bounds."""
     env = make_env(env_id)
     try:
-        obs_space, act_space = env.observation_space, env.action_space
-        if not isinstance(act_space, gym.spaces.Box):
-            raise ValueError(
-                f"env {env_id!r} must have a Box (continuous) action space, "
-                f"got {type(act_space).__name__}"
-            )
-        if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-            raise ValueError(f"env {env_id!r} must have a 1-D Box observation space")
-        low, high = act_space.low.astype(np.float64), act_space.high.astype(np.float64)
-        if len(act_space.shape) != 1 or not (np.isfinite(low).all() and np.isfinite(high).all()):
-            raise ValueError(f"env {env_id!r} must have a 1-D action box with finite bounds")
-        return TaskSpec(env_id, obs_space.shape[0], act_space.shape[0], low, high)
+        return env_spec(env, env_id)
     finally:
         env.close()
+
+
+def env_spec(env: gym.Env, env_id: str) -> TaskSpec:
+    """The dimensions and action bounds of ``env`` (named ``env_id`` in errors), which
+    must have a 1-D Box observation space and a bounded 1-D Box action space."""
+    obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(act_space, gym.spaces.Box):
+        raise ValueError(
+            f"env {env_id!r} must have a Box (continuous) action space, "
+            f"got {type(act_space).__name__}"
+        )
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        raise ValueError(f"env {env_id!r} must have a 1-D Box observation space")
+    low, high = act_space.low.astype(np.float64), act_space.high.astype(np.float64)
+    if len(act_space.shape) != 1 or not (np.isfinite(low).all() and np.isfinite(high).all()):
+        raise ValueError(f"env {env_id!r} must have a 1-D action box with finite bounds")
+    return TaskSpec(env_id, obs_space.shape[0], act_space.shape[0], low, high)
 
 
 def _mujoco_data(env):

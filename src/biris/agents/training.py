@@ -42,7 +42,14 @@ from biris._rng_state import rng_state, set_rng_state
 from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
 from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig
-from biris.agents.envs import TaskSpec, make_env, restore, snapshot, supports_snapshot, task_spec
+from biris.agents.envs import (
+    TaskSpec,
+    build_env,
+    env_spec,
+    restore,
+    snapshot,
+    supports_snapshot,
+)
 from biris.agents.networks import uniform_log_density
 from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.agents.sac import make_sac
@@ -309,12 +316,24 @@ class Trainer:
     evaluation fields and steps/s at each evaluation, and every ``log_every`` steps (an
     attribute too) the last update's losses and BIRIS penalty and the mean return of the
     training episodes finished since.
+
+    ``env_fn``: a factory of one's own (``() -> gymnasium.Env``) instead of the registered
+    task ``cfg.env`` (which then only names the run); ``wrappers``: callables ``env ->
+    env`` applied in order to every training and test env (e.g. gymnasium's wrappers). The
+    env needs a 1-D Box observation space and a bounded 1-D Box action space.
+
+    Resuming is exact for MuJoCo tasks (their simulator state is in the checkpoint). For
+    any other task the checkpoint holds the learner, the buffers, every RNG and the curves
+    exactly, and each seed's current training episode starts afresh (a reset drawn from
+    the seed and the step); pass the same ``env_fn`` and ``wrappers`` to ``resume``.
     """
 
     def __init__(
         self,
         cfg: ExperimentConfig,
         *,
+        env_fn=None,
+        wrappers=(),
         checkpoint_dir: str | os.PathLike | None = None,
         progress: bool = False,
         tensorboard_dir: str | os.PathLike | None = None,
@@ -324,7 +343,9 @@ class Trainer:
         self.log_every = check_int("log_every", log_every, minimum=1)
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
         self._tb_metrics: dict = {}  # the latest value of each metric (TD3: actor steps too)
-        self.spec: TaskSpec = task_spec(cfg.env)
+        self.make_env = functools.partial(build_env, cfg.env, env_fn, tuple(wrappers))
+        self.envs = [self.make_env() for _ in range(cfg.seeds)]
+        self.spec: TaskSpec = env_spec(self.envs[0], cfg.env)
         self.checkpoint_dir = (checkpoint_dir if checkpoint_dir is None or is_uri(checkpoint_dir)
                                else Path(checkpoint_dir))  # fmt: skip
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
@@ -334,9 +355,6 @@ class Trainer:
         programs = _programs(cfg.agent_key(), self.spec.obs_dim, self.spec.act_dim, fast_compile())
         self.agent, self._act, self._steps, self._greedy, self._q_of_greedy, init = programs
 
-        self.envs = [make_env(cfg.env) for _ in self.seeds]
-        if self.checkpoint_dir is not None and not supports_snapshot(self.envs[0]):
-            raise ValueError(f"checkpoints support MuJoCo tasks only, not {cfg.env!r}")
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, self.seeds)])
         self.obs = self.obs.astype(np.float32)
         self.buffers = [self._make_buffer(np.random.default_rng([s, 0])) for s in self.seeds]
@@ -377,10 +395,14 @@ class Trainer:
         cls,
         checkpoint_dir: str | os.PathLike,
         *,
+        env_fn=None,
+        wrappers=(),
         progress: bool = False,
         tensorboard_dir: str | os.PathLike | None = None,
     ) -> Trainer:
-        """The trainer saved in ``checkpoint_dir``, ready to ``run()`` on bit for bit.
+        """The trainer saved in ``checkpoint_dir``, ready to ``run()`` on (bit for bit on a
+        MuJoCo task; see the class for others). ``env_fn`` and ``wrappers``: those the run
+        was started with.
 
         ValueError if there is no checkpoint, or it is damaged, of another format version,
         or not a checkpoint at all (a pickle is refused, never loaded)."""
@@ -390,8 +412,8 @@ class Trainer:
             cfg = _config_from_json(ck["config"])
         except (KeyError, TypeError) as err:
             raise ValueError(f"{where} is a damaged checkpoint (its config: {err})") from None
-        self = cls(cfg, checkpoint_dir=checkpoint_dir, progress=progress,
-                   tensorboard_dir=tensorboard_dir)  # fmt: skip
+        self = cls(cfg, env_fn=env_fn, wrappers=wrappers, checkpoint_dir=checkpoint_dir,
+                   progress=progress, tensorboard_dir=tensorboard_dir)  # fmt: skip
         try:
             self._load_state(ck)
         except (KeyError, TypeError, IndexError) as err:
@@ -447,14 +469,24 @@ class Trainer:
         # every check passed: take the state
         self.state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in saved])
         self.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
-        for env, snap in zip(self.envs, ck["envs"]):
-            restore(env, snap)
+        restarted = []
+        for i, (env, snap) in enumerate(zip(self.envs, ck["envs"])):
+            if snap is None:  # no simulator state: this seed's episode starts afresh
+                seed = int(np.random.SeedSequence([self.seeds[i], 3, ck["step"]])
+                           .generate_state(1)[0])  # fmt: skip
+                restarted.append((i, env.reset(seed=seed)[0]))
+            elif not supports_snapshot(env):
+                raise ValueError("it holds a MuJoCo state, and this task has none")
+            else:
+                restore(env, snap)
         for buf, state in zip(self.buffers, ck["buffers"]):
             buf.load_state_dict(state)
         for i, (rng, state) in enumerate(zip(self.warmup_rngs, ck["warmup_rngs"])):
             set_rng_state(rng, state, f"warm-up generator {i}")
         self.obs = ck["obs"]
         self.episode_return = ck["episode_return"]
+        for i, obs in restarted:
+            self.obs[i], self.episode_return[i] = obs, 0.0
         self.stopped = ck["stopped"]
         self.step, self.updates, self.wall_s = ck["step"], ck["updates"], float(wall_s)
         self.train_returns = [[float(r) for r in rs] for rs in ck["train_returns"]]
@@ -475,7 +507,8 @@ class Trainer:
             "config": _config_to_json(self.cfg),
             "state": [np.asarray(x) for x in jax.tree.leaves(jax.device_get(self.state))],
             "keys": np.asarray(jax.random.key_data(self.keys)),
-            "envs": [snapshot(env) for env in self.envs],
+            # a task without a snapshot restarts its episode on resume (None here)
+            "envs": [snapshot(env) if supports_snapshot(env) else None for env in self.envs],
             "buffers": [buf.state_dict() for buf in self.buffers],
             "warmup_rngs": [rng_state(rng) for rng in self.warmup_rngs],
             "pending": None if self.pending is None else [np.asarray(x) for x in self.pending],
@@ -575,7 +608,7 @@ class Trainer:
         c = self.cfg
         n, e = c.seeds, c.eval_episodes
         if not hasattr(self, "_eval_envs"):
-            self._eval_envs = [[make_env(c.env) for _ in range(e)] for _ in range(n)]
+            self._eval_envs = [[self.make_env() for _ in range(e)] for _ in range(n)]
         k = len(self.eval_steps)
         envs = [env for row in self._eval_envs for env in row]
         seeds = [int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
