@@ -112,3 +112,22 @@ def test_every_lazy_export_resolves(package):
     assert mod.__all__
     for name in mod.__all__:
         assert getattr(mod, name) is not None, f"biris.{package}.{name}"
+
+
+def test_a_fault_that_is_not_bad_input_keeps_its_traceback_and_exits_1(tmp_path):
+    """A ValueError raised mid-run (a bug, not a check of the input) is not turned into a
+    usage error: only an InputError is. It keeps its traceback and exits with status 1."""
+    code = (
+        "import sys\n"
+        "from biris.theory.commands import Bound\n"
+        "def broken(self):\n"
+        "    raise ValueError('an internal fault')\n"
+        "Bound.run = broken\n"
+        "from biris.cli import main\n"
+        "sys.exit(main(['bound', '--m', '30', '--eps1', '0.1', '--eps2', '0.2']))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 1
+    assert "Traceback" in proc.stderr and "ValueError: an internal fault" in proc.stderr
+    assert "biris: error" not in proc.stderr

@@ -1,7 +1,8 @@
 """Argument checks shared by the public API.
 
-Every public function validates its inputs before doing any work and raises a
-``ValueError`` that names the argument, what it got and what is allowed. Checks that
+Every public function validates its inputs before doing any work and raises an
+``InputError`` (a ``ValueError``) that names the argument, what it got and what is
+allowed. Checks that
 need concrete values (NaN, ranges of array entries) are skipped for JAX tracers, so the
 same functions stay usable under ``jax.jit`` and ``jax.grad``.
 """
@@ -13,6 +14,8 @@ import numbers
 
 import numpy as np
 
+from biris.errors import InputError
+
 
 def is_concrete(x) -> bool:
     """True when ``x`` holds actual values (not a tracer inside jit/grad/vmap)."""
@@ -23,9 +26,9 @@ def is_concrete(x) -> bool:
 
 def check_int(name: str, value, *, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
     if value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value}")
     return int(value)
 
 
@@ -40,17 +43,17 @@ def check_real(
 ) -> float:
     """Check a real scalar lies in the interval given by ``low``/``high`` (closed by default)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
+        raise InputError(f"{name} must be a real number, got {value!r}")
     value = float(value)
     lo = "(" if low_open else "["
     hi = ")" if high_open else "]"
     allowed = f"{lo}{low:g}, {high:g}{hi}"
     if math.isnan(value):
-        raise ValueError(f"{name} must be in {allowed}, got nan")
+        raise InputError(f"{name} must be in {allowed}, got nan")
     below = value <= low if low_open else value < low
     above = value >= high if high_open else value > high
     if below or above:
-        raise ValueError(f"{name} must be in {allowed}, got {value:g}")
+        raise InputError(f"{name} must be in {allowed}, got {value:g}")
     return value
 
 
@@ -64,7 +67,7 @@ def check_no_nan(name: str, x, where=None) -> None:
     bad = np.isnan(arr) | (arr == np.inf)
     if bad.any():
         kind = "NaN" if np.isnan(arr).any() else "+inf"
-        raise ValueError(f"{name} contains {kind} entries ({int(bad.sum())} of {arr.size})")
+        raise InputError(f"{name} contains {kind} entries ({int(bad.sum())} of {arr.size})")
 
 
 def check_finite_array(name: str, x, where=None) -> None:
@@ -76,12 +79,12 @@ def check_finite_array(name: str, x, where=None) -> None:
     if where is not None:
         arr = arr[np.broadcast_to(np.asarray(where, dtype=bool), arr.shape)]
     if np.isinf(arr).any():
-        raise ValueError(f"{name} contains -inf entries; it must be finite")
+        raise InputError(f"{name} contains -inf entries; it must be finite")
 
 
 def check_same_shape(name: str, x, ref_name: str, ref) -> None:
     """``x`` must have the shape of ``ref`` (both array-likes with a ``shape``)."""
     if tuple(x.shape) != tuple(ref.shape):
-        raise ValueError(
+        raise InputError(
             f"{name} must have the shape of {ref_name} {tuple(ref.shape)}, got {tuple(x.shape)}"
         )

@@ -1,10 +1,12 @@
 """The ``biris`` command line: one typed config per subcommand, parsed by tyro.
 
-Errors in the arguments (a ``ValueError`` from the library, raised before any work
-starts) are printed as one line and exit with status 2, with no traceback. A command
-whose result is printed but incomplete (a training run that stopped on a NaN loss)
-exits with status 1. When the reader of standard output goes away (``biris ... | head``)
-the command stops quietly with status 141, as a Unix tool killed by SIGPIPE does.
+Bad input (an ``InputError`` from the library, raised before any work starts, or an
+argument tyro cannot parse) is printed as one line and exits with status 2, with no
+traceback. Any other exception is a fault and keeps its traceback (status 1). A command
+whose result is printed but incomplete (a training run that stopped on a NaN loss, a
+sweep with failed jobs) exits with status 1. Ctrl-C exits with status 130. When the
+reader of standard output goes away (``biris ... | head``) the command stops quietly
+with status 141, as a Unix tool killed by SIGPIPE does.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import tyro
 
 from biris._format import Output
 from biris.agents.commands import Ablate, Table2, Train
+from biris.errors import InputError
 from biris.experiments.commands import (
     ExportCommand,
     ImportCommand,
@@ -60,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         if out:
             print(out, flush=True)
         return 0
-    except ValueError as err:
+    except InputError as err:
         print(f"biris: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM during a sweep: no traceback

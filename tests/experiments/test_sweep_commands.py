@@ -49,14 +49,15 @@ def test_sweep_status_export(tmp_path, capsys):
     assert "forgot sweep smoke" in out and "pruned 6 jobs" in out
 
 
-def test_failed_jobs_exit_2_with_their_error(tmp_path, capsys):
+def test_failed_jobs_exit_1_with_their_error(tmp_path, capsys):
+    """Failed jobs are a result (printed, status 1), not bad input (status 2)."""
     store = tmp_path / "f.db"
     smoke = str(ROOT / "sweeps" / "smoke.toml")
     args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--set", "fail=true",
             "--no-progress"]  # fmt: skip
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert "6 failed" in err and "synthetic failure" in err and "re-run to retry" in err
+    assert main(args) == 1
+    out = capsys.readouterr().out
+    assert "6 failed" in out and "synthetic failure" in out and "re-run to retry" in out
     assert main(["status", str(store)]) == 0
     assert capsys.readouterr().out.count("failed: smoke") == 6
 

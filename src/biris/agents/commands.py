@@ -20,6 +20,7 @@ from biris.agents.config import (
     make_config,
     table2_configs,
 )
+from biris.errors import InputError
 
 if TYPE_CHECKING:
     from biris.agents.training import RunResult
@@ -34,7 +35,7 @@ def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=T
 
     if resume:
         if checkpoint_dir is None:
-            raise ValueError("--resume needs --checkpoint-dir")
+            raise InputError("--resume needs --checkpoint-dir")
         trainer = Trainer.resume(checkpoint_dir, progress=progress,
                                  tensorboard_dir=tensorboard_dir)  # fmt: skip
     else:

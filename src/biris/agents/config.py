@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Literal, get_args
 
 from biris._checks import check_int, check_real
+from biris.errors import InputError
 
 DEFAULT_BIRIS_ALPHA = 0.05
 BirisSpace = Literal["action", "pre-tanh"]
@@ -181,7 +182,7 @@ class ExperimentConfig:
     def resolve(self) -> ExperimentConfig:
         """The config with algorithm defaults filled in (the form saved with results)."""
         if self.algo not in _ALGO_DEFAULTS:
-            raise ValueError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
+            raise InputError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
         fill = {k: v for k, v in _ALGO_DEFAULTS[self.algo].items() if getattr(self, k) is None}
         return dataclasses.replace(self, **fill)
 
@@ -207,9 +208,9 @@ class ExperimentConfig:
         """Check every field (raising ValueError naming it); returns the resolved config."""
         c = self.resolve()
         if c.replay not in ("uniform", "per"):
-            raise ValueError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
+            raise InputError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
         if c.biris_space not in BIRIS_SPACES:
-            raise ValueError(
+            raise InputError(
                 f"biris_space must be one of {', '.join(map(repr, BIRIS_SPACES))}, "
                 f"got {c.biris_space!r}"
             )
@@ -220,7 +221,7 @@ class ExperimentConfig:
         check_int("seeds", c.seeds, minimum=1)
         check_int("seed", c.seed, minimum=0)
         if not c.hidden or any(isinstance(h, bool) or int(h) < 1 for h in c.hidden):
-            raise ValueError(f"hidden must be one or more widths >= 1, got {c.hidden}")
+            raise InputError(f"hidden must be one or more widths >= 1, got {c.hidden}")
         check_int("batch_size", c.batch_size, minimum=1)
         check_int("buffer_size", c.buffer_size, minimum=1)
         check_int("warmup", c.warmup, minimum=0)
@@ -243,7 +244,7 @@ class ExperimentConfig:
             check_int("checkpoint_every", c.checkpoint_every, minimum=1)
         filled = min(c.warmup, c.buffer_size, c.steps)
         if c.batch_size > filled:
-            raise ValueError(
+            raise InputError(
                 f"batch_size must be <= the transitions stored when learning starts "
                 f"(min(warmup, buffer_size, steps) = {filled}), got {c.batch_size}"
             )

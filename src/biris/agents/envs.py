@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from biris.agents.config import PAPER_TASKS
+from biris.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ def make_env(env_id: str) -> gym.Env:
     try:
         return gym.make(env_id)
     except gym.error.Error as err:
-        raise ValueError(
+        raise InputError(
             f"env must be a registered Gymnasium task id such as {', '.join(PAPER_TASKS)}; "
             f"got {env_id!r} ({err})"
         ) from None
@@ -65,15 +66,15 @@ def task_spec(env_id: str) -> TaskSpec:
     try:
         obs_space, act_space = env.observation_space, env.action_space
         if not isinstance(act_space, gym.spaces.Box):
-            raise ValueError(
+            raise InputError(
                 f"env {env_id!r} must have a Box (continuous) action space, "
                 f"got {type(act_space).__name__}"
             )
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-            raise ValueError(f"env {env_id!r} must have a 1-D Box observation space")
+            raise InputError(f"env {env_id!r} must have a 1-D Box observation space")
         low, high = act_space.low.astype(np.float64), act_space.high.astype(np.float64)
         if len(act_space.shape) != 1 or not (np.isfinite(low).all() and np.isfinite(high).all()):
-            raise ValueError(f"env {env_id!r} must have a 1-D action box with finite bounds")
+            raise InputError(f"env {env_id!r} must have a 1-D action box with finite bounds")
         return TaskSpec(env_id, obs_space.shape[0], act_space.shape[0], low, high)
     finally:
         env.close()
@@ -105,7 +106,7 @@ def snapshot(env) -> dict:
     """
     data = _mujoco_data(env)
     if data is None:
-        raise ValueError(f"checkpoints support MuJoCo tasks only, not {env.spec.id!r}")
+        raise InputError(f"checkpoints support MuJoCo tasks only, not {env.spec.id!r}")
     limit = _time_limit(env)
     return {
         "data": copy.copy(data),

@@ -44,6 +44,7 @@ from biris.agents.networks import uniform_log_density
 from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
+from biris.errors import InputError
 
 CHECKPOINT_FILE = "checkpoint.pkl"
 EVAL_FIELDS = (
@@ -163,7 +164,7 @@ class _Scalars:
         try:
             from tensorboardX import SummaryWriter
         except ImportError:
-            raise ValueError(
+            raise InputError(
                 "TensorBoard scalars need tensorboardX: python -m pip install -e '.[tensorboard]'"
             ) from None
         self.root = Path(root)
@@ -286,7 +287,7 @@ class Trainer:
 
         self.envs = [make_env(cfg.env) for _ in self.seeds]
         if self.checkpoint_dir is not None and not supports_snapshot(self.envs[0]):
-            raise ValueError(f"checkpoints support MuJoCo tasks only, not {cfg.env!r}")
+            raise InputError(f"checkpoints support MuJoCo tasks only, not {cfg.env!r}")
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, self.seeds)])
         self.obs = self.obs.astype(np.float32)
         self.buffers = [self._make_buffer(np.random.default_rng([s, 0])) for s in self.seeds]
@@ -332,7 +333,7 @@ class Trainer:
     ) -> Trainer:
         path = Path(checkpoint_dir) / CHECKPOINT_FILE
         if not path.is_file():
-            raise ValueError(f"no checkpoint to resume: {path} does not exist")
+            raise InputError(f"no checkpoint to resume: {path} does not exist")
         with open(path, "rb") as f:
             ck = pickle.load(f)
         self = cls(ck["config"], checkpoint_dir=checkpoint_dir, progress=progress,

@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from biris._checks import check_int
+from biris.errors import InputError
 
 
 class Transition(NamedTuple):
@@ -27,7 +28,7 @@ class Transition(NamedTuple):
 
 def _check_rng(rng) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     return rng
 
 
@@ -85,7 +86,7 @@ class ReplayBuffer:
     def _check_batch(self, batch_size: int) -> int:
         batch_size = check_int("batch_size", batch_size, minimum=1)
         if batch_size > self.size:
-            raise ValueError(
+            raise InputError(
                 f"batch_size must be <= the number of stored transitions ({self.size}), "
                 f"got {batch_size}"
             )

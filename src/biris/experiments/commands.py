@@ -8,7 +8,8 @@ from typing import Literal
 
 import tyro
 
-from biris._format import markdown_table
+from biris._format import Output, markdown_table
+from biris.errors import InputError
 
 DEFAULT_STORE = Path("out/biris.db")
 
@@ -41,17 +42,17 @@ class SweepCommand:
     stay pending for the next run. For a session or allocation of known length: its length
     less one job's duration, so that no job is cut off before it finishes."""
 
-    def run(self) -> str:
+    def run(self) -> str | Output:
         from biris.experiments.runner import run_sweep
         from biris.experiments.store import Store
         from biris.experiments.sweep import load_sweep
 
         if isinstance(self.retries, bool) or self.retries < 0:
-            raise ValueError(f"retries must be >= 0, got {self.retries}")
+            raise InputError(f"retries must be >= 0, got {self.retries}")
         stop_after_s = None
         if self.stop_after is not None:
             if not self.stop_after >= 0:
-                raise ValueError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
+                raise InputError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
             stop_after_s = 60.0 * self.stop_after
         sweep = load_sweep(self.file, list(self.set))  # every job checked before any work
         if self.dry_run:
@@ -69,8 +70,8 @@ class SweepCommand:
                                 address=self.address, retries=self.retries,
                                 progress=self.progress, stop_after_s=stop_after_s)  # fmt: skip
         text = outcome.summary() + f"\nstore: {self.store}"
-        if outcome.failed:
-            raise ValueError(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")
+        if outcome.failed:  # a result, as a diverged run is: printed, with exit status 1
+            return Output(text + "\n(re-run to retry the failed jobs)", 1)
         return text
 
 
@@ -145,7 +146,7 @@ class ImportCommand:
         from biris.experiments.store import Store
 
         if self.store.exists():
-            raise ValueError(f"{self.store} exists; import into a new store file")
+            raise InputError(f"{self.store} exists; import into a new store file")
         try:
             Store.from_export(self.source, self.store).close()
         except BaseException:  # nothing half-written: no partial store stays behind

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from biris._checks import check_int, check_real
+from biris.errors import InputError
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
 
@@ -124,7 +125,7 @@ class Table1Kind(Kind):
         tuples = {k: tuple(params[k]) for k in listed if params.get(k) is not None}
         p = Table1Params(**{**params, **tuples})
         if p.recipe not in RECIPES:
-            raise ValueError(f"recipe must be one of {RECIPES}, got {p.recipe!r}")
+            raise InputError(f"recipe must be one of {RECIPES}, got {p.recipe!r}")
         if p.recipe == "tradeoff":
             for a in p.alphas:
                 check_real("alphas", a, low=0.0)
@@ -138,20 +139,20 @@ class Table1Kind(Kind):
         check_real("lr", p.lr, low=0.0)
         check_real("delta", p.delta, low=0.0, high=1.0, low_open=True, high_open=True)
         if p.init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, got {p.init!r}")
+            raise InputError(f"init must be one of {INITS}, got {p.init!r}")
         if p.sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {p.sampler!r}")
+            raise InputError(f"sampler must be one of {SAMPLERS}, got {p.sampler!r}")
         known = [mt.name for mt in paper_methods()]
         if p.recipe == "paper" and (not p.methods or any(m not in known for m in p.methods)):
-            raise ValueError(f"methods must be a non-empty subset of {known}, got {p.methods}")
+            raise InputError(f"methods must be a non-empty subset of {known}, got {p.methods}")
         check_tasks([p.task], p.layout_seed)
         d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(p).items()}
         if p.checkpoints is not None:
             if p.recipe != "paper":
-                raise ValueError("checkpoints go with recipe = 'paper'")
+                raise InputError("checkpoints go with recipe = 'paper'")
             cks = [check_int("checkpoint", c, minimum=1) for c in p.checkpoints]
             if not cks or cks != sorted(set(cks)):
-                raise ValueError(f"checkpoints must be increasing step counts, got {cks}")
+                raise InputError(f"checkpoints must be increasing step counts, got {cks}")
         for k in _UNUSED[p.recipe] + (("checkpoints",) if p.checkpoints is None else ()):
             d.pop(k)
         return d
@@ -268,7 +269,7 @@ class MujocoKind(Kind):
     def check_seeds(self, seeds):
         super().check_seeds(seeds)
         if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
-            raise ValueError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
+            raise InputError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
 
     def run(self, params, seeds, context) -> JobResult:
         from pathlib import Path
@@ -357,7 +358,7 @@ class SyntheticKind(Kind):
         check_int("curve_points", p.curve_points, minimum=0)
         check_real("sleep_s", p.sleep_s, low=0.0)
         if not isinstance(p.fail, bool):
-            raise ValueError(f"fail must be true or false, got {p.fail!r}")
+            raise InputError(f"fail must be true or false, got {p.fail!r}")
         return dataclasses.asdict(p)
 
     def label(self, params: dict) -> str:
@@ -386,7 +387,7 @@ KINDS: dict[str, Any] = {"table1": Table1Kind, "mujoco": MujocoKind, "synthetic"
 
 def get_kind(name: str) -> Kind:
     if name not in KINDS:
-        raise ValueError(f"kind must be one of {sorted(KINDS)}, got {name!r}")
+        raise InputError(f"kind must be one of {sorted(KINDS)}, got {name!r}")
     return KINDS[name]()
 
 

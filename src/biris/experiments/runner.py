@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from biris._provenance import git_revision
+from biris.errors import InputError
 from biris.experiments.kinds import diverged_records, diverged_text, execute
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep
@@ -217,16 +218,16 @@ def run_sweep(
     session or a cluster allocation of known length, whose end would otherwise kill a job
     that its checkpoints (on the machine's disk) cannot carry to the next one."""
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
-        raise ValueError(f"workers must be >= 1, got {workers}")
+        raise InputError(f"workers must be >= 1, got {workers}")
     if address is not None and backend != "ray":
-        raise ValueError("--address is for --backend ray")
+        raise InputError("--address is for --backend ray")
     if stop_after_s is not None:
         if isinstance(stop_after_s, bool) or not stop_after_s >= 0:
-            raise ValueError(f"stop-after must be a time >= 0, got {stop_after_s!r}")
+            raise InputError(f"stop-after must be a time >= 0, got {stop_after_s!r}")
         if backend != "local":
-            raise ValueError("--stop-after is for --backend local (a Ray run submits every "
+            raise InputError("--stop-after is for --backend local (a Ray run submits every "
                              "job at once)")  # fmt: skip
     workers = default_workers(sweep.kind) if workers is None else int(workers)
     store.add_sweep(sweep)

@@ -25,6 +25,7 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from biris.errors import InputError
 from biris.experiments.kinds import JobResult
 from biris.experiments.sweep import Job, Sweep, canonical_json, did_you_mean
 
@@ -110,7 +111,7 @@ class Store:
         if self.path != ":memory:":
             p = Path(self.path)
             if not p.exists() and not create:
-                raise ValueError(f"store {self.path!r} does not exist")
+                raise InputError(f"store {self.path!r} does not exist")
             if p.exists():
                 _check_version(p)  # before connecting: an incompatible store stays untouched
             p.parent.mkdir(parents=True, exist_ok=True)
@@ -225,7 +226,7 @@ class Store:
         other sweeps that hold them, until ``prune``. Returns how many jobs it held."""
         names = [r["sweep"] for r in self.db.execute("SELECT sweep FROM sweeps")]
         if sweep not in names:
-            raise ValueError(
+            raise InputError(
                 f"no sweep {sweep!r} in this store{did_you_mean(sweep, names)}; it holds: "
                 + (", ".join(sorted(names)) or "none")
             )
@@ -309,7 +310,7 @@ class Store:
 
     def rows(self, table: str, columns: Sequence[str] | None = None) -> list[tuple]:
         if table not in COLUMNS:
-            raise ValueError(f"table must be one of {tuple(COLUMNS)}, got {table!r}")
+            raise InputError(f"table must be one of {tuple(COLUMNS)}, got {table!r}")
         cols = columns or COLUMNS[table]
         key = ", ".join(c for c in COLUMNS[table] if c in cols)
         return [tuple(r) for r in self.db.execute(f"SELECT {key} FROM {table} ORDER BY {key}")]
@@ -326,9 +327,9 @@ class Store:
         (``repr``) unless ``digits`` asks for that many significant digits.
         """
         if fmt not in ("csv", "parquet"):
-            raise ValueError(f"format must be 'csv' or 'parquet', got {fmt!r}")
+            raise InputError(f"format must be 'csv' or 'parquet', got {fmt!r}")
         if digits is not None and (isinstance(digits, bool) or not 1 <= int(digits) <= 17):
-            raise ValueError(f"digits must be an integer in [1, 17], got {digits}")
+            raise InputError(f"digits must be an integer in [1, 17], got {digits}")
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []
@@ -361,11 +362,11 @@ class Store:
         src = Path(src)
         missing = [t for t in TABLES if not (src / f"{t}.csv").is_file()]
         if missing:
-            raise ValueError(
+            raise InputError(
                 f"{src} is not a store export: missing {', '.join(m + '.csv' for m in missing)}"
             )
         if str(path) != ":memory:" and Path(path).exists():
-            raise ValueError(f"{path} exists; import into a new file")
+            raise InputError(f"{path} exists; import into a new file")
         store = cls(path)
         with store.transaction():
             for table in TABLES:
@@ -375,7 +376,7 @@ class Store:
                     want = COLUMNS[table] if table != "metrics" else _WIDE_KEYS
                     got = tuple(header) if table != "metrics" else tuple(header[:3])
                     if got != want:
-                        raise ValueError(
+                        raise InputError(
                             f"{src / (table + '.csv')}: columns {header} are not those of "
                             f"this version's store export (starting {list(want)})"
                         )
@@ -448,10 +449,10 @@ def _check_version(path: Path) -> None:
         finally:
             db.close()
     except sqlite3.DatabaseError as err:
-        raise ValueError(f"{path} is not a biris store ({err})") from None
+        raise InputError(f"{path} is not a biris store ({err})") from None
     if row is None or row[0] != str(SCHEMA_VERSION):
         got = "none" if row is None else row[0]
-        raise ValueError(
+        raise InputError(
             f"{path} was written by an incompatible version of biris (store schema {got}, "
             f"this version reads schema {SCHEMA_VERSION}); use a new store file"
         )

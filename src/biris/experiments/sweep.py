@@ -35,6 +35,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from biris.errors import InputError
 from biris.experiments.kinds import KINDS, Kind, get_kind
 
 LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "plain")
@@ -47,9 +48,9 @@ def did_you_mean(word: str, choices) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _unknown(what: str, key: str, allowed) -> ValueError:
+def _unknown(what: str, key: str, allowed) -> InputError:
     allowed = sorted(allowed)
-    return ValueError(
+    return InputError(
         f"unknown {what} {key!r}{did_you_mean(key, allowed)}; allowed: {', '.join(allowed)}"
     )
 
@@ -112,7 +113,7 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise ValueError(f"--set takes key=value, got {item!r}")
+            raise InputError(f"--set takes key=value, got {item!r}")
         value = _parse_value(text.strip())
         if key in ("name", "seeds", "seed_group", "layout", "description"):
             spec[key] = value
@@ -126,7 +127,7 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
 def load_spec(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"sweep file {str(path)!r} does not exist")
+        raise InputError(f"sweep file {str(path)!r} does not exist")
     text = path.read_text()
     try:
         return tomllib.loads(text)
@@ -136,15 +137,15 @@ def load_spec(path: str | Path) -> dict:
             lines = text.splitlines() or [""]
             where = f"line {len(lines)}, column {len(lines[-1]) + 1}, the end of the document"
             msg = msg.replace("at end of document", f"at {where}")
-        raise ValueError(f"{path}: malformed TOML: {msg}") from None
+        raise InputError(f"{path}: malformed TOML: {msg}") from None
 
 
 def _seed_list(value) -> list[int]:
     if isinstance(value, bool):
-        raise ValueError(f"seeds must be a count or a list of seeds, got {value!r}")
+        raise InputError(f"seeds must be a count or a list of seeds, got {value!r}")
     if isinstance(value, int):
         if value < 1:
-            raise ValueError(f"seeds must be >= 1, got {value}")
+            raise InputError(f"seeds must be >= 1, got {value}")
         return list(range(value))
     if (
         isinstance(value, list)
@@ -152,9 +153,9 @@ def _seed_list(value) -> list[int]:
         and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
     ):
         if len(set(value)) != len(value):
-            raise ValueError(f"seeds must not repeat, got {value}")
+            raise InputError(f"seeds must not repeat, got {value}")
         return list(value)
-    raise ValueError(f"seeds must be a count >= 1 or a list of seeds >= 0, got {value!r}")
+    raise InputError(f"seeds must be a count >= 1 or a list of seeds >= 0, got {value!r}")
 
 
 def expand(spec: dict, source: str = "<sweep>") -> Sweep:
@@ -164,29 +165,29 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
             raise _unknown(f"key in {source}:", key, TOP_KEYS)
     name = spec.get("name")
     if not isinstance(name, str) or not name:
-        raise ValueError(f"{source}: 'name' must be a non-empty string")
+        raise InputError(f"{source}: 'name' must be a non-empty string")
     kind_name = spec.get("kind")
     if kind_name not in KINDS:
-        raise ValueError(f"{source}: kind must be one of {sorted(KINDS)}, got {kind_name!r}"
+        raise InputError(f"{source}: kind must be one of {sorted(KINDS)}, got {kind_name!r}"
                          + (did_you_mean(str(kind_name), KINDS) if kind_name else ""))  # fmt: skip
     kind: Kind = get_kind(kind_name)
     layout = spec.get("layout", "plain")
     if layout not in LAYOUTS:
-        raise ValueError(f"{source}: layout must be one of {LAYOUTS}, got {layout!r}")
+        raise InputError(f"{source}: layout must be one of {LAYOUTS}, got {layout!r}")
     seeds = _seed_list(spec.get("seeds", 1))
     group = spec.get("seed_group", 1)
     if isinstance(group, bool) or not isinstance(group, int) or group < 1:
-        raise ValueError(f"{source}: seed_group must be an integer >= 1, got {group!r}")
+        raise InputError(f"{source}: seed_group must be an integer >= 1, got {group!r}")
     fixed = spec.get("fixed", {})
     grid = spec.get("grid", {})
     variants = spec.get("variant", [{}])
     if not isinstance(fixed, dict) or not isinstance(grid, dict):
-        raise ValueError(f"{source}: [fixed] and [grid] must be tables")
+        raise InputError(f"{source}: [fixed] and [grid] must be tables")
     if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
-        raise ValueError(f"{source}: variant must be an array of tables ([[variant]])")
+        raise InputError(f"{source}: variant must be an array of tables ([[variant]])")
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
-            raise ValueError(f"{source}: grid.{key} must be a non-empty list, got {values!r}")
+            raise InputError(f"{source}: grid.{key} must be a non-empty list, got {values!r}")
     allowed = kind.param_names()
     for where, table in [("fixed", fixed), ("grid", grid)] + [
         (f"variant {i + 1}", {k: v for k, v in v.items() if k != "label"})
@@ -194,7 +195,7 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
     ]:
         for key in table:
             if key in ("seed", "seeds"):
-                raise ValueError(f"{source}: {where} sets {key!r}; give seeds at the top level")
+                raise InputError(f"{source}: {where} sets {key!r}; give seeds at the top level")
             if key not in allowed:
                 raise _unknown(f"parameter of kind {kind_name!r} in {source} ({where}):", key,
                                allowed)  # fmt: skip

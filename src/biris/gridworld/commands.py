@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 from biris._checks import check_int, check_real
+from biris.errors import InputError
 from biris.gridworld.mdp import SUPPORTED_TASKS
 
 if TYPE_CHECKING:
@@ -28,13 +29,13 @@ def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
 
     tasks = tuple(tasks)
     if not tasks:
-        raise ValueError("tasks must list at least one task")
+        raise InputError("tasks must list at least one task")
     for t in tasks:
         try:  # raises ValueError naming the supported ids, or why it cannot be enumerated
             task_mdp(t, layout_seed)
         except ValueError as err:
             if "layout changes" in str(err):
-                raise ValueError(f"{err}; on the command line: --layout-seed N") from None
+                raise InputError(f"{err}; on the command line: --layout-seed N") from None
             raise
     return tasks
 
@@ -42,7 +43,7 @@ def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
 def check_sizes(sizes) -> tuple[int, ...]:
     sizes = tuple(check_int("m (buffer size)", m, minimum=2) for m in sizes)
     if not sizes:
-        raise ValueError("sizes must list at least one buffer size")
+        raise InputError("sizes must list at least one buffer size")
     return sizes
 
 

@@ -21,6 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from biris.errors import InputError
 from biris.gridworld.mdp import GridMDP
 
 __all__ = [
@@ -158,7 +159,7 @@ def exact_evaluation(
 
 def _check_shape(mdp: GridMDP, x, name: str) -> None:
     if x.ndim < 2 or x.shape[-2:] != (mdp.n_states, mdp.n_actions):
-        raise ValueError(
+        raise InputError(
             f"{name} must have shape (..., n_states, n_actions) = (..., {mdp.n_states}, "
             f"{mdp.n_actions}) for {mdp.task_id}, got {x.shape}"
         )

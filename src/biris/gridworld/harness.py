@@ -32,6 +32,7 @@ import numpy as np
 import optax
 
 from biris._checks import check_int, check_real
+from biris.errors import InputError
 from biris.gridworld.exact import exact_evaluation
 from biris.gridworld.mdp import GridMDP, build_mdp
 from biris.gridworld.policy import INITS, init_params, make_policy
@@ -57,7 +58,7 @@ class Method:
 
     def __post_init__(self):
         if self.estimator not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+            raise InputError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
         check_real("alpha", self.alpha, low=0.0)
         check_real("lr", self.lr, low=0.0)
         check_int("steps", self.steps, minimum=0)
@@ -383,29 +384,29 @@ def run_cell(
     m = check_int("m", m, minimum=2)
     seeds = tuple(check_int("seed", s, minimum=0) for s in seeds)
     if not seeds:
-        raise ValueError("seeds must list at least one seed")
+        raise InputError("seeds must list at least one seed")
     if max(seeds) >= 2**31:
-        raise ValueError(f"seeds must be < 2**31, got {max(seeds)}")
+        raise InputError(f"seeds must be < 2**31, got {max(seeds)}")
     methods = tuple(methods)
     if not methods:
-        raise ValueError("methods must list at least one method")
+        raise InputError("methods must list at least one method")
     if init not in INITS:
-        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        raise InputError(f"init must be one of {INITS}, got {init!r}")
     if sampler not in SAMPLERS:
-        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+        raise InputError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
     delta = check_real("delta", delta, low=0.0, high=1.0, low_open=True, high_open=True)
     if checkpoints is not None:
         checkpoints = [check_int("checkpoint", c, minimum=0) for c in checkpoints]
         if checkpoints != sorted(set(checkpoints)) or not checkpoints:
-            raise ValueError(f"checkpoints must be increasing, got {checkpoints}")
+            raise InputError(f"checkpoints must be increasing, got {checkpoints}")
     if prepared is None:
         prepared = prepare_cell(task, seeds, m, init=init, sampler=sampler, layout_seed=layout_seed)
     elif (prepared.task, prepared.seeds, prepared.init, prepared.layout_seed) != (
         task, seeds, init, layout_seed
     ):  # fmt: skip
-        raise ValueError("prepared was built for another task, seeds, init or layout")
+        raise InputError("prepared was built for another task, seeds, init or layout")
     elif prepared.m < m:
-        raise ValueError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
+        raise InputError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
     tables, net = prepared.tables, prepared.net
     params0, logp_hat_u, pi_hat, base = (
         prepared.params0, prepared.logp_hat_u, prepared.pi_hat, prepared.base

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from biris.errors import InputError
+
 __all__ = [
     "SUPPORTED_TASKS",
     "GridMDP",
@@ -139,8 +141,8 @@ def _registered_minigrid_ids() -> list[str]:
     return sorted(k for k in gym.registry if k.startswith("MiniGrid-"))
 
 
-def _unknown(task_id: str, why: str) -> ValueError:
-    return ValueError(
+def _unknown(task_id: str, why: str) -> InputError:
+    return InputError(
         f"{why}: {task_id!r}. Supported task ids: {', '.join(SUPPORTED_TASKS)} "
         "(other deterministic MiniGrid tasks over a fixed grid may also be built)."
     )
@@ -193,7 +195,7 @@ def _init_support(u, task_id: str, fixed_seed: bool) -> dict[tuple[int, int, int
         ]
         p = 1.0 / (4 * len(cells))
         return {(x, y, d): p for (x, y) in cells for d in range(4)}
-    raise ValueError(
+    raise InputError(
         f"cannot enumerate {task_id}: the initial-state distribution of "
         f"{type(u).__name__} is not known to biris (only EmptyEnv's reset logic is "
         "modelled); pass fixed_seed=True to use the single start state of reset(seed=seed)"
@@ -219,7 +221,7 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
         for k in range(1, _LAYOUT_CHECK_SEEDS + 1):
             u.reset(seed=seed + k)
             if not np.array_equal(u.grid.encode(), grid0):
-                raise ValueError(
+                raise InputError(
                     f"cannot enumerate {task_id}: its grid layout changes between resets "
                     f"(seed {seed} vs {seed + k}), so (cell, dir) of one fixed grid is not "
                     "the state; pass fixed_seed=True to build the MDP of the layout that "
@@ -229,12 +231,12 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
     grid0 = u.grid.encode()
     grid0_state = _grid_state(u.grid)
     if u.carrying is not None:
-        raise ValueError(f"cannot enumerate {task_id}: the agent starts carrying an object")
+        raise InputError(f"cannot enumerate {task_id}: the agent starts carrying an object")
 
     init = _init_support(u, task_id, fixed_seed)
     start = (int(u.agent_pos[0]), int(u.agent_pos[1]), int(u.agent_dir))
     if start not in init:
-        raise ValueError(
+        raise InputError(
             f"cannot enumerate {task_id}: reset(seed={seed}) starts at {start}, outside the "
             "initial-state support derived from the env's reset logic"
         )
@@ -265,19 +267,19 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
                 for a in range(n_actions):
                     nxt, r, term, img, carrying = step(state, a, rng_a)
                     if carrying is not None:
-                        raise ValueError(
+                        raise InputError(
                             f"cannot enumerate {task_id}: action {a} in state {state} picks "
                             "up an object, so (cell, dir) is not a sufficient state"
                         )
                     if _grid_state(u.grid) != grid0_state:
-                        raise ValueError(
+                        raise InputError(
                             f"cannot enumerate {task_id}: action {a} in state {state} "
                             "changes the grid (objects, doors, keys or moving obstacles), "
                             "so (cell, dir) is not a sufficient state"
                         )
                     again = step(state, a, rng_b)
                     if again[:3] != (nxt, r, term) or not np.array_equal(again[3], img):
-                        raise ValueError(
+                        raise InputError(
                             f"cannot enumerate {task_id}: action {a} in state {state} is "
                             "stochastic (two steps with different random streams differ)"
                         )
@@ -287,14 +289,14 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
                         elif np.isclose(r, goal_r, rtol=0, atol=1e-12):
                             goal = True
                         else:
-                            raise ValueError(
+                            raise InputError(
                                 f"cannot enumerate {task_id}: terminal reward {r} is not "
                                 f"1 - 0.9 * step_count / max_steps"
                             )
                         row.append((None, goal))
                         continue
                     if r != 0.0:
-                        raise ValueError(
+                        raise InputError(
                             f"cannot enumerate {task_id}: non-terminal reward {r} in state "
                             f"{state}, action {a} (only a goal reward is supported)"
                         )
@@ -303,7 +305,7 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
                     if prev is None:
                         step_obs[nxt] = img
                     elif not np.array_equal(prev, img):
-                        raise ValueError(
+                        raise InputError(
                             f"cannot enumerate {task_id}: the observation of {nxt} depends "
                             "on how it was reached"
                         )
@@ -311,7 +313,7 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
                         seen.add(nxt)
                         new.append(nxt)
                         if len(seen) > max_states:
-                            raise ValueError(
+                            raise InputError(
                                 f"cannot enumerate {task_id}: more than max_states="
                                 f"{max_states} reachable (cell, dir) states"
                             )
@@ -336,7 +338,7 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
         _set_state(u, *s)
         obs[i] = u.gen_obs()["image"]
         if s in step_obs and not np.array_equal(step_obs[s], obs[i]):
-            raise ValueError(f"cannot enumerate {task_id}: observation of {s} is not unique")
+            raise InputError(f"cannot enumerate {task_id}: observation of {s} is not unique")
     init_dist = np.zeros(n, dtype=np.float64)
     for s, p in init.items():
         if s not in index:  # pragma: no cover - init states are enumerated first

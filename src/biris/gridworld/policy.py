@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
+from biris.errors import InputError
+
 Init = Literal["torch", "flax"]
 INITS: tuple[str, ...] = ("torch", "flax")
 
@@ -140,5 +142,5 @@ _TRUNC_STD = 0.87962566103423978
 
 def make_policy(init: Init = "torch", n_actions: int = 7) -> MiniGridCNN:
     if init not in INITS:
-        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        raise InputError(f"init must be one of {INITS}, got {init!r}")
     return MiniGridCNN(n_actions=n_actions, initializer=init)

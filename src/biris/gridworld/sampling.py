@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from biris.errors import InputError
 from biris.gridworld.mdp import GridMDP, build_mdp
 
 __all__ = ["VisitCounts", "sample_visit_counts", "sample_visit_counts_env"]
@@ -60,7 +61,7 @@ def sample_visit_counts(mdp: GridMDP, pi_hat, m: int, key, *, unroll: int = 4) -
     """
     pi_hat = jnp.asarray(pi_hat, jnp.float32)
     if pi_hat.shape != (mdp.n_states, mdp.n_actions):
-        raise ValueError(
+        raise InputError(
             f"pi_hat must have shape ({mdp.n_states}, {mdp.n_actions}) for {mdp.task_id}, "
             f"got {pi_hat.shape}; use jax.vmap for batches"
         )
@@ -123,13 +124,13 @@ def sample_visit_counts_env(
     if mdp is None:
         mdp = build_mdp(task_id)
     if mdp.task_id != task_id:
-        raise ValueError(f"mdp is for {mdp.task_id}, not {task_id}")
+        raise InputError(f"mdp is for {mdp.task_id}, not {task_id}")
     n_s, n_a = mdp.n_states, mdp.n_actions
     table = None
     if not callable(pi_hat):
         table = np.asarray(pi_hat, dtype=np.float64)
         if table.shape != (n_s, n_a):
-            raise ValueError(f"pi_hat must have shape ({n_s}, {n_a}), got {table.shape}")
+            raise InputError(f"pi_hat must have shape ({n_s}, {n_a}), got {table.shape}")
 
     rng = np.random.default_rng(seed)
     env = gym.make(task_id)

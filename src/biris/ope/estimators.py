@@ -40,6 +40,7 @@ from biris._checks import (
     check_same_shape,
     is_concrete,
 )
+from biris.errors import InputError
 
 
 class OffPolicyBatch(NamedTuple):
@@ -54,24 +55,24 @@ def step_mask(shape: tuple[int, int], mask=None, lengths=None) -> jax.Array:
     """Boolean validity mask of shape ``(n, T)`` from ``mask`` or ``lengths`` (not both)."""
     n, horizon = shape
     if mask is not None and lengths is not None:
-        raise ValueError("give either mask or lengths, not both")
+        raise InputError("give either mask or lengths, not both")
     # numpy for concrete inputs (no device dispatch), jnp for tracers
     xp = np
     if mask is not None:
         xp = np if is_concrete(mask) else jnp
         mask = xp.asarray(mask)
         if mask.shape != (n, horizon):
-            raise ValueError(f"mask must have shape {(n, horizon)}, got {tuple(mask.shape)}")
+            raise InputError(f"mask must have shape {(n, horizon)}, got {tuple(mask.shape)}")
         return mask.astype(bool)
     if lengths is not None:
         xp = np if is_concrete(lengths) else jnp
         lengths = xp.asarray(lengths)
         if lengths.shape != (n,):
-            raise ValueError(f"lengths must have shape ({n},), got {tuple(lengths.shape)}")
+            raise InputError(f"lengths must have shape ({n},), got {tuple(lengths.shape)}")
         if xp is np:
             lo, hi = int(lengths.min()), int(lengths.max())
             if lo < 0 or hi > horizon:
-                raise ValueError(
+                raise InputError(
                     f"lengths must lie in [0, {horizon}] (the horizon), got values in [{lo}, {hi}]"
                 )
         return xp.arange(horizon)[None, :] < lengths[:, None]
@@ -90,15 +91,15 @@ def prepare_log_ratio(target_logp, behavior_logp, mask=None, lengths=None):
 
 def _check_pair(target_logp, behavior_logp) -> None:
     if target_logp.ndim != 2:
-        raise ValueError(
+        raise InputError(
             "target_logp must have shape (n_trajectories, horizon), "
             f"got shape {tuple(target_logp.shape)}"
         )
     check_same_shape("behavior_logp", behavior_logp, "target_logp", target_logp)
     if target_logp.shape[0] == 0:
-        raise ValueError("empty batch: at least one trajectory is needed")
+        raise InputError("empty batch: at least one trajectory is needed")
     if target_logp.shape[1] == 0:
-        raise ValueError("empty batch: the horizon is 0")
+        raise InputError("empty batch: the horizon is 0")
 
 
 def _check_logp(target_logp, behavior_logp, valid) -> None:
@@ -108,7 +109,7 @@ def _check_logp(target_logp, behavior_logp, valid) -> None:
     check_no_nan("behavior_logp", behavior_logp, valid)
     if is_concrete(behavior_logp) and is_concrete(valid):
         if np.any(np.asarray(behavior_logp)[np.asarray(valid)] == -np.inf):
-            raise ValueError(
+            raise InputError(
                 "behavior_logp contains -inf: the behaviour policy cannot have taken an "
                 "action of probability 0"
             )
@@ -166,15 +167,15 @@ def _self_normalised(log_w: jax.Array, values: jax.Array, axis: int) -> jax.Arra
 def _check_weights(log_weights, returns=None, mask=None):
     log_weights = jnp.asarray(log_weights)
     if log_weights.ndim != 1:
-        raise ValueError(f"log_weights must have shape (n,), got {tuple(log_weights.shape)}")
+        raise InputError(f"log_weights must have shape (n,), got {tuple(log_weights.shape)}")
     if log_weights.shape[0] == 0:
-        raise ValueError("empty batch: log_weights has no entries")
+        raise InputError("empty batch: log_weights has no entries")
     if mask is not None:
         mask = jnp.asarray(mask)
         check_same_shape("mask", mask, "log_weights", log_weights)
         mask = mask.astype(bool)
         if is_concrete(mask) and not bool(np.any(np.asarray(mask))):
-            raise ValueError("empty batch: mask selects no trajectory")
+            raise InputError("empty batch: mask selects no trajectory")
     check_no_nan("log_weights", log_weights, mask)
     if returns is None:
         return log_weights, mask

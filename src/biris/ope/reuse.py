@@ -21,6 +21,7 @@ import numpy as np
 from scipy import stats
 
 from biris._checks import check_finite_array, check_int, check_real, check_same_shape
+from biris.errors import InputError
 
 RelativeForm = Literal["ratio_of_means", "mean_of_ratios"]
 RELATIVE_FORMS: tuple[str, ...] = ("ratio_of_means", "mean_of_ratios")
@@ -41,10 +42,10 @@ def _runs(j_hat, j) -> tuple[np.ndarray, np.ndarray]:
     j_hat = np.asarray(j_hat, dtype=np.float64)
     j = np.asarray(j, dtype=np.float64)
     if j_hat.ndim != 1:
-        raise ValueError(f"j_hat must be a 1-D array of runs, got shape {j_hat.shape}")
+        raise InputError(f"j_hat must be a 1-D array of runs, got shape {j_hat.shape}")
     check_same_shape("j", j, "j_hat", j_hat)
     if j_hat.size == 0:
-        raise ValueError("empty batch: at least one run is needed")
+        raise InputError("empty batch: at least one run is needed")
     check_finite_array("j_hat", j_hat)
     check_finite_array("j", j)
     return j_hat, j
@@ -68,7 +69,7 @@ def bootstrap_ci(
     check_int("n_resamples", n_resamples, minimum=1)
     n = len(samples[0])
     if n < 2:
-        raise ValueError(f"a bootstrap CI needs at least 2 runs, got {n}")
+        raise InputError(f"a bootstrap CI needs at least 2 runs, got {n}")
     res = stats.bootstrap(
         samples,
         statistic,
@@ -127,15 +128,15 @@ def relative_reuse_bias(
     j_hat, j = _runs(j_hat, j)
     if form == "ratio_of_means":
         if np.mean(j) == 0.0:
-            raise ValueError("relative reuse bias is undefined: the mean of j is 0")
+            raise InputError("relative reuse bias is undefined: the mean of j is 0")
         statistic = _ratio_of_means
     elif form == "mean_of_ratios":
         zero = np.flatnonzero(j == 0.0)
         if zero.size:
-            raise ValueError(
+            raise InputError(
                 f"relative reuse bias (mean_of_ratios) is undefined: j == 0 in run {zero[0]}"
             )
         statistic = _mean_of_ratios
     else:
-        raise ValueError(f"form must be one of {RELATIVE_FORMS}, got {form!r}")
+        raise InputError(f"form must be one of {RELATIVE_FORMS}, got {form!r}")
     return _estimate(statistic, (j_hat, j), confidence, n_resamples, seed)

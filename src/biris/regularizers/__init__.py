@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from biris._checks import check_no_nan, check_real, check_same_shape, is_concrete
+from biris.errors import InputError
 from biris.ope.estimators import prepare_log_ratio
 
 
@@ -42,7 +43,7 @@ def biris_penalty_from_weights(log_weights, *, mask=None) -> jax.Array:
     """
     log_weights = jnp.asarray(log_weights)
     if log_weights.ndim != 1 or log_weights.shape[0] == 0:
-        raise ValueError(
+        raise InputError(
             f"log_weights must have shape (m,) with m >= 1, got {tuple(log_weights.shape)}"
         )
     if mask is None:
@@ -64,14 +65,14 @@ def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
     """
     log_ratio = jnp.asarray(log_ratio)
     if log_ratio.size == 0:
-        raise ValueError("empty batch: log_ratio has no entries")
+        raise InputError("empty batch: log_ratio has no entries")
     check_no_nan("log_ratio", log_ratio, mask)
     if mask is None:
         return jnp.mean(jnp.abs(jnp.expm1(log_ratio)))
     mask = jnp.asarray(mask, dtype=bool)
     check_same_shape("mask", mask, "log_ratio", log_ratio)
     if is_concrete(mask) and not bool(mask.any()):
-        raise ValueError("empty batch: mask selects no entries")
+        raise InputError("empty batch: mask selects no entries")
     # mask before expm1: a huge masked-out entry would otherwise give inf * 0 = NaN gradients
     terms = jnp.abs(jnp.expm1(jnp.where(mask, log_ratio, 0.0)))
     return jnp.sum(jnp.where(mask, terms, 0.0)) / jnp.sum(mask)
@@ -106,12 +107,12 @@ def gaussian_log_ratio(action, mean, behavior_mean, *, sigma: float = 1.0) -> ja
     mean = jnp.asarray(mean)
     behavior_mean = jnp.asarray(behavior_mean)
     if not (action.shape == mean.shape == behavior_mean.shape):
-        raise ValueError(
+        raise InputError(
             "action, mean and behavior_mean must have one shape, got "
             f"{tuple(action.shape)}, {tuple(mean.shape)}, {tuple(behavior_mean.shape)}"
         )
     if action.ndim == 0:
-        raise ValueError("action must have an action axis (last axis), got a scalar")
+        raise InputError("action must have an action axis (last axis), got a scalar")
     sq_hat = jnp.sum((action - behavior_mean) ** 2, axis=-1)
     sq = jnp.sum((action - mean) ** 2, axis=-1)
     return (sq_hat - sq) / (2.0 * sigma**2)

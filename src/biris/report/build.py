@@ -32,6 +32,7 @@ import numpy as np
 from biris import __version__
 from biris._format import count
 from biris._format import format_mean_std as _pm
+from biris.errors import InputError
 from biris.experiments.kinds import diverged_records, diverged_text
 from biris.experiments.store import Store
 from biris.experiments.sweep import canonical_json
@@ -47,7 +48,7 @@ def open_source(source: str | Path) -> Store:
         return Store.from_export(p)
     if p.is_file():
         return Store(p, create=False)
-    raise ValueError(f"{str(p)!r} is neither a store file nor an export folder")
+    raise InputError(f"{str(p)!r} is neither a store file nor an export folder")
 
 
 def _values(v):
@@ -690,7 +691,7 @@ def build_blocks(store: Store, figs: Path, reps: int = 2000) -> tuple[list[Block
     summary: dict = {}
     sweeps = store.sweeps()
     if not sweeps:
-        raise ValueError("the store holds no sweep; run `biris sweep FILE --store ...` first")
+        raise InputError("the store holds no sweep; run `biris sweep FILE --store ...` first")
     for sw in sweeps:
         name, layout = sw["sweep"], sw["layout"]
         jobs = store.jobs(name)
@@ -764,7 +765,7 @@ def build_report(
     report untouched rather than half replaced.
     """
     if isinstance(reps, bool) or int(reps) < 10:
-        raise ValueError(f"reps must be an integer >= 10, got {reps}")
+        raise InputError(f"reps must be an integer >= 10, got {reps}")
     store = open_source(source)
     out = Path(out_dir)
     try:

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.special import softmax
 
 from biris._checks import check_int, check_real
+from biris.errors import InputError
 from biris.theory.enumeration import Bandit, check_policy, enumerate_buffers
 
 
@@ -74,7 +75,7 @@ def theorem1(
     k = bandit.n_arms
     behavior = np.full(k, 1.0 / k) if behavior is None else check_policy("behavior", behavior, k)
     if (behavior <= 0).any():
-        raise ValueError("behavior must give every arm a positive probability")
+        raise InputError("behavior must give every arm a positive probability")
     policies = simplex_grid(k, resolution)
     counts, probs = enumerate_buffers(bandit.outcome_probs(behavior), m)
     j_hat = is_estimates(counts[:, 1::2], policies, behavior, m)  # (B, H)
@@ -131,10 +132,10 @@ def theorem2(
     k = bandit.n_arms
     theta0 = np.zeros(k) if theta0 is None else np.asarray(theta0, dtype=np.float64)
     if theta0.shape != (k,) or not np.isfinite(theta0).all():
-        raise ValueError(f"theta0 must be {k} finite logits, got {np.asarray(theta0).tolist()}")
+        raise InputError(f"theta0 must be {k} finite logits, got {np.asarray(theta0).tolist()}")
     steps = [check_real("step size", s, low=0.0) for s in step_sizes]
     if not steps:
-        raise ValueError("step_sizes must list at least one step size")
+        raise InputError("step_sizes must list at least one step size")
     behavior = softmax(theta0)
     counts, probs = enumerate_buffers(bandit.outcome_probs(behavior), m)
     weighted = counts[:, 1::2] / behavior / m  # (B, K): J_hat_B(pi) = weighted @ pi

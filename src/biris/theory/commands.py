@@ -9,6 +9,7 @@ from typing import Annotated
 import tyro
 
 from biris._format import markdown_table
+from biris.errors import InputError
 from biris.theory.bounds import finite_class_bound, theorem4_bound
 from biris.theory.stability import DEFAULT_M_VALUES, check_png_path, plot_stability, stability
 
@@ -266,7 +267,7 @@ class Bound:
             }
         ]
         if (self.max_ratio is None) != (self.n_hypotheses is None):
-            raise ValueError("give both --max-ratio and --n-hypotheses for the Appendix C bound")
+            raise InputError("give both --max-ratio and --n-hypotheses for the Appendix C bound")
         if self.max_ratio is not None:
             value = finite_class_bound(self.m, self.max_ratio, self.n_hypotheses, self.delta)
             rows.append({"bound": "Appendix C (finite H)", "value": value})

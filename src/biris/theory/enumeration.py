@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from biris._checks import check_int
+from biris.errors import InputError
 
 # Above this many buffers, enumeration is refused (memory and time grow with it).
 MAX_BUFFERS = 5_000_000
@@ -29,9 +30,9 @@ class Bandit:
     def __post_init__(self):
         means = np.asarray(self.arm_means, dtype=np.float64)
         if means.ndim != 1 or means.size < 2:
-            raise ValueError(f"arm_means must list at least 2 arms, got {means.tolist()}")
+            raise InputError(f"arm_means must list at least 2 arms, got {means.tolist()}")
         if np.isnan(means).any() or (means < 0).any() or (means > 1).any():
-            raise ValueError(f"arm_means must each lie in [0, 1], got {means.tolist()}")
+            raise InputError(f"arm_means must each lie in [0, 1], got {means.tolist()}")
         object.__setattr__(self, "arm_means", means)
 
     @property
@@ -51,9 +52,9 @@ class Bandit:
 def check_policy(name: str, policy, n_arms: int) -> np.ndarray:
     policy = np.asarray(policy, dtype=np.float64)
     if policy.shape != (n_arms,):
-        raise ValueError(f"{name} must have shape ({n_arms},), got {policy.shape}")
+        raise InputError(f"{name} must have shape ({n_arms},), got {policy.shape}")
     if np.isnan(policy).any() or (policy < 0).any() or abs(policy.sum() - 1) > 1e-9:
-        raise ValueError(f"{name} must be a probability vector, got {policy.tolist()}")
+        raise InputError(f"{name} must be a probability vector, got {policy.tolist()}")
     return policy
 
 
@@ -74,7 +75,7 @@ def enumerate_buffers(outcome_probs, m: int) -> tuple[np.ndarray, np.ndarray]:
     k = p.size
     total = n_buffers(m, k)
     if total > MAX_BUFFERS:
-        raise ValueError(
+        raise InputError(
             f"{total} buffers (m={m}, {k} outcomes) is more than the {MAX_BUFFERS} that can be "
             "enumerated: lower m or the number of arms"
         )

@@ -46,6 +46,7 @@ import numpy as np
 
 from biris._checks import check_int, check_real
 from biris._plotting import new_figure, save_png
+from biris.errors import InputError
 from biris.theory.enumeration import Bandit, check_policy, enumerate_buffers
 
 # Bisection steps of the step truncation: lambda to within 2**-50.
@@ -113,7 +114,7 @@ def check_step_sizes(step_sizes, steps: int) -> np.ndarray:
     if len(alphas) == 1:
         alphas = alphas * steps
     if len(alphas) != steps:
-        raise ValueError(
+        raise InputError(
             f"step_sizes must list 1 or steps = {steps} values (alpha_0..alpha_T-1), "
             f"got {len(alphas)}"
         )
@@ -126,7 +127,7 @@ def check_bound(M) -> float:
         return check_real("M", M, low=0.0)
     except ValueError as err:
         reason = "L(pi, B) >= 0 for every policy, so no policy reaches M < 0"
-        raise ValueError(f"{err} ({reason})") from None
+        raise InputError(f"{err} ({reason})") from None
 
 
 @dataclass(frozen=True)
@@ -148,7 +149,7 @@ class OffPolicySPG:
         k = self.bandit.n_arms
         behavior = check_policy("behavior", self.behavior, k)
         if (behavior <= 0).any():
-            raise ValueError("behavior must give every arm a positive probability")
+            raise InputError("behavior must give every arm a positive probability")
         object.__setattr__(self, "behavior", behavior)
         object.__setattr__(self, "m", check_int("m", self.m, minimum=1))
         alphas = np.asarray(self.step_sizes, dtype=np.float64).ravel()
@@ -181,11 +182,11 @@ class OffPolicySPG:
         counts = np.asarray(counts, dtype=np.int64)
         k = self.bandit.n_arms
         if counts.ndim != 2 or counts.shape[1] != 2 * k or (counts.sum(1) != self.m).any():
-            raise ValueError(f"counts must have shape (B, {2 * k}) with rows summing to m")
+            raise InputError(f"counts must have shape (B, {2 * k}) with rows summing to m")
         arm_counts = counts[:, 0::2] + counts[:, 1::2]
         groups, group_of = np.unique(arm_counts, axis=0, return_inverse=True)
         if len(groups) * self.n_sequences() > MAX_SEQUENCES:
-            raise ValueError(
+            raise InputError(
                 f"{len(groups)} arm-count vectors x {self.n_sequences()} draw sequences is more "
                 f"than the {MAX_SEQUENCES} that can be enumerated: lower steps, m or the "
                 "number of arms"
@@ -256,7 +257,7 @@ class OffPolicySPG:
             or (buffers < 0).any()
             or (buffers >= 2 * k).any()
         ):
-            raise ValueError(
+            raise InputError(
                 f"a buffer must list m = {self.m} outcome indices o = 2a + r in [0, {2 * k})"
             )
         return buffers.astype(np.int64)
@@ -301,7 +302,7 @@ def neighbour_pairs(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 d[o2] += 1
                 j = index.get(tuple(d))
                 if j is None:
-                    raise ValueError(
+                    raise InputError(
                         "counts must list every buffer of its size (a neighbour is missing)"
                     )
                 left.append(i)
@@ -451,7 +452,7 @@ def stability(
     alphas = check_step_sizes(step_sizes, steps)
     bounds = [check_bound(M) for M in M_values]
     if not bounds:
-        raise ValueError("M_values must list at least one bound M >= 0")
+        raise InputError("M_values must list at least one bound M >= 0")
     algos = [OffPolicySPG(bandit, behavior, m, alphas, M) for M in bounds]
     with np.errstate(invalid="ignore", divide="ignore"):  # arms with mean 0 or 1
         counts, probs = enumerate_buffers(bandit.outcome_probs(behavior), m)
@@ -525,14 +526,14 @@ def check_png_path(path, create: bool = False) -> Path:
     """A .png file path; with ``create``, its folder is made (parents too) if missing."""
     path = Path(path)
     if path.suffix.lower() != ".png":
-        raise ValueError(f"plot must be a path ending in .png, got {str(path)!r}")
+        raise InputError(f"plot must be a path ending in .png, got {str(path)!r}")
     if path.is_dir():
-        raise ValueError(f"plot must be a file path, {str(path)!r} is a folder")
+        raise InputError(f"plot must be a file path, {str(path)!r} is a folder")
     if create:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise ValueError(
+            raise InputError(
                 f"plot: cannot create the folder {str(path.parent)!r} ({err})"
             ) from err
     return path
