@@ -405,3 +405,32 @@ def test_a_run_that_diverged_before_its_first_evaluation_is_named_not_counted(tm
     cells = json.loads((tmp_path / "rep" / "summary.json").read_text())["early"]["table2"]
     assert list(cells) == ["sac|BirisTestNaNReward-v0"]
     assert cells["sac|BirisTestNaNReward-v0"]["seeds"] == 1
+
+
+def test_the_markdown_report_escapes_the_text_of_a_store(tmp_path):
+    """A description or a label can add no HTML, link or image to report.md (rendered by
+    markdown-it as CommonMark with tables, as GitHub shows it), nor break a table."""
+    import re
+
+    from markdown_it import MarkdownIt
+
+    hostile = ("<script>alert(1)</script> [click](javascript:alert(1)) ![x](http://t.test/p.png) "
+               "<http://t.test> a | b")  # fmt: skip
+    sweep = tmp_path / "h.toml"
+    sweep.write_text(
+        f'name = "hostile"\nkind = "synthetic"\ndescription = "{hostile}"\n'
+        f'[fixed]\nn_metrics = 1\ncurve_points = 0\n[[variant]]\nlabel = "{hostile}"\n'
+    )
+    store = tmp_path / "s.db"
+    with Store(store) as st:
+        run_sweep(load_sweep(sweep), st, workers=1, progress=False)
+    build_report(store, tmp_path / "r", reps=10)
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert hostile.split(" a |")[0] in md.replace("\\", "")  # the text is there, escaped
+    html = MarkdownIt("commonmark").enable("table").render(md)
+    assert "<script" not in html and "<a " not in html and "<img" not in html
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html  # shown as text, as in report.html
+    for table in re.findall(r"<table>.*?</table>", html, re.S):
+        rows = re.findall(r"<tr>.*?</tr>", table, re.S)
+        widths = {len(re.findall(r"<t[hd]", row)) for row in rows}
+        assert len(widths) == 1, "a row with more or fewer cells than its header"

@@ -45,27 +45,60 @@ def _cell(v, digits: int) -> str:
     return v if isinstance(v, str) else format_value(v, digits)
 
 
+_CODE = re.compile(r"(`[^`]+`)")  # the code spans of a text, as _inline reads them
+
+
+def _md_plain(text: str, line_start: bool, one_line: bool) -> str:
+    text = text.replace("\\", "\\\\")
+    text = re.sub(r"<(?=[A-Za-z/!?])", r"\\<", text)  # an HTML tag, comment or autolink
+    text = re.sub(r"\](?=[(\[])", r"\\]", text)  # a link or image: [text](url), [text][ref]
+    text = re.sub(r"(\n {0,3})\[", r"\1\\[", text)  # a link definition: [ref]: url
+    if line_start:
+        text = re.sub(r"^( {0,3})\[", r"\1\\[", text)
+    return text.replace("|", "\\|") if one_line else text
+
+
+def _md(text: str, *, one_line: bool = False) -> str:
+    """``text`` as Markdown that shows it as it is, as ``_inline`` does for HTML: its
+    `code` spans and **bold** kept, and outside the code spans every backslash and each
+    ``<``, ``]`` or ``[`` that would start HTML, a link or an image escaped, so that no text
+    of a store (a sweep's description, a label, an error message) can add any to the
+    report. ``one_line`` (a heading, a table cell): line breaks become spaces and ``|`` is
+    escaped, in code spans too (GitHub's tables split a cell at any bare ``|``)."""
+    if one_line:
+        text = " ".join(text.splitlines())
+    parts = _CODE.split(text)  # the odd parts are the code spans, literal in Markdown
+    for i, part in enumerate(parts):
+        if i % 2 == 0:
+            parts[i] = _md_plain(part, line_start=i == 0 and not one_line, one_line=one_line)
+        elif one_line:
+            parts[i] = part.replace("|", "\\|")
+    return "".join(parts)
+
+
 def to_markdown(blocks: list[Block], root: Path) -> str:
     out = []
     for b in blocks:
         if isinstance(b, Heading):
-            out.append("#" * b.level + " " + b.text)
+            out.append("#" * b.level + " " + _md(b.text, one_line=True))
         elif isinstance(b, Para):
-            out.append(b.text)
+            out.append(_md(b.text))
         elif isinstance(b, Table):
             if not b.rows:
                 out.append("(no rows)")
                 continue
             keys = list(b.rows[0])
-            lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+            head = [_md(k, one_line=True) for k in keys]
+            lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(keys)]
             for i, r in enumerate(b.rows):
-                cells = [_cell(r[k], b.digits) for k in keys]
+                cells = [_md(_cell(r[k], b.digits), one_line=True) for k in keys]
                 cells = [f"**{c}**" if (i, k) in b.bold else c for c, k in zip(cells, keys)]
                 lines.append("| " + " | ".join(cells) + " |")
             out.append("\n".join(lines))
         elif isinstance(b, Figure):
             rel = Path(b.path).resolve().relative_to(root.resolve())
-            out.append(f"![{b.caption}]({rel.as_posix()})\n\n*{b.caption}*")
+            cap = _md(b.caption, one_line=True)
+            out.append(f"![{cap}]({rel.as_posix()})\n\n*{cap}*")
     return "\n\n".join(out) + "\n"
 
 
