@@ -16,6 +16,12 @@ import numpy as np
 
 from biris.errors import InputError
 
+F32_MAX = float(np.finfo(np.float32).max)
+"""The largest float32: a weight beyond it is inf inside the (float32) JAX computations."""
+MAX_LR = 1.0
+"""The largest learning rate taken: Adam moves every weight by about lr a step, so a larger
+one only gives a degenerate policy, or NaN (lr = 1e300 is inf in float32)."""
+
 
 def is_concrete(x) -> bool:
     """True when ``x`` holds actual values (not a tracer inside jit/grad/vmap)."""
@@ -40,19 +46,23 @@ def check_real(
     high: float = math.inf,
     low_open: bool = False,
     high_open: bool = False,
+    finite: bool = True,
 ) -> float:
-    """Check a real scalar lies in the interval given by ``low``/``high`` (closed by default)."""
+    """Check a real scalar lies in the interval given by ``low``/``high`` (closed by default).
+
+    Infinite values are refused, even where the interval is unbounded (an unbounded end
+    shows as open: ``[0, inf)``), unless ``finite`` is off, for a parameter where inf has a
+    meaning (the unconstrained bound M = inf of Theorem 5).
+    """
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise InputError(f"{name} must be a real number, got {value!r}")
     value = float(value)
-    lo = "(" if low_open else "["
-    hi = ")" if high_open else "]"
+    lo = "(" if low_open or (finite and math.isinf(low)) else "["
+    hi = ")" if high_open or (finite and math.isinf(high)) else "]"
     allowed = f"{lo}{low:g}, {high:g}{hi}"
-    if math.isnan(value):
-        raise InputError(f"{name} must be in {allowed}, got nan")
     below = value <= low if low_open else value < low
     above = value >= high if high_open else value > high
-    if below or above:
+    if math.isnan(value) or below or above or (finite and math.isinf(value)):
         raise InputError(f"{name} must be in {allowed}, got {value:g}")
     return value
 

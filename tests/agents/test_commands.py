@@ -36,8 +36,8 @@ def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--biris-alpha", "-1"], "biris_alpha must be in [0, inf]"),
-        (["--biris-beta", "0.5"], "biris_beta must be in [-inf, 0]"),
+        (["--biris-alpha", "-1"], "biris_alpha must be in [0, 3.40282e+38]"),
+        (["--biris-beta", "0.5"], "biris_beta must be in (-inf, 0]"),
         (["--env", "Nope-v5"], "env must be a registered Gymnasium task id"),
         (["--env", "CartPole-v1"], "Box (continuous) action space"),
         (["--batch-size", "100"], "batch_size must be <= the transitions stored"),

@@ -139,14 +139,20 @@ def test_a_seed_whose_loss_turns_nan_stops_alone_and_the_others_train_on(tmp_pat
     [
         ({"algo": "ppo"}, "algo must be one of"),
         ({"replay": "rank"}, "replay must be one of"),
-        ({"biris_alpha": -0.1}, r"biris_alpha must be in \[0, inf\]"),
-        ({"biris_beta": 0.5}, r"biris_beta must be in \[-inf, 0\]"),
-        ({"biris_sigma": 0.0}, r"biris_sigma must be in \(0, inf\]"),
+        ({"biris_alpha": -0.1}, r"biris_alpha must be in \[0, 3.40282e\+38\]"),
+        ({"biris_beta": 0.5}, r"biris_beta must be in \(-inf, 0\]"),
+        ({"biris_sigma": 0.0}, r"biris_sigma must be in \(0, inf\)"),
         ({"biris_space": "latent"}, "biris_space must be one of 'action', 'pre-tanh'"),
         ({"batch_size": 65}, "batch_size must be <= the transitions stored when learning"),
         ({"env": "NoSuchTask-v5"}, "env must be a registered Gymnasium task id"),
         ({"env": "CartPole-v1"}, "must have a Box"),
         ({"seeds": 0}, "seeds must be an integer >= 1"),
+        ({"gamma": float("nan")}, r"gamma must be in \[0, 1\], got nan"),
+        ({"tau": float("inf")}, r"tau must be in \(0, 1\], got inf"),
+        ({"entropy_coef": float("inf")}, r"entropy_coef must be in \[0, inf\), got inf"),
+        ({"actor_lr": 1e300}, r"actor_lr must be in \(0, 1\], got 1e\+300"),
+        ({"biris_alpha": 1e39}, r"biris_alpha must be in \[0, 3.40282e\+38\], got 1e\+39"),
+        ({"buffer_size": 10**12}, r"buffer_size 1000000000000 needs [0-9.]+ GiB for the replay"),
     ],
 )
 def test_bad_input_fails_before_training(fields, message):

@@ -92,6 +92,8 @@ def test_malformed_toml_names_line_and_column(tmp_path):
         ({"grid": {"mean": []}}, "non-empty list"),
         ({"fixed": {"seed": 3}}, "give seeds at the top level"),
         ({"fixed": {"n_metrics": -1}}, "n_metrics"),
+        ({"grid": {"mean": [0.0, float("inf")]}}, r"mean must be in \(-inf, inf\), got inf"),
+        ({"fixed": {"sleep_s": float("nan")}}, r"sleep_s must be in \[0, inf\), got nan"),
         ({"layout": "fancy"}, "layout must be one of"),
         ({"name": ""}, "'name' must be"),
     ],

@@ -29,6 +29,17 @@ if TYPE_CHECKING:
 TABLE2_TASKS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "Walker2d-v5", "InvertedPendulum-v5")
 
 
+def _checked(cfg: ExperimentConfig) -> ExperimentConfig:
+    """Every field of ``cfg``, its task and the memory of its replay buffers, checked
+    before any training (the task's dimensions size the buffers)."""
+    cfg = cfg.validate()
+    from biris.agents.envs import task_spec  # after the checks that need no gymnasium
+
+    spec = task_spec(cfg.env)
+    cfg.check_memory(spec.obs_dim, spec.act_dim)
+    return cfg
+
+
 def _run(cfg: ExperimentConfig, *, checkpoint_dir=None, resume=False, progress=True,
          tensorboard_dir=None):  # fmt: skip
     from biris.agents.training import NonFiniteLossError, Trainer
@@ -108,7 +119,7 @@ class Train:
     """Write TensorBoard scalars here (seed_<s>/ per seed; needs the tensorboard extra)."""
 
     def run(self) -> str:
-        cfg = self.config.validate() if not self.resume else self.config
+        cfg = _checked(self.config) if not self.resume else self.config
         result = _run(cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume,
                       progress=self.progress, tensorboard_dir=self.tensorboard)  # fmt: skip
         if self.out is not None:
@@ -160,7 +171,7 @@ class Budget:
 
 
 def _run_grid(cfgs: list[ExperimentConfig], budget: Budget) -> list[RunResult]:
-    cfgs = [c.validate() for c in cfgs]  # every config checked before any training
+    cfgs = [_checked(c) for c in cfgs]  # every config checked before any training
     results = []
     for c in cfgs:
         r = _run(c, progress=budget.progress)

@@ -14,10 +14,11 @@ BIRIS is on when ``biris_alpha > 0``. ``DEFAULT_BIRIS_ALPHA = 0.05`` is what
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from biris._checks import check_int, check_real
+from biris._checks import F32_MAX, MAX_LR, check_int, check_real
 from biris.errors import InputError
 
 DEFAULT_BIRIS_ALPHA = 0.05
@@ -214,7 +215,7 @@ class ExperimentConfig:
                 f"biris_space must be one of {', '.join(map(repr, BIRIS_SPACES))}, "
                 f"got {c.biris_space!r}"
             )
-        check_real("biris_alpha", c.biris_alpha, low=0.0)
+        check_real("biris_alpha", c.biris_alpha, low=0.0, high=F32_MAX)
         check_real("biris_beta", c.biris_beta, high=0.0)
         check_real("biris_sigma", c.biris_sigma, low=0.0, low_open=True)
         check_int("steps", c.steps, minimum=1)
@@ -227,8 +228,9 @@ class ExperimentConfig:
         check_int("warmup", c.warmup, minimum=0)
         check_real("gamma", c.gamma, low=0.0, high=1.0)
         check_real("tau", c.tau, low=0.0, high=1.0, low_open=True)
-        for name in ("actor_lr", "critic_lr", "alpha_lr", "per_eps"):
-            check_real(name, getattr(c, name), low=0.0, low_open=True)
+        for name in ("actor_lr", "critic_lr", "alpha_lr"):
+            check_real(name, getattr(c, name), low=0.0, low_open=True, high=MAX_LR)
+        check_real("per_eps", c.per_eps, low=0.0, low_open=True)
         check_real("entropy_coef", c.entropy_coef, low=0.0, low_open=c.auto_entropy)
         check_real("exploration_noise", c.exploration_noise, low=0.0)
         check_real("policy_noise", c.policy_noise, low=0.0)
@@ -249,6 +251,32 @@ class ExperimentConfig:
                 f"(min(warmup, buffer_size, steps) = {filled}), got {c.batch_size}"
             )
         return c
+
+    def replay_bytes(self, obs_dim: int, act_dim: int) -> int:
+        """Memory of the replay buffers of every seed: float32 obs, next obs, action,
+        reward, termination and behaviour log-density, with PER's sum and min trees."""
+        per_row = 4 * (2 * obs_dim + act_dim + 3)
+        total = self.buffer_size * per_row
+        if self.replay == "per":
+            total += 2 * 2 * (1 << max(0, (self.buffer_size - 1).bit_length())) * 8
+        return self.seeds * total
+
+    def check_memory(self, obs_dim: int, act_dim: int) -> None:
+        """Refuse replay buffers larger than this machine's memory, before any work (they
+        are allocated in one piece at the start)."""
+        try:
+            ram = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (AttributeError, ValueError, OSError):  # no sysconf (Windows): not checked
+            return
+        need = self.replay_bytes(obs_dim, act_dim)
+        if need > ram:
+            fits = max(int(self.buffer_size * ram / need), 0)
+            raise InputError(
+                f"buffer_size {self.buffer_size} needs {need / 2**30:.1f} GiB for the replay "
+                f"buffers ({self.seeds} seed(s) x {self.buffer_size} transitions of "
+                f"{obs_dim} + {obs_dim} + {act_dim} + 3 float32), more than this machine's "
+                f"{ram / 2**30:.1f} GiB; give a buffer_size <= {fits}"
+            )
 
 
 def make_config(algo: str, replay: str = "uniform", biris_alpha: float = 0.0, **fields):

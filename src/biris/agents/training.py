@@ -279,6 +279,7 @@ class Trainer:
         self.cfg = cfg = cfg.validate()
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
         self.spec: TaskSpec = task_spec(cfg.env)
+        cfg.check_memory(self.spec.obs_dim, self.spec.act_dim)  # before any allocation
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
         self.progress = _Progress(cfg.steps) if progress else None
         self.seeds = [cfg.seed + i for i in range(cfg.seeds)]

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from biris._checks import check_int, check_real
+from biris._checks import F32_MAX, MAX_LR, check_int, check_real
 from biris.errors import InputError
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
@@ -128,15 +128,15 @@ class Table1Kind(Kind):
             raise InputError(f"recipe must be one of {RECIPES}, got {p.recipe!r}")
         if p.recipe == "tradeoff":
             for a in p.alphas:
-                check_real("alphas", a, low=0.0)
+                check_real("alphas", a, low=0.0, high=F32_MAX)
             for n in p.step_counts:
                 check_int("step_counts", n, minimum=0)
             for lr in p.lrs:
-                check_real("lrs", lr, low=0.0)
+                check_real("lrs", lr, low=0.0, high=MAX_LR)
         check_int("m", p.m, minimum=2)
         check_int("steps", p.steps, minimum=0)
-        check_real("alpha", p.alpha, low=0.0)
-        check_real("lr", p.lr, low=0.0)
+        check_real("alpha", p.alpha, low=0.0, high=F32_MAX)
+        check_real("lr", p.lr, low=0.0, high=MAX_LR)
         check_real("delta", p.delta, low=0.0, high=1.0, low_open=True, high_open=True)
         if p.init not in INITS:
             raise InputError(f"init must be one of {INITS}, got {p.init!r}")
@@ -247,7 +247,8 @@ class MujocoKind(Kind):
         from biris.agents.envs import task_spec
 
         cfg = self.config(params).validate()
-        task_spec(cfg.env)  # unknown task, or one without Box spaces: fail now
+        spec = task_spec(cfg.env)  # unknown task, or one without Box spaces: fail now
+        cfg.check_memory(spec.obs_dim, spec.act_dim)
         d = dataclasses.asdict(cfg)
         d.pop("seed")
         d.pop("seeds")

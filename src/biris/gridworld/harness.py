@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from biris._checks import check_int, check_real
+from biris._checks import F32_MAX, MAX_LR, check_int, check_real
 from biris.errors import InputError
 from biris.gridworld.exact import exact_evaluation
 from biris.gridworld.mdp import GridMDP, build_mdp
@@ -59,14 +59,14 @@ class Method:
     def __post_init__(self):
         if self.estimator not in ESTIMATORS:
             raise InputError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
-        check_real("alpha", self.alpha, low=0.0)
-        check_real("lr", self.lr, low=0.0)
+        check_real("alpha", self.alpha, low=0.0, high=F32_MAX)
+        check_real("lr", self.lr, low=0.0, high=MAX_LR)
         check_int("steps", self.steps, minimum=0)
 
 
 def paper_methods(alpha: float = 0.1, lr: float = 1e-4, steps: int = 20) -> tuple[Method, ...]:
     """PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS with the paper's code defaults."""
-    check_real("alpha", alpha, low=0.0)
+    check_real("alpha", alpha, low=0.0, high=F32_MAX)
     return (
         Method("PG+IS", "is", 0.0, lr, steps),
         Method("PG+WIS", "wis", 0.0, lr, steps),

@@ -124,7 +124,7 @@ def check_step_sizes(step_sizes, steps: int) -> np.ndarray:
 def check_bound(M) -> float:
     """M >= 0: L(pi, B) >= 0 for every policy and L(pi_hat, B) = 0, so M < 0 is unreachable."""
     try:
-        return check_real("M", M, low=0.0)
+        return check_real("M", M, low=0.0, finite=False)
     except ValueError as err:
         reason = "L(pi, B) >= 0 for every policy, so no policy reaches M < 0"
         raise InputError(f"{err} ({reason})") from None
