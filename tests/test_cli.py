@@ -131,3 +131,18 @@ def test_a_fault_that_is_not_bad_input_keeps_its_traceback_and_exits_1(tmp_path)
     assert proc.returncode == 1
     assert "Traceback" in proc.stderr and "ValueError: an internal fault" in proc.stderr
     assert "biris: error" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["table1", "--tasks", "MiniGrid-Empty-5x5-v0", "--tasks", "MiniGrid-Empty-8x8-v0"],
+        ["theory", "stability", "--M", "0", "--M=1"],
+        ["ablate", "clip", "--betas", "-1", "--betas", "-2"],
+    ],
+)
+def test_a_list_option_given_twice_is_refused(argv, capsys):
+    """argparse would keep the last list only, silently; --set and --forget add up."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("biris: error: --") and "is given twice" in err and "\n" not in err

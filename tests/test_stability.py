@@ -339,7 +339,7 @@ def test_cli_help(capsys):
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(extra, match, tmp_path, capsys):
-    plot = ["--plot", str(tmp_path / "out" / "s.png")]
+    plot = [] if "--plot" in extra else ["--plot", str(tmp_path / "out" / "s.png")]
     assert main(["theory", "stability", "--m", "2", "--steps", "2", *plot, *extra]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("biris: error:") and match in err and "\n" not in err

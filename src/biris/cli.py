@@ -1,18 +1,22 @@
 """The ``biris`` command line: one typed config per subcommand, parsed by tyro.
 
-Bad input (an ``InputError`` from the library, raised before any work starts, or an
-argument tyro cannot parse) is printed as one line and exits with status 2, with no
-traceback. Any other exception is a fault and keeps its traceback (status 1). A command
-whose result is printed but incomplete (a training run that stopped on a NaN loss, a
-sweep with failed jobs) exits with status 1. Ctrl-C exits with status 130. When the
-reader of standard output goes away (``biris ... | head``) the command stops quietly
-with status 141, as a Unix tool killed by SIGPIPE does.
+Bad input (an ``InputError`` from the library, raised before any work starts; an
+argument tyro cannot parse; a list option such as ``--tasks`` given twice) is printed
+as one line and exits with status 2, with no traceback. Any other exception is a fault
+and keeps its traceback (status 1). A command whose result is printed but incomplete (a
+training run that stopped on a NaN loss, a sweep with failed jobs) exits with status 1.
+Ctrl-C exits with status 130. When the reader of standard output goes away
+(``biris ... | head``) the command stops quietly with status 141, as a Unix tool killed
+by SIGPIPE does.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
+import types
+import typing
 from typing import Annotated
 
 import tyro
@@ -47,10 +51,57 @@ Command = (
 )
 
 
+# options that add up when repeated (--set a=1 --set b=2)
+REPEATABLE = ("--set", "--forget")
+
+
+def _flags_of_tuples(tp, out: set[str]) -> set[str]:
+    """The options of the configs under ``tp`` that take several values (tuple fields)."""
+    if typing.get_origin(tp) is typing.Annotated:
+        return _flags_of_tuples(typing.get_args(tp)[0], out)
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        for member in typing.get_args(tp):
+            _flags_of_tuples(member, out)
+        return out
+    if dataclasses.is_dataclass(tp):
+        hints = typing.get_type_hints(tp, include_extras=True)
+        for f in dataclasses.fields(tp):
+            _flags_of_tuples(hints[f.name], out)
+            kinds = [hints[f.name], *typing.get_args(hints[f.name])]
+            if any(typing.get_origin(k) is tuple for k in kinds):
+                out.add("--" + f.name.replace("_", "-"))
+    return out
+
+
+def repeated_option(argv: list[str]) -> str | None:
+    """The first option of ``argv`` that takes several values and is given twice, but for
+    those of ``REPEATABLE``: argparse would keep only the last list, silently. (A
+    one-value option given twice keeps the last, as argparse does: an override.)"""
+    multi = _flags_of_tuples(Command, set()) - set(REPEATABLE)
+    seen = set()
+    for token in argv:
+        if token == "--":
+            break
+        name = token.split("=", 1)[0].replace("_", "-")
+        if name not in multi:
+            continue
+        if name in seen:
+            return name
+        seen.add(name)
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else list(argv)
+    twice = repeated_option(args)
+    if twice is not None:
+        print(f"biris: error: {twice} is given twice; give its values after one {twice} "
+              f"(only {' and '.join(REPEATABLE)} add up when repeated)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     cmd = tyro.cli(
         Command,
-        args=argv,
+        args=args,
         prog="biris",
         description="Measure and control the Reuse Bias of off-policy RL (BIRIS, IJCAI 2023).",
         config=(tyro.conf.OmitSubcommandPrefixes,),

@@ -33,6 +33,17 @@ def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
     assert "sac on InvertedPendulum-v5" in capsys.readouterr().out and first
 
 
+def _without(base: list[str], args: list[str]) -> list[str]:
+    """``base`` less the options ``args`` gives (an option may be given once)."""
+    out, drop = [], False
+    for token in base:
+        if token.startswith("--"):
+            drop = token in args
+        if not drop:
+            out.append(token)
+    return out
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -45,7 +56,7 @@ def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
     ],
 )
 def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message):
-    argv = ["train", "--env", "InvertedPendulum-v5", *TINY, *args]
+    argv = ["train", *_without(["--env", "InvertedPendulum-v5", *TINY], args), *args]
     if "--resume" in args:
         argv += ["--checkpoint-dir", str(tmp_path)]
     assert main(argv) == 2
@@ -92,7 +103,7 @@ def test_a_diverged_run_is_printed_saved_and_exits_1(capsys, tmp_path):
     evaluations before it are printed and saved, what stopped it is named, and the
     command exits 1 (a result, but not the steps asked for)."""
     out = tmp_path / "run.json"
-    nan = [*TINY, "--steps", "300", "--env", "BirisTestNaNReward-v0"]
+    nan = [*_without(TINY, ["--steps"]), "--steps", "300", "--env", "BirisTestNaNReward-v0"]
     assert main(["train", *nan, "--out", str(out)]) == 1
     io = capsys.readouterr()
     assert "sac on BirisTestNaNReward-v0, seeds 0..0, 300 steps (seed 0 stopped at step 1" in io.out

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 from biris.cli import main
+from biris.experiments.store import Store
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -73,3 +74,21 @@ def test_bad_sweeps_write_nothing(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     assert main(["status", str(store)]) == 2
     assert not store.exists()
+
+
+def test_repeated_set_adds_up_and_the_store_holds_them_all(tmp_path, capsys):
+    """--set a=1 --set b=2 applies both (it kept only the last): the form the sweep files'
+    headers and docs/results.md show."""
+    store, smoke = tmp_path / "s.db", str(ROOT / "sweeps" / "smoke.toml")
+    args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--no-progress",
+            "--set", "sleep_s=0", "--set", "seeds=2", "--set", "name=smoke-two",
+            "n_metrics=1"]  # fmt: skip
+    assert main(args) == 0
+    assert "sweep smoke-two: 3 jobs" in capsys.readouterr().out  # 2 seeds in groups of 2
+    with Store(store, create=False) as st:
+        (sw,) = st.sweeps()
+        assert sw["sweep"] == "smoke-two"
+        assert sw["spec"]["set"] == ["sleep_s=0", "seeds=2", "name=smoke-two", "n_metrics=1"]
+        assert {j["params"]["n_metrics"] for j in st.jobs()} == {1}
+    assert main(["status", str(store), "--forget", "smoke-two", "--forget", "smoke-two"]) == 2
+    assert "no sweep 'smoke-two'" in capsys.readouterr().err  # both forgets ran: the second

@@ -14,6 +14,11 @@ from biris.errors import InputError
 DEFAULT_STORE = Path("out/biris.db")
 
 
+def _flat(values) -> list[str]:
+    """The values of a repeatable option (``--set a=1 b=2 --set c=3``), in order."""
+    return [v for group in values for v in ((group,) if isinstance(group, str) else group)]
+
+
 @dataclass
 class SweepCommand:
     """Run a sweep file; finished jobs in the store are skipped, so a killed sweep resumes."""
@@ -31,8 +36,9 @@ class SweepCommand:
     """Ray: the address of an existing cluster (e.g. ray://head:10001 or auto)."""
     retries: int = 1
     """Ray: times a task whose worker died is retried."""
-    set: tuple[str, ...] = ()
-    """Overrides, key=value (TOML values): seeds=3, steps=20000, env='["Hopper-v5"]'."""
+    set: tyro.conf.UseAppendAction[tuple[tuple[str, ...], ...]] = ()
+    """Overrides, key=value (TOML values): seeds=3, steps=20000, env='["Hopper-v5"]'; several
+    after one --set, or --set repeated (they add up; a key given twice: the last wins)."""
     dry_run: bool = False
     """List the jobs and what the store already holds; run nothing, write nothing."""
     progress: bool = True
@@ -54,7 +60,7 @@ class SweepCommand:
             if not self.stop_after >= 0:
                 raise InputError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
             stop_after_s = 60.0 * self.stop_after
-        sweep = load_sweep(self.file, list(self.set))  # every job checked before any work
+        sweep = load_sweep(self.file, _flat(self.set))  # every job checked before any work
         if self.dry_run:
             status = {}
             if self.store.exists():
@@ -81,9 +87,10 @@ class StatusCommand:
     runs that diverged (a NaN loss: recorded, with their evaluations before it)."""
 
     store: tyro.conf.Positional[Path] = DEFAULT_STORE
-    forget: tuple[str, ...] = ()
+    forget: tyro.conf.UseAppendAction[tuple[tuple[str, ...], ...]] = ()
     """First drop these sweeps (e.g. ones a larger sweep supersedes); their jobs stay until
-    --prune, and stay for good where another sweep holds them."""
+    --prune, and stay for good where another sweep holds them. Several after one --forget,
+    or --forget repeated."""
     prune: bool = False
     """First delete the jobs no sweep holds any more (older versions of a sweep's jobs)."""
 
@@ -91,8 +98,9 @@ class StatusCommand:
         from biris.experiments.kinds import diverged_records, diverged_text
         from biris.experiments.store import Store
 
+        forget = _flat(self.forget)
         with Store(self.store, create=False) as st:
-            for name in self.forget:
+            for name in forget:
                 st.forget(name)
             pruned = st.prune() if self.prune else None
             rows, notes = [], []  # failed and diverged jobs, a line each
@@ -109,7 +117,7 @@ class StatusCommand:
                     if j["status"] == "done"
                     for d in diverged_records(j["info"], j["seeds"])
                 ]
-        head = "".join(f"forgot sweep {name}\n" for name in self.forget)
+        head = "".join(f"forgot sweep {name}\n" for name in forget)
         head += "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"
         return head + markdown_table(rows) + "".join(f"\n{line}" for line in notes)
 

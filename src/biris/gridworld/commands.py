@@ -51,12 +51,14 @@ def check_sizes(sizes) -> tuple[int, ...]:
 class Table1Command:
     """Table 1: relative reuse bias of PG+IS/WIS with and without BIRIS on MiniGrid (Sec. 5.2)."""
 
-    tasks: tuple[str, ...] = SUPPORTED_TASKS
-    """MiniGrid task ids (any deterministic MiniGrid task over a fixed grid)."""
-    sizes: tuple[int, ...] = (30, 40, 50)
-    """Replay buffer sizes m (trajectories), each >= 2."""
-    seeds: int = 50
-    """Runs per cell; seed k fixes network init and buffer; methods share both."""
+    tasks: tuple[str, ...] | None = None
+    """MiniGrid task ids (any deterministic MiniGrid task over a fixed grid). None: the six
+    of the paper (with --quick: Empty-5x5 and Empty-8x8)."""
+    sizes: tuple[int, ...] | None = None
+    """Replay buffer sizes m (trajectories), each >= 2. None: 30 40 50 (--quick: 30)."""
+    seeds: int | None = None
+    """Runs per cell; seed k fixes network init and buffer; methods share both. None: 50
+    (--quick: 20)."""
     first_seed: int = 0
     """Seeds are first_seed ... first_seed + seeds - 1."""
     alpha: float = 0.1
@@ -75,7 +77,8 @@ class Table1Command:
     """Use the one layout of reset(seed=layout_seed): makes random-layout tasks such as
     MiniGrid-FourRooms-v0 enumerable. Default: the task's own (fixed) grid."""
     quick: bool = False
-    """A small subset (5x5 and 8x8, m = 30, 20 seeds) in well under a minute."""
+    """A small subset (5x5 and 8x8, m = 30, 20 seeds) in well under a minute; --tasks,
+    --sizes and --seeds given with it replace its choice of them."""
     out: Path = Path("out/table1")
     """Output folder: table1.md, table1.csv, runs.csv, boxplots.png, fig1b.png."""
 
@@ -90,9 +93,9 @@ class Table1Command:
             write_runs_csv,
         )
 
-        tasks, sizes, n_seeds = self.tasks, self.sizes, self.seeds
-        if self.quick:
-            tasks, sizes, n_seeds = QUICK_TASKS, (30,), 20
+        quick = (QUICK_TASKS, (30,), 20) if self.quick else (SUPPORTED_TASKS, (30, 40, 50), 50)
+        given = (self.tasks, self.sizes, self.seeds)
+        tasks, sizes, n_seeds = (q if g is None else g for g, q in zip(given, quick))
         n_seeds = check_int("seeds", n_seeds, minimum=1)
         check_int("first_seed", self.first_seed, minimum=0)
         methods = paper_methods(alpha=self.alpha, lr=self.lr, steps=self.steps)
