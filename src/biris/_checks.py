@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -98,3 +100,52 @@ def check_same_shape(name: str, x, ref_name: str, ref) -> None:
         raise InputError(
             f"{name} must have the shape of {ref_name} {tuple(ref.shape)}, got {tuple(x.shape)}"
         )
+
+
+def _where_writable(name: str, path: Path, target: Path) -> None:
+    """``path`` (a folder, maybe not there yet) can be created and written: its nearest
+    existing ancestor is a folder this process may write in, on a writable file system.
+    ``target``: the path the option gave, for the message."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    where = f"{name}: cannot write {str(target)!r}"
+    if not existing.is_dir():
+        raise InputError(f"{where}: {str(existing)!r} is a file, not a folder")
+    if hasattr(os, "statvfs") and os.statvfs(existing).f_flag & os.ST_RDONLY:
+        raise InputError(f"{where}: {str(existing)!r} is on a read-only file system; give a "
+                         "path on a writable one")  # fmt: skip
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(f"{where}: no permission to write in {str(existing)!r}; give a path "
+                         "in a folder you may write in")  # fmt: skip
+
+
+def check_output_file(name: str, path) -> Path:
+    """A file a command will write (or replace): not a folder, writable if it exists, and
+    in a folder that can be created and written (files are written beside, then renamed).
+    Checks only; creates nothing. ``name`` says which option it is, e.g. ``--out``."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{name} must be a file path, {str(path)!r} is a folder")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise InputError(f"{name}: {str(path)!r} is read-only; give a file you may write")
+    _where_writable(name, path.parent, path)
+    return path
+
+
+def check_output_dir(name: str, path) -> Path:
+    """A folder a command will write files into (created if missing): not a file, and
+    writable. Checks only; creates nothing."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{name} must be a folder, {str(path)!r} is a file")
+    _where_writable(name, path, path)
+    return path
+
+
+def check_png_path(path, option: str = "plot") -> Path:
+    """A .png file a command will write (see ``check_output_file``)."""
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise InputError(f"{option} must be a path ending in .png, got {str(path)!r}")
+    return check_output_file(option, path)

@@ -95,7 +95,9 @@ def test_malformed_toml_names_line_and_column(tmp_path):
         ({"grid": {"mean": [0.0, float("inf")]}}, r"mean must be in \(-inf, inf\), got inf"),
         ({"fixed": {"sleep_s": float("nan")}}, r"sleep_s must be in \[0, inf\), got nan"),
         ({"layout": "fancy"}, "layout must be one of"),
-        ({"name": ""}, "'name' must be"),
+        ({"name": ""}, "the sweep name must be"),
+        ({"name": "../../x/pwn"}, r"the sweep name must be .*got '../../x/pwn'"),
+        ({"name": ".hidden"}, r"not starting with '\.'"),
     ],
 )
 def test_bad_input_is_named(bad, message):

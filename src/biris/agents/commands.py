@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import tyro
 
+from biris._checks import check_output_dir, check_output_file, check_png_path
 from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
 from biris.agents.config import (
@@ -119,6 +120,12 @@ class Train:
     """Write TensorBoard scalars here (seed_<s>/ per seed; needs the tensorboard extra)."""
 
     def run(self) -> str:
+        if self.out is not None:  # every output checked before hours of training
+            check_output_file("--out", self.out)
+        if self.checkpoint_dir is not None:
+            check_output_dir("--checkpoint-dir", self.checkpoint_dir)
+        if self.tensorboard is not None:
+            check_output_dir("--tensorboard", self.tensorboard)
         cfg = _checked(self.config) if not self.resume else self.config
         result = _run(cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume,
                       progress=self.progress, tensorboard_dir=self.tensorboard)  # fmt: skip
@@ -170,8 +177,13 @@ class Budget:
         return d
 
 
-def _run_grid(cfgs: list[ExperimentConfig], budget: Budget) -> list[RunResult]:
+def _run_grid(cfgs: list[ExperimentConfig], budget: Budget,
+              plot: Path | None = None) -> list[RunResult]:  # fmt: skip
     cfgs = [_checked(c) for c in cfgs]  # every config checked before any training
+    if budget.out_dir is not None:
+        check_output_dir("--out-dir", budget.out_dir)
+    if plot is not None:
+        check_png_path(plot, option="--plot")
     results = []
     for c in cfgs:
         r = _run(c, progress=budget.progress)
@@ -204,7 +216,7 @@ class Table2:
                 self.biris_alpha, biris_space=self.biris_space, **self.budget.fields()
             )
         ]
-        results = _run_grid(cfgs, self.budget)
+        results = _run_grid(cfgs, self.budget, self.plot)
         if self.plot is not None:
             from biris.agents.plots import plot_curves
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import tyro
 
+from biris._checks import check_output_dir, check_output_file
 from biris._format import Output, markdown_table
 from biris.errors import InputError
 
@@ -49,7 +51,7 @@ class SweepCommand:
     less one job's duration, so that no job is cut off before it finishes."""
 
     def run(self) -> str | Output:
-        from biris.experiments.runner import run_sweep
+        from biris.experiments.runner import check_run_options, run_sweep
         from biris.experiments.store import Store
         from biris.experiments.sweep import load_sweep
 
@@ -57,20 +59,22 @@ class SweepCommand:
             raise InputError(f"retries must be >= 0, got {self.retries}")
         stop_after_s = None
         if self.stop_after is not None:
-            if not self.stop_after >= 0:
+            if not 0 <= self.stop_after < math.inf:
                 raise InputError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
             stop_after_s = 60.0 * self.stop_after
+        check_run_options(self.backend, self.workers, self.address, stop_after_s)
         sweep = load_sweep(self.file, _flat(self.set))  # every job checked before any work
         if self.dry_run:
             status = {}
             if self.store.exists():
-                with Store(self.store, create=False) as st:
+                with Store(self.store, create=False, readonly=True) as st:
                     status = st.status()
             rows = [{"job": j.job_id, "label": j.label, "seeds": f"{j.seeds[0]}..{j.seeds[-1]}",
                      "status": status.get(j.job_id, "new")} for j in sweep.jobs]  # fmt: skip
             return f"sweep {sweep.name} ({sweep.kind}): {len(sweep.jobs)} jobs\n\n" + (
                 markdown_table(rows)
             )
+        check_output_file("--store", self.store)  # the store opens (or is made) after the checks
         with Store(self.store) as st:
             outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
                                 address=self.address, retries=self.retries,
@@ -99,7 +103,8 @@ class StatusCommand:
         from biris.experiments.store import Store
 
         forget = _flat(self.forget)
-        with Store(self.store, create=False) as st:
+        writes = bool(forget) or self.prune  # else only reads: a read-only store will do
+        with Store(self.store, create=False, readonly=not writes) as st:
             for name in forget:
                 st.forget(name)
             pruned = st.prune() if self.prune else None
@@ -133,9 +138,11 @@ class ExportCommand:
     """CSV: write floats with this many significant digits (default: exactly)."""
 
     def run(self) -> str:
-        from biris.experiments.store import Store
+        from biris.experiments.store import Store, check_export_options
 
-        with Store(self.store, create=False) as st:
+        check_export_options(self.format, self.digits)
+        check_output_dir("--out", self.out)
+        with Store(self.store, create=False, readonly=True) as st:
             paths = st.export(self.out, self.format, self.digits)
         return "wrote " + ", ".join(str(p) for p in paths)
 
@@ -155,6 +162,7 @@ class ImportCommand:
 
         if self.store.exists():
             raise InputError(f"{self.store} exists; import into a new store file")
+        check_output_file("--store", self.store)
         try:
             Store.from_export(self.source, self.store).close()
         except BaseException:  # nothing half-written: no partial store stays behind
@@ -180,5 +188,6 @@ class ReportCommand:
     def run(self) -> str:
         from biris.report import build_report
 
+        check_output_dir("--out", self.out)
         paths = build_report(self.source, self.out, reps=self.reps)
         return "wrote " + ", ".join(str(p) for p in paths)

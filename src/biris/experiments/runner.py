@@ -15,6 +15,7 @@ uninterrupted run: finished jobs are skipped, the rest run again.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import math
 import multiprocessing as mp
 import os
@@ -199,6 +200,29 @@ def default_workers(kind: str) -> int:
     return 1 if kind == "table1" else max(1, os.cpu_count() or 1)
 
 
+def check_run_options(
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    stop_after_s: float | None = None,
+) -> None:
+    """The options of ``run_sweep``, checked before any store is opened or job started."""
+    if backend not in BACKENDS:
+        raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
+        raise InputError(f"workers must be >= 1, got {workers}")
+    if address is not None and backend != "ray":
+        raise InputError("--address is for --backend ray")
+    if stop_after_s is not None:
+        if isinstance(stop_after_s, bool) or not 0 <= stop_after_s < math.inf:
+            raise InputError(f"stop-after must be a time >= 0 and finite, got {stop_after_s!r}")
+        if backend != "local":
+            raise InputError("--stop-after is for --backend local (a Ray run submits every "
+                             "job at once)")  # fmt: skip
+    if backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise InputError("--backend ray needs Ray: python -m pip install -e '.[ray]'")
+
+
 def run_sweep(
     sweep: Sweep,
     store: Store,
@@ -217,18 +241,7 @@ def run_sweep(
     local backend only); the jobs running then finish, the rest stay pending. For a
     session or a cluster allocation of known length, whose end would otherwise kill a job
     that its checkpoints (on the machine's disk) cannot carry to the next one."""
-    if backend not in BACKENDS:
-        raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
-        raise InputError(f"workers must be >= 1, got {workers}")
-    if address is not None and backend != "ray":
-        raise InputError("--address is for --backend ray")
-    if stop_after_s is not None:
-        if isinstance(stop_after_s, bool) or not stop_after_s >= 0:
-            raise InputError(f"stop-after must be a time >= 0, got {stop_after_s!r}")
-        if backend != "local":
-            raise InputError("--stop-after is for --backend local (a Ray run submits every "
-                             "job at once)")  # fmt: skip
+    check_run_options(backend, workers, address, stop_after_s)
     workers = default_workers(sweep.kind) if workers is None else int(workers)
     store.add_sweep(sweep)
     status = store.status(j.job_id for j in sweep.jobs)

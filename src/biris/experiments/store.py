@@ -25,9 +25,10 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from biris._checks import check_output_file
 from biris.errors import InputError
 from biris.experiments.kinds import JobResult
-from biris.experiments.sweep import Job, Sweep, canonical_json, did_you_mean
+from biris.experiments.sweep import Job, Sweep, canonical_json, check_sweep_name, did_you_mean
 
 SCHEMA_VERSION = 1
 STATUSES = ("pending", "running", "done", "failed")
@@ -104,30 +105,69 @@ def _owner_alive(owner: str | None) -> bool:
 
 
 class Store:
-    """A results store at ``path`` (created if missing; ``":memory:"`` for a scratch one)."""
+    """A results store at ``path`` (created if missing; ``":memory:"`` for a scratch one).
 
-    def __init__(self, path: str | os.PathLike, *, create: bool = True):
+    ``readonly``: for a command that only reads (status, export, report): a store this
+    process may not write (read-only media, a file of another user) is then read as it is,
+    rather than refused. Without it, such a store is refused with an ``InputError``.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, create: bool = True, readonly: bool = False):
         self.path = str(path)
+        self.readonly = False  # True: opened read-only, as the file cannot be written
+        target = self.path
         if self.path != ":memory:":
             p = Path(self.path)
             if not p.exists() and not create:
                 raise InputError(f"store {self.path!r} does not exist")
             if p.exists():
-                _check_version(p)  # before connecting: an incompatible store stays untouched
-            p.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
+                if not p.is_file():
+                    raise InputError(f"store {self.path!r} is a folder, not a store file")
+                writable = _writable(p)
+                if not writable and not readonly:
+                    raise InputError(
+                        f"store {self.path!r} is read-only (read-only media or no write "
+                        "permission); status, export and report read it, to run a sweep "
+                        "into it copy it somewhere writable"
+                    )
+                self.readonly = not writable
+                if self.readonly:  # no -shm/-wal files can be made beside it: read as is
+                    target = p.resolve().as_uri() + "?mode=ro&immutable=1"
+                _check_version(p, target if self.readonly else None)
+            else:
+                check_output_file("store", p)
+                p.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(target, timeout=60, isolation_level=None,
+                                  uri=self.readonly)  # fmt: skip
         self.db.row_factory = sqlite3.Row
-        if self.path != ":memory:":
-            self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=NORMAL")
-        self.db.execute("PRAGMA foreign_keys=ON")
-        with self.transaction():
-            for stmt in _SCHEMA.strip().split(";\n"):
-                if stmt.strip():
-                    self.db.execute(stmt)
-            self.db.execute(
-                "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
+        try:
+            if self.readonly:
+                return
+            if self.path != ":memory:":
+                self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=NORMAL")
+            self.db.execute("PRAGMA foreign_keys=ON")
+            with self.transaction():
+                for stmt in _SCHEMA.strip().split(";\n"):
+                    if stmt.strip():
+                        self.db.execute(stmt)
+                self.db.execute(
+                    "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                    (str(SCHEMA_VERSION),),
+                )
+        except sqlite3.DatabaseError as err:
+            self.db.close()
+            raise self.damaged(err) from None
+
+    def damaged(self, err: Exception) -> Exception:
+        """The one-line error for a store that SQLite (or its JSON) cannot read; other
+        database errors (a bug, a locked file) are returned as they are."""
+        if type(err) is sqlite3.DatabaseError or isinstance(err, json.JSONDecodeError):
+            return InputError(
+                f"store {self.path!r} is damaged ({err}); restore it from a copy or an "
+                "export (biris import)"
             )
+        return err
 
     # ---- plumbing --------------------------------------------------------------------
 
@@ -140,8 +180,11 @@ class Store:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, exc, tb):
         self.close()
+        if exc is not None and self.damaged(exc) is not exc:
+            raise self.damaged(exc) from None
+        return False
 
     # ---- writing ---------------------------------------------------------------------
 
@@ -326,15 +369,12 @@ class Store:
         it several times smaller than one row per value. Floats are written exactly
         (``repr``) unless ``digits`` asks for that many significant digits.
         """
-        if fmt not in ("csv", "parquet"):
-            raise InputError(f"format must be 'csv' or 'parquet', got {fmt!r}")
-        if digits is not None and (isinstance(digits, bool) or not 1 <= int(digits) <= 17):
-            raise InputError(f"digits must be an integer in [1, 17], got {digits}")
+        check_export_options(fmt, digits)
         out = Path(out_dir)
+        tables = {table: self.rows(table) for table in TABLES}  # all read before any write
         out.mkdir(parents=True, exist_ok=True)
         written = []
-        for table in TABLES:
-            rows = self.rows(table)
+        for table, rows in tables.items():
             path = out / f"{table}.{fmt}"
             tmp = path.with_name(path.name + ".tmp")
             if fmt == "csv":
@@ -358,7 +398,12 @@ class Store:
 
     @classmethod
     def from_export(cls, src: str | os.PathLike, path: str | os.PathLike = ":memory:") -> Store:
-        """A store (in memory by default) holding the tables of a CSV export."""
+        """A store (in memory by default) holding the tables of a CSV export.
+
+        Every row is checked before it goes in (its number of fields, numbers, JSON, job
+        status, sweep names, no duplicate): a hand-edited or truncated file is refused with
+        an ``InputError`` naming the file and the row. The caller removes a store file
+        that a refused export leaves (``biris import`` does)."""
         src = Path(src)
         missing = [t for t in TABLES if not (src / f"{t}.csv").is_file()]
         if missing:
@@ -368,30 +413,108 @@ class Store:
         if str(path) != ":memory:" and Path(path).exists():
             raise InputError(f"{path} exists; import into a new file")
         store = cls(path)
-        with store.transaction():
-            for table in TABLES:
-                with (src / f"{table}.csv").open(newline="") as f:
-                    reader = csv.reader(f)
-                    header = next(reader)
-                    want = COLUMNS[table] if table != "metrics" else _WIDE_KEYS
-                    got = tuple(header) if table != "metrics" else tuple(header[:3])
-                    if got != want:
-                        raise InputError(
-                            f"{src / (table + '.csv')}: columns {header} are not those of "
-                            f"this version's store export (starting {list(want)})"
-                        )
-                    if table == "metrics":
-                        rows = _long(header, reader)
-                    else:
-                        rows = ([_from_csv(table, c, v) for c, v in zip(header, r)]
-                                for r in reader)  # fmt: skip
-                    marks = ", ".join("?" * len(COLUMNS[table]))
-                    store.db.executemany(f"INSERT INTO {table} VALUES ({marks})", rows)
-            # an export is a snapshot: no process of it runs in the new store
-            store.db.execute(
-                "UPDATE jobs SET status = 'pending', owner = NULL WHERE status = 'running'"
-            )
+        try:
+            with store.transaction():
+                for table in TABLES:
+                    _import_table(store.db, src / f"{table}.csv", table)
+                # an export is a snapshot: no process of it runs in the new store
+                store.db.execute(
+                    "UPDATE jobs SET status = 'pending', owner = NULL WHERE status = 'running'"
+                )
+        except BaseException:
+            store.close()
+            raise
         return store
+
+
+def _import_table(db: sqlite3.Connection, file: Path, table: str) -> None:
+    """One CSV file of an export into ``table``, each row checked (``_ExportRows``)."""
+    with file.open("rb") as f:  # a file cut short ends without its line end
+        f.seek(max(file.stat().st_size - 1, 0))
+        text_end = f.read(1)
+    with file.open(newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            raise InputError(f"{file}: empty file (an export has a header row)")
+        want = COLUMNS[table] if table != "metrics" else _WIDE_KEYS
+        got = tuple(header) if table != "metrics" else tuple(header[:3])
+        if got != want:
+            raise InputError(
+                f"{file}: columns {header} are not those of this version's store export "
+                f"(starting {list(want)})"
+            )
+        if text_end not in (b"\n", b"\r"):
+            raise InputError(f"{file}: truncated (its last row has no line end); re-export it")
+        rows = _ExportRows(file, table, header, reader)
+        marks = ", ".join("?" * len(COLUMNS[table]))
+        try:
+            db.executemany(f"INSERT INTO {table} VALUES ({marks})", rows)
+        except sqlite3.IntegrityError as err:  # the row the insert was at when it failed
+            what = "a duplicate row" if "UNIQUE" in str(err) else str(err)
+            raise InputError(f"{file}, row {rows.line}: {what} ({err})") from None
+
+
+class _ExportRows:
+    """The checked rows of one exported table, as the store's columns (``line``: the CSV
+    line of the row last given, which names the row an insert refuses)."""
+
+    def __init__(self, file: Path, table: str, header: list[str], reader):
+        self.file, self.table, self.header, self.reader = file, table, header, reader
+        self.line = 1
+
+    def _error(self, what: str) -> InputError:
+        return InputError(f"{self.file}, row {self.line}: {what}")
+
+    def __iter__(self):
+        for r in self.reader:
+            self.line = self.reader.line_num
+            if len(r) != len(self.header):
+                raise self._error(f"{len(r)} fields, the header has {len(self.header)} "
+                                  "(a short, long or cut row)")  # fmt: skip
+            if self.table == "metrics":
+                yield from self._long(r)
+            else:
+                yield [self._cell(c, v) for c, v in zip(self.header, r)]
+
+    def _number(self, column: str, text: str, kind):
+        try:
+            return kind(text)
+        except ValueError:
+            noun = "an integer" if kind is int else "a number"
+            raise self._error(f"{column} must be {noun}, got {text!r}") from None
+
+    def _cell(self, column: str, text: str):
+        if text == "":
+            return None
+        if column in _NUMERIC:
+            return self._number(column, text, int)
+        if column in _FLOATS:
+            return self._number(column, text, float)
+        if column == "status" and text not in STATUSES:
+            raise self._error(f"status must be one of {', '.join(STATUSES)}, got {text!r}")
+        if column == "sweep":
+            check_sweep_name(text, f"{self.file}, row {self.line}")
+        if column in _JSON:
+            try:
+                value = json.loads(text)
+            except json.JSONDecodeError as err:
+                raise self._error(f"{column} is not valid JSON ({err})") from None
+            if not isinstance(value, _JSON[column]):
+                raise self._error(f"{column} must be a JSON {_JSON[column].__name__}, "
+                                  f"got {text[:40]!r}")  # fmt: skip
+        return text
+
+    def _long(self, r):
+        job, variant = r[0], r[1]
+        seed = self._number("seed", r[2], int)
+        for name, text in zip(self.header[3:], r[3:]):
+            if text != "":
+                v = self._number(name, text, float)
+                yield (job, variant, seed, name, None if math.isnan(v) else v)
+
+
+_JSON = {"params": dict, "seeds": list, "info": dict, "spec": dict}
 
 
 _WIDE_KEYS = ("job_id", "variant", "seed")
@@ -408,15 +531,6 @@ def _wide(rows):
     return (*_WIDE_KEYS, *names), [out[k] for k in sorted(out)]
 
 
-def _long(header, reader):
-    for r in reader:
-        job, variant, seed = r[0], r[1], int(r[2])
-        for name, text in zip(header[3:], r[3:]):
-            if text != "":
-                v = float(text)
-                yield (job, variant, seed, name, None if math.isnan(v) else v)
-
-
 _NUMERIC = {"seed", "step", "position", "attempts"}
 _FLOATS = {"value", "started", "finished", "wall_s"}
 
@@ -431,30 +545,51 @@ def _csv_cell(v, digits: int | None = None):
     return v
 
 
-def _from_csv(table: str, column: str, text: str):
-    if text == "":
-        return None
-    if column in _NUMERIC:
-        return int(text)
-    if column in _FLOATS:
-        return float(text)
-    return text
+def check_export_options(fmt: str = "csv", digits: int | None = None) -> None:
+    if fmt not in ("csv", "parquet"):
+        raise InputError(f"format must be 'csv' or 'parquet', got {fmt!r}")
+    if digits is not None and (isinstance(digits, bool) or not 1 <= int(digits) <= 17):
+        raise InputError(f"digits must be an integer in [1, 17], got {digits}")
 
 
-def _check_version(path: Path) -> None:
+def _writable(path: Path) -> bool:
+    """A store file this process may write, with its folder (for the -wal and -shm files)."""
+    read_only_fs = hasattr(os, "statvfs") and os.statvfs(path).f_flag & os.ST_RDONLY
+    folder = path.resolve().parent
+    return not read_only_fs and os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK)
+
+
+def _check_version(path: Path, uri: str | None = None) -> None:
+    """Refuse a file that is not a store of this schema, before anything writes to it (a
+    plain connection that only reads, whose -wal and -shm files go when it closes)."""
     try:
-        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        db = sqlite3.connect(uri or path, uri=uri is not None)
         try:
-            row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master")}
+            row = None
+            if "meta" in tables:
+                row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         finally:
             db.close()
     except sqlite3.DatabaseError as err:
-        raise InputError(f"{path} is not a biris store ({err})") from None
+        with open(path, "rb") as f:
+            if f.read(16) != b"SQLite format 3\x00":
+                raise InputError(f"{path} is not a biris store ({err})") from None
+        raise InputError(
+            f"store {str(path)!r} is damaged ({err}); restore it from a copy or an export "
+            "(biris import)"
+        ) from None
     if row is None or row[0] != str(SCHEMA_VERSION):
         got = "none" if row is None else row[0]
         raise InputError(
             f"{path} was written by an incompatible version of biris (store schema {got}, "
             f"this version reads schema {SCHEMA_VERSION}); use a new store file"
+        )
+    missing = [t for t in TABLES if t not in tables]
+    if missing:
+        raise InputError(
+            f"store {str(path)!r} is damaged (no table {', '.join(missing)}); restore it from "
+            "a copy or an export (biris import)"
         )
 
 

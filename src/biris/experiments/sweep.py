@@ -31,6 +31,7 @@ import difflib
 import hashlib
 import itertools
 import json
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -46,6 +47,30 @@ TOP_KEYS = ("name", "kind", "layout", "description", "seeds", "seed_group", "fix
 def did_you_mean(word: str, choices) -> str:
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+NAME_CHARS = "A-Za-z0-9._-"
+_NAME = re.compile(f"[{NAME_CHARS}]{{1,100}}")
+
+
+def check_sweep_name(name, source: str = "<sweep>") -> str:
+    """A sweep's name: it names files (figures of the report), so it is 1-100 of the
+    characters ``A-Z a-z 0-9 . _ -``, not starting with a dot."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or name.startswith("."):
+        raise InputError(
+            f"{source}: the sweep name must be 1 to 100 of the characters A-Z a-z 0-9 . _ - "
+            f"(not starting with '.'), got {name!r}"
+        )
+    return name
+
+
+def file_slug(name: str) -> str:
+    """``name`` as a safe file-name stem: itself where it is a valid sweep name, else its
+    unsafe characters replaced and a hash of it appended (names stay apart)."""
+    if isinstance(name, str) and _NAME.fullmatch(name) and not name.startswith("."):
+        return name
+    safe = re.sub(f"[^{NAME_CHARS}]", "_", str(name))[:60].lstrip(".") or "sweep"
+    return f"{safe}-{hashlib.sha256(str(name).encode()).hexdigest()[:10]}"
 
 
 def _unknown(what: str, key: str, allowed) -> InputError:
@@ -163,9 +188,7 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
     for key in spec:
         if key not in TOP_KEYS:
             raise _unknown(f"key in {source}:", key, TOP_KEYS)
-    name = spec.get("name")
-    if not isinstance(name, str) or not name:
-        raise InputError(f"{source}: 'name' must be a non-empty string")
+    name = check_sweep_name(spec.get("name"), source)
     kind_name = spec.get("kind")
     if kind_name not in KINDS:
         raise InputError(f"{source}: kind must be one of {sorted(KINDS)}, got {kind_name!r}"

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-from biris._checks import check_int, check_real
+from biris._checks import check_int, check_output_dir, check_real
 from biris.errors import InputError
 from biris.gridworld.mdp import SUPPORTED_TASKS
 
@@ -96,6 +96,7 @@ class Table1Command:
         quick = (QUICK_TASKS, (30,), 20) if self.quick else (SUPPORTED_TASKS, (30, 40, 50), 50)
         given = (self.tasks, self.sizes, self.seeds)
         tasks, sizes, n_seeds = (q if g is None else g for g, q in zip(given, quick))
+        check_output_dir("--out", self.out)
         n_seeds = check_int("seeds", n_seeds, minimum=1)
         check_int("first_seed", self.first_seed, minimum=0)
         methods = paper_methods(alpha=self.alpha, lr=self.lr, steps=self.steps)

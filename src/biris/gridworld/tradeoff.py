@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from biris._checks import check_int, check_real
+from biris._checks import check_int, check_output_dir, check_real
 from biris._format import markdown_table
 from biris._plotting import new_figure, save_png
 from biris.gridworld.harness import Method, paper_methods, run_cell
@@ -84,6 +84,7 @@ def tradeoff_rows(cells) -> list[dict]:
 def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
     from biris.gridworld.commands import check_tasks, sweep_methods
 
+    check_output_dir("--out", cfg.out)
     tasks = check_tasks(cfg.tasks)
     m = check_int("m", cfg.m, minimum=2)
     seeds = range(check_int("seeds", cfg.seeds, minimum=2))
@@ -91,7 +92,6 @@ def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
     if 0.0 not in alphas:
         alphas = (0.0, *alphas)  # the base recipe anchors both curves
     methods = sweep_methods(("is", "wis"), alphas, cfg.step_counts, cfg.lrs, cfg.lr, cfg.steps)
-    cfg.out.mkdir(parents=True, exist_ok=True)
     cells = []
     start = time.perf_counter()
     for k, task in enumerate(tasks):
@@ -101,6 +101,7 @@ def run_tradeoff(cfg, log: Callable[[str], None] | None = None) -> str:
             log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: {len(methods)} recipes x "
                 f"{len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
     rows = tradeoff_rows(cells)
+    cfg.out.mkdir(parents=True, exist_ok=True)  # after the work: a failed run leaves no folder
     write_csv(rows, cfg.out / "tradeoff.csv")
     table = verdicts(rows)
     tradeoff_plot(rows, cfg.out / "tradeoff.png")
@@ -146,12 +147,12 @@ def tradeoff_plot(rows, path) -> None:
 def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
     from biris.gridworld.commands import check_tasks
 
+    check_output_dir("--out", cfg.out)
     tasks = check_tasks(cfg.tasks)
     m = check_int("m", cfg.m, minimum=2)
     seeds = range(check_int("seeds", cfg.seeds, minimum=2))
     checkpoints = sorted({check_int("checkpoint", c, minimum=1) for c in cfg.checkpoints})
     methods: list[Method] = list(paper_methods(alpha=cfg.alpha, lr=cfg.lr))
-    cfg.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for k, task in enumerate(tasks):
         t0 = time.perf_counter()
@@ -163,6 +164,7 @@ def run_grad_steps(cfg, log: Callable[[str], None] | None = None) -> str:
         if log:
             log(f"[{k + 1}/{len(tasks)}] {TASK_LABELS.get(task, task)}: up to {checkpoints[-1]} "
                 f"steps, {len(seeds)} seeds in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+    cfg.out.mkdir(parents=True, exist_ok=True)  # after the work: a failed run leaves no folder
     write_csv(rows, cfg.out / "grad_steps.csv")
     grad_steps_plot(rows, cfg.out / "grad_steps.png")
     table = grad_steps_table(rows)

@@ -35,7 +35,7 @@ from biris._format import format_mean_std as _pm
 from biris.errors import InputError
 from biris.experiments.kinds import diverged_records, diverged_text
 from biris.experiments.store import Store
-from biris.experiments.sweep import canonical_json
+from biris.experiments.sweep import canonical_json, file_slug
 from biris.report.document import Block, Figure, Heading, Para, Table, to_html, to_markdown
 
 REPORT_FILES = ("report.md", "report.html")
@@ -47,7 +47,7 @@ def open_source(source: str | Path) -> Store:
     if p.is_dir():
         return Store.from_export(p)
     if p.is_file():
-        return Store(p, create=False)
+        return Store(p, create=False, readonly=True)
     raise InputError(f"{str(p)!r} is neither a store file nor an export folder")
 
 
@@ -209,13 +209,13 @@ def _table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
             digits=3,
         ),  # fmt: skip
     ]
-    box = figs / f"{sweep}_boxplots.png"
+    box = figs / f"{file_slug(sweep)}_boxplots.png"
     box_plots(cells, box)
     blocks.append(Figure(box, "J (blue) and J_hat (green) per method and cell; whiskers min to "
                               "max, box quartiles, green plus the mean."))  # fmt: skip
     fig1b = [c for c in cells if c.task == "MiniGrid-Empty-8x8-v0" and c.m == 30]
     if fig1b:
-        path = figs / f"{sweep}_fig1b.png"
+        path = figs / f"{file_slug(sweep)}_fig1b.png"
         box_plots(fig1b, path)
         blocks.append(Figure(path, "Figure 1(b): MiniGrid-Empty-8x8, m = 30."))
     pairs_err, pairs_imp = {}, {}
@@ -274,7 +274,7 @@ def _tradeoff_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict
                        "rel. bias": best["rel_bias"], "improvement": best["improvement"],
                        "rel. bias at alpha 0": base["rel_bias"],
                        "improvement at alpha 0": base["improvement"]})  # fmt: skip
-    path = figs / f"{sweep}_tradeoff.png"
+    path = figs / f"{file_slug(sweep)}_tradeoff.png"
     tradeoff_plot(rows, path)
     c = cells[0]
     blocks = [
@@ -316,7 +316,7 @@ def _grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], di
             for r in summarise(cell):
                 rows.append(r | {"steps": n})
     rows.sort(key=lambda r: (r["task"], r["method"], r["steps"]))
-    path = figs / f"{sweep}_grad_steps.png"
+    path = figs / f"{file_slug(sweep)}_grad_steps.png"
     grad_steps_plot(rows, path)
     p = done[0]["params"]
     blocks = [
@@ -516,7 +516,7 @@ def _table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Blo
             "Q(s, pi(s)) over buffer states - discounted MC test return.",
         ),
     ):
-        path = figs / f"{sweep}_{metric}.png"
+        path = figs / f"{file_slug(sweep)}_{metric}.png"
         plot_curves(ordered, path, metric=metric)
         blocks.append(Figure(path, caption))
     # rliable: each seed's best return over the paper's SAC figure of that task
@@ -652,7 +652,7 @@ def _ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
                       "diverged_early": _n_diverged(r, counted=False)}  # fmt: skip
         if i in p_vs_base:
             data[text]["p_vs_biris_off"] = {"p": p_vs_base[i][0], "ci": list(p_vs_base[i][1:])}
-    path = figs / f"{sweep}_return_mean.png"
+    path = figs / f"{file_slug(sweep)}_return_mean.png"
     plot_curves([r for r, _ in results], path, labels=labels)
     blocks = [Para("Best return as in Table 2's sections: the maximum over the evaluations "
                    "after the random warm-up of the across-seed mean test return (best per "
@@ -762,12 +762,13 @@ def build_report(
     """Write report.md, report.html, summary.json and figures/*.png into ``out_dir``.
 
     Everything is built in a temporary folder first, so a failure leaves the previous
-    report untouched rather than half replaced.
+    report untouched rather than half replaced, and no folder it made.
     """
     if isinstance(reps, bool) or int(reps) < 10:
         raise InputError(f"reps must be an integer >= 10, got {reps}")
     store = open_source(source)
     out = Path(out_dir)
+    made = [d for d in (out, *out.parents) if not d.exists()]  # removed if the report fails
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=out, prefix=".report-") as tmp:
@@ -792,6 +793,12 @@ def build_report(
             for name in (*REPORT_FILES, "summary.json"):
                 (tmp / name).replace(out / name)
                 written.append(out / name)
+    except BaseException as err:
+        if made:
+            shutil.rmtree(made[-1], ignore_errors=True)
+        if store.damaged(err) is not err:  # a store SQLite cannot read: one line
+            raise store.damaged(err) from None
+        raise
     finally:
         store.close()
     return written

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from biris._checks import check_int, check_real
+from biris._checks import check_png_path as _check_png_path
 from biris._plotting import new_figure, save_png
 from biris.errors import InputError
 from biris.theory.enumeration import Bandit, check_policy, enumerate_buffers
@@ -523,12 +524,9 @@ def plot_stability(result: StabilityResult, path) -> Path:
 
 
 def check_png_path(path, create: bool = False) -> Path:
-    """A .png file path; with ``create``, its folder is made (parents too) if missing."""
-    path = Path(path)
-    if path.suffix.lower() != ".png":
-        raise InputError(f"plot must be a path ending in .png, got {str(path)!r}")
-    if path.is_dir():
-        raise InputError(f"plot must be a file path, {str(path)!r} is a folder")
+    """A .png file path that can be written; with ``create``, its folder is made (parents
+    too) if missing."""
+    path = _check_png_path(path, option="plot")
     if create:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
