@@ -1,7 +1,8 @@
 """Argument checks shared by the public API.
 
-Every public function validates its inputs before doing any work and raises a
-``ValueError`` that names the argument, what it got and what is allowed. Checks that
+Every public function validates its inputs before doing any work and raises an
+``InputError`` (a ``ValueError``) that names the argument, what it got and what is
+allowed. Checks that
 need concrete values (NaN, ranges of array entries) are skipped for JAX tracers, so the
 same functions stay usable under ``jax.jit`` and ``jax.grad``.
 """
@@ -10,8 +11,18 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
+from pathlib import Path
 
 import numpy as np
+
+from biris.errors import InputError
+
+F32_MAX = float(np.finfo(np.float32).max)
+"""The largest float32: a weight beyond it is inf inside the (float32) JAX computations."""
+MAX_LR = 1.0
+"""The largest learning rate taken: Adam moves every weight by about lr a step, so a larger
+one only gives a degenerate policy, or NaN (lr = 1e300 is inf in float32)."""
 
 
 def is_concrete(x) -> bool:
@@ -23,9 +34,9 @@ def is_concrete(x) -> bool:
 
 def check_int(name: str, value, *, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
     if value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value}")
     return int(value)
 
 
@@ -37,20 +48,24 @@ def check_real(
     high: float = math.inf,
     low_open: bool = False,
     high_open: bool = False,
+    finite: bool = True,
 ) -> float:
-    """Check a real scalar lies in the interval given by ``low``/``high`` (closed by default)."""
+    """Check a real scalar lies in the interval given by ``low``/``high`` (closed by default).
+
+    Infinite values are refused, even where the interval is unbounded (an unbounded end
+    shows as open: ``[0, inf)``), unless ``finite`` is off, for a parameter where inf has a
+    meaning (the unconstrained bound M = inf of Theorem 5).
+    """
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
+        raise InputError(f"{name} must be a real number, got {value!r}")
     value = float(value)
-    lo = "(" if low_open else "["
-    hi = ")" if high_open else "]"
+    lo = "(" if low_open or (finite and math.isinf(low)) else "["
+    hi = ")" if high_open or (finite and math.isinf(high)) else "]"
     allowed = f"{lo}{low:g}, {high:g}{hi}"
-    if math.isnan(value):
-        raise ValueError(f"{name} must be in {allowed}, got nan")
     below = value <= low if low_open else value < low
     above = value >= high if high_open else value > high
-    if below or above:
-        raise ValueError(f"{name} must be in {allowed}, got {value:g}")
+    if math.isnan(value) or below or above or (finite and math.isinf(value)):
+        raise InputError(f"{name} must be in {allowed}, got {value:g}")
     return value
 
 
@@ -64,7 +79,7 @@ def check_no_nan(name: str, x, where=None) -> None:
     bad = np.isnan(arr) | (arr == np.inf)
     if bad.any():
         kind = "NaN" if np.isnan(arr).any() else "+inf"
-        raise ValueError(f"{name} contains {kind} entries ({int(bad.sum())} of {arr.size})")
+        raise InputError(f"{name} contains {kind} entries ({int(bad.sum())} of {arr.size})")
 
 
 def check_finite_array(name: str, x, where=None) -> None:
@@ -76,12 +91,61 @@ def check_finite_array(name: str, x, where=None) -> None:
     if where is not None:
         arr = arr[np.broadcast_to(np.asarray(where, dtype=bool), arr.shape)]
     if np.isinf(arr).any():
-        raise ValueError(f"{name} contains -inf entries; it must be finite")
+        raise InputError(f"{name} contains -inf entries; it must be finite")
 
 
 def check_same_shape(name: str, x, ref_name: str, ref) -> None:
     """``x`` must have the shape of ``ref`` (both array-likes with a ``shape``)."""
     if tuple(x.shape) != tuple(ref.shape):
-        raise ValueError(
+        raise InputError(
             f"{name} must have the shape of {ref_name} {tuple(ref.shape)}, got {tuple(x.shape)}"
         )
+
+
+def _where_writable(name: str, path: Path, target: Path) -> None:
+    """``path`` (a folder, maybe not there yet) can be created and written: its nearest
+    existing ancestor is a folder this process may write in, on a writable file system.
+    ``target``: the path the option gave, for the message."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    where = f"{name}: cannot write {str(target)!r}"
+    if not existing.is_dir():
+        raise InputError(f"{where}: {str(existing)!r} is a file, not a folder")
+    if hasattr(os, "statvfs") and os.statvfs(existing).f_flag & os.ST_RDONLY:
+        raise InputError(f"{where}: {str(existing)!r} is on a read-only file system; give a "
+                         "path on a writable one")  # fmt: skip
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(f"{where}: no permission to write in {str(existing)!r}; give a path "
+                         "in a folder you may write in")  # fmt: skip
+
+
+def check_output_file(name: str, path) -> Path:
+    """A file a command will write (or replace): not a folder, writable if it exists, and
+    in a folder that can be created and written (files are written beside, then renamed).
+    Checks only; creates nothing. ``name`` says which option it is, e.g. ``--out``."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{name} must be a file path, {str(path)!r} is a folder")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise InputError(f"{name}: {str(path)!r} is read-only; give a file you may write")
+    _where_writable(name, path.parent, path)
+    return path
+
+
+def check_output_dir(name: str, path) -> Path:
+    """A folder a command will write files into (created if missing): not a file, and
+    writable. Checks only; creates nothing."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{name} must be a folder, {str(path)!r} is a file")
+    _where_writable(name, path, path)
+    return path
+
+
+def check_png_path(path, option: str = "plot") -> Path:
+    """A .png file a command will write (see ``check_output_file``)."""
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise InputError(f"{option} must be a path ending in .png, got {str(path)!r}")
+    return check_output_file(option, path)

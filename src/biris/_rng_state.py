@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from biris.errors import InputError
+
 
 def rng_state(rng: np.random.Generator | np.random.BitGenerator) -> dict:
     """The state of ``rng`` (a Generator or its BitGenerator), JSON-able."""
@@ -17,8 +19,8 @@ def set_rng_state(rng: np.random.Generator | np.random.BitGenerator, state, what
     bit_generator = rng.bit_generator if isinstance(rng, np.random.Generator) else rng
     name = type(bit_generator).__name__
     if not isinstance(state, dict) or state.get("bit_generator") != name:
-        raise ValueError(f"{what}: the RNG state is not a {name} state")
+        raise InputError(f"{what}: the RNG state is not a {name} state")
     try:
         bit_generator.state = state
     except (TypeError, ValueError, KeyError, OverflowError) as err:
-        raise ValueError(f"{what}: the RNG state is damaged ({err})") from None
+        raise InputError(f"{what}: the RNG state is damaged ({err})") from None

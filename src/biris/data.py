@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from biris.errors import InputError
+
 DEFAULT_KEY = "behavior_logp"
 
 _WAYS_OUT = (
@@ -69,7 +71,7 @@ class Episodes:
         mask = self.mask
         values = np.asarray(fn(self.observations[mask], self.actions[mask]), np.float32)
         if values.shape != (int(mask.sum()),):
-            raise ValueError(
+            raise InputError(
                 f"fn must return one log-density per stored step ({int(mask.sum())}), got "
                 f"shape {tuple(values.shape)}"
             )
@@ -81,11 +83,11 @@ class Episodes:
         """Two disjoint halves of the episodes (a ``fraction`` of them first), shuffled by
         ``seed``: e.g. a buffer to train on and a held-out one to judge with."""
         if not 0.0 < fraction < 1.0:
-            raise ValueError(f"fraction must be in (0, 1), got {fraction}")
+            raise InputError(f"fraction must be in (0, 1), got {fraction}")
         n = len(self)
         k = int(round(fraction * n))
         if not 0 < k < n:
-            raise ValueError(f"{n} episodes cannot be split into two non-empty parts at {fraction}")
+            raise InputError(f"{n} episodes cannot be split into two non-empty parts at {fraction}")
         order = np.random.default_rng(seed).permutation(n)
         return self.select(np.sort(order[:k])), self.select(np.sort(order[k:]))
 
@@ -135,13 +137,13 @@ def from_episodes(episodes: Sequence, *, behavior_logp_key: str = DEFAULT_KEY) -
     """
     episodes = list(episodes)
     if not episodes:
-        raise ValueError("episodes must hold at least one episode")
+        raise InputError("episodes must hold at least one episode")
     obs_rows, act_rows, rew_rows, logp_rows = [], [], [], []
     for i, ep in enumerate(episodes):
         got = {n: _field(ep, n) for n in ("observations", "actions", "rewards")}
         for name, value in got.items():
             if value is None:
-                raise ValueError(f"episode {i} has no {name!r}")
+                raise InputError(f"episode {i} has no {name!r}")
         logp = _field(ep, behavior_logp_key)
         if logp is None:
             present = ep.keys() if isinstance(ep, Mapping) else getattr(ep, "__dict__", {}).keys()
@@ -152,27 +154,27 @@ def from_episodes(episodes: Sequence, *, behavior_logp_key: str = DEFAULT_KEY) -
         logp = np.asarray(logp, np.float32).reshape(-1)
         horizon = len(actions)
         if horizon == 0:
-            raise ValueError(f"episode {i} has no steps")
+            raise InputError(f"episode {i} has no steps")
         if len(rewards) != horizon:
-            raise ValueError(
+            raise InputError(
                 f"episode {i}: rewards must have one entry per action ({horizon}), got "
                 f"{len(rewards)}"
             )
         if len(obs) not in (horizon, horizon + 1):
-            raise ValueError(
+            raise InputError(
                 f"episode {i}: observations must have {horizon} or {horizon + 1} entries "
                 f"(one per action, or with the final next state), got {len(obs)}"
             )
         if len(logp) == horizon + 1:  # the reset's placeholder first
             logp = logp[1:]
         if len(logp) != horizon:
-            raise ValueError(
+            raise InputError(
                 f"episode {i}: {behavior_logp_key!r} must have one entry per action "
                 f"({horizon}), got {len(logp)}"
             )
         if not np.isfinite(logp).all() or not np.isfinite(rewards).all():
             what = behavior_logp_key if not np.isfinite(logp).all() else "rewards"
-            raise ValueError(f"episode {i}: {what!r} has non-finite entries")
+            raise InputError(f"episode {i}: {what!r} has non-finite entries")
         obs_rows.append(obs[:horizon])
         act_rows.append(actions)
         rew_rows.append(rewards)
@@ -180,7 +182,7 @@ def from_episodes(episodes: Sequence, *, behavior_logp_key: str = DEFAULT_KEY) -
     for name, rows in (("observations", obs_rows), ("actions", act_rows)):
         shapes = {r.shape[1:] for r in rows}
         if len(shapes) > 1:
-            raise ValueError(f"{name} must have one shape per step in every episode, got {shapes}")
+            raise InputError(f"{name} must have one shape per step in every episode, got {shapes}")
     lengths = np.array([len(r) for r in rew_rows], np.int64)
     horizon = int(lengths.max())
     return Episodes(
@@ -203,7 +205,7 @@ def from_buffer(buffer, *, keep_partial: bool = False) -> Episodes:
     """
     size = len(buffer)
     if size == 0:
-        raise ValueError("the buffer is empty")
+        raise InputError("the buffer is empty")
     wrapped = size == buffer.capacity and buffer.ptr != 0
     order = (buffer.ptr + np.arange(size)) % buffer.capacity if wrapped else np.arange(size)
     obs, next_obs = buffer.obs[order], buffer.next_obs[order]
@@ -218,7 +220,7 @@ def from_buffer(buffer, *, keep_partial: bool = False) -> Episodes:
         if not term[-1]:
             keep[-1] = False
     if not keep.any():
-        raise ValueError(
+        raise InputError(
             f"the buffer holds no complete episode ({len(starts)} partial or unfinished); "
             "pass keep_partial=True to take them as they are"
         )
@@ -246,7 +248,7 @@ def from_minari(dataset, *, behavior_logp_key: str = DEFAULT_KEY, episode_indice
     try:
         import minari
     except ImportError:
-        raise ValueError(
+        raise InputError(
             "reading Minari datasets needs minari: python -m pip install -e '.[minari]'"
         ) from None
     if isinstance(dataset, str):
@@ -254,7 +256,7 @@ def from_minari(dataset, *, behavior_logp_key: str = DEFAULT_KEY, episode_indice
     name = getattr(getattr(dataset, "spec", None), "dataset_id", None) or "the dataset"
     episodes = list(dataset.iterate_episodes(episode_indices))
     if not episodes:
-        raise ValueError(f"dataset {name!r} holds no episodes")
+        raise InputError(f"dataset {name!r} holds no episodes")
     rows = []
     for ep in episodes:
         infos = ep.infos or {}
@@ -282,7 +284,7 @@ class RecordBehaviorLogProb(gym.Wrapper):
     def __init__(self, env: gym.Env, log_prob: Callable, *, key: str = DEFAULT_KEY):
         super().__init__(env)
         if not callable(log_prob):
-            raise ValueError(
+            raise InputError(
                 f"log_prob must be a callable (obs, action) -> float, got {log_prob!r}"
             )
         self.log_prob, self.key, self._obs = log_prob, key, None

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from biris._checks import check_int, check_real
+from biris.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -68,14 +69,14 @@ def rollout(
     gamma = check_real("gamma", gamma, low=0.0, high=1.0)
     k = len(envs)
     if k == 0:
-        raise ValueError("envs must hold at least one environment")
+        raise InputError("envs must hold at least one environment")
     if seeds is not None and len(seeds) != k:
-        raise ValueError(f"seeds must hold one reset seed per env ({k}), got {len(seeds)}")
+        raise InputError(f"seeds must hold one reset seed per env ({k}), got {len(seeds)}")
     if max_steps is not None:
         check_int("max_steps", max_steps, minimum=1)
     alive = np.ones(k, bool) if active is None else np.array(active, bool).reshape(-1)
     if alive.shape != (k,):
-        raise ValueError(f"active must have shape ({k},), got {np.shape(active)}")
+        raise InputError(f"active must have shape ({k},), got {np.shape(active)}")
     first = [env.reset(seed=None if seeds is None else int(s))[0]
              for env, s in zip(envs, seeds if seeds is not None else [None] * k)]  # fmt: skip
     obs = np.zeros((k, *np.shape(first[0])), dtype)
@@ -88,7 +89,7 @@ def rollout(
     while alive.any():
         actions = np.asarray(policy(obs))
         if actions.shape[:1] != (k,):
-            raise ValueError(
+            raise InputError(
                 f"policy must return one action per observation ({k}), got shape "
                 f"{tuple(actions.shape)}"
             )
@@ -165,11 +166,11 @@ class ReuseErrorEstimate:
 def _q_values(policy, q_fn, states, what: str) -> np.ndarray:
     q = np.asarray(q_fn(states, policy(states)), np.float64).reshape(-1)
     if q.shape != (len(states),):
-        raise ValueError(
+        raise InputError(
             f"q_fn must return one value per state ({len(states)} {what}), got {q.size} values"
         )
     if not np.isfinite(q).all():
-        raise ValueError(f"q_fn returned non-finite values on the {what}")
+        raise InputError(f"q_fn returned non-finite values on the {what}")
     return q
 
 
@@ -215,19 +216,19 @@ def actor_critic_reuse_error(
     if confidence is not None:
         check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
         if episodes < 2:
-            raise ValueError(
+            raise InputError(
                 f"a CI needs at least 2 test episodes, got episodes={episodes}; "
                 "pass confidence=None for the figure alone"
             )
     states = np.asarray(states)
     if states.ndim < 1 or len(states) == 0:
-        raise ValueError(f"states must be a non-empty batch (N, *obs_shape), got {states.shape}")
+        raise InputError(f"states must be a non-empty batch (N, *obs_shape), got {states.shape}")
     if max_states is not None:
         states = states[evenly_spaced(len(states), check_int("max_states", max_states, minimum=1))]
     if reset_seeds is None:
         reset_seeds = [seed + j for j in range(episodes)]
     elif len(reset_seeds) != episodes:
-        raise ValueError(
+        raise InputError(
             f"reset_seeds must hold one seed per episode ({episodes}), got {len(reset_seeds)}"
         )
     if isinstance(env_fn, str):

@@ -54,11 +54,22 @@ def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
     assert "sac on InvertedPendulum-v5" in capsys.readouterr().out and first
 
 
+def _without(base: list[str], args: list[str]) -> list[str]:
+    """``base`` less the options ``args`` gives (an option may be given once)."""
+    out, drop = [], False
+    for token in base:
+        if token.startswith("--"):
+            drop = token in args
+        if not drop:
+            out.append(token)
+    return out
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--biris-alpha", "-1"], "biris_alpha must be in [0, inf]"),
-        (["--biris-beta", "0.5"], "biris_beta must be in [-inf, 0]"),
+        (["--biris-alpha", "-1"], "biris_alpha must be in [0, 3.40282e+38]"),
+        (["--biris-beta", "0.5"], "biris_beta must be in (-inf, 0]"),
         (["--env", "Nope-v5"], "env must be a registered Gymnasium task id"),
         (["--env", "CartPole-v1"], "Box (continuous) action space"),
         (["--batch-size", "100"], "batch_size must be <= the transitions stored"),
@@ -67,7 +78,7 @@ def test_train_resume_from_checkpoint_dir(capsys, tmp_path):
     ],
 )
 def test_train_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, message):
-    argv = ["train", "--env", "InvertedPendulum-v5", *TINY, *args]
+    argv = ["train", *_without(["--env", "InvertedPendulum-v5", *TINY], args), *args]
     if "--resume" in args:
         argv += ["--checkpoint-dir", str(tmp_path)]
     assert main(argv) == 2
@@ -137,7 +148,7 @@ def test_a_diverged_run_is_printed_recorded_and_exits_1(capsys, tmp_path):
     evaluations before it are printed and recorded, what stopped it is named, and the
     command exits 1 (a result, but not the steps asked for)."""
     store = tmp_path / "s.db"
-    nan = [*TINY, "--steps", "300", "--env", "BirisTestNaNReward-v0"]
+    nan = [*_without(TINY, ["--steps"]), "--steps", "300", "--env", "BirisTestNaNReward-v0"]
     assert main(["train", *nan, "--store", str(store)]) == 1
     io = capsys.readouterr()
     assert "sac on BirisTestNaNReward-v0, seeds 0..0, 300 steps (seed 0 stopped at step 1" in io.out

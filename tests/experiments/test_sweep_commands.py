@@ -3,6 +3,7 @@
 from pathlib import Path
 
 from biris.cli import main
+from biris.experiments.store import Store
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -50,13 +51,14 @@ def test_sweep_status_export(tmp_path, capsys):
 
 
 def test_failed_jobs_exit_1_with_their_error(tmp_path, capsys):
+    """Failed jobs are a result (printed, status 1), not bad input (status 2)."""
     store = tmp_path / "f.db"
     smoke = str(ROOT / "sweeps" / "smoke.toml")
     args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--set", "fail=true",
             "--no-progress"]  # fmt: skip
-    assert main(args) == 1  # the command ran; some jobs failed (not an input error)
-    err = capsys.readouterr().err
-    assert "6 failed" in err and "synthetic failure" in err and "re-run to retry" in err
+    assert main(args) == 1
+    out = capsys.readouterr().out
+    assert "6 failed" in out and "synthetic failure" in out and "re-run to retry" in out
     assert main(["status", str(store)]) == 0
     assert capsys.readouterr().out.count("failed: smoke") == 6
 
@@ -72,3 +74,21 @@ def test_bad_sweeps_write_nothing(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     assert main(["status", str(store)]) == 2
     assert not store.exists()
+
+
+def test_repeated_set_adds_up_and_the_store_holds_them_all(tmp_path, capsys):
+    """--set a=1 --set b=2 applies both (it kept only the last): the form the sweep files'
+    headers and docs/results.md show."""
+    store, smoke = tmp_path / "s.db", str(ROOT / "sweeps" / "smoke.toml")
+    args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--no-progress",
+            "--set", "sleep_s=0", "--set", "seeds=2", "--set", "name=smoke-two",
+            "n_metrics=1"]  # fmt: skip
+    assert main(args) == 0
+    assert "sweep smoke-two: 3 jobs" in capsys.readouterr().out  # 2 seeds in groups of 2
+    with Store(store, create=False) as st:
+        (sw,) = st.sweeps()
+        assert sw["sweep"] == "smoke-two"
+        assert sw["spec"]["set"] == ["sleep_s=0", "seeds=2", "name=smoke-two", "n_metrics=1"]
+        assert {j["params"]["n_metrics"] for j in st.jobs()} == {1}
+    assert main(["status", str(store), "--forget", "smoke-two", "--forget", "smoke-two"]) == 2
+    assert "no sweep 'smoke-two'" in capsys.readouterr().err  # both forgets ran: the second

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from biris.errors import InputError
+
 CHECKPOINT_FILE = "checkpoint.npz"
 FORMAT = "biris-checkpoint"
 VERSION = 1
@@ -64,7 +66,7 @@ def unpack(state, arrays: dict[str, np.ndarray]):
         if set(state) == {_ARRAY}:
             key = state[_ARRAY]
             if not isinstance(key, str) or key not in arrays:
-                raise ValueError(f"the array {key!r} is missing")
+                raise InputError(f"the array {key!r} is missing")
             return arrays[key]
         return {k: unpack(v, arrays) for k, v in state.items()}
     if isinstance(state, list):
@@ -78,7 +80,7 @@ def write(f, state: dict) -> None:
     meta = {"format": FORMAT, "version": VERSION, "state": pack(state, arrays)}
     header = np.frombuffer(json.dumps(meta, allow_nan=True).encode(), np.uint8)
     if _META in arrays:
-        raise ValueError(f"{_META!r} is reserved in a checkpoint")
+        raise InputError(f"{_META!r} is reserved in a checkpoint")
     np.savez(f, allow_pickle=False, **{_META: header}, **arrays)
 
 
@@ -87,7 +89,7 @@ def read(f, where: str) -> dict:
     it in errors). ValueError for anything but a checkpoint of this format and version."""
     head = f.read(len(_ZIP_MAGIC))
     if head != _ZIP_MAGIC:
-        raise ValueError(
+        raise InputError(
             f"{where} is not a biris checkpoint (not an .npz archive; pickle files are never "
             "read, as loading one can run code)"
         )
@@ -97,11 +99,11 @@ def read(f, where: str) -> dict:
             arrays = {name: z[name] for name in z.files}
         meta = json.loads(bytes(arrays.pop(_META)).decode())
     except (zipfile.BadZipFile, OSError, EOFError, KeyError, ValueError, UnicodeError) as err:
-        raise ValueError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})") from None
+        raise InputError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ValueError(f"{where} is not a biris checkpoint (no {FORMAT!r} header)")
+        raise InputError(f"{where} is not a biris checkpoint (no {FORMAT!r} header)")
     if meta.get("version") != VERSION:
-        raise ValueError(
+        raise InputError(
             f"{where} is a checkpoint of format version {meta.get('version')!r}; this biris "
             f"reads version {VERSION} only (start the run again, or resume it with the biris "
             "that wrote it)"
@@ -109,7 +111,7 @@ def read(f, where: str) -> dict:
     try:
         return unpack(meta["state"], arrays)
     except (KeyError, ValueError) as err:
-        raise ValueError(f"{where} is a damaged checkpoint ({err})") from None
+        raise InputError(f"{where} is a damaged checkpoint ({err})") from None
 
 
 def is_uri(where) -> bool:
@@ -132,15 +134,15 @@ def filesystem(uri: str):
         import pyarrow
         import pyarrow.fs as pafs
     except ImportError:
-        raise ValueError(f"a checkpoint URI ({uri}) needs pyarrow: python -m pip install "
+        raise InputError(f"a checkpoint URI ({uri}) needs pyarrow: python -m pip install "
                          "pyarrow") from None  # fmt: skip
     try:
         return pafs.FileSystem.from_uri(uri)
     except pyarrow.ArrowInvalid as err:
         if "Unrecognized filesystem type" not in str(err):
-            raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+            raise InputError(f"checkpoint location {uri!r}: {err}") from None
     except (OSError, pyarrow.ArrowException) as err:
-        raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+        raise InputError(f"checkpoint location {uri!r}: {err}") from None
     try:
         import fsspec
     except ImportError:
@@ -149,9 +151,9 @@ def filesystem(uri: str):
         try:
             fs, path = fsspec.core.url_to_fs(uri)
         except (ValueError, ImportError, OSError) as err:
-            raise ValueError(f"checkpoint location {uri!r}: {err}") from None
+            raise InputError(f"checkpoint location {uri!r}: {err}") from None
         return pafs.PyFileSystem(pafs.FSSpecHandler(fs)), path
-    raise ValueError(
+    raise InputError(
         f"checkpoint location {uri!r}: unknown scheme; allowed: a local folder, or a URI of "
         "pyarrow.fs (file://, s3://, gs://, hdfs://) or, with fsspec installed, of fsspec"
     )
@@ -220,7 +222,7 @@ class CheckpointDir:
 
     def load(self) -> dict:
         if not self.exists():
-            raise ValueError(self._missing())
+            raise InputError(self._missing())
         if self.uri:
             fs, path = self.fs
             with fs.open_input_file(f"{path}/{CHECKPOINT_FILE}") as f:
@@ -252,10 +254,10 @@ def check_root(root: str | os.PathLike) -> str:
         return str(root)
     path = Path(root).expanduser().absolute()
     if path.exists() and not path.is_dir():
-        raise ValueError(f"checkpoint root {str(root)!r} exists and is not a folder")
+        raise InputError(f"checkpoint root {str(root)!r} exists and is not a folder")
     parent = path
     while not parent.exists():
         parent = parent.parent
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"checkpoint root {str(root)!r}: cannot write in {parent}")
+        raise InputError(f"checkpoint root {str(root)!r}: cannot write in {parent}")
     return str(path)

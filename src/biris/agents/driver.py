@@ -20,6 +20,7 @@ from biris.agents.checkpoint import CheckpointDir
 from biris.agents.config import ExperimentConfig
 from biris.agents.result import RunResult
 from biris.agents.training import NonFiniteLossError, Trainer
+from biris.errors import InputError
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
 
@@ -43,7 +44,7 @@ def make_trainer(
     ``tensorboard_dir``).
     """
     if resume and checkpoint_dir is None:
-        raise ValueError("resuming needs a checkpoint folder (--checkpoint-dir)")
+        raise InputError("resuming needs a checkpoint folder (--checkpoint-dir)")
     if resume or (resume is None and has_checkpoint(checkpoint_dir)):
         return Trainer.resume(checkpoint_dir, **trainer_kwargs)
     return Trainer(cfg, checkpoint_dir=checkpoint_dir, **trainer_kwargs)

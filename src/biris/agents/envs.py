@@ -11,6 +11,7 @@ import numpy as np
 
 from biris._rng_state import rng_state, set_rng_state
 from biris.agents.config import PAPER_TASKS
+from biris.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ def make_env(env_id: str) -> gym.Env:
     try:
         return gym.make(env_id)
     except gym.error.Error as err:
-        raise ValueError(
+        raise InputError(
             f"env must be a registered Gymnasium task id such as {', '.join(PAPER_TASKS)}; "
             f"got {env_id!r} ({err})"
         ) from None
@@ -66,14 +67,14 @@ def build_env(env_id: str, env_fn=None, wrappers=()) -> gym.Env:
         env = make_env(env_id)
     else:
         if not callable(env_fn):
-            raise ValueError(f"env_fn must be a callable returning a gymnasium.Env, got {env_fn!r}")
+            raise InputError(f"env_fn must be a callable returning a gymnasium.Env, got {env_fn!r}")
         env = env_fn()
     for wrap in wrappers:
         if not callable(wrap):
-            raise ValueError(f"wrappers must be callables env -> env, got {wrap!r}")
+            raise InputError(f"wrappers must be callables env -> env, got {wrap!r}")
         env = wrap(env)
     if not isinstance(env, gym.Env):
-        raise ValueError(f"the env of {env_id!r} must be a gymnasium.Env, got "
+        raise InputError(f"the env of {env_id!r} must be a gymnasium.Env, got "
                          f"{type(env).__name__}")  # fmt: skip
     return env
 
@@ -92,15 +93,15 @@ def env_spec(env: gym.Env, env_id: str) -> TaskSpec:
     must have a 1-D Box observation space and a bounded 1-D Box action space."""
     obs_space, act_space = env.observation_space, env.action_space
     if not isinstance(act_space, gym.spaces.Box):
-        raise ValueError(
+        raise InputError(
             f"env {env_id!r} must have a Box (continuous) action space, "
             f"got {type(act_space).__name__}"
         )
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-        raise ValueError(f"env {env_id!r} must have a 1-D Box observation space")
+        raise InputError(f"env {env_id!r} must have a 1-D Box observation space")
     low, high = act_space.low.astype(np.float64), act_space.high.astype(np.float64)
     if len(act_space.shape) != 1 or not (np.isfinite(low).all() and np.isfinite(high).all()):
-        raise ValueError(f"env {env_id!r} must have a 1-D action box with finite bounds")
+        raise InputError(f"env {env_id!r} must have a 1-D action box with finite bounds")
     return TaskSpec(env_id, obs_space.shape[0], act_space.shape[0], low, high)
 
 
@@ -155,7 +156,7 @@ def snapshot(env) -> dict:
 
     data = _mujoco_data(env)
     if data is None:
-        raise ValueError(f"checkpoints support MuJoCo tasks only, not {env.spec.id!r}")
+        raise InputError(f"checkpoints support MuJoCo tasks only, not {env.spec.id!r}")
     fresh = _array_fields(mujoco.MjData(env.unwrapped.model))
     arrays = {name: value.copy() for name, value in _array_fields(data).items()
               if name in fresh and fresh[name].shape == value.shape}  # fmt: skip
@@ -176,22 +177,22 @@ def restore(env, snap: dict) -> None:
     import mujoco
 
     if snap.get("mujoco") != mujoco.__version__:
-        raise ValueError(
+        raise InputError(
             f"the checkpoint's environment state was saved by MuJoCo {snap.get('mujoco')}, "
             f"this is MuJoCo {mujoco.__version__}: it does not carry across versions"
         )
     if not (isinstance(snap.get("arrays"), dict) and isinstance(snap.get("scalars"), dict)
             and (snap.get("elapsed") is None or type(snap.get("elapsed")) is int)):  # fmt: skip
-        raise ValueError(f"the checkpoint's environment state of {env.spec.id} is damaged")
+        raise InputError(f"the checkpoint's environment state of {env.spec.id} is damaged")
     model, data = env.unwrapped.model, env.unwrapped.data
     mujoco.mj_resetData(model, data)  # an empty arena, array sizes those of the model
     fields = _array_fields(data)
     for name, value in snap["arrays"].items():
         target = fields.get(name)
         if not isinstance(value, np.ndarray):
-            raise ValueError(f"the checkpoint's environment state has no array MjData.{name}")
+            raise InputError(f"the checkpoint's environment state has no array MjData.{name}")
         if target is None or target.shape != value.shape or target.dtype != value.dtype:
-            raise ValueError(
+            raise InputError(
                 f"the checkpoint's environment state does not fit {env.spec.id}: MjData.{name} "
                 f"is {value.dtype}{list(value.shape)}"
                 + ("" if target is None else f", the task's {target.dtype}{list(target.shape)}")
@@ -199,7 +200,7 @@ def restore(env, snap: dict) -> None:
         target[...] = value
     for name, value in snap["scalars"].items():
         if name not in _SCALARS or not hasattr(data, name) or not isinstance(value, int | float):
-            raise ValueError(
+            raise InputError(
                 f"the checkpoint's environment state has an unknown field {name!r} = {value!r}"
             )
         setattr(data, name, type(getattr(data, name))(value))

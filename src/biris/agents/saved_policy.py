@@ -19,6 +19,7 @@ import numpy as np
 from flax import serialization
 
 from biris.agents.config import ExperimentConfig
+from biris.errors import InputError
 
 FORMAT = "biris-policy"
 VERSION = 1
@@ -42,16 +43,16 @@ def load_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], d
     """(config, seeds, actor parameters with a leading seed axis) of a saved policy."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"no saved policy at {str(path)!r}")
+        raise InputError(f"no saved policy at {str(path)!r}")
     try:
         data = serialization.msgpack_restore(path.read_bytes())
         header = json.loads(data["header"])
     except Exception as err:  # msgpack or JSON: a damaged or foreign file
-        raise ValueError(f"{path} is not a biris policy file ({type(err).__name__})") from None
+        raise InputError(f"{path} is not a biris policy file ({type(err).__name__})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a biris policy file")
+        raise InputError(f"{path} is not a biris policy file")
     if header.get("version") != VERSION:
-        raise ValueError(f"{path} is a policy file of version {header.get('version')!r}; "
+        raise InputError(f"{path} is a policy file of version {header.get('version')!r}; "
                          f"this biris reads version {VERSION}")  # fmt: skip
     c = header["config"]
     cfg = ExperimentConfig(**{**c, "hidden": tuple(c["hidden"])})
@@ -78,7 +79,7 @@ def evaluate_policy(
     want = jax.tree.map(jnp.shape, template.actor)
     got = jax.tree.map(lambda x: jnp.shape(x)[1:], actor)
     if jax.tree.structure(want) != jax.tree.structure(got) or want != got:
-        raise ValueError(f"the saved actor does not fit {env_id!r} (its observation or action "
+        raise InputError(f"the saved actor does not fit {env_id!r} (its observation or action "
                          f"size differs from {cfg.env!r}'s)")  # fmt: skip
     greedy = jax.jit(lambda a, obs: agent.greedy(template.replace(actor=a), obs))
     out = np.zeros((len(seeds), episodes))

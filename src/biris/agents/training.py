@@ -56,6 +56,7 @@ from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
 from biris.diagnostics import evenly_spaced, mean_q, reuse_error_parts, rollout
+from biris.errors import InputError
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -107,7 +108,7 @@ def _config_from_json(d) -> ExperimentConfig:
 def _check_array(name: str, x, shape, dtype) -> None:
     if not isinstance(x, np.ndarray) or x.shape != tuple(shape) or x.dtype != np.dtype(dtype):
         got = f"{x.dtype}{list(x.shape)}" if isinstance(x, np.ndarray) else type(x).__name__
-        raise ValueError(
+        raise InputError(
             f"{name} must be a {np.dtype(dtype)} array of shape {list(shape)}, got {got}"
         )
 
@@ -123,7 +124,7 @@ class _Scalars:
         try:
             from tensorboardX import SummaryWriter
         except ImportError:
-            raise ValueError(
+            raise InputError(
                 "TensorBoard scalars need tensorboardX: python -m pip install -e '.[tensorboard]'"
             ) from None
         self.root = Path(root)
@@ -346,6 +347,7 @@ class Trainer:
         self.make_env = functools.partial(build_env, cfg.env, env_fn, tuple(wrappers))
         self.envs = [self.make_env() for _ in range(cfg.seeds)]
         self.spec: TaskSpec = env_spec(self.envs[0], cfg.env)
+        cfg.check_memory(self.spec.obs_dim, self.spec.act_dim)  # before any allocation
         self.checkpoint_dir = (checkpoint_dir if checkpoint_dir is None or is_uri(checkpoint_dir)
                                else Path(checkpoint_dir))  # fmt: skip
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
@@ -404,23 +406,23 @@ class Trainer:
         MuJoCo task; see the class for others). ``env_fn`` and ``wrappers``: those the run
         was started with.
 
-        ValueError if there is no checkpoint, or it is damaged, of another format version,
+        InputError if there is no checkpoint, or it is damaged, of another format version,
         or not a checkpoint at all (a pickle is refused, never loaded)."""
         where = CheckpointDir(checkpoint_dir)
         ck = where.load()
         try:
             cfg = _config_from_json(ck["config"])
         except (KeyError, TypeError) as err:
-            raise ValueError(f"{where} is a damaged checkpoint (its config: {err})") from None
+            raise InputError(f"{where} is a damaged checkpoint (its config: {err})") from None
         self = cls(cfg, env_fn=env_fn, wrappers=wrappers, checkpoint_dir=checkpoint_dir,
                    progress=progress, tensorboard_dir=tensorboard_dir)  # fmt: skip
         try:
             self._load_state(ck)
         except (KeyError, TypeError, IndexError) as err:
-            raise ValueError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})"
+            raise InputError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})"
                              ) from None  # fmt: skip
         except ValueError as err:
-            raise ValueError(f"{where}: {err}") from None
+            raise InputError(f"{where}: {err}") from None
         if self.progress is not None:
             self.progress.start_step = self.step
         return self
@@ -430,7 +432,7 @@ class Trainer:
         leaves, treedef = jax.tree.flatten(self.state)
         saved = ck["state"]
         if len(saved) != len(leaves):
-            raise ValueError(f"its network state has {len(saved)} arrays, this config's "
+            raise InputError(f"its network state has {len(saved)} arrays, this config's "
                              f"{len(leaves)}")  # fmt: skip
         for i, (x, ref) in enumerate(zip(saved, leaves)):
             _check_array(f"network state array {i}", x, ref.shape, ref.dtype)
@@ -441,15 +443,15 @@ class Trainer:
         _check_array("stopped", ck["stopped"], (n,), np.bool_)
         for name in ("envs", "buffers", "warmup_rngs", "train_returns"):
             if not isinstance(ck[name], list) or len(ck[name]) != n:
-                raise ValueError(f"{name} must be a list of one per seed ({n})")
+                raise InputError(f"{name} must be a list of one per seed ({n})")
         eval_steps = ck["eval_steps"]
         if not (isinstance(eval_steps, list) and all(type(t) is int for t in eval_steps)):
-            raise ValueError("eval_steps must be a list of steps")
+            raise InputError("eval_steps must be a list of steps")
         curves = {}
         for name in EVAL_FIELDS:
             c = ck["curves"][name]
             if not (isinstance(c, np.ndarray) and c.shape == (len(eval_steps), n)):
-                raise ValueError(f"curve {name} must be an array of shape "
+                raise InputError(f"curve {name} must be an array of shape "
                                  f"{(len(eval_steps), n)}")  # fmt: skip
             curves[name] = list(c)
         pending = ck["pending"]
@@ -459,13 +461,13 @@ class Trainer:
             pending = (pending[0], pending[1])
         for name in ("step", "updates"):
             if type(ck[name]) is not int or ck[name] < 0:
-                raise ValueError(f"{name} must be an integer >= 0")
+                raise InputError(f"{name} must be an integer >= 0")
         if not (isinstance(ck["diverged"], list)
                 and all(isinstance(d, dict) for d in ck["diverged"])):  # fmt: skip
-            raise ValueError("diverged must be a list of records")
+            raise InputError("diverged must be a list of records")
         wall_s = ck["wall_s"]
         if not (isinstance(wall_s, int | float) and math.isfinite(wall_s) and wall_s >= 0):
-            raise ValueError(f"wall_s must be a time >= 0, got {wall_s!r}")
+            raise InputError(f"wall_s must be a time >= 0, got {wall_s!r}")
         # every check passed: take the state
         self.state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in saved])
         self.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
@@ -476,7 +478,7 @@ class Trainer:
                            .generate_state(1)[0])  # fmt: skip
                 restarted.append((i, env.reset(seed=seed)[0]))
             elif not supports_snapshot(env):
-                raise ValueError("it holds a MuJoCo state, and this task has none")
+                raise InputError("it holds a MuJoCo state, and this task has none")
             else:
                 restore(env, snap)
         for buf, state in zip(self.buffers, ck["buffers"]):

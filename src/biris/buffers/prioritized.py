@@ -13,6 +13,7 @@ import numpy as np
 
 from biris._checks import check_int, check_real
 from biris.buffers.uniform import ReplayBuffer, Transition
+from biris.errors import InputError
 
 
 class SumTree:
@@ -154,7 +155,7 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         if not (isinstance(priorities, np.ndarray) and priorities.dtype == np.float64
                 and priorities.shape == (state["size"],) and np.isfinite(priorities).all()
                 and (priorities >= 0).all()):  # fmt: skip
-            raise ValueError(f"{what}: priorities must be a float64 array, finite and >= 0, "
+            raise InputError(f"{what}: priorities must be a float64 array, finite and >= 0, "
                              "of one per stored transition")  # fmt: skip
         for name, check in (("alpha", dict(low=0.0)), ("beta", dict(low=0.0, high=1.0)),
                             ("eps", dict(low=0.0, low_open=True)),

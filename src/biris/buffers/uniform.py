@@ -8,6 +8,7 @@ import numpy as np
 
 from biris._checks import check_int
 from biris._rng_state import rng_state, set_rng_state
+from biris.errors import InputError
 
 
 class Transition(NamedTuple):
@@ -28,7 +29,7 @@ class Transition(NamedTuple):
 
 def _check_rng(rng) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     return rng
 
 
@@ -86,7 +87,7 @@ class ReplayBuffer:
     def _check_batch(self, batch_size: int) -> int:
         batch_size = check_int("batch_size", batch_size, minimum=1)
         if batch_size > self.size:
-            raise ValueError(
+            raise InputError(
                 f"batch_size must be <= the number of stored transitions ({self.size}), "
                 f"got {batch_size}"
             )
@@ -130,23 +131,23 @@ class ReplayBuffer:
     def _check_state(self, state) -> None:
         what = "the replay buffer's state"
         if not isinstance(state, dict):
-            raise ValueError(f"{what} must be a dict")
+            raise InputError(f"{what} must be a dict")
         for name in ("capacity", "obs_dim", "act_dim"):
             if state.get(name) != getattr(self, name):
-                raise ValueError(f"{what}: {name} is {state.get(name)!r}, the buffer's "
+                raise InputError(f"{what}: {name} is {state.get(name)!r}, the buffer's "
                                  f"{getattr(self, name)}")  # fmt: skip
         size, ptr = state.get("size"), state.get("ptr")
         if not (type(size) is int and 0 <= size <= self.capacity):
-            raise ValueError(f"{what}: size must be an integer in [0, {self.capacity}], "
+            raise InputError(f"{what}: size must be an integer in [0, {self.capacity}], "
                              f"got {size!r}")  # fmt: skip
         full = size == self.capacity
         if not (type(ptr) is int and 0 <= ptr < self.capacity and (full or ptr == size)):
-            raise ValueError(f"{what}: ptr {ptr!r} does not fit size {size}")
+            raise InputError(f"{what}: ptr {ptr!r} does not fit size {size}")
         for name in self._ARRAYS:
             value, target = state.get(name), getattr(self, name)
             shape = (size, *target.shape[1:])
             if not (isinstance(value, np.ndarray) and value.shape == shape
                     and value.dtype == target.dtype):  # fmt: skip
-                raise ValueError(f"{what}: {name} must be a {target.dtype} array of shape "
+                raise InputError(f"{what}: {name} must be a {target.dtype} array of shape "
                                  f"{shape}")  # fmt: skip
         set_rng_state(np.random.default_rng(), state.get("rng"), what)  # a trial run

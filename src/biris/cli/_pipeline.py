@@ -17,6 +17,8 @@ from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
+from biris._checks import check_output_dir, check_output_file
+from biris.errors import InputError
 from biris.experiments.sweep import Sweep, expand, load_spec
 
 
@@ -29,7 +31,7 @@ def shipped_sweep_path(name: str) -> Path:
     """The file of a sweep shipped with biris (``name``: e.g. "table1", "reduced/x")."""
     path = Path(str(resources.files("biris") / "sweeps" / f"{name}.toml"))
     if not path.is_file():
-        raise ValueError(f"no shipped sweep {name!r} (looked for {path})")
+        raise InputError(f"no shipped sweep {name!r} (looked for {path})")
     return path
 
 
@@ -64,11 +66,6 @@ def _toml(v) -> str:
         v, bool) else str(v)  # fmt: skip
 
 
-def _check_out(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {str(out)!r} is a file; it must be a folder (new or existing)")
-
-
 def write_rows_csv(rows: list[dict], path: Path) -> Path:
     """Rows (dicts with the same keys) as CSV, written atomically."""
     tmp = path.with_name(path.name + ".tmp")
@@ -96,7 +93,9 @@ def run_and_report(
     from biris.experiments.store import Store
     from biris.report import build_report
 
-    _check_out(out)
+    check_output_dir("--out", out)  # every output checked before any work
+    if store is not None:
+        check_output_file("--store", store)
     with tempfile.TemporaryDirectory(prefix="biris-") as tmp:
         path = Path(tmp) / "store.db" if store is None else store
         with Store(path) as st:

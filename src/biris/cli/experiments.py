@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import tyro
 
-from biris._format import markdown_table
-from biris.cli._pipeline import CommandFailed, shipped_sweep_path
+from biris._checks import check_output_dir, check_output_file
+from biris._format import Output, markdown_table
+from biris.cli._pipeline import shipped_sweep_path
+from biris.errors import InputError
 
 DEFAULT_STORE = Path("out/biris.db")
+
+
+def _flat(values) -> list[str]:
+    """The values of a repeatable option (``--set a=1 b=2 --set c=3``), in order."""
+    return [v for group in values for v in ((group,) if isinstance(group, str) else group)]
 
 
 @dataclass
@@ -32,8 +40,9 @@ class SweepCommand:
     """Ray: the address of an existing cluster (e.g. ray://head:10001 or auto)."""
     retries: int = 1
     """Ray: times a task whose worker died is retried."""
-    set: tuple[str, ...] = ()
-    """Overrides, key=value (TOML values): seeds=3, steps=20000, env='["Hopper-v5"]'."""
+    set: tyro.conf.UseAppendAction[tuple[tuple[str, ...], ...]] = ()
+    """Overrides, key=value (TOML values): seeds=3, steps=20000, env='["Hopper-v5"]'; several
+    after one --set, or --set repeated (they add up; a key given twice: the last wins)."""
     dry_run: bool = False
     """List the jobs, what the store already holds and each job's estimated time (from the
     steps/s that done jobs of the same kind measured, in the store and in the committed
@@ -55,42 +64,44 @@ class SweepCommand:
     """Ray: GPUs each job's task asks for (e.g. 0.25: four jobs share a GPU; default: the
     sweep file's, else none). On a GPU, batch a cell's seeds in one job (seed_group)."""
 
-    def run(self) -> str:
-        from biris.experiments.runner import run_sweep
+    def run(self) -> str | Output:
+        from biris.experiments.runner import check_run_options, run_sweep
         from biris.experiments.store import Store
         from biris.experiments.sweep import load_sweep
 
         if isinstance(self.retries, bool) or self.retries < 0:
-            raise ValueError(f"retries must be >= 0, got {self.retries}")
+            raise InputError(f"retries must be >= 0, got {self.retries}")
         stop_after_s = None
         if self.stop_after is not None:
-            if not self.stop_after >= 0:
-                raise ValueError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
+            if not 0 <= self.stop_after < math.inf:
+                raise InputError(f"--stop-after must be minutes >= 0, got {self.stop_after}")
             stop_after_s = 60.0 * self.stop_after
+        check_run_options(self.backend, self.workers, self.address, stop_after_s)
         path = self.file
         if not path.exists() and path.suffix == "":  # the name of a shipped sweep
             path = shipped_sweep_path(str(path))
-        sweep = load_sweep(path, list(self.set))  # every job checked before any work
+        sweep = load_sweep(path, _flat(self.set))  # every job checked before any work
         if self.dry_run:
             from biris.experiments.estimate import dry_run_text
 
             status = {}
             if self.store.exists():
-                with Store(self.store, create=False) as st:
+                with Store(self.store, create=False, readonly=True) as st:
                     status = st.status()
             run = _run_settings(self, sweep)
             return dry_run_text(sweep, status, self.store, backend=self.backend,
                                 workers=self.workers, cpus_per_job=run["cpus_per_job"],
                                 gpus_per_job=run["gpus_per_job"])  # fmt: skip
         run = _run_settings(self, sweep)  # checked before the store is opened
+        check_output_file("--store", self.store)  # the store opens (or is made) after the checks
         with Store(self.store) as st:
             outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
                                 address=self.address, retries=self.retries,
                                 progress=self.progress, stop_after_s=stop_after_s,
                                 **run)  # fmt: skip
         text = outcome.summary() + f"\nstore: {self.store}"
-        if outcome.failed:
-            raise CommandFailed(text.replace("\n", "\n  ") + "\n  (re-run to retry them)")
+        if outcome.failed:  # a result, as a diverged run is: printed, with exit status 1
+            return Output(text + "\n(re-run to retry the failed jobs)", 1)
         return text
 
 
@@ -100,7 +111,7 @@ def _run_settings(cmd: SweepCommand, sweep) -> dict:
     from biris.experiments.sweep import check_resource
 
     if cmd.backend != "ray" and (cmd.cpus_per_job is not None or cmd.gpus_per_job is not None):
-        raise ValueError("--cpus-per-job and --gpus-per-job are for --backend ray")
+        raise InputError("--cpus-per-job and --gpus-per-job are for --backend ray")
     root = cmd.checkpoint_root if cmd.checkpoint_root is not None else sweep.checkpoint_root
     return {
         "checkpoint_root": None if root is None else check_root(root),
@@ -115,9 +126,10 @@ class StatusCommand:
     runs that diverged (a NaN loss: recorded, with their evaluations before it)."""
 
     store: tyro.conf.Positional[Path] = DEFAULT_STORE
-    forget: tuple[str, ...] = ()
+    forget: tyro.conf.UseAppendAction[tuple[tuple[str, ...], ...]] = ()
     """First drop these sweeps (e.g. ones a larger sweep supersedes); their jobs stay until
-    --prune, and stay for good where another sweep holds them."""
+    --prune, and stay for good where another sweep holds them. Several after one --forget,
+    or --forget repeated."""
     prune: bool = False
     """First delete the jobs no sweep holds any more (older versions of a sweep's jobs)."""
 
@@ -125,8 +137,10 @@ class StatusCommand:
         from biris.agents.result import diverged_records, diverged_text
         from biris.experiments.store import Store
 
-        with Store(self.store, create=False) as st:
-            for name in self.forget:
+        forget = _flat(self.forget)
+        writes = bool(forget) or self.prune  # else only reads: a read-only store will do
+        with Store(self.store, create=False, readonly=not writes) as st:
+            for name in forget:
                 st.forget(name)
             pruned = st.prune() if self.prune else None
             rows, notes = [], []  # failed and diverged jobs, a line each
@@ -143,7 +157,7 @@ class StatusCommand:
                     if j["status"] == "done"
                     for d in diverged_records(j["info"], j["seeds"])
                 ]
-        head = "".join(f"forgot sweep {name}\n" for name in self.forget)
+        head = "".join(f"forgot sweep {name}\n" for name in forget)
         head += "" if pruned is None else f"pruned {pruned} jobs no sweep holds\n"
         return head + markdown_table(rows) + "".join(f"\n{line}" for line in notes)
 
@@ -159,9 +173,11 @@ class ExportCommand:
     """CSV: write floats with this many significant digits (default: exactly)."""
 
     def run(self) -> str:
-        from biris.experiments.store import Store
+        from biris.experiments.store import Store, check_export_options
 
-        with Store(self.store, create=False) as st:
+        check_export_options(self.format, self.digits)
+        check_output_dir("--out", self.out)
+        with Store(self.store, create=False, readonly=True) as st:
             paths = st.export(self.out, self.format, self.digits)
         return "wrote " + ", ".join(str(p) for p in paths)
 
@@ -180,7 +196,8 @@ class ImportCommand:
         from biris.experiments.store import Store
 
         if self.store.exists():
-            raise ValueError(f"{self.store} exists; import into a new store file")
+            raise InputError(f"{self.store} exists; import into a new store file")
+        check_output_file("--store", self.store)
         try:
             Store.from_export(self.source, self.store).close()
         except BaseException:  # nothing half-written: no partial store stays behind
@@ -206,5 +223,6 @@ class ReportCommand:
     def run(self) -> str:
         from biris.report import build_report
 
+        check_output_dir("--out", self.out)
         paths = build_report(self.source, self.out, reps=self.reps)
         return "wrote " + ", ".join(str(p) for p in paths)

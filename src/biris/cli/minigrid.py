@@ -13,6 +13,7 @@ from typing import Literal
 
 from biris._checks import check_int
 from biris.cli._pipeline import run_and_report, shipped_spec, sweep_of, write_rows_csv
+from biris.errors import InputError
 
 QUICK_TASKS = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
 QUICK = {"tasks": QUICK_TASKS, "sizes": (30,), "seeds": 20}
@@ -82,7 +83,7 @@ class Table1Command(_Run):
     def run(self) -> str:
         given = [f"--{k}" for k in QUICK if getattr(self, k) is not None]
         if self.quick and given:
-            raise ValueError(f"--quick fixes the tasks, sizes and seeds; drop {', '.join(given)}"
+            raise InputError(f"--quick fixes the tasks, sizes and seeds; drop {', '.join(given)}"
                              " or --quick")  # fmt: skip
         pick = {k: (QUICK[k] if self.quick else getattr(self, k)) for k in QUICK}
         spec = shipped_spec("table1")

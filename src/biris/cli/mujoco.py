@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import tyro
 
-from biris._checks import check_int
+from biris._checks import check_int, check_output_dir, check_output_file
 from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, BirisSpace, ExperimentConfig
@@ -100,6 +100,14 @@ class Train:
 
     def run(self) -> str | Output:
         check_int("log_every", self.log_every, minimum=1)
+        # every output checked before hours of training
+        for name, path in (("--save-policy", self.save_policy), ("--store", self.store)):
+            if path is not None:
+                check_output_file(name, path)
+        for name, path in (("--checkpoint-dir", self.checkpoint_dir),
+                           ("--tensorboard", self.tensorboard)):  # fmt: skip
+            if path is not None and not (name == "--checkpoint-dir" and self.resume):
+                check_output_dir(name, path)
         cfg = self.config if self.resume else self.config.validate()
         if not self.resume and cfg.steps <= cfg.warmup:
             print(f"biris: warning: --steps {cfg.steps} does not exceed the warm-up of "

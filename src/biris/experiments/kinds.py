@@ -29,6 +29,7 @@ import numpy as np
 
 from biris._checks import check_int, check_real
 from biris.agents.result import EVAL_FIELDS
+from biris.errors import InputError
 from biris.gridworld.cell import check_cell, paper_methods, sweep_methods
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
@@ -138,13 +139,13 @@ class Table1Kind(Kind):
         tuples = {k: tuple(params[k]) for k in listed if params.get(k) is not None}
         p = Table1Params(**{**params, **tuples})
         if p.recipe not in RECIPES:
-            raise ValueError(f"recipe must be one of {RECIPES}, got {p.recipe!r}")
+            raise InputError(f"recipe must be one of {RECIPES}, got {p.recipe!r}")
         known = [mt.name for mt in paper_methods()]
         if p.recipe == "paper" and (not p.methods or any(m not in known for m in p.methods)):
-            raise ValueError(f"methods must be a non-empty subset of {known}, got {p.methods}")
+            raise InputError(f"methods must be a non-empty subset of {known}, got {p.methods}")
         if p.checkpoints is not None:
             if p.recipe != "paper":
-                raise ValueError("checkpoints go with recipe = 'paper'")
+                raise InputError("checkpoints go with recipe = 'paper'")
             for c in p.checkpoints:
                 check_int("checkpoint", c, minimum=1)
         d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(p).items()}
@@ -222,7 +223,8 @@ class MujocoKind(Kind):
         from biris.agents.envs import task_spec
 
         cfg = self.config(params).validate()
-        task_spec(cfg.env)  # unknown task, or one without Box spaces: fail now
+        spec = task_spec(cfg.env)  # unknown task, or one without Box spaces: fail now
+        cfg.check_memory(spec.obs_dim, spec.act_dim)
         d = dataclasses.asdict(cfg)
         d.pop("seed")
         d.pop("seeds")
@@ -244,7 +246,7 @@ class MujocoKind(Kind):
     def check_seeds(self, seeds):
         super().check_seeds(seeds)
         if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
-            raise ValueError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
+            raise InputError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
 
     def params_of(self, cfg) -> dict:
         """A config's parameters as a job holds them (normalised; seeds apart)."""
@@ -316,7 +318,7 @@ class SyntheticKind(Kind):
         check_int("curve_points", p.curve_points, minimum=0)
         check_real("sleep_s", p.sleep_s, low=0.0)
         if not isinstance(p.fail, bool):
-            raise ValueError(f"fail must be true or false, got {p.fail!r}")
+            raise InputError(f"fail must be true or false, got {p.fail!r}")
         return dataclasses.asdict(p)
 
     def label(self, params: dict) -> str:
@@ -348,22 +350,22 @@ def get_kind(name: str) -> Kind:
     subclass of ``Kind`` in a module that this process (and every worker: installed, or on
     ``PYTHONPATH``) can import. See ``examples/bandit_kind.py``."""
     if not isinstance(name, str) or not name:
-        raise ValueError(f"kind must be a name or 'module:Class', got {name!r}")
+        raise InputError(f"kind must be a name or 'module:Class', got {name!r}")
     if name in KINDS:
         return KINDS[name]()
     module, sep, attr = name.partition(":")
     if not sep:
         close = difflib.get_close_matches(name, list(KINDS), n=1, cutoff=0.6)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ValueError(f"kind must be one of {sorted(KINDS)} or a dotted path "
+        raise InputError(f"kind must be one of {sorted(KINDS)} or a dotted path "
                          f"'module:Class' to a Kind of your own, got {name!r}{hint}")  # fmt: skip
     try:
         cls = getattr(importlib.import_module(module), attr, None)
     except ImportError as err:
-        raise ValueError(f"kind {name!r}: cannot import module {module!r} ({err}); it must be "
+        raise InputError(f"kind {name!r}: cannot import module {module!r} ({err}); it must be "
                          "installed or on PYTHONPATH") from None  # fmt: skip
     if not (isinstance(cls, type) and issubclass(cls, Kind)):
-        raise ValueError(f"kind {name!r}: {module}.{attr} must be a subclass of "
+        raise InputError(f"kind {name!r}: {module}.{attr} must be a subclass of "
                          "biris.experiments.kinds.Kind")  # fmt: skip
     return cls()
 

@@ -16,6 +16,7 @@ uninterrupted run: finished jobs are skipped, the rest run again.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import math
 import multiprocessing as mp
 import os
@@ -33,6 +34,7 @@ from biris._provenance import git_revision
 from biris.agents.checkpoint import CheckpointDir, check_root
 from biris.agents.checkpoint import join as join_location
 from biris.agents.result import diverged_records, diverged_text
+from biris.errors import InputError
 from biris.experiments.kinds import execute
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep, check_resource
@@ -211,6 +213,26 @@ def default_workers(kind: str) -> int:
     return 1 if kind == "table1" else max(1, os.cpu_count() or 1)
 
 
+def check_run_options(
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    stop_after_s: float | None = None,
+) -> None:
+    """The options of ``run_sweep``, checked before any store is opened or job started."""
+    if backend not in BACKENDS:
+        raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
+        raise InputError(f"workers must be >= 1, got {workers}")
+    if address is not None and backend != "ray":
+        raise InputError("--address is for --backend ray")
+    if stop_after_s is not None:
+        if isinstance(stop_after_s, bool) or not 0 <= stop_after_s < math.inf:
+            raise InputError(f"stop-after must be a time >= 0 and finite, got {stop_after_s!r}")
+    if backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise InputError("--backend ray needs Ray: python -m pip install -e '.[ray]'")
+
+
 def run_sweep(
     sweep: Sweep,
     store: Store,
@@ -238,17 +260,9 @@ def run_sweep(
     jobs running then finish, the rest stay pending. For a machine or a cluster allocation
     of known length, whose end would otherwise cut a job off (its checkpoints save the
     work, but only where the next run can reach them)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    if address is not None and backend != "ray":
-        raise ValueError("--address is for --backend ray")
-    if stop_after_s is not None:
-        if isinstance(stop_after_s, bool) or not stop_after_s >= 0:
-            raise ValueError(f"stop-after must be a time >= 0, got {stop_after_s!r}")
+    check_run_options(backend, workers, address, stop_after_s)
     if backend != "ray" and (cpus_per_job is not None or gpus_per_job is not None):
-        raise ValueError("--cpus-per-job and --gpus-per-job are for --backend ray")
+        raise InputError("--cpus-per-job and --gpus-per-job are for --backend ray")
     resources = {
         "num_cpus": check_resource("cpus_per_job", _first(cpus_per_job, sweep.cpus_per_job)),
         "num_gpus": check_resource("gpus_per_job", _first(gpus_per_job, sweep.gpus_per_job)),
@@ -472,7 +486,7 @@ def _check_feasible(ray, opts: dict) -> None:
     for key, name in (("num_cpus", "CPU"), ("num_gpus", "GPU")):
         if opts.get(key, 0) > have.get(name, 0):
             flag = "--cpus-per-job" if name == "CPU" else "--gpus-per-job"
-            raise ValueError(f"{flag} {opts[key]:g}: the Ray cluster has {have.get(name, 0):g} "
+            raise InputError(f"{flag} {opts[key]:g}: the Ray cluster has {have.get(name, 0):g} "
                              f"{name}s in all, so no job could start")  # fmt: skip
 
 
@@ -496,7 +510,7 @@ def _run_ray(
         from ray.util.queue import Queue
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
     except ImportError:
-        raise ValueError("--backend ray needs Ray: python -m pip install -e '.[ray]'") from None
+        raise InputError("--backend ray needs Ray: python -m pip install -e '.[ray]'") from None
     resources = resources or {}
     started_here = not ray.is_initialized()
     if started_here:

@@ -32,11 +32,13 @@ import hashlib
 import itertools
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from biris._checks import check_real
+from biris.errors import InputError
 from biris.experiments.kinds import Kind, get_kind
 
 LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "plain")
@@ -52,9 +54,33 @@ def did_you_mean(word: str, choices) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _unknown(what: str, key: str, allowed) -> ValueError:
+NAME_CHARS = "A-Za-z0-9._-"
+_NAME = re.compile(f"[{NAME_CHARS}]{{1,100}}")
+
+
+def check_sweep_name(name, source: str = "<sweep>") -> str:
+    """A sweep's name: it names files (figures of the report), so it is 1-100 of the
+    characters ``A-Z a-z 0-9 . _ -``, not starting with a dot."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or name.startswith("."):
+        raise InputError(
+            f"{source}: the sweep name must be 1 to 100 of the characters A-Z a-z 0-9 . _ - "
+            f"(not starting with '.'), got {name!r}"
+        )
+    return name
+
+
+def file_slug(name: str) -> str:
+    """``name`` as a safe file-name stem: itself where it is a valid sweep name, else its
+    unsafe characters replaced and a hash of it appended (names stay apart)."""
+    if isinstance(name, str) and _NAME.fullmatch(name) and not name.startswith("."):
+        return name
+    safe = re.sub(f"[^{NAME_CHARS}]", "_", str(name))[:60].lstrip(".") or "sweep"
+    return f"{safe}-{hashlib.sha256(str(name).encode()).hexdigest()[:10]}"
+
+
+def _unknown(what: str, key: str, allowed) -> InputError:
     allowed = sorted(allowed)
-    return ValueError(
+    return InputError(
         f"unknown {what} {key!r}{did_you_mean(key, allowed)}; allowed: {', '.join(allowed)}"
     )
 
@@ -120,7 +146,7 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise ValueError(f"--set takes key=value, got {item!r}")
+            raise InputError(f"--set takes key=value, got {item!r}")
         value = _parse_value(text.strip())
         if key in ("name", "seeds", "seed_group", "layout", "description"):
             spec[key] = value
@@ -134,7 +160,7 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
 def load_spec(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"sweep file {str(path)!r} does not exist")
+        raise InputError(f"sweep file {str(path)!r} does not exist")
     text = path.read_text()
     try:
         return tomllib.loads(text)
@@ -144,15 +170,15 @@ def load_spec(path: str | Path) -> dict:
             lines = text.splitlines() or [""]
             where = f"line {len(lines)}, column {len(lines[-1]) + 1}, the end of the document"
             msg = msg.replace("at end of document", f"at {where}")
-        raise ValueError(f"{path}: malformed TOML: {msg}") from None
+        raise InputError(f"{path}: malformed TOML: {msg}") from None
 
 
 def _seed_list(value) -> list[int]:
     if isinstance(value, bool):
-        raise ValueError(f"seeds must be a count or a list of seeds, got {value!r}")
+        raise InputError(f"seeds must be a count or a list of seeds, got {value!r}")
     if isinstance(value, int):
         if value < 1:
-            raise ValueError(f"seeds must be >= 1, got {value}")
+            raise InputError(f"seeds must be >= 1, got {value}")
         return list(range(value))
     if (
         isinstance(value, list)
@@ -160,9 +186,9 @@ def _seed_list(value) -> list[int]:
         and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
     ):
         if len(set(value)) != len(value):
-            raise ValueError(f"seeds must not repeat, got {value}")
+            raise InputError(f"seeds must not repeat, got {value}")
         return list(value)
-    raise ValueError(f"seeds must be a count >= 1 or a list of seeds >= 0, got {value!r}")
+    raise InputError(f"seeds must be a count >= 1 or a list of seeds >= 0, got {value!r}")
 
 
 def expand(spec: dict, source: str = "<sweep>") -> Sweep:
@@ -170,31 +196,29 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
     for key in spec:
         if key not in TOP_KEYS:
             raise _unknown(f"key in {source}:", key, TOP_KEYS)
-    name = spec.get("name")
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"{source}: 'name' must be a non-empty string")
+    name = check_sweep_name(spec.get("name"), source)
     kind_name = spec.get("kind")
     try:
         kind: Kind = get_kind(kind_name)
     except ValueError as err:
-        raise ValueError(f"{source}: {err}") from None
+        raise InputError(f"{source}: {err}") from None
     layout = spec.get("layout", "plain")
     if layout not in LAYOUTS:
-        raise ValueError(f"{source}: layout must be one of {LAYOUTS}, got {layout!r}")
+        raise InputError(f"{source}: layout must be one of {LAYOUTS}, got {layout!r}")
     seeds = _seed_list(spec.get("seeds", 1))
     group = spec.get("seed_group", 1)
     if isinstance(group, bool) or not isinstance(group, int) or group < 1:
-        raise ValueError(f"{source}: seed_group must be an integer >= 1, got {group!r}")
+        raise InputError(f"{source}: seed_group must be an integer >= 1, got {group!r}")
     fixed = spec.get("fixed", {})
     grid = spec.get("grid", {})
     variants = spec.get("variant", [{}])
     if not isinstance(fixed, dict) or not isinstance(grid, dict):
-        raise ValueError(f"{source}: [fixed] and [grid] must be tables")
+        raise InputError(f"{source}: [fixed] and [grid] must be tables")
     if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
-        raise ValueError(f"{source}: variant must be an array of tables ([[variant]])")
+        raise InputError(f"{source}: variant must be an array of tables ([[variant]])")
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
-            raise ValueError(f"{source}: grid.{key} must be a non-empty list, got {values!r}")
+            raise InputError(f"{source}: grid.{key} must be a non-empty list, got {values!r}")
     allowed = kind.param_names()
     for where, table in [("fixed", fixed), ("grid", grid)] + [
         (f"variant {i + 1}", {k: v for k, v in v.items() if k != "label"})
@@ -202,7 +226,7 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
     ]:
         for key in table:
             if key in ("seed", "seeds"):
-                raise ValueError(f"{source}: {where} sets {key!r}; give seeds at the top level")
+                raise InputError(f"{source}: {where} sets {key!r}; give seeds at the top level")
             if key not in allowed:
                 raise _unknown(f"parameter of kind {kind_name!r} in {source} ({where}):", key,
                                allowed)  # fmt: skip
@@ -238,21 +262,21 @@ def check_resource(name: str, value) -> float | None:
     gpus = name == "gpus_per_job"
     value = check_real(name, value, low=0.0, high=math.inf, low_open=not gpus, high_open=True)
     if value > 1 and value != int(value):
-        raise ValueError(f"{name} must be a fraction in (0, 1] or a whole number, got {value:g}")
+        raise InputError(f"{name} must be a fraction in (0, 1] or a whole number, got {value:g}")
     return value
 
 
 def _run_settings(spec: dict, source: str) -> dict:
     root = spec.get("checkpoint_root")
     if root is not None and (not isinstance(root, str) or not root):
-        raise ValueError(f"{source}: checkpoint_root must be a folder or a URI, got {root!r}")
+        raise InputError(f"{source}: checkpoint_root must be a folder or a URI, got {root!r}")
     out = {"checkpoint_root": root}
     for key in ("cpus_per_job", "gpus_per_job"):
         value = spec.get(key)
         try:
             out[key] = check_resource(key, value)
         except ValueError as err:
-            raise ValueError(f"{source}: {err}") from None
+            raise InputError(f"{source}: {err}") from None
     return out
 
 

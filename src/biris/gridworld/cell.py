@@ -15,7 +15,8 @@ from typing import Literal
 
 import numpy as np
 
-from biris._checks import check_int, check_real
+from biris._checks import F32_MAX, MAX_LR, check_int, check_real
+from biris.errors import InputError
 from biris.gridworld.mdp import GridMDP, build_mdp
 from biris.theory.bounds import theorem4_bound
 
@@ -39,15 +40,15 @@ class Method:
 
     def __post_init__(self):
         if self.estimator not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
-        check_real("alpha", self.alpha, low=0.0)
-        check_real("lr", self.lr, low=0.0)
+            raise InputError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+        check_real("alpha", self.alpha, low=0.0, high=F32_MAX)
+        check_real("lr", self.lr, low=0.0, high=MAX_LR)
         check_int("steps", self.steps, minimum=0)
 
 
 def paper_methods(alpha: float = 0.1, lr: float = 1e-4, steps: int = 20) -> tuple[Method, ...]:
     """PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS with the paper's code defaults."""
-    check_real("alpha", alpha, low=0.0)
+    check_real("alpha", alpha, low=0.0, high=F32_MAX)
     return (
         Method("PG+IS", "is", 0.0, lr, steps),
         Method("PG+WIS", "wis", 0.0, lr, steps),
@@ -133,13 +134,13 @@ def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
     """Unknown or non-enumerable tasks fail here, before any training starts."""
     tasks = tuple(tasks)
     if not tasks:
-        raise ValueError("tasks must list at least one task")
+        raise InputError("tasks must list at least one task")
     for t in tasks:
         try:  # raises ValueError naming the supported ids, or why it cannot be enumerated
             task_mdp(t, layout_seed)
         except ValueError as err:
             if "layout changes" in str(err):
-                raise ValueError(f"{err}; on the command line: --layout-seed N") from None
+                raise InputError(f"{err}; on the command line: --layout-seed N") from None
             raise
     return tasks
 
@@ -147,9 +148,9 @@ def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
 def check_seeds(seeds) -> tuple[int, ...]:
     seeds = tuple(check_int("seed", s, minimum=0) for s in seeds)
     if not seeds:
-        raise ValueError("seeds must list at least one seed")
+        raise InputError("seeds must list at least one seed")
     if max(seeds) >= 2**31:
-        raise ValueError(f"seeds must be < 2**31, got {max(seeds)}")
+        raise InputError(f"seeds must be < 2**31, got {max(seeds)}")
     return seeds
 
 
@@ -171,16 +172,16 @@ def check_cell(
     seeds = check_seeds(seeds)
     methods = tuple(methods)
     if not methods:
-        raise ValueError("methods must list at least one method")
+        raise InputError("methods must list at least one method")
     if init not in INITS:
-        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        raise InputError(f"init must be one of {INITS}, got {init!r}")
     if sampler not in SAMPLERS:
-        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+        raise InputError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
     delta = check_real("delta", delta, low=0.0, high=1.0, low_open=True, high_open=True)
     if checkpoints is not None:
         checkpoints = tuple(check_int("checkpoint", c, minimum=0) for c in checkpoints)
         if not checkpoints or list(checkpoints) != sorted(set(checkpoints)):
-            raise ValueError(f"checkpoints must be increasing step counts, got {list(checkpoints)}")
+            raise InputError(f"checkpoints must be increasing step counts, got {list(checkpoints)}")
     if task is not None:
         check_tasks([task], layout_seed)
     return dict(m=m, seeds=seeds, methods=methods, init=init, sampler=sampler, delta=delta,

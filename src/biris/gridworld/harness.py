@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from biris.errors import InputError
 from biris.gridworld.cell import (
     ESTIMATORS,
     CellResult,
@@ -303,9 +304,9 @@ def run_cell(
     elif (prepared.task, prepared.seeds, prepared.init, prepared.layout_seed) != (
         task, seeds, init, layout_seed
     ):  # fmt: skip
-        raise ValueError("prepared was built for another task, seeds, init or layout")
+        raise InputError("prepared was built for another task, seeds, init or layout")
     elif prepared.m < m:
-        raise ValueError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
+        raise InputError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
     tables, net = prepared.tables, prepared.net
     params0, logp_hat_u, pi_hat, base = (
         prepared.params0, prepared.logp_hat_u, prepared.pi_hat, prepared.base

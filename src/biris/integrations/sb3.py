@@ -53,6 +53,7 @@ except ImportError:  # pragma: no cover - exercised only without the extra
 
 from biris._checks import check_int, check_real
 from biris.diagnostics import ReuseErrorEstimate, actor_critic_reuse_error
+from biris.errors import InputError
 from biris.integrations.torch_forms import (
     gaussian_log_density,
     sac_biris_log_densities,
@@ -88,7 +89,7 @@ class BehaviorLogProbReplayBuffer(ReplayBuffer):
         logp = self.pending_behavior_logp
         if logp is None:
             if not all(self.info_key in info for info in infos):
-                raise ValueError(
+                raise InputError(
                     "BehaviorLogProbReplayBuffer needs log pi_hat(a|s) of every stored action: "
                     f"use SACBIRIS/TD3BIRIS (they set it), or put it in each step's info under "
                     f"{self.info_key!r} (biris.data.RecordBehaviorLogProb does)"
@@ -120,10 +121,10 @@ class _BirisAgent:
 
     def _check_biris_kwargs(self, kwargs: dict) -> None:
         if kwargs.get("use_sde"):
-            raise ValueError("BIRIS agents do not support use_sde=True (gSDE changes pi_hat)")
+            raise InputError("BIRIS agents do not support use_sde=True (gSDE changes pi_hat)")
         cls = kwargs.setdefault("replay_buffer_class", BehaviorLogProbReplayBuffer)
         if not (isinstance(cls, type) and issubclass(cls, BehaviorLogProbReplayBuffer)):
-            raise ValueError(
+            raise InputError(
                 "replay_buffer_class must be BehaviorLogProbReplayBuffer or a subclass "
                 f"(BIRIS needs the stored log pi_hat), got {cls!r}"
             )
@@ -190,12 +191,12 @@ class SACBIRIS(_BirisAgent, SAC):
         self.biris_beta = check_real("biris_beta", biris_beta, high=0.0)
         self.biris_clip = bool(biris_clip)
         if biris_space not in BIRIS_SPACES:
-            raise ValueError(
+            raise InputError(
                 f"biris_space must be one of 'action', 'pre-tanh', got {biris_space!r}"
             )
         self.biris_space = biris_space
         if kwargs.get("action_noise") is not None:
-            raise ValueError("SACBIRIS does not support action_noise (it changes pi_hat)")
+            raise InputError("SACBIRIS does not support action_noise (it changes pi_hat)")
         self._check_biris_kwargs(kwargs)
         super().__init__(policy, env, *args, **kwargs)
 
@@ -271,9 +272,9 @@ class ReuseErrorCallback(BaseCallback):
     ):
         super().__init__(verbose)
         if not callable(env_fn):
-            raise ValueError(f"env_fn must make a test env (a callable), got {env_fn!r}")
+            raise InputError(f"env_fn must make a test env (a callable), got {env_fn!r}")
         if q not in ("mean", "min", "first"):
-            raise ValueError(f"q must be one of 'mean', 'min', 'first', got {q!r}")
+            raise InputError(f"q must be one of 'mean', 'min', 'first', got {q!r}")
         self.env_fn, self.q = env_fn, q
         self.every = check_int("every", every, minimum=1)
         self.episodes = check_int("episodes", episodes, minimum=2 if confidence else 1)
@@ -293,10 +294,10 @@ class ReuseErrorCallback(BaseCallback):
     def _buffer_states(self) -> np.ndarray:
         rb = self.model.replay_buffer
         if isinstance(rb.observations, dict):
-            raise ValueError("ReuseErrorCallback supports Box observations, not Dict ones")
+            raise InputError("ReuseErrorCallback supports Box observations, not Dict ones")
         size = rb.size()
         if size == 0:
-            raise ValueError("the replay buffer is empty: nothing to take Q over")
+            raise InputError("the replay buffer is empty: nothing to take Q over")
         return rb.observations[:size].reshape(-1, *rb.obs_shape)
 
     def _q(self, obs, actions) -> np.ndarray:

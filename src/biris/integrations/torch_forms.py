@@ -26,6 +26,7 @@ except ImportError:  # pragma: no cover - exercised only without the extra
     ) from None
 
 from biris._checks import check_real
+from biris.errors import InputError
 
 ACTION_CLIP = 1.0 - 1e-6
 """Stored actions are clipped to ``+-ACTION_CLIP`` before ``atanh`` (as ``biris.agents``)."""
@@ -36,12 +37,12 @@ def _check_no_nan(name: str, x: torch.Tensor, where: torch.Tensor | None = None)
     bad = torch.isnan(values) | (values == math.inf)
     if bool(bad.any()):
         kind = "NaN" if bool(torch.isnan(values).any()) else "+inf"
-        raise ValueError(f"{name} contains {kind} entries ({int(bad.sum())} of {values.numel()})")
+        raise InputError(f"{name} contains {kind} entries ({int(bad.sum())} of {values.numel()})")
 
 
 def _same_shape(name: str, x: torch.Tensor, ref_name: str, ref: torch.Tensor) -> None:
     if x.shape != ref.shape:
-        raise ValueError(
+        raise InputError(
             f"{name} must have the shape of {ref_name} {tuple(ref.shape)}, got {tuple(x.shape)}"
         )
 
@@ -50,7 +51,7 @@ def state_biris_penalty(log_ratio, *, mask=None) -> torch.Tensor:
     """``L_BR = mean_{(s,a) in B} |pi(a|s)/pi_hat(a|s) - 1|`` from per-pair log-ratios."""
     log_ratio = torch.as_tensor(log_ratio)
     if log_ratio.numel() == 0:
-        raise ValueError("empty batch: log_ratio has no entries")
+        raise InputError("empty batch: log_ratio has no entries")
     if mask is None:
         _check_no_nan("log_ratio", log_ratio)
         return torch.mean(torch.abs(torch.expm1(log_ratio)))
@@ -58,7 +59,7 @@ def state_biris_penalty(log_ratio, *, mask=None) -> torch.Tensor:
     _same_shape("mask", mask, "log_ratio", log_ratio)
     _check_no_nan("log_ratio", log_ratio, mask)
     if not bool(mask.any()):
-        raise ValueError("empty batch: mask selects no entries")
+        raise InputError("empty batch: mask selects no entries")
     # mask before expm1: a huge masked-out entry would otherwise give inf * 0 = NaN gradients
     zero = torch.zeros((), dtype=log_ratio.dtype, device=log_ratio.device)
     terms = torch.abs(torch.expm1(torch.where(mask, log_ratio, zero)))
@@ -86,12 +87,12 @@ def gaussian_log_ratio(action, mean, behavior_mean, *, sigma: float = 1.0) -> to
     action = torch.as_tensor(action, dtype=mean.dtype, device=mean.device)
     behavior_mean = torch.as_tensor(behavior_mean, dtype=mean.dtype, device=mean.device)
     if not (action.shape == mean.shape == behavior_mean.shape):
-        raise ValueError(
+        raise InputError(
             "action, mean and behavior_mean must have one shape, got "
             f"{tuple(action.shape)}, {tuple(mean.shape)}, {tuple(behavior_mean.shape)}"
         )
     if action.ndim == 0:
-        raise ValueError("action must have an action axis (last axis), got a scalar")
+        raise InputError("action must have an action axis (last axis), got a scalar")
     sq_hat = torch.sum((action - behavior_mean) ** 2, dim=-1)
     sq = torch.sum((action - mean) ** 2, dim=-1)
     return (sq_hat - sq) / (2.0 * sigma**2)
@@ -152,7 +153,7 @@ def sac_biris_log_densities(mean, log_std, action, behavior_logp, space: str):
     if space == "pre-tanh":
         action = torch.as_tensor(action, dtype=mean.dtype, device=mean.device)
         return pre_tanh_log_prob(mean, log_std, action), behavior_logp + tanh_log_det(action)
-    raise ValueError(f"space must be one of 'action', 'pre-tanh', got {space!r}")
+    raise InputError(f"space must be one of 'action', 'pre-tanh', got {space!r}")
 
 
 __all__ = [

@@ -37,6 +37,7 @@ import numpy as np
 from biris import __version__
 from biris._format import count
 from biris.agents.result import diverged_records, diverged_text
+from biris.errors import InputError
 from biris.experiments.store import Store
 from biris.report.claims import claims_table
 from biris.report.common import value_of
@@ -53,8 +54,8 @@ def open_source(source: str | Path) -> Store:
     if p.is_dir():
         return Store.from_export(p)
     if p.is_file():
-        return Store(p, create=False)
-    raise ValueError(f"{str(p)!r} is neither a store file nor an export folder")
+        return Store(p, create=False, readonly=True)
+    raise InputError(f"{str(p)!r} is neither a store file nor an export folder")
 
 
 def _plain_section(store, sweep, jobs) -> tuple[list[Block], dict]:
@@ -87,11 +88,11 @@ def build_blocks(
     summary: dict = {}
     held = store.sweeps()
     if not held:
-        raise ValueError("the store holds no sweep; run `biris sweep FILE --store ...` first")
+        raise InputError("the store holds no sweep; run `biris sweep FILE --store ...` first")
     if sweeps is not None:
         missing = sorted(set(sweeps) - {sw["sweep"] for sw in held})
         if missing:
-            raise ValueError(f"the store holds no sweep {missing[0]!r}")
+            raise InputError(f"the store holds no sweep {missing[0]!r}")
         held = [sw for sw in held if sw["sweep"] in sweeps]
     for sw in held:
         name, layout = sw["sweep"], sw["layout"]
@@ -170,12 +171,13 @@ def build_report(
     ``command``: the command that made the store, named in the head instead of the store.
 
     Everything is built in a temporary folder first, so a failure leaves the previous
-    report untouched rather than half replaced.
+    report untouched rather than half replaced, and no folder it made.
     """
     if isinstance(reps, bool) or int(reps) < 10:
-        raise ValueError(f"reps must be an integer >= 10, got {reps}")
+        raise InputError(f"reps must be an integer >= 10, got {reps}")
     store = open_source(source)
     out = Path(out_dir)
+    made = [d for d in (out, *out.parents) if not d.exists()]  # removed if the report fails
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=out, prefix=".report-") as tmp:
@@ -202,6 +204,12 @@ def build_report(
             for name in (*REPORT_FILES, "summary.json"):
                 (tmp / name).replace(out / name)
                 written.append(out / name)
+    except BaseException as err:
+        if made:
+            shutil.rmtree(made[-1], ignore_errors=True)
+        if store.damaged(err) is not err:  # a store SQLite cannot read: one line
+            raise store.damaged(err) from None
+        raise
     finally:
         store.close()
     return written

@@ -11,6 +11,7 @@ import numpy as np
 from biris._format import count
 from biris.experiments.kinds import TABLE1_METRICS, Table1Kind
 from biris.experiments.store import Store
+from biris.experiments.sweep import file_slug
 from biris.gridworld.cell import CellResult
 from biris.gridworld.table1 import TASK_LABELS, box_plots, paper_layout, summarise
 from biris.gridworld.tradeoff import (
@@ -102,13 +103,13 @@ def table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
             digits=3,
         ),  # fmt: skip
     ]
-    box = figs / f"{sweep}_boxplots.png"
+    box = figs / f"{file_slug(sweep)}_boxplots.png"
     box_plots(cells, box)
     blocks.append(Figure(box, "J (blue) and J_hat (green) per method and cell; whiskers min to "
                               "max, box quartiles, green plus the mean."))  # fmt: skip
     fig1b = [c for c in cells if c.task == "MiniGrid-Empty-8x8-v0" and c.m == 30]
     if fig1b:
-        path = figs / f"{sweep}_fig1b.png"
+        path = figs / f"{file_slug(sweep)}_fig1b.png"
         box_plots(fig1b, path)
         blocks.append(Figure(path, "Figure 1(b): MiniGrid-Empty-8x8, m = 30."))
     pairs_err, pairs_imp = {}, {}
@@ -165,7 +166,7 @@ def tradeoff_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict]
                        "rel. bias": best["rel_bias"], "improvement": best["improvement"],
                        "rel. bias at alpha 0": base["rel_bias"],
                        "improvement at alpha 0": base["improvement"]})  # fmt: skip
-    path = figs / f"{sweep}_tradeoff.png"
+    path = figs / f"{file_slug(sweep)}_tradeoff.png"
     tradeoff_plot(rows, path)
     c = cells[0]
     blocks = [
@@ -204,7 +205,7 @@ def grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dic
             for r in summarise(cell):
                 rows.append(r | {"steps": n})
     rows.sort(key=lambda r: (r["task"], r["method"], r["steps"]))
-    path = figs / f"{sweep}_grad_steps.png"
+    path = figs / f"{file_slug(sweep)}_grad_steps.png"
     grad_steps_plot(rows, path)
     p = done[0]["params"]
     blocks = [

@@ -15,6 +15,7 @@ from biris.agents.plots import plot_curves
 from biris.agents.result import EVAL_FIELDS, RunResult, diverged_records
 from biris.experiments.kinds import MujocoKind
 from biris.experiments.store import Store
+from biris.experiments.sweep import file_slug
 from biris.published import PAPER_TABLE2, TIANSHOU_CURVES
 from biris.report.aggregates import rliable_iqm, rliable_pairs, stack_runs
 from biris.report.common import group_jobs, value_of
@@ -193,7 +194,7 @@ def table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
             "Q(s, pi(s)) over buffer states - discounted MC test return.",
         ),
     ):
-        path = figs / f"{sweep}_{metric}.png"
+        path = figs / f"{file_slug(sweep)}_{metric}.png"
         plot_curves(ordered, path, metric=metric)
         blocks.append(Figure(path, caption))
     # rliable: each seed's best return over the paper's SAC figure of that task
@@ -327,7 +328,7 @@ def ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
                       "diverged_early": _n_diverged(r, counted=False)}  # fmt: skip
         if i in p_vs_base:
             data[text]["p_vs_biris_off"] = {"p": p_vs_base[i][0], "ci": list(p_vs_base[i][1:])}
-    path = figs / f"{sweep}_return_mean.png"
+    path = figs / f"{file_slug(sweep)}_return_mean.png"
     plot_curves([r for r, _ in results], path, labels=labels)
     blocks = [Para("Best return as in Table 2's sections: the maximum over the evaluations "
                    "after the random warm-up of the across-seed mean test return (best per "
@@ -413,7 +414,7 @@ def curves_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
             "pi(s)) over buffer states - discounted MC test return.",
         ),
     ):
-        path = figs / f"{sweep}_{metric}.png"
+        path = figs / f"{file_slug(sweep)}_{metric}.png"
         plot_curves([r for r, _ in results], path, metric=metric, labels=labels)
         blocks.append(Figure(path, caption))  # fmt: skip
     return blocks, {"curves": data}
