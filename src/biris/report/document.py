@@ -38,7 +38,45 @@ class Figure:
     caption: str
 
 
-Block = Heading | Para | Table | Figure
+@dataclass
+class Contents:
+    """A table of contents: a link to every heading of ``level`` in the report."""
+
+    level: int = 2
+
+
+Block = Heading | Para | Table | Figure | Contents
+
+
+def anchor(text: str) -> str:
+    """The anchor of a heading as GitHub makes it (lower case, spaces to hyphens, other
+    punctuation dropped), so that ``#anchor`` links work on GitHub and in the HTML page."""
+    return re.sub(r"[^\w\- ]", "", text.strip().lower()).replace(" ", "-")
+
+
+def _anchors(blocks: list[Block]) -> dict[int, str]:
+    """{id(heading): its anchor}; a repeated anchor gets -1, -2, ... as on GitHub."""
+    out, seen = {}, {}
+    for b in blocks:
+        if isinstance(b, Heading):
+            a = anchor(b.text)
+            n = seen.get(a, 0)
+            seen[a] = n + 1
+            out[id(b)] = a if n == 0 else f"{a}-{n}"
+    return out
+
+
+def _contents_markdown(blocks: list[Block], level: int) -> str:
+    ids = _anchors(blocks)
+    return "\n".join(f"- [{b.text}](#{ids[id(b)]})" for b in blocks
+                     if isinstance(b, Heading) and b.level == level)  # fmt: skip
+
+
+def _contents_html(blocks: list[Block], level: int) -> str:
+    ids = _anchors(blocks)
+    items = "".join(f'<li><a href="#{ids[id(b)]}">{_inline(b.text)}</a></li>' for b in blocks
+                    if isinstance(b, Heading) and b.level == level)  # fmt: skip
+    return f"<nav><ul>{items}</ul></nav>"
 
 
 def _cell(v, digits: int) -> str:
@@ -66,6 +104,8 @@ def to_markdown(blocks: list[Block], root: Path) -> str:
         elif isinstance(b, Figure):
             rel = Path(b.path).resolve().relative_to(root.resolve())
             out.append(f"![{b.caption}]({rel.as_posix()})\n\n*{b.caption}*")
+        elif isinstance(b, Contents):
+            out.append(_contents_markdown(blocks, b.level))
     return "\n\n".join(out) + "\n"
 
 
@@ -94,17 +134,22 @@ window.addEventListener('load', function () {
 
 
 def _inline(text: str) -> str:
-    """Escape, then the little Markdown used in paragraphs: `code` and **bold**."""
+    """Escape, then the little Markdown used in paragraphs: `code`, **bold** and links to
+    the page's own headings, [text](#anchor)."""
     t = html.escape(text)
     t = re.sub(r"`([^`]+)`", r"<code>\1</code>", t)
+    t = re.sub(r"\[([^\]]+)\]\((#[\w-]+)\)", r'<a href="\2">\1</a>', t)
     return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", t)
 
 
 def to_html(blocks: list[Block], title: str) -> str:
     body = []
+    ids = _anchors(blocks)
     for b in blocks:
         if isinstance(b, Heading):
-            body.append(f"<h{b.level}>{_inline(b.text)}</h{b.level}>")
+            body.append(f'<h{b.level} id="{ids[id(b)]}">{_inline(b.text)}</h{b.level}>')
+        elif isinstance(b, Contents):
+            body.append(_contents_html(blocks, b.level))
         elif isinstance(b, Para):
             body.append(f"<p>{_inline(b.text)}</p>")
         elif isinstance(b, Table):
