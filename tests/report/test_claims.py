@@ -1,6 +1,6 @@
 """The claim rules of biris.report.claims on hand-made summaries."""
 
-from biris.report.claims import _p_verdict, claims_table
+from biris.report.claims import _p_verdict, claims_by_budget, claims_table
 
 
 def t1_row(task, m, method, rel, j_hat=2.0, j=1.0, lo=None, hi=None, paper=0.5, cov=1.0):
@@ -161,3 +161,33 @@ def test_a_sweep_on_a_task_of_ones_own_is_not_judged_as_the_papers():
     # run, but without a CI: never "not run"
     v = verdicts(mujoco(figs))["C7"]
     assert "not run" not in v and "no CI" in v
+
+
+def test_one_row_per_claim_judged_at_the_largest_budget():
+    figs = {"sac": (900.0, 50.0), "sac+biris": (950.0, 20.0), "td3": (800.0, 60.0),
+            "td3+biris": (700.0, 90.0)}  # fmt: skip
+    agg = {"SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
+           "TD3+BIRIS vs TD3": {"p": 0.2, "ci": [0.05, 0.4]}}  # fmt: skip
+    small = mujoco(figs, steps=20_000, agg=agg, seeds=10)["t2"]  # more seeds, fewer steps
+    large = mujoco(figs, steps=100_000, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.2, 0.8]}})
+    summary = {"a-small": small, "b-large": large["t2"]}
+    rows = claims_table(summary)
+    assert [r["claim"].split()[0] for r in rows] == ["C7", "C9", "C10", "C11"]  # C9-10 not run
+    c7 = rows[0]
+    assert list(c7) == ["claim", "verdict", "budget", "evidence", "smaller budgets", "sweep"]
+    assert c7["sweep"] == "b-large" and c7["budget"].startswith("sweep b-large: Walker2d-v5;")
+    assert c7["verdict"].startswith("SAC+BIRIS: not testable at this budget: the CI")
+    assert c7["smaller budgets"] == "a-small"
+    # the smaller budget keeps its own verdicts, by the same rules
+    rest = claims_by_budget(summary)
+    assert [(r["claim"].split()[0], r["budget"].split(":")[0]) for r in rest] == [
+        ("C7", "sweep a-small"), ("C11", "sweep a-small")]  # fmt: skip
+    assert rest[0]["verdict"] == (
+        "SAC+BIRIS: reproduced at this budget (10 seeds); "
+        "TD3+BIRIS: not reproduced at this budget (10 seeds)"
+    )
+    alone = {r["claim"]: r["verdict"] for r in claims_table({"a-small": small})}
+    assert alone[rest[0]["claim"]] == rest[0]["verdict"]
+    # of two sweeps of equal steps, the one with more seeds judges; then more tasks
+    more = mujoco(figs, steps=100_000, agg=agg, seeds=10)["t2"]
+    assert claims_table({"b-large": large["t2"], "c-more": more})[0]["sweep"] == "c-more"

@@ -6,6 +6,7 @@ the store file and from its CSV export.
 """
 
 import json
+import re
 import shutil
 import struct
 import subprocess
@@ -18,6 +19,7 @@ from biris.cli import main
 from biris.experiments import Store, expand, load_sweep, run_sweep
 from biris.report import build_report
 from biris.report.aggregates import probability_of_improvement
+from biris.report.document import anchor
 from biris.report.mujoco import _varied_keys
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -118,6 +120,41 @@ def test_report_sections_tables_and_figures(report):
         assert f"figures/{f.name}" in md
 
 
+def test_report_reads_top_down_with_a_table_of_contents(report):
+    """The claims first, then the paper's order (Table 1, the trade-off, gradient steps,
+    Table 2, the clip ablation), then the other sweeps; a contents list links every
+    section, in the Markdown (GitHub's anchors) and in the HTML page (ids)."""
+    out = report[0]
+    md = (out / "report.md").read_text()
+    order = ["The paper's claims (C1-C11)"] + [f"Sweep `{n}` ({lay})" for n, lay in (
+        ("t1", "table1"), ("tr", "tradeoff"), ("gs", "grad-steps"), ("t2", "table2"),
+        ("clip", "ablation"), ("onoff", "ablation"), ("smoke", "plain"))]  # fmt: skip
+    assert [ln[3:] for ln in md.splitlines() if ln.startswith("## ")] == order
+    toc = [ln for ln in md.splitlines() if ln.startswith("- [")]
+    assert toc == [f"- [{h}](#{anchor(h)})" for h in order]
+    assert anchor(order[0]) == "the-papers-claims-c1-c11"
+    assert anchor("Sweep `t2` (table2)") == "sweep-t2-table2"
+    assert md.index(toc[-1]) < md.index("## The paper's claims")
+    page = (out / "report.html").read_text()
+    ids = re.findall(r'<h[23] id="([^"]+)"', page)
+    assert len(ids) == len(set(ids))  # repeated headings ("rliable aggregates") get -1, -2
+    hrefs = re.findall(r'<a href="#([^"]+)"', page)
+    assert set(hrefs) <= set(ids) and len(hrefs) >= len(order)
+    assert page.index("<nav>") < page.index('id="the-papers-claims-c1-c11"')
+
+
+def test_claims_section_gives_one_row_per_claim_and_links_its_sweep(report):
+    out = report[0]
+    summary = json.loads((out / "summary.json").read_text())
+    claims = [r["claim"].split()[0] for r in summary["claims"]]
+    assert claims == sorted(set(claims), key=lambda c: int(c[1:]))  # once each, in order
+    assert list(summary["claims"][0]) == ["claim", "verdict", "budget", "evidence",
+                                          "smaller budgets", "sweep"]  # fmt: skip
+    md = (out / "report.md").read_text()
+    assert "| claim | verdict | budget | evidence | smaller budgets |" in md
+    assert "C1-C6 [`t1`](#sweep-t1-table1)" in md
+
+
 def test_ablation_sets_biris_runs_against_the_same_run_without_it(store, report):
     from biris.report.mujoco import mujoco_results
 
@@ -133,10 +170,10 @@ def test_ablation_sets_biris_runs_against_the_same_run_without_it(store, report)
     assert got["p"] == pytest.approx(probability_of_improvement(best[0.05], best[0.0]))
     assert got["ci"][0] <= got["p"] <= got["ci"][1]
     md = (out / "report.md").read_text()
-    section = md[md.index("Sweep `onoff`") : md.index("Sweep `smoke`")]
+    section = md[md.index("## Sweep `onoff`") : md.index("## Sweep `smoke`")]
     assert "P(> BIRIS off) [95% CI] (seeds)" in section
     assert f"{got['p']:.2f} [{got['ci'][0]:.2f}, {got['ci'][1]:.2f}] (2 vs 2)" in section
-    clip = md[md.index("Sweep `clip`") : md.index("Sweep `onoff`")]
+    clip = md[md.index("## Sweep `clip`") : md.index("## Sweep `onoff`")]
     assert "P(> BIRIS off)" not in clip  # no run without BIRIS there: no column
 
 

@@ -1,6 +1,10 @@
 """``biris report``: tables, figures and rliable aggregates read from a results store.
 
-Every sweep in the store gets a section laid out by its ``layout``:
+The report opens with a table of contents and the paper's claims (one row per claim, at
+its largest budget, then the smaller budgets), then gives every sweep of the store a
+section in the paper's order: Table 1, the trade-off, gradient steps, Table 2 by budget
+(largest first), the clip and alpha ablations, then every other sweep. A section is laid
+out by the sweep's ``layout``:
 
 - ``table1``: Table 1 in the paper's layout (ours (paper), lowest |bias| in bold), the
   per-cell details with CIs, the box plots (Fig. 1(b) and the appendix) and rliable's
@@ -38,9 +42,18 @@ from biris import __version__
 from biris._format import count
 from biris.agents.result import diverged_records, diverged_text
 from biris.experiments.store import Store
-from biris.report.claims import claims_table
+from biris.report.claims import budget_size, claims_by_budget, claims_table
 from biris.report.common import value_of
-from biris.report.document import Block, Heading, Para, Table, to_html, to_markdown
+from biris.report.document import (
+    Block,
+    Contents,
+    Heading,
+    Para,
+    Table,
+    anchor,
+    to_html,
+    to_markdown,
+)
 from biris.report.minigrid import grad_steps_section, table1_section, tradeoff_section
 from biris.report.mujoco import ablation_section, curves_section, table2_section
 
@@ -78,12 +91,70 @@ def _job_name(j: dict) -> str:
     return f"{j['label']}{env} seeds {j['seeds']}"
 
 
+_PAPER_ABLATIONS = ("biris_beta", "biris_alpha")  # Appendix D: the clip (C9), alpha (C10)
+
+
+def _reading_order(index: int, layout: str, data: dict) -> tuple:
+    """Where a sweep's section goes: the paper's order (Table 1, the trade-off, gradient
+    steps, Table 2 by budget, largest first, then the ablations of the clip and of alpha,
+    largest first), then every other sweep in the store's order (``index``)."""
+    if layout in ("table1", "tradeoff", "grad-steps"):
+        return (("table1", "tradeoff", "grad-steps").index(layout), (), index)
+    if layout == "table2":
+        return (3, tuple(-x for x in budget_size(data.get("table2") or {})), index)
+    abl = data.get("ablation") or {}
+    if layout == "ablation" and abl:
+        keys = set(next(iter(abl.values()))["key"])
+        for k, key in enumerate(_PAPER_ABLATIONS):
+            if keys == {key}:
+                return (4 + k, tuple(-x for x in budget_size(abl)), index)
+    return (4 + len(_PAPER_ABLATIONS), (), index)
+
+
+def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]) -> list[Block]:
+    """The claims section: one row per claim (its largest budget), links to the sections
+    (``titles``: sweep name -> heading) that judged them, then the smaller budgets."""
+    links: list[tuple[list[str], str]] = []  # consecutive claims of one sweep share a link
+    for r in rows:
+        if r["sweep"] not in titles:
+            continue
+        key = r["claim"].split()[0]
+        if links and links[-1][1] == r["sweep"]:
+            links[-1][0].append(key)
+        else:
+            links.append(([key], r["sweep"]))
+    shown = [{k: v for k, v in r.items() if k != "sweep"} for r in rows]
+    blocks: list[Block] = [
+        Heading("The paper's claims (C1-C11)"),
+        Para("Each claim judged from the sweeps below, by the rules of `biris.report.claims` "
+             "(stated in each row). MuJoCo claims are judged with rliable's probability of "
+             "improvement and its CI. Each verdict is that of the claim's largest budget "
+             "(most steps, then most seeds, then most tasks); the sweeps of its smaller "
+             "budgets are named in the last column and judged in the table after this one."),
+        Table(shown, bold={(i, "verdict") for i in range(len(shown))}),
+    ]  # fmt: skip
+    if links:
+        blocks.append(Para("Where each verdict comes from: " + "; ".join(
+            f"{keys[0] if len(keys) == 1 else keys[0] + '-' + keys[-1]} "
+            f"[`{name}`](#{anchor(titles[name])})" for keys, name in links) + "."))  # fmt: skip
+    if smaller:
+        blocks += [
+            Heading("The claims at smaller budgets", 3),
+            Para("The same rules at every smaller budget judged, largest first."),
+            Table(smaller),
+        ]
+    return blocks
+
+
 def build_blocks(
     store: Store, figs: Path, reps: int = 2000, sweeps: list[str] | None = None
 ) -> tuple[list[Block], dict]:
     """The report's blocks and its summary, for every sweep of the store (or those named
-    in ``sweeps``: then only the claims judged from them are listed)."""
+    in ``sweeps``: then only the claims judged from them are listed). The claims come
+    first, then the sweeps in the paper's order (``_reading_order``)."""
     blocks: list[Block] = []
+    sections: list[tuple[tuple, list[Block]]] = []
+    titles: dict[str, str] = {}
     summary: dict = {}
     held = store.sweeps()
     if not held:
@@ -102,13 +173,14 @@ def build_blocks(
         diverged = [j for j in jobs if j["status"] == "done" and j["info"].get("diverged")]
         n_div = len(diverged)
         revs = sorted({j["git_revision"][:10] for j in jobs if j.get("git_revision")})
-        blocks.append(Heading(f"Sweep `{name}` ({layout})"))
+        titles[name] = f"Sweep `{name}` ({layout})"
+        sec: list[Block] = [Heading(titles[name])]
         desc = sw["spec"].get("description", "")
         sets = sw["spec"].get("set", [])
         if sets:  # the store holds the file as overridden, which its description may not say
             desc += (" " if desc else "") + "Registered with " + ", ".join(
                 f"`--set {s}`" for s in sets) + " over the sweep file."  # fmt: skip
-        blocks.append(Para(
+        sec.append(Para(
             (desc + " " if desc else "")
             + f"{count(len(jobs), 'job')}: {counts['done']} done"
             + (f" ({n_div} diverged)" if n_div else "") + f", {counts['failed']} failed, "
@@ -138,20 +210,17 @@ def build_blocks(
             b.append(Para("Failed jobs: " + "; ".join(
                 f"{_job_name(j)}: {(j['error'] or '').splitlines()[0]}"
                 for j in failed)))  # fmt: skip
-        blocks += b
+        sections.append((_reading_order(len(sections), layout, data), sec + b))
         summary[name] = {"layout": layout, "counts": dict(counts), **data}
-    rows = claims_table(summary)
+    rows, smaller = claims_table(summary), claims_by_budget(summary)
     if sweeps is not None:
         rows = [r for r in rows if "not run" not in r["verdict"]]
     if rows:
-        blocks += [
-            Heading("The paper's claims (C1-C11)"),
-            Para("Each claim judged from the sweeps above, by the rules of "
-                 "`biris.report.claims` (stated in each row). MuJoCo claims are judged with "
-                 "rliable's probability of improvement and its CI, at the budget given."),
-            Table(rows),
-        ]  # fmt: skip
+        blocks += _claims_blocks(rows, smaller, titles)
         summary["claims"] = rows
+        summary["claims_by_budget"] = smaller
+    for _, sec in sorted(sections, key=lambda s: s[0]):
+        blocks += sec
     return blocks, summary
 
 
@@ -190,7 +259,7 @@ def build_report(
                     else f"Generated by biris {__version__}: `{command}`."
                 ),  # fmt: skip
             ]
-            blocks = head + blocks
+            blocks = head + [Contents()] + blocks
             (tmp / "report.md").write_text(to_markdown(blocks, tmp))
             (tmp / "report.html").write_text(to_html(blocks, title))
             (tmp / "summary.json").write_text(json.dumps(summary, indent=1, default=_json))

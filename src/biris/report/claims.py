@@ -22,8 +22,22 @@ with the direction the data points but judged not testable."""
 SIZE_ORDER = (("5x5", "6x6", "8x8", "16x16"), ("5x5-random", "6x6-random"))
 
 
-def _row(claim: str, evidence: str, budget: str, verdict: str) -> dict:
-    return {"claim": claim, "evidence": evidence, "budget": budget, "verdict": verdict}
+def _row(claim: str, evidence: str, budget: str, verdict: str, sweep: str | None = None,
+         size: tuple = ()) -> dict:  # fmt: skip
+    """A claim judged on one budget; ``sweep`` and ``size`` (see ``budget_size``) say which
+    budget, so that ``claims_table`` can pick the largest (they are not shown)."""
+    return {"claim": claim, "evidence": evidence, "budget": budget, "verdict": verdict,
+            "_sweep": sweep, "_size": size}  # fmt: skip
+
+
+def budget_size(data: dict) -> tuple[int, int, int]:
+    """How large a MuJoCo sweep's budget is, for ordering: (most steps of a run, fewest
+    seeds of a method, tasks), from its ``table2`` or ``ablation`` summary cells."""
+    cells = list(data.values())
+    if not cells:
+        return (0, 0, 0)
+    tasks = {k.split("|")[1] for k in data if "|" in k}
+    return (max(c["steps"] for c in cells), min(c["seeds"] for c in cells), len(tasks))
 
 
 def _count_verdict(n: int, total: int, partly_at: float = 0.75) -> str:
@@ -34,7 +48,8 @@ def _count_verdict(n: int, total: int, partly_at: float = 0.75) -> str:
     return "partly reproduced" if n >= partly_at * total else "not reproduced"
 
 
-def _table1_claims(t1: dict, tradeoff: dict | None = None) -> list[dict]:
+def _table1_claims(t1: dict, tradeoff: dict | None = None, name: str | None = None
+                   ) -> list[dict]:  # fmt: skip
     rows = t1.get("table1_rows", [])
     if not rows:
         return []
@@ -122,6 +137,8 @@ def _table1_claims(t1: dict, tradeoff: dict | None = None) -> list[dict]:
     out.append(_row(f"C6 Theorem 4's bound holds with frequency >= 1 - delta ({1 - delta:g})",
                     f"lowest coverage over {len(rows)} (cell, method) pairs: {cov:.3f}", budget,
                     "reproduced" if cov >= 1 - delta else "not reproduced"))  # fmt: skip
+    for r in out:
+        r["_sweep"] = name
     return out
 
 
@@ -227,7 +244,8 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                     v += f" at this budget ({count(pair_seeds, 'seed')})"  # not the 1M claim
                 verdicts.append(f"{x}: {v}")
             if parts:
-                out.append(_row(claim, "; ".join(parts) + failed, budget, "; ".join(verdicts)))
+                out.append(_row(claim, "; ".join(parts) + failed, budget, "; ".join(verdicts),
+                                name, budget_size(data) + (len(parts),)))  # fmt: skip
         parts, n, total, pair_seeds, low = [], 0, 0, [], 0
         for algo in ("sac", "td3"):
             for e in envs:
@@ -255,7 +273,8 @@ def _mujoco_claims(summary: dict) -> list[dict]:
                         "lower too (a curve that stays low spreads less)")  # fmt: skip
         c11.append(_row("C11 BIRIS curves are smoother (lower std across seeds)",
                         "mean across-seed std over the curve, +BIRIS vs base: "
-                        + "; ".join(parts), budget, verdict))  # fmt: skip
+                        + "; ".join(parts), budget, verdict, name,
+                        budget_size(data) + (total,)))  # fmt: skip
     if not t2s:
         out += [_row(c, "no Table 2 sweep in the store", "-", "not testable: not run")
                 for c in ("C7 SAC+BIRIS >= SAC and TD3+BIRIS >= TD3 in best return",
@@ -266,9 +285,7 @@ def _mujoco_claims(summary: dict) -> list[dict]:
 
 
 def _ablation_claims(summary: dict) -> list[dict]:
-    def size(data):  # the largest budget judges: most steps, then most seeds
-        return (max(v["steps"] for v in data.values()), min(v["seeds"] for v in data.values()))
-
+    size = budget_size  # the largest budget judges: most steps, then most seeds
     found = {"biris_beta": None, "biris_alpha": None}
     for name, v in summary.items():
         # the paper's ablations only: on its tasks (every row's env one of Table 2's)
@@ -328,17 +345,55 @@ def _ablation_claims(summary: dict) -> list[dict]:
         else:
             verdict = "reproduced" if ok else f"not reproduced ({verdict})"
         out.append(_row(claim, ev + f"; spread {spread:.1f} against a largest std of {noise:.1f}",
-                        budget, verdict))  # fmt: skip
+                        budget, verdict, name, size(data)))  # fmt: skip
     return out
 
 
-def claims_table(summary: dict) -> list[dict]:
-    """The claims' rows for a report's summary (empty if it holds no paper experiment)."""
-    t1 = next((v for v in summary.values() if v.get("layout") == "table1"), None)
+def _judged(summary: dict) -> list[dict]:
+    """Every claim at every budget judged, in the order C1 ... C11."""
+    t1 = next(((k, v) for k, v in summary.items() if v.get("layout") == "table1"), None)
     has_mujoco = any(v.get("layout") in ("table2", "ablation") for v in summary.values())
     if t1 is None and not has_mujoco:
         return []
     tr = next((v["tradeoff"] for v in summary.values() if v.get("layout") == "tradeoff"
                and v.get("tradeoff")), None)  # fmt: skip
-    rows = _table1_claims(t1, tr) if t1 else []
-    return rows + _mujoco_claims(summary)
+    rows = _table1_claims(t1[1], tr, t1[0]) if t1 else []
+    rows += _mujoco_claims(summary)
+    order = {}  # C1 ... C11 as first met; a claim's budgets largest first (a stable sort)
+    for r in rows:
+        order.setdefault(r["claim"].split()[0], len(order))
+    return sorted(rows, key=lambda r: (order[r["claim"].split()[0]],
+                                       tuple(-x for x in r["_size"])))  # fmt: skip
+
+
+def claims_table(summary: dict) -> list[dict]:
+    """One row per claim for a report's summary (empty if it holds no paper experiment):
+    its verdict at the largest budget judged (most steps, then most seeds, then most
+    tasks), that budget and its evidence, and the sweeps of the smaller budgets judged
+    too (``claims_by_budget``). Each row also names, as ``sweep``, the sweep it comes
+    from (None where there is none)."""
+    out, seen = [], set()
+    for r in _judged(summary):
+        key = r["claim"].split()[0]
+        if key in seen:
+            out[-1]["smaller budgets"].append(r["_sweep"])
+            continue
+        seen.add(key)
+        out.append({"claim": r["claim"], "verdict": r["verdict"], "budget": r["budget"],
+                    "evidence": r["evidence"], "smaller budgets": [],
+                    "sweep": r["_sweep"]})  # fmt: skip
+    for r in out:
+        r["smaller budgets"] = ", ".join(r["smaller budgets"]) or "-"
+    return out
+
+
+def claims_by_budget(summary: dict) -> list[dict]:
+    """The claims judged at a smaller budget than ``claims_table``'s, one row per (claim,
+    sweep), largest budget first: what each smaller budget gave, by the same rules."""
+    out, seen = [], set()
+    for r in _judged(summary):
+        key = r["claim"].split()[0]
+        if key in seen:
+            out.append({k: r[k] for k in ("claim", "budget", "verdict", "evidence")})
+        seen.add(key)
+    return out
