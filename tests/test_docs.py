@@ -1,5 +1,5 @@
 """The documentation matches the code: README's Python example runs, every `biris ...`
-command shown in README.md and docs/guide.md parses, and docs/api.md is current."""
+command shown in README.md, docs/guide.md and docs/results.md parses, and docs/api.md is current."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import tyro
 from biris.cli import Command
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = [ROOT / "README.md", ROOT / "docs" / "guide.md"]
+DOCS = [ROOT / "README.md", ROOT / "docs" / "guide.md", ROOT / "docs" / "results.md"]
 
 
 def _blocks(path: Path, lang: str) -> list[str]:

@@ -123,8 +123,8 @@ class ExperimentConfig:
     """SAC+BIRIS: apply the [beta, 0] clip (the paper's formula); off gives the plain ratio."""
     biris_space: BirisSpace = "action"
     """SAC+BIRIS: where the [beta, 0] clip acts: 'action' (densities on the box, the paper's
-    formula; it collapsed in every 100k-step run here) or 'pre-tanh' (densities of
-    u = atanh(a), which did not); docs/results.md, "SAC+BIRIS collapse"."""
+    formula) or 'pre-tanh' (densities of u = atanh(a): the tanh Jacobian is taken out of
+    both before the clip); docs/results.md, "SAC+BIRIS collapse", compares them."""
 
     # TD3
     exploration_noise: float = 0.1

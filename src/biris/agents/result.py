@@ -50,8 +50,8 @@ class RunResult:
     def learned(self) -> np.ndarray:
         """Which evaluations come after the random warm-up (step > warmup): those of an
         actor that has learned. The ones before test the untrained actor, the same for
-        every variant of a seed; on Ant-v5 it stands still and scores ~980, more than
-        most runs there reach by 100k steps, so the figures leave them out."""
+        every variant of a seed, so the figures leave them out (docs/results.md, "Rules
+        declared after seeing results")."""
         return np.asarray(self.eval_steps, dtype=np.int64) > self.config.resolve().warmup
 
     def complete(self) -> tuple[list[int], np.ndarray]:

@@ -25,7 +25,8 @@ The sections live by concern: ``report.minigrid`` and ``report.mujoco`` (layouts
 ``biris.published`` (the paper's and Tianshou's numbers); this module puts them together.
 
 The source is a store file or a CSV export of one (``biris export``), so the committed
-export in ``docs/results/store`` regenerates every figure of ``docs/results.md``.
+export in ``docs/results/store`` regenerates every figure of the claims, MiniGrid and
+MuJoCo sections of ``docs/results.md``.
 """
 
 from __future__ import annotations
