@@ -143,6 +143,25 @@ def test_report_reads_top_down_with_a_table_of_contents(report):
     assert page.index("<nav>") < page.index('id="the-papers-claims-c1-c11"')
 
 
+def test_sweeps_on_tasks_of_ones_own_come_after_the_papers():
+    from biris.report.build import _reading_order
+
+    def t2(env, steps):
+        return {"table2": {f"sac|{env}": {"steps": steps, "seeds": 5}}}
+
+    def clip(env):
+        return {"ablation": {"b": {"key": {"biris_beta": -1.0}, "steps": 10, "seeds": 5,
+                                   "env": env}}}  # fmt: skip
+
+    sweeps = {"mine": ("table2", t2("Pendulum-v1", 10**6)),
+              "small": ("table2", t2("Walker2d-v5", 10)),
+              "large": ("table2", t2("Walker2d-v5", 1000)),
+              "my-clip": ("ablation", clip("Pendulum-v1")),
+              "clip": ("ablation", clip("Ant-v5")), "t1": ("table1", {})}  # fmt: skip
+    keys = {n: _reading_order(i, lay, d) for i, (n, (lay, d)) in enumerate(sweeps.items())}
+    assert sorted(keys, key=keys.get) == ["t1", "large", "small", "clip", "mine", "my-clip"]
+
+
 def test_claims_section_gives_one_row_per_claim_and_links_its_sweep(report):
     out = report[0]
     summary = json.loads((out / "summary.json").read_text())

@@ -43,6 +43,7 @@ from biris import __version__
 from biris._format import count
 from biris.agents.result import diverged_records, diverged_text
 from biris.experiments.store import Store
+from biris.published import PAPER_TABLE2_TASKS
 from biris.report.claims import budget_size, claims_by_budget, claims_table
 from biris.report.common import value_of
 from biris.report.document import (
@@ -98,13 +99,20 @@ _PAPER_ABLATIONS = ("biris_beta", "biris_alpha")  # Appendix D: the clip (C9), a
 def _reading_order(index: int, layout: str, data: dict) -> tuple:
     """Where a sweep's section goes: the paper's order (Table 1, the trade-off, gradient
     steps, Table 2 by budget, largest first, then the ablations of the clip and of alpha,
-    largest first), then every other sweep in the store's order (``index``)."""
+    largest first), then every other sweep in the store's order (``index``). Table 2 and
+    ablation sweeps count as the paper's as the claims do: on Table 2's tasks."""
     if layout in ("table1", "tradeoff", "grad-steps"):
         return (("table1", "tradeoff", "grad-steps").index(layout), (), index)
-    if layout == "table2":
-        return (3, tuple(-x for x in budget_size(data.get("table2") or {})), index)
+    t2 = {c: v for c, v in (data.get("table2") or {}).items()
+          if c.split("|")[1] in PAPER_TABLE2_TASKS}  # fmt: skip
+    if layout == "table2" and t2:
+        return (3, tuple(-x for x in budget_size(t2)), index)
     abl = data.get("ablation") or {}
-    if layout == "ablation" and abl:
+    if (
+        layout == "ablation"
+        and abl
+        and all(r.get("env", PAPER_TABLE2_TASKS[0]) in PAPER_TABLE2_TASKS for r in abl.values())
+    ):
         keys = set(next(iter(abl.values()))["key"])
         for k, key in enumerate(_PAPER_ABLATIONS):
             if keys == {key}:
