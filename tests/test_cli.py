@@ -119,7 +119,7 @@ def test_a_fault_that_is_not_bad_input_keeps_its_traceback_and_exits_1(tmp_path)
     usage error: only an InputError is. It keeps its traceback and exits with status 1."""
     code = (
         "import sys\n"
-        "from biris.theory.commands import Bound\n"
+        "from biris.cli.theory import Bound\n"
         "def broken(self):\n"
         "    raise ValueError('an internal fault')\n"
         "Bound.run = broken\n"

@@ -38,7 +38,45 @@ class Figure:
     caption: str
 
 
-Block = Heading | Para | Table | Figure
+@dataclass
+class Contents:
+    """A table of contents: a link to every heading of ``level`` in the report."""
+
+    level: int = 2
+
+
+Block = Heading | Para | Table | Figure | Contents
+
+
+def anchor(text: str) -> str:
+    """The anchor of a heading as GitHub makes it (lower case, spaces to hyphens, other
+    punctuation dropped), so that ``#anchor`` links work on GitHub and in the HTML page."""
+    return re.sub(r"[^\w\- ]", "", text.strip().lower()).replace(" ", "-")
+
+
+def _anchors(blocks: list[Block]) -> dict[int, str]:
+    """{id(heading): its anchor}; a repeated anchor gets -1, -2, ... as on GitHub."""
+    out, seen = {}, {}
+    for b in blocks:
+        if isinstance(b, Heading):
+            a = anchor(b.text)
+            n = seen.get(a, 0)
+            seen[a] = n + 1
+            out[id(b)] = a if n == 0 else f"{a}-{n}"
+    return out
+
+
+def _contents_markdown(blocks: list[Block], level: int) -> str:
+    ids = _anchors(blocks)
+    return "\n".join(f"- [{b.text}](#{ids[id(b)]})" for b in blocks
+                     if isinstance(b, Heading) and b.level == level)  # fmt: skip
+
+
+def _contents_html(blocks: list[Block], level: int) -> str:
+    ids = _anchors(blocks)
+    items = "".join(f'<li><a href="#{ids[id(b)]}">{_inline(b.text)}</a></li>' for b in blocks
+                    if isinstance(b, Heading) and b.level == level)  # fmt: skip
+    return f"<nav><ul>{items}</ul></nav>"
 
 
 def _cell(v, digits: int) -> str:
@@ -51,7 +89,9 @@ _CODE = re.compile(r"(`[^`]+`)")  # the code spans of a text, as _inline reads t
 def _md_plain(text: str, line_start: bool, one_line: bool) -> str:
     text = text.replace("\\", "\\\\")
     text = re.sub(r"<(?=[A-Za-z/!?])", r"\\<", text)  # an HTML tag, comment or autolink
-    text = re.sub(r"\](?=[(\[])", r"\\]", text)  # a link or image: [text](url), [text][ref]
+    # a link or image, [text](url) or [text][ref]; a link to a heading of the report itself,
+    # [text](#anchor), stays (the HTML page keeps those too, and only those)
+    text = re.sub(r"\](?=\[|\((?!#))", r"\\]", text)
     text = re.sub(r"(\n {0,3})\[", r"\1\\[", text)  # a link definition: [ref]: url
     if line_start:
         text = re.sub(r"^( {0,3})\[", r"\1\\[", text)
@@ -99,6 +139,8 @@ def to_markdown(blocks: list[Block], root: Path) -> str:
             rel = Path(b.path).resolve().relative_to(root.resolve())
             cap = _md(b.caption, one_line=True)
             out.append(f"![{cap}]({rel.as_posix()})\n\n*{cap}*")
+        elif isinstance(b, Contents):
+            out.append(_contents_markdown(blocks, b.level))
     return "\n\n".join(out) + "\n"
 
 
@@ -127,17 +169,22 @@ window.addEventListener('load', function () {
 
 
 def _inline(text: str) -> str:
-    """Escape, then the little Markdown used in paragraphs: `code` and **bold**."""
+    """Escape, then the little Markdown used in paragraphs: `code`, **bold** and links to
+    the page's own headings, [text](#anchor)."""
     t = html.escape(text)
     t = re.sub(r"`([^`]+)`", r"<code>\1</code>", t)
+    t = re.sub(r"\[([^\]]+)\]\((#[\w-]+)\)", r'<a href="\2">\1</a>', t)
     return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", t)
 
 
 def to_html(blocks: list[Block], title: str) -> str:
     body = []
+    ids = _anchors(blocks)
     for b in blocks:
         if isinstance(b, Heading):
-            body.append(f"<h{b.level}>{_inline(b.text)}</h{b.level}>")
+            body.append(f'<h{b.level} id="{ids[id(b)]}">{_inline(b.text)}</h{b.level}>')
+        elif isinstance(b, Contents):
+            body.append(_contents_html(blocks, b.level))
         elif isinstance(b, Para):
             body.append(f"<p>{_inline(b.text)}</p>")
         elif isinstance(b, Table):
