@@ -1,7 +1,8 @@
 """Time all of Table 1 with biris, and a reference written the way the paper's code works.
 
-Ours: ``biris.gridworld.table1.run_grid`` over 6 tasks x 3 buffer sizes x 4 methods x
-50 seeds (3,600 trained policies, exact J), from a cold start (compilation included).
+Ours: the shipped Table 1 sweep (``biris sweep table1``: one job per (task, m) cell, seeds
+and methods batched) over 6 tasks x 3 buffer sizes x 4 methods x 50 seeds (3,600 trained
+policies, exact J) into a temporary store, from a cold start (compilation included).
 
 Reference (the paper's design, in JAX with jitted single-network functions so that only
 the design differs): one seed after another; buffers from the real gymnasium env with a
@@ -21,8 +22,10 @@ from __future__ import annotations
 import argparse
 import resource
 import sys
+import tempfile
 import time
 from functools import partial
+from pathlib import Path
 
 import gymnasium as gym
 import jax
@@ -31,10 +34,13 @@ import minigrid  # noqa: F401
 import numpy as np
 import optax
 
+from biris.experiments.runner import run_sweep
+from biris.experiments.store import Store
+from biris.experiments.sweep import expand, load_spec
 from biris.gridworld import SUPPORTED_TASKS
 from biris.gridworld.cell import paper_methods
 from biris.gridworld.policy import init_params, make_policy
-from biris.gridworld.table1 import TASK_LABELS, run_grid
+from biris.gridworld.table1 import TASK_LABELS
 from biris.ope import ordinary_is_from_weights, weighted_is_from_weights
 from biris.regularizers import biris_penalty_from_weights
 
@@ -135,11 +141,16 @@ def main(argv=None) -> int:
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {len(tasks)} tasks x "
           f"{len(sizes)} sizes x {len(methods)} methods x {n_seeds} seeds", flush=True)  # fmt: skip
 
+    spec = load_spec(Path(__file__).resolve().parents[1] / "sweeps" / "table1.toml")
+    spec["grid"].update(task=list(tasks), m=list(sizes))
+    spec.update(seeds=n_seeds, seed_group=n_seeds)
+    sweep = expand(spec)
     t0 = time.perf_counter()
-    cells = run_grid(tasks, sizes, range(n_seeds), methods,
-                     log=lambda s: print("  ours", s, flush=True))  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp, Store(Path(tmp) / "s.db") as store:
+        outcome = run_sweep(sweep, store, workers=1, progress=True)
     ours = time.perf_counter() - t0
-    runs = len(cells) * len(methods) * n_seeds
+    assert not outcome.failed, outcome.summary()
+    runs = len(sweep.jobs) * len(methods) * n_seeds
     print(f"ours: {runs} trained policies (exact J) in {ours:.1f} s, "
           f"peak RSS {peak_rss_gib():.2f} GiB", flush=True)  # fmt: skip
     ref_total = 0.0

@@ -20,6 +20,9 @@ import pytest
 from biris.cli import main
 from biris.experiments.store import Store
 
+# its module fixtures are built once: every test of the file on one xdist worker
+pytestmark = pytest.mark.xdist_group("bad-input")
+
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "sweeps" / "smoke.toml"
 TINY_TRAIN = ["--env", "InvertedPendulum-v5", "--steps", "100", "--warmup", "50",

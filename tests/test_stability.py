@@ -25,6 +25,9 @@ from biris.theory.stability import (
     theorem6_constants,
 )
 
+# its module fixtures are built once: every test of the file on one xdist worker
+pytestmark = pytest.mark.xdist_group("stability")
+
 INF = math.inf
 
 

@@ -17,6 +17,9 @@ from biris.agents.config import PAPER_TASKS
 from biris.agents.envs import make_env, restore, snapshot
 from biris.cli import main
 
+# its module fixtures are built once: every test of the file on one xdist worker
+pytestmark = pytest.mark.xdist_group("checkpoint")
+
 TINY = dict(
     env="InvertedPendulum-v5",
     steps=240,

@@ -12,6 +12,9 @@ from biris.cli import main
 from biris.experiments import Store, expand, run_sweep
 from biris.experiments.kinds import MujocoKind
 
+# its module fixtures are built once: every test of the file on one xdist worker
+pytestmark = pytest.mark.xdist_group("checkpoint-root")
+
 FIXED = {"env": "InvertedPendulum-v5", "algo": "td3", "replay": "per", "steps": 300,
          "warmup": 64, "batch_size": 32, "hidden": [16, 16], "buffer_size": 500,
          "eval_every": 150, "eval_episodes": 2, "reuse_states": 50,

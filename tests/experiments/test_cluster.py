@@ -22,7 +22,8 @@ from biris.agents.checkpoint import CheckpointDir, join
 from biris.experiments import Store, expand, run_sweep
 
 ray = pytest.importorskip("ray")
-pytestmark = pytest.mark.cluster
+# one xdist worker runs every test that starts Ray: two Ray instances on one machine clash
+pytestmark = [pytest.mark.cluster, pytest.mark.xdist_group("ray")]
 
 FIXED = {"env": "InvertedPendulum-v5", "algo": "td3", "steps": 1500, "warmup": 200,
          "batch_size": 32, "hidden": [32, 32], "buffer_size": 5000, "eval_every": 500,

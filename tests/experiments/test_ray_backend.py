@@ -7,6 +7,9 @@ from biris.experiments import Store, expand, run_sweep, runner
 
 ray = pytest.importorskip("ray")
 
+# one xdist worker runs every test that starts Ray: two Ray instances on one machine clash
+pytestmark = pytest.mark.xdist_group("ray")
+
 
 def synthetic(**top):
     return expand({"name": "s", "kind": "synthetic", "seeds": 2,

@@ -162,6 +162,7 @@ def test_progress_line_counts_other_processes_work(tmp_path):
         assert "[s] 5/6 jobs done" in buf.getvalue()
 
 
+@pytest.mark.xdist_group("ray")  # with every other test that starts Ray
 def test_ray_backend_gives_the_rows_of_the_local_one(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)  # one instance for all

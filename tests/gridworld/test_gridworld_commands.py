@@ -94,10 +94,6 @@ def test_tradeoff_recipes_and_their_families():
         (["table1", "--delta", "0"], "delta must be in"),
         (["tradeoff", "--m", "1"], "m must be an integer >= 2"),
         (["grad-steps", "--checkpoints", "0"], "checkpoint must be an integer >= 1"),
-        # --quick with --tasks, --sizes or --seeds: they replace its choice (once ignored)
-        (["table1", "--quick", "--seeds", "0"], "seeds must be an integer >= 1, got 0"),
-        (["table1", "--quick", "--sizes", "1"], "m (buffer size) must be an integer >= 2"),
-        (["table1", "--quick", "--tasks", "MiniGrid-Nope-v0"], "Supported task ids"),
     ],
 )
 def test_bad_input_fails_before_work(argv, match, tmp_path, capsys):

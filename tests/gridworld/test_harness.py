@@ -14,6 +14,9 @@ from biris.gridworld.harness import _log_weights, _tables, run_cell
 from biris.gridworld.policy import PatchConv2x2, _max_pool_2x2, init_params, make_policy
 from biris.ope import trajectory_log_weights
 
+# its module fixtures are built once: every test of the file on one xdist worker
+pytestmark = pytest.mark.xdist_group("harness")
+
 TASK = "MiniGrid-Empty-5x5-v0"
 
 

@@ -79,12 +79,12 @@ def test_densities_match_the_agents_including_saturated_actions():
 @pytest.mark.parametrize(
     "call, message",
     [
-        (lambda: th.sac_log_ratio(t([0.0]), t([0.0]), beta=0.5), r"beta must be in \[-inf, 0\]"),
+        (lambda: th.sac_log_ratio(t([0.0]), t([0.0]), beta=0.5), r"beta must be in \(-inf, 0\]"),
         (lambda: th.sac_log_ratio(t([0.0]), t([0.0, 1.0])), "log_pi_hat must have the shape"),
         (lambda: th.sac_log_ratio(t([np.nan]), t([0.0])), "log_pi contains NaN"),
         (
             lambda: th.gaussian_log_ratio(t([[0.0]]), t([[0.0]]), t([[0.0]]), sigma=0.0),
-            r"sigma must be in \(0, inf\]",
+            r"sigma must be in \(0, inf\)",
         ),
         (lambda: th.gaussian_log_ratio(t([[0.0]]), t([[0.0, 1.0]]), t([[0.0]])), "one shape"),
         (lambda: th.state_biris_penalty(t(np.zeros(0))), "empty batch"),

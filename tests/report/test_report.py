@@ -22,6 +22,9 @@ from biris.report.aggregates import probability_of_improvement
 from biris.report.document import anchor
 from biris.report.mujoco import _varied_keys
 
+# its module fixtures are built once: every test of the file on one xdist worker
+pytestmark = pytest.mark.xdist_group("report")
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = dict(env="InvertedPendulum-v5", steps=200, warmup=64, batch_size=32, hidden=[16, 16],
             buffer_size=500, eval_every=100, eval_episodes=2, reuse_states=50)  # fmt: skip
