@@ -248,21 +248,15 @@ def actor_critic_reuse_error(
     parts = reuse_error_parts(q_buf.mean(), q_init.mean(), runs.discounted_returns)
     lo = hi = float("nan")
     if confidence is not None:
-        from scipy import stats
+        from biris.ope.reuse import bootstrap_ci
 
         # one state: its Q is a constant of the resampling (scipy wants two or more)
         q_sample = q_buf if len(q_buf) > 1 else np.repeat(q_buf, 2)
-        res = stats.bootstrap(
-            (q_sample, runs.discounted_returns),
+        lo, hi = bootstrap_ci(
             lambda q, g, axis: np.mean(q, axis=axis) - np.mean(g, axis=axis),
-            paired=False,
-            vectorized=True,
-            confidence_level=confidence,
-            n_resamples=n_resamples,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        )
-        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+            q_sample, runs.discounted_returns, confidence=confidence,
+            n_resamples=n_resamples, seed=seed, paired=False,
+        )  # fmt: skip
     return ReuseErrorEstimate(
         reuse_error=float(parts["reuse_error"]),
         ci_low=lo,

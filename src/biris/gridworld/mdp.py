@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from biris.errors import InputError
+from biris.published import PAPER_TABLE1_TASKS
 
 __all__ = [
     "SUPPORTED_TASKS",
@@ -24,14 +25,7 @@ __all__ = [
     "goal_reward",
 ]
 
-SUPPORTED_TASKS: tuple[str, ...] = (
-    "MiniGrid-Empty-5x5-v0",
-    "MiniGrid-Empty-Random-5x5-v0",
-    "MiniGrid-Empty-6x6-v0",
-    "MiniGrid-Empty-Random-6x6-v0",
-    "MiniGrid-Empty-8x8-v0",
-    "MiniGrid-Empty-16x16-v0",
-)
+SUPPORTED_TASKS: tuple[str, ...] = PAPER_TABLE1_TASKS
 
 # Number of extra seeds reset to check that the grid layout does not depend on the seed.
 _LAYOUT_CHECK_SEEDS = 8

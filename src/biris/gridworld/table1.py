@@ -8,7 +8,6 @@ coverage (the fraction of runs with ``|J_hat_IS - J| <= bound`` at ``delta``).
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -80,16 +79,6 @@ def summarise(cell: CellResult, confidence: float = 0.95, seed: int = 0) -> list
             )
         )  # fmt: skip
     return rows
-
-
-def write_csv(rows: Sequence[dict], path: Path) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        for r in rows:
-            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    tmp.replace(path)  # never leave a half-written file behind
 
 
 def _cell_text(row: dict) -> str:

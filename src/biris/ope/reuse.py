@@ -63,8 +63,10 @@ def bootstrap_ci(
     confidence: float = 0.95,
     n_resamples: int = 9999,
     seed: int = 0,
+    paired: bool = True,
 ) -> tuple[float, float]:
-    """Paired percentile bootstrap CI of ``statistic(*samples)`` over runs."""
+    """Percentile bootstrap CI of ``statistic(*samples)``: paired over runs (a run's values
+    resampled together), or with ``paired=False`` each sample resampled on its own."""
     check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
     check_int("n_resamples", n_resamples, minimum=1)
     n = len(samples[0])
@@ -73,7 +75,7 @@ def bootstrap_ci(
     res = stats.bootstrap(
         samples,
         statistic,
-        paired=True,
+        paired=paired,
         vectorized=True,
         confidence_level=confidence,
         n_resamples=n_resamples,
