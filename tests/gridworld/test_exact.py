@@ -53,7 +53,7 @@ def dense_reference(mdp, pi, pi_hat=None, discount=1.0):
     ],
 )
 def test_uniform_policy_returns(task, expected):
-    # DESIGN.md section 2.
+    # facts of the real minigrid package, checked by these tests
     mdp = build_mdp(task)
     pi = jnp.full((mdp.n_states, 7), 1 / 7)
     assert round(float(exact_return(mdp, pi)), 3) == expected

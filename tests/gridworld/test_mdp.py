@@ -1,4 +1,4 @@
-"""The enumerated tables: facts from DESIGN.md, errors, caching."""
+"""The enumerated tables: facts of the real minigrid package, errors, caching."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from biris.gridworld import SUPPORTED_TASKS, GridMDP, build_mdp, goal_reward
 
-# DESIGN.md section 2.
+# facts of the real minigrid package, checked by these tests
 FACTS = {
     "MiniGrid-Empty-5x5-v0": (100, 32, (1, 1, 0)),
     "MiniGrid-Empty-Random-5x5-v0": (100, 32, None),
@@ -56,7 +56,7 @@ def test_facts(task):
 
 def test_image_aliasing_16x16():
     # The image aliases states: 780 states, 109 distinct images (220 distinct
-    # (image, direction) pairs; DESIGN.md's "~220 distinct images" counts those pairs).
+    # (image, direction) pairs; "~220 distinct images" counts those pairs).
     mdp = build_mdp("MiniGrid-Empty-16x16-v0")
     assert len({o.tobytes() for o in mdp.obs}) == 109
     assert (

@@ -11,7 +11,7 @@ One *cell* is (task, buffer size m, a list of methods, a list of seeds). For eve
    over the enumerated MDP), the reuse error, eps1 (exact trajectory KL), eps2 = L(pi, B),
    the Theorem 4 bound at ``delta`` and whether it held.
 
-Speed comes from sufficient statistics (DESIGN.md section 3): a trajectory enters the
+Speed comes from sufficient statistics: a trajectory enters the
 estimate only through its visit counts, and the CNN only sees each *distinct* state
 image once per gradient step (the image aliases states), so
 ``log w_i = sum_{u,a} N_i[u, a] (log pi(a|u) - log pi_hat(a|u))`` over distinct images u.

@@ -1,10 +1,10 @@
 """The paper's MiniGrid policy: a small CNN on the 7x7x3 image, 7 action logits.
 
-Architecture (the paper's public code, DESIGN.md section 4):
+Architecture (the paper's public code):
 Conv(3->16, 2x2) - ReLU - MaxPool(2) - Conv(16->32, 2x2) - ReLU - Conv(32->64, 2x2) - ReLU,
 then Linear(64->64) - Tanh - Linear(64->7). The image's raw integer codes are the input.
 
-Initialisation matters a great deal for the size of the reuse bias (DESIGN.md section 4):
+Initialisation matters a great deal for the size of the reuse bias:
 ``init="torch"`` (default) reproduces PyTorch's default, every weight and bias uniform in
 +-1/sqrt(fan_in); ``init="flax"`` is flax's default (lecun-normal weights, zero biases),
 which gives a more peaked behaviour policy and much larger log-ratios.
