@@ -10,12 +10,8 @@ the store records and the report reads.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -84,22 +80,6 @@ class RunResult:
         r = np.asarray(self.curves["return_mean"])[:, self.learned()]
         return np.array([row[~np.isnan(row)].max() if (~np.isnan(row)).any() else math.nan
                          for row in r])  # fmt: skip
-
-    def to_json(self) -> dict:
-        return {
-            "config": dataclasses.asdict(self.config),
-            "name": self.config.name,
-            "seeds": self.seeds,
-            "eval_steps": self.eval_steps,
-            "curves": {k: np.asarray(v).tolist() for k, v in self.curves.items()},
-            "wall_s": self.wall_s,
-            "steps_per_s": self.steps_per_s,
-            "git_revision": self.git_revision,
-            "diverged": self.diverged,
-        }
-
-    def save(self, path: str | os.PathLike) -> None:
-        Path(path).write_text(json.dumps(self.to_json(), indent=1))
 
 
 def diverged_records(info: dict, seeds) -> list[dict]:
