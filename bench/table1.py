@@ -131,42 +131,56 @@ def reference_run(task: str, m: int, seed: int, methods, n_eval: int = 100) -> f
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="5x5 and 8x8, m=30, 10 seeds")
-    ap.add_argument("--ref-m", type=int, default=40, help="buffer size of the reference runs")
+    ap.add_argument(
+        "--tasks",
+        nargs="+",
+        default=None,
+        help="MiniGrid task ids (default: the six of Table 1; --quick: 5x5, 8x8)",
+    )
+    ap.add_argument("--ref-m", type=int, default=None,
+                    help="buffer size of the reference runs (default: the middle size ours "
+                         "runs, so both time the same cells)")  # fmt: skip
     ap.add_argument("--ref-seeds", type=int, default=2, help="reference seeds per task")
     args = ap.parse_args(argv)
-    tasks = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0") if args.quick else SUPPORTED_TASKS
+    quick_tasks = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
+    tasks = tuple(args.tasks) if args.tasks else quick_tasks if args.quick else SUPPORTED_TASKS
     sizes = (30,) if args.quick else (30, 40, 50)
+    ref_m = sizes[len(sizes) // 2] if args.ref_m is None else args.ref_m
     n_seeds = 10 if args.quick else 50
     methods = paper_methods()
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {len(tasks)} tasks x "
           f"{len(sizes)} sizes x {len(methods)} methods x {n_seeds} seeds", flush=True)  # fmt: skip
 
-    spec = load_spec(Path(__file__).resolve().parents[1] / "sweeps" / "table1.toml")
-    spec["grid"].update(task=list(tasks), m=list(sizes))
-    spec.update(seeds=n_seeds, seed_group=n_seeds)
-    sweep = expand(spec)
-    t0 = time.perf_counter()
+    base = load_spec(Path(__file__).resolve().parents[1] / "sweeps" / "table1.toml")
+    ours, ref = {}, {}
     with tempfile.TemporaryDirectory() as tmp, Store(Path(tmp) / "s.db") as store:
-        outcome = run_sweep(sweep, store, workers=1, progress=True)
-    ours = time.perf_counter() - t0
-    assert not outcome.failed, outcome.summary()
-    runs = len(sweep.jobs) * len(methods) * n_seeds
-    print(f"ours: {runs} trained policies (exact J) in {ours:.1f} s, "
+        for task in tasks:  # one sweep per task, so that each task has its own time
+            spec = {**base, "name": f"bench-{task}", "grid": {"task": [task], "m": list(sizes)},
+                    "seeds": n_seeds, "seed_group": n_seeds}  # fmt: skip
+            t0 = time.perf_counter()
+            outcome = run_sweep(expand(spec), store, workers=1, progress=False)
+            ours[task] = time.perf_counter() - t0
+            assert not outcome.failed, outcome.summary()
+            print(f"  ours {TASK_LABELS.get(task, task)}: {len(sizes) * len(methods) * n_seeds} "
+                  f"trained policies in {ours[task]:.1f} s (cold for the first task)",
+                  flush=True)  # fmt: skip
+    runs = len(tasks) * len(sizes) * len(methods) * n_seeds
+    total_ours = sum(ours.values())
+    print(f"ours: {runs} trained policies (exact J) in {total_ours:.1f} s, "
           f"peak RSS {peak_rss_gib():.2f} GiB", flush=True)  # fmt: skip
-    ref_total = 0.0
     for task in tasks:
-        per_run = [reference_run(task, args.ref_m, s, methods) for s in range(args.ref_seeds)]
+        per_run = [reference_run(task, ref_m, s, methods) for s in range(args.ref_seeds)]
         sec = float(np.min(per_run))  # the fastest seed: the least compile time in it
-        total = sec * len(sizes) * len(methods) * n_seeds
-        ref_total += total
-        print(f"  reference {TASK_LABELS[task]}: {sec:.2f} s per (method, seed) run at "
-              f"m={args.ref_m} -> {total:.0f} s for its {len(sizes) * len(methods) * n_seeds} "
-              "runs (extrapolated)", flush=True)  # fmt: skip
+        ref[task] = sec * len(sizes) * len(methods) * n_seeds
+        print(f"  reference {TASK_LABELS.get(task, task)}: {sec:.2f} s per (method, seed) run "
+              f"at m={ref_m} -> {ref[task]:.0f} s for its {len(sizes) * len(methods) * n_seeds} "
+              f"runs (extrapolated); ratio reference / ours {ref[task] / ours[task]:.0f}x",
+              flush=True)  # fmt: skip
     print(
         f"reference (extrapolated from the fastest of {args.ref_seeds} seed(s) per task, "
-        f"so mostly compiled; ours is timed cold): {ref_total:.0f} s"
+        f"so mostly compiled; ours is timed cold): {sum(ref.values()):.0f} s"
     )
-    print(f"ratio reference / ours: {ref_total / ours:.0f}x")
+    print(f"ratio reference / ours: {sum(ref.values()) / total_ours:.0f}x")
     return 0
 
 
