@@ -14,7 +14,7 @@ GRID = ["--workers", "1"]  # tiny runs: one process shares the compiled programs
 
 
 def test_train_prints_curve_records_the_run_and_saves_the_policy(capsys, tmp_path):
-    store, policy = tmp_path / "s.db", tmp_path / "actor.msgpack"
+    store, policy = tmp_path / "s.db", tmp_path / "out" / "actor.msgpack"  # a folder to make
     argv = ["train", "--algo", "td3", "--replay", "per", "--biris-alpha", "0.05"]
     argv += ["--env", "InvertedPendulum-v5", "--seeds", "2", "--store", str(store),
              "--save-policy", str(policy), *TINY]  # fmt: skip

@@ -33,6 +33,7 @@ def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) ->
     blob = serialization.msgpack_serialize(
         {"header": json.dumps(header), "actor": jax.tree.map(np.asarray, jax.device_get(actor))}
     )
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(blob)
     tmp.replace(path)
