@@ -313,23 +313,26 @@ def run_sweep(
             left = _run_ray(todo, store, finish, workers, address, retries, bar, root,
                             resources, may_start)  # fmt: skip
         elif todo and workers == 1:
-            for i, job in enumerate(todo):
-                if not may_start():
-                    left = todo[i:]
-                    break
-                if not store.claim(job):
-                    continue
-                ck = _checkpoint_dir(store, job, root)
-                try:
-                    result = execute(job.to_json(), ck, lambda f, m, j=job: bar.job_progress(
-                        j.job_id, f, m))  # fmt: skip
-                except Exception as err:  # recorded as failed; the sweep goes on
-                    finish(job, err=_error_text(err))
-                except BaseException:  # Ctrl-C, SIGTERM: the job is pending again
-                    store.release(job)
-                    raise
-                else:
-                    finish(job, result, ck=ck)
+            claims = _Claims(store)
+            try:
+                for i, job in enumerate(todo):
+                    if not may_start():
+                        left = todo[i:]
+                        break
+                    if not claims.claim(job):
+                        continue
+                    ck = _checkpoint_dir(store, job, root)
+                    try:
+                        result = execute(job.to_json(), ck, lambda f, m, j=job: bar.job_progress(
+                            j.job_id, f, m))  # fmt: skip
+                    except Exception as err:  # recorded as failed; the sweep goes on
+                        finish(job, err=_error_text(err))
+                    else:
+                        finish(job, result, ck=ck)
+                    claims.done(job)
+            except BaseException:  # Ctrl-C, SIGTERM: the job is pending again
+                claims.release_all()
+                raise
         elif todo:
             left = _run_pool(todo, store, finish, workers, bar, may_start, root)
     bar.show(force=True, newline=True)
@@ -375,6 +378,29 @@ def _pool_execute(job: dict, ck: str | None):
     return execute(job, ck, report)
 
 
+class _Claims:
+    """The jobs this process claimed and has not finished, all put back to pending on an
+    interrupt: also one claimed a moment before it reached a worker (a job is listed
+    before its claim, and a release touches only a job this process holds)."""
+
+    def __init__(self, store: Store):
+        self.store, self.jobs = store, {}
+
+    def claim(self, job: Job) -> bool:
+        self.jobs[job.job_id] = job
+        if self.store.claim(job):
+            return True
+        del self.jobs[job.job_id]
+        return False
+
+    def done(self, job: Job) -> None:
+        self.jobs.pop(job.job_id, None)
+
+    def release_all(self) -> None:
+        for job in self.jobs.values():
+            self.store.release(job)
+
+
 def _run_pool(todo, store, finish, workers, bar, may_start, root=None) -> list[Job]:
     """Run ``todo`` on ``workers`` processes; returns the jobs not started because
     ``may_start()`` said no."""
@@ -387,13 +413,13 @@ def _run_pool(todo, store, finish, workers, bar, may_start, root=None) -> list[J
         queue = manager.Queue()
         pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                    initargs=(queue, os.getpid()))  # fmt: skip
-        running, pending = {}, list(todo)
+        running, pending, claims = {}, list(todo), _Claims(store)
         try:
 
             def submit():  # claim a job only when a worker is free: "running" means running
                 while pending and len(running) < workers and may_start():
                     job = pending.pop(0)
-                    if store.claim(job):
+                    if claims.claim(job):
                         ck = _checkpoint_dir(store, job, root)
                         payload = job.to_json() | {"job_id": job.job_id}
                         running[pool.submit(_pool_execute, payload, ck)] = (job, ck)
@@ -412,10 +438,10 @@ def _run_pool(todo, store, finish, workers, bar, may_start, root=None) -> list[J
                         finish(job, err=_error_text(err))
                     else:
                         finish(job, result, ck=ck)
+                    claims.done(job)
                 submit()
         except BaseException:  # Ctrl-C, SIGTERM: the jobs in flight are pending again
-            for job, _ in running.values():
-                store.release(job)
+            claims.release_all()
             # stop the workers now (ProcessPoolExecutor has no public way before 3.14)
             for proc in list((getattr(pool, "_processes", None) or {}).values()):
                 proc.terminate()
@@ -519,7 +545,7 @@ def _run_ray(
         else:
             ray.init(address=address, include_dashboard=False, log_to_driver=False,
                      configure_logging=False)  # fmt: skip
-    refs = {}
+    refs, claims = {}, _Claims(store)
     try:
         opts = _task_options(resources, retries)
         _check_feasible(ray, opts)
@@ -543,7 +569,7 @@ def _run_ray(
             room = capacity()
             while pending and len(refs) < room and may_start():
                 job = pending.pop(0)
-                if store.claim(job):
+                if claims.claim(job):
                     ck = _checkpoint_dir(store, job, root)
                     payload = job.to_json() | {"job_id": job.job_id}
                     refs[remote.remote(payload, queue, ck, share)] = (job, ck)
@@ -566,13 +592,13 @@ def _run_ray(
                     finish(job, err=_error_text(err))
                 else:
                     finish(job, result, ck=ck)
+                claims.done(job)
             submit()
         with contextlib.suppress(Exception):
             queue.shutdown()
         return pending
     except BaseException:  # Ctrl-C, SIGTERM: the jobs in flight are pending again
-        for job, _ in refs.values():
-            store.release(job)
+        claims.release_all()
         raise
     finally:
         if started_here:

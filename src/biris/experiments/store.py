@@ -258,10 +258,10 @@ class Store:
     def release(self, job: Job) -> None:
         """Back to pending (a job this process claimed but did not run to the end)."""
         with self.transaction():
-            self.db.execute(
+            self.db.execute(  # only while this process holds it, not another's
                 "UPDATE jobs SET status = 'pending', owner = NULL WHERE job_id = ? AND "
-                "status = 'running'",
-                (job.job_id,),
+                "status = 'running' AND owner = ?",
+                (job.job_id, _owner()),
             )
 
     def forget(self, sweep: str) -> int:
