@@ -46,13 +46,14 @@ def sweep_of(spec: dict, source: str, shipped: dict | None = None) -> Sweep:
     alone."""
     sweep = expand(spec, source=source)
     if shipped is not None:
-        changed = [f"{k}={_toml(v)}" for k, v in _flat(spec).items() if _flat(shipped).get(k) != v]
+        before = _settings(shipped)
+        changed = [f"{k}={_toml(v)}" for k, v in _settings(spec).items() if before.get(k) != v]
         if changed:
             sweep = replace(sweep, spec={**sweep.spec, "set": changed})
     return sweep
 
 
-def _flat(spec: dict) -> dict:
+def _settings(spec: dict) -> dict:
     out = {k: v for k, v in spec.items() if k not in ("fixed", "grid", "variant", "description")}
     for table in ("fixed", "grid"):
         out.update(spec.get(table, {}))

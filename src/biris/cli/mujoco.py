@@ -229,7 +229,7 @@ class Budget:
         return text + "\nwrote " + ", ".join(str(p) for p in written)
 
 
-def _flat(table: dict) -> list[dict]:
+def _csv_rows(table: dict) -> list[dict]:
     """A section's {label: {field: value}} figures as CSV rows (lists joined by spaces)."""
 
     def cell(v):
@@ -264,7 +264,7 @@ class Table2:
                 if v["algo"] == "sac" and self.biris_space != "action":
                     v["biris_space"] = self.biris_space
         return self.budget.finish(spec, "table2", "biris table2", self.out,
-                                  lambda data: _flat(data.get("table2", {})))  # fmt: skip
+                                  lambda data: _csv_rows(data.get("table2", {})))  # fmt: skip
 
 
 @dataclass
@@ -288,7 +288,7 @@ class AblateClip:
         if self.biris_space != "action":
             spec["fixed"]["biris_space"] = self.biris_space
         return self.budget.finish(spec, "ablate_clip", "biris ablate clip", self.out,
-                                  lambda data: _flat(data.get("ablation", {})))  # fmt: skip
+                                  lambda data: _csv_rows(data.get("ablation", {})))  # fmt: skip
 
 
 @dataclass
@@ -311,7 +311,7 @@ class AblateAlpha:
         if self.biris_sigma != 1.0:
             spec["fixed"]["biris_sigma"] = self.biris_sigma
         return self.budget.finish(spec, "ablate_alpha", "biris ablate alpha", self.out,
-                                  lambda data: _flat(data.get("ablation", {})))  # fmt: skip
+                                  lambda data: _csv_rows(data.get("ablation", {})))  # fmt: skip
 
 
 AblateCommand = (
