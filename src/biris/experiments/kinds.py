@@ -131,7 +131,9 @@ TABLE1_METRICS = ("j", "j_hat", "j_hat_is", "j_hat_wis", "p_goal", "eps1", "eps2
 
 class Table1Kind(Kind):
     name = "table1"
-    version = "1"
+    # 2: the BIRIS penalty acts on every log-weight (no snap of small ones to 0), with
+    # the gradient 0 at w = 1
+    version = "2"
     params = Table1Params
 
     def normalise(self, params: dict) -> dict:

@@ -100,55 +100,49 @@ def _log_weights(counts_u, logp_u, logp_hat_u):
     return jnp.einsum("mua,ua->m", counts_u, logp_u - logp_hat_u)
 
 
-# Log-weights this close to 0 (relative to the trajectory's log-likelihood) count as 0
-# in the penalty: at pi = pi_hat they are float noise (log pi and log pi_hat computed in
-# batches of different shapes), and the subgradient of |1 - w| would turn that noise
-# into a full Adam step. The paper's PyTorch code gets exact zeros there.
-_SNAP = 1e-5
-
-
-def _penalty_log_weights(log_w, counts_u, logp_hat_u):
-    scale = jnp.einsum("mua,ua->m", counts_u, jnp.abs(logp_hat_u))
-    return jnp.where(jnp.abs(log_w) <= _SNAP * scale, 0.0, log_w)
-
-
 def _objective(estimator: str):
     estimate = ordinary_is_from_weights if estimator == "is" else weighted_is_from_weights
 
-    def loss(logp_u, buf: Buffer, logp_hat_u, alpha):
-        log_w = _log_weights(buf.counts_u, logp_u, logp_hat_u)
+    def loss(logp_u, buf: Buffer, logp_ref_u, alpha):
+        log_w = _log_weights(buf.counts_u, logp_u, logp_ref_u)
         j_hat = estimate(log_w, buf.returns, mask=buf.mask)
-        snapped = _penalty_log_weights(log_w, buf.counts_u, logp_hat_u)
-        penalty = biris_penalty_from_weights(snapped, mask=buf.mask)
+        penalty = biris_penalty_from_weights(log_w, mask=buf.mask)
         return -j_hat + alpha * penalty
 
     return loss
 
 
-def _train(net, estimator, n_steps, params, opt_state, buf, logp_hat_u, images, alpha, lr, limit):
+def _train(net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images, alpha,
+           lr, limit):  # fmt: skip
     """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller.
 
-    Steps from ``limit`` on leave the parameters unchanged (a method that takes fewer
-    steps than others of its batch).
+    The log-weights are taken against ``logp_ref_u``, log pi_hat as this very program
+    computes it: on the ``first`` segment, step 0 (where the parameters are still the
+    behaviour network's) sets it from its own forward pass, so that the log-weights are
+    exactly 0 there and the first BIRIS gradient is exactly 0, as in the paper's code;
+    later segments carry it on. Steps from ``limit`` on leave the parameters unchanged
+    (a method that takes fewer steps than others of its batch).
     """
     loss_fn = _objective(estimator)
     adam = optax.scale_by_adam()
 
     def step(carry, t):
-        params, opt_state = carry
+        params, opt_state, logp_ref_u = carry
 
         def total(p):
             logp_u = jax.nn.log_softmax(net.apply(p, images))
-            return loss_fn(logp_u, buf, logp_hat_u, alpha)
+            ref = jnp.where(first & (t == 0), jax.lax.stop_gradient(logp_u), logp_ref_u)
+            return loss_fn(logp_u, buf, ref, alpha), ref
 
-        grads = jax.grad(total)(params)
+        grads, logp_ref_u = jax.grad(total, has_aux=True)(params)
         updates, opt_state = adam.update(grads, opt_state, params)
         rate = jnp.where(t < limit, lr, 0.0)
         params = jax.tree.map(lambda p, u: p - rate * u, params, updates)
-        return (params, opt_state), None
+        return (params, opt_state, logp_ref_u), None
 
-    (params, opt_state), _ = jax.lax.scan(step, (params, opt_state), jnp.arange(n_steps))
-    return params, opt_state
+    carry = (params, opt_state, logp_ref_u)
+    (params, opt_state, logp_ref_u), _ = jax.lax.scan(step, carry, jnp.arange(n_steps))
+    return params, opt_state, logp_ref_u
 
 
 @partial(jax.jit, static_argnames="net")
@@ -169,19 +163,20 @@ def _adam_init(params):
 
 
 @partial(jax.jit, static_argnames=("net", "estimator", "n_steps"))
-def _train_batch(net, estimator, n_steps, params, opt_state, buf, logp_hat_u, images, alphas,
-                 lrs, limits):  # fmt: skip
-    """Train (method, seed) pairs: params have leading axes (k methods, N seeds)."""
+def _train_batch(net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images,
+                 alphas, lrs, limits):  # fmt: skip
+    """Train (method, seed) pairs: params and references have leading axes (k methods, N seeds)."""
     train = jax.vmap(
         jax.vmap(
             partial(_train, net, estimator, n_steps),
-            in_axes=(0, 0, 0, 0, None, None, None, None),
+            in_axes=(0, 0, 0, None, 0, None, None, None, None),
         ),
-        in_axes=(0, 0, None, None, None, 0, 0, 0),
+        in_axes=(0, 0, 0, None, None, None, 0, 0, 0),
     )
-    params, opt_state = train(params, opt_state, buf, logp_hat_u, images, alphas, lrs, limits)
+    params, opt_state, logp_ref_u = train(params, opt_state, logp_ref_u, first, buf, images,
+                                          alphas, lrs, limits)  # fmt: skip
     logp = jax.vmap(jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images))))(params)
-    return params, opt_state, logp
+    return params, opt_state, logp_ref_u, logp
 
 
 SAMPLE_CHUNK = 50  # trajectories per sampling call: buffers are prefixes of one stream
@@ -329,6 +324,7 @@ def run_cell(
         # broadcast seeds' data over the methods of the group: leading axes (k, N)
         params = jax.tree.map(lambda x, k=k: jnp.broadcast_to(x, (k, *x.shape)), params0)
         opt_state = _adam_init(params)
+        logp_ref_u = jnp.broadcast_to(logp_hat_u, (k, *logp_hat_u.shape))  # set at step 0
         if checkpoints is None:
             limits = jnp.asarray([methods[i].steps for i in g.idx], jnp.int32)
             group_stops = [max(methods[i].steps for i in g.idx)]
@@ -338,9 +334,9 @@ def run_cell(
         done = 0
         for c, stop in enumerate(group_stops):
             # step counter t restarts per segment: shift the limits by what is done
-            params, opt_state, logp = _train_batch(net, g.estimator, stop - done, params,
-                                                   opt_state, buf, logp_hat_u, tables.images,
-                                                   alphas, lrs, limits - done)  # fmt: skip
+            params, opt_state, logp_ref_u, logp = _train_batch(
+                net, g.estimator, stop - done, params, opt_state, logp_ref_u, done == 0, buf,
+                tables.images, alphas, lrs, limits - done)  # fmt: skip
             done = stop
             logp_all[c, g.idx] = np.asarray(logp)
     cells = []

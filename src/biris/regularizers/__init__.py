@@ -13,7 +13,9 @@
 - ``biris_loss``: ``L_BIRIS = L_RL + alpha * L`` (Sec. 4.2).
 
 ``|1 - exp(x)|`` is evaluated as ``|expm1(x)|``: exact near x = 0, +inf (not NaN) for
-ratios beyond the float range.
+ratios beyond the float range. Its gradient at x = 0 (pi == pi_hat) is the subgradient
+0, as PyTorch's ``abs`` gives (``jax.numpy.abs`` would give 1 there, a full step away
+from pi_hat before the policy has moved).
 """
 
 from __future__ import annotations
@@ -52,9 +54,15 @@ def biris_penalty_from_weights(log_weights, *, mask=None) -> jax.Array:
     return state_biris_penalty(log_weights, mask=mask)
 
 
+def _abs_expm1(x):
+    """``|expm1(x)|`` with the gradient 0 at x = 0 (``sign`` has gradient 0 everywhere)."""
+    e = jnp.expm1(x)
+    return e * jnp.sign(e)
+
+
 @jax.jit
 def _mean_abs_expm1(x):
-    return jnp.mean(jnp.abs(jnp.expm1(x)))
+    return jnp.mean(_abs_expm1(x))
 
 
 def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
@@ -68,13 +76,13 @@ def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
         raise InputError("empty batch: log_ratio has no entries")
     check_no_nan("log_ratio", log_ratio, mask)
     if mask is None:
-        return jnp.mean(jnp.abs(jnp.expm1(log_ratio)))
+        return jnp.mean(_abs_expm1(log_ratio))
     mask = jnp.asarray(mask, dtype=bool)
     check_same_shape("mask", mask, "log_ratio", log_ratio)
     if is_concrete(mask) and not bool(mask.any()):
         raise InputError("empty batch: mask selects no entries")
     # mask before expm1: a huge masked-out entry would otherwise give inf * 0 = NaN gradients
-    terms = jnp.abs(jnp.expm1(jnp.where(mask, log_ratio, 0.0)))
+    terms = _abs_expm1(jnp.where(mask, log_ratio, 0.0))
     return jnp.sum(jnp.where(mask, terms, 0.0)) / jnp.sum(mask)
 
 
