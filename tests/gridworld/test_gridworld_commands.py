@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 
 import matplotlib.image as mpimg
+import numpy as np
 import pytest
 
 from biris.cli import main
@@ -103,23 +104,60 @@ def test_bad_input_fails_before_work(argv, match, tmp_path, capsys):
     assert not (tmp_path / "o").exists()  # nothing written
 
 
-def test_verdicts_compare_within_one_task_and_estimator():
-    from biris.gridworld.tradeoff import verdicts
+def _tradeoff_cell(task, points, n=40, noise=0.0, seed=0):
+    """A CellResult of IS recipes: points maps a method name to (alpha, improvement,
+    relative bias); per seed, J(pi_hat) = 0.1 and J = 0.1 + improvement, with J_hat
+    carrying the bias times (1 + noise * a seed's normal draw)."""
+    from biris.gridworld.cell import CellResult, Method
 
-    def row(task, method, alpha, impr, bias):
-        return dict(task=task, estimator="is", method=method, alpha=alpha, improvement=impr,
-                    rel_bias=bias)  # fmt: skip
+    rng = np.random.default_rng(seed)
+    methods = tuple(Method(name, "is", a, 1e-4, 20) for name, (a, _, _) in points.items())
+    j = np.array([np.full(n, 0.1 + imp) for _, imp, _ in points.values()])
+    wobble = 1 + noise * rng.standard_normal((len(methods), n))
+    j_hat = j * (1 + np.array([b for _, _, b in points.values()])[:, None] * wobble)
+    zeros = np.zeros_like(j)
+    return CellResult(task=task, m=30, seeds=tuple(range(n)), methods=methods, delta=0.05,
+                      j=j, j_hat=j_hat, j_hat_is=j_hat, j_hat_wis=j_hat, p_goal=zeros,
+                      eps1=zeros, eps2=zeros, ess=zeros + 30, j_behavior=np.full(n, 0.1),
+                      buffer_return=np.full(n, 0.1))  # fmt: skip
 
-    rows = [
-        row("A", "IS+BIRIS a=0", 0.0, 0.03, 0.4),
-        row("A", "IS+BIRIS a=0.1", 0.1, 0.02, 0.1),
-        row("A", "IS steps=1", 0.0, 0.01, 0.2),
-        row("B", "IS+BIRIS a=0", 0.0, 0.03, 9.0),  # another task must not leak in
-        row("B", "IS steps=1", 0.0, 0.015, 50.0),
-    ]
-    (v,) = [x for x in verdicts(rows) if x["task"] == "A"]
-    assert v["rel. bias (remedies, same improvement)"] == pytest.approx(0.3)
-    assert v["verdict"] == "BIRIS lower"
+
+def test_paired_verdicts_compare_within_one_task_and_estimator():
+    from biris.gridworld.tradeoff import paired_verdicts
+
+    base = {"IS+BIRIS a=0": (0.0, 0.03, 0.4), "IS steps=1": (0.0, 0.01, 0.2)}
+    a = _tradeoff_cell("A", {**base, "IS+BIRIS a=0.1": (0.1, 0.02, 0.1)}, noise=0.05)
+    # another task must not leak in: its remedies would put the reference at 30
+    b = _tradeoff_cell("B", {"IS+BIRIS a=0": (0.0, 0.03, 9.0), "IS steps=1": (0.0, 0.015, 50)})
+    (v,) = [x for x in paired_verdicts([a, b], reps=300) if x["task"] == "A"]
+    assert v["rel. bias (remedies, same improvement)"] == pytest.approx(0.3, abs=0.01)
+    assert v["|BIRIS| - |remedies|"] == pytest.approx(-0.2, abs=0.01)
+    assert v["ci_low"] < -0.2 < v["ci_high"] < 0 and v["verdict"] == "BIRIS lower"
+
+
+def test_paired_verdicts_say_when_the_seeds_do_not_separate():
+    from biris.gridworld.tradeoff import paired_verdicts
+
+    base = {"IS+BIRIS a=0": (0.0, 0.03, 0.4), "IS steps=1": (0.0, 0.01, 0.2)}
+    even = _tradeoff_cell("A", {**base, "IS+BIRIS a=1": (1.0, 0.02, 0.29)}, noise=1.0)
+    worse = _tradeoff_cell("A", {**base, "IS+BIRIS a=1": (1.0, 0.02, 0.6)}, noise=0.05)
+    outside = _tradeoff_cell("A", {**base, "IS+BIRIS a=1": (1.0, 0.05, 0.1)})
+    verdict = [paired_verdicts([c], reps=300)[0]["verdict"] for c in (even, worse, outside)]
+    assert verdict == ["no clear difference", "remedies lower", "outside the remedies' range"]
+
+
+def test_interpolation_per_resample_is_numpys():
+    from biris.gridworld.tradeoff import _interp_columns
+
+    rng = np.random.default_rng(3)
+    xs, ys = rng.uniform(0, 1, (5, 200)), rng.normal(size=(5, 200))
+    x = rng.uniform(-0.2, 1.2, 200)
+    got = _interp_columns(x, xs, ys)
+    for b in range(200):
+        o = np.argsort(xs[:, b])
+        inside = xs[:, b].min() <= x[b] <= xs[:, b].max()
+        want = np.interp(x[b], xs[o, b], ys[o, b]) if inside else np.nan
+        np.testing.assert_allclose(got[b], want, rtol=1e-12, atol=1e-12)
 
 
 def test_random_layout_task_needs_a_layout_seed(tmp_path, capsys):

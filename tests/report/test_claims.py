@@ -191,3 +191,20 @@ def test_one_row_per_claim_judged_at_the_largest_budget():
     # of two sweeps of equal steps, the one with more seeds judges; then more tasks
     more = mujoco(figs, steps=100_000, agg=agg, seeds=10)["t2"]
     assert claims_table({"b-large": large["t2"], "c-more": more})[0]["sweep"] == "c-more"
+
+
+def test_the_table1_sweep_with_the_most_seeds_judges():
+    def rows(seeds, wis_scale):
+        out = []
+        for k, task in enumerate(("5x5", "6x6", "8x8", "16x16")):
+            out += [t1_row(task, 30, "PG+IS", k + 1.0) | {"seeds": seeds},
+                    t1_row(task, 30, "PG+WIS", wis_scale * (k + 1)) | {"seeds": seeds}]
+        return out
+
+    few = {"layout": "table1", "table1_rows": rows(50, 2.0), "aggregates": {}}  # WIS larger
+    many = {"layout": "table1", "table1_rows": rows(200, 0.5), "aggregates": {}}
+    table = {r["claim"].split()[0]: r for r in claims_table({"a": few, "b": many})}
+    assert table["C4"]["verdict"] == "reproduced" and table["C4"]["sweep"] == "b"
+    assert table["C4"]["smaller budgets"] == "a" and "200 seeds" in table["C4"]["budget"]
+    (c4,) = [r for r in claims_by_budget({"a": few, "b": many}) if r["claim"].startswith("C4")]
+    assert c4["verdict"] == "not reproduced" and "50 seeds" in c4["budget"]

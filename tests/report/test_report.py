@@ -101,11 +101,19 @@ def test_report_sections_tables_and_figures(report):
     tr = summary["tr"]["tradeoff"]
     assert len(tr["verdicts"]) == 2 and tr["comparable"] <= 2
     assert {v["verdict"] for v in tr["verdicts"]} <= {"BIRIS lower", "remedies lower",
+                                                       "no clear difference",
                                                        "outside the remedies' range"}  # fmt: skip
+    assert tr["wins"] + tr["losses"] + tr["unclear"] == tr["comparable"]
     assert [r["steps"] for r in summary["gs"]["grad_steps"]][:2] == [2, 5]
-    assert "BIRIS has the lower |bias| in" in next(
+    assert f"of {tr['comparable']} points: BIRIS lower in {tr['wins']}" in next(
         r["evidence"] for r in summary["claims"] if r["claim"].startswith("C5")
     )
+    # two seed groups per cell: each figure per group, and the behaviour's J per group
+    spread = summary["t1"]["seed_sets"]
+    assert {r["method"] for r in spread} == {"PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS",
+                                             "J(pi_hat)"}  # fmt: skip
+    assert all(len([k for k in r if k.startswith("seeds ")]) == 2 for r in spread)
+    assert "### Between seed groups" in md
     figures = sorted((out / "figures").glob("*.png"))
     # curves: one task panel of 4.2 x 3.4 inches at 120 dpi; box plots: one 3.2 x 2.8 inch
     # panel per (task, m) cell at 110 dpi

@@ -35,6 +35,11 @@ def _seeds(first: int, n: int, minimum: int = 1) -> list[int]:
     return list(range(first, first + check_int("seeds", n, minimum=minimum)))
 
 
+def _group(spec: dict, seeds: list[int]) -> int:
+    """The shipped sweep's seeds per job (so that its jobs are the command's), at most all."""
+    return min(spec["seed_group"], len(seeds))
+
+
 def _finish(spec: dict, source: str, out: Path, run: _Run, csv_name: str, rows_of) -> str:
     shipped = shipped_spec(spec["name"].removesuffix("-quick").replace("-", "_"))
     sweep = sweep_of(spec, source, shipped)  # every job checked before any work
@@ -56,7 +61,9 @@ class Table1Command(_Run):
     sizes: tuple[int, ...] | None = None
     """Replay buffer sizes m (trajectories), each >= 2 (default: 30 40 50)."""
     seeds: int | None = None
-    """Runs per cell; seed k fixes network init and buffer; methods share both (default 50)."""
+    """Runs per cell; seed k fixes network init and buffer; methods share both (default 50,
+    the paper's count). Run in groups of 50: --seeds 200 gives the jobs of the shipped
+    table1_200seeds sweep, and the report adds how each figure moves between the groups."""
     first_seed: int = 0
     """Seeds are first_seed ... first_seed + seeds - 1."""
     alpha: float = 0.1
@@ -94,7 +101,7 @@ class Table1Command(_Run):
         if pick["sizes"] is not None:
             spec["grid"]["m"] = list(pick["sizes"])
         seeds = _seeds(self.first_seed, spec["seeds"] if pick["seeds"] is None else pick["seeds"])
-        spec.update(seeds=seeds, seed_group=len(seeds))
+        spec.update(seeds=seeds, seed_group=_group(spec, seeds))
         spec["fixed"].update(alpha=self.alpha, lr=self.lr, steps=self.steps, init=self.init,
                              sampler=self.sampler, delta=self.delta)  # fmt: skip
         if self.layout_seed is not None:
@@ -111,8 +118,9 @@ class TradeoffCommand(_Run):
     """MiniGrid task ids (default: the paper's six Empty tasks)."""
     m: int = 30
     """Replay buffer size."""
-    seeds: int = 50
-    """Runs per point (paired: every point of a task shares the seeds' networks and buffers)."""
+    seeds: int = 200
+    """Runs per point (paired: every point of a task shares the seeds' networks and buffers);
+    run in groups of 50, the jobs of the shipped sweep."""
     first_seed: int = 0
     """Seeds are first_seed ... first_seed + seeds - 1."""
     alphas: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
@@ -135,7 +143,7 @@ class TradeoffCommand(_Run):
         if self.tasks is not None:
             spec["grid"]["task"] = list(self.tasks)
         seeds = _seeds(self.first_seed, self.seeds, minimum=2)
-        spec.update(seeds=seeds, seed_group=len(seeds))
+        spec.update(seeds=seeds, seed_group=_group(spec, seeds))
         spec["fixed"].update(m=self.m, alphas=list(self.alphas), step_counts=list(self.step_counts),
                              lrs=list(self.lrs), lr=self.lr, steps=self.steps,
                              init=self.init)  # fmt: skip
@@ -171,7 +179,7 @@ class GradStepsCommand(_Run):
         if self.tasks is not None:
             spec["grid"]["task"] = list(self.tasks)
         seeds = _seeds(self.first_seed, self.seeds, minimum=2)
-        spec.update(seeds=seeds, seed_group=len(seeds))
+        spec.update(seeds=seeds, seed_group=_group(spec, seeds))
         spec["fixed"].update(m=self.m, checkpoints=sorted(set(self.checkpoints)),
                              alpha=self.alpha, lr=self.lr, init=self.init)  # fmt: skip
         return _finish(spec, "biris grad-steps", self.out, self, "grad_steps.csv",

@@ -81,6 +81,34 @@ def summarise(cell: CellResult, confidence: float = 0.95, seed: int = 0) -> list
     return rows
 
 
+def seed_set_rows(cell: CellResult, sets: Sequence[Sequence[int]]) -> list[dict]:
+    """How the relative reuse bias of each method moves between disjoint seed sets of a
+    cell: one row per method with the figure on each set (``"seeds a-b"``), on all of
+    them, the spread (largest minus smallest set) and whether the paper's figure lies
+    within the sets' range; one more row, ``"J(pi_hat)"``, holds the behaviour policy's
+    mean exact return per set (the figure's denominator moves with it)."""
+    pos = {s: k for k, s in enumerate(cell.seeds)}
+    idx = [np.array([pos[s] for s in seeds]) for seeds in sets]
+    names = [f"seeds {min(seeds)}-{max(seeds)}" for seeds in sets]
+    label = TASK_LABELS.get(cell.task, cell.task)
+    rows = []
+    for i, mt in enumerate(cell.methods):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            per = [float((cell.j_hat[i, k].mean() - cell.j[i, k].mean()) / cell.j[i, k].mean())
+                   for k in idx]  # fmt: skip
+            whole = float((cell.j_hat[i].mean() - cell.j[i].mean()) / cell.j[i].mean())
+        paper = PAPER_TABLE1.get((cell.task, cell.m, mt.name), math.nan)
+        within = None if math.isnan(paper) else bool(min(per) <= paper <= max(per))
+        rows.append({"task": label, "m": cell.m, "method": mt.name, **dict(zip(names, per)),
+                     "all": whole, "spread": max(per) - min(per), "paper": paper,
+                     "paper within range": within})  # fmt: skip
+    behaviour = [float(cell.j_behavior[k].mean()) for k in idx]
+    rows.append({"task": label, "m": cell.m, "method": "J(pi_hat)", **dict(zip(names, behaviour)),
+                 "all": float(cell.j_behavior.mean()), "spread": max(behaviour) - min(behaviour),
+                 "paper": math.nan, "paper within range": None})  # fmt: skip
+    return rows
+
+
 def _cell_text(row: dict) -> str:
     ours = format_value(row["rel_bias"], 2)
     paper = row["paper_rel_bias"]

@@ -1,11 +1,12 @@
 """What BIRIS buys: reuse bias against true improvement, and bias over gradient steps.
 
 A large alpha removes the reuse bias trivially by keeping the policy at pi_hat, so the
-bias alone says little. ``run_tradeoff`` puts, per task and estimator, three curves in
+bias alone says little. The trade-off puts, per task and estimator, three curves in
 the (true improvement, relative reuse bias) plane: BIRIS over alpha, and the simpler
 remedies without BIRIS, fewer gradient steps and a smaller learning rate. A BIRIS point
 *beats* the simple remedies when, at the same true improvement (linear interpolation
-along the remedies' curve), its relative reuse bias is smaller in absolute value.
+along the remedies' curve), its relative reuse bias is smaller in absolute value, by a
+paired bootstrap over the seeds that every recipe shares (``paired_verdicts``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import math
 import numpy as np
 
 from biris._plotting import new_figure, save_png
-from biris.gridworld.table1 import summarise
+from biris.gridworld.table1 import TASK_LABELS, summarise
 
 
 def _family(name: str) -> str:
@@ -24,45 +25,89 @@ def _family(name: str) -> str:
     return "fewer steps" if "steps=" in name else "smaller lr"
 
 
-def baseline_bias_at(rows: list[dict], improvement: float) -> float:
-    """Relative bias of the no-BIRIS remedies interpolated at a given true improvement.
+def _interp_columns(x: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Per column b, the curve through the points (xs[:, b], ys[:, b]) (any order) read
+    at x[b] by linear interpolation; NaN outside the points' range or where a point's y
+    is not finite."""
+    order = np.argsort(xs, axis=0, kind="stable")
+    xs, ys = np.take_along_axis(xs, order, 0), np.take_along_axis(ys, order, 0)
+    if len(xs) == 1:
+        return np.where(x == xs[0], ys[0], np.nan)
+    cols = np.arange(xs.shape[1])
+    k = np.clip(np.sum(xs <= x[None], axis=0) - 1, 0, len(xs) - 2)
+    x0, x1, y0, y1 = xs[k, cols], xs[k + 1, cols], ys[k, cols], ys[k + 1, cols]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(x1 > x0, (x - x0) / (x1 - x0), 0.0)
+    inside = (xs[0] <= x) & (x <= xs[-1]) & np.isfinite(ys).all(axis=0)
+    return np.where(inside, y0 + t * (y1 - y0), np.nan)
 
-    The remedies' points (fewer steps, smaller lr, and alpha = 0 at the base recipe)
-    are sorted by improvement; NaN outside their range.
+
+VERDICTS = ("BIRIS lower", "remedies lower", "no clear difference",
+            "outside the remedies' range")  # fmt: skip
+
+
+def _is_remedy(method) -> bool:
+    return "BIRIS" not in method.name or method.alpha == 0.0
+
+
+def paired_verdicts(cells, *, reps: int = 2000, confidence: float = 0.95, seed: int = 0
+                    ) -> list[dict]:  # fmt: skip
+    """For each BIRIS point (alpha > 0): its |relative bias| against the remedies' at the
+    same true improvement, with a paired bootstrap over the seeds.
+
+    Every recipe of a task shares each seed's network and buffer, so one resample of the
+    seeds serves them all: per resample, every recipe's relative bias (a ratio of means)
+    and true improvement are recomputed, the remedies' curve is interpolated at the BIRIS
+    point's improvement, and ``d = |bias(BIRIS)| - |bias(remedies)|``. The verdict is
+    "BIRIS lower" (or "remedies lower") when d < 0 (> 0) in at least a share
+    ``(1 + confidence) / 2`` of the resamples (a resample where the point falls outside
+    the remedies' range counts for neither side), else "no clear difference"; a point
+    outside the remedies' range on the full sample is "outside the remedies' range".
     """
-    pts = sorted((r["improvement"], r["rel_bias"]) for r in rows)
-    xs = np.array([p[0] for p in pts])
-    ys = np.array([p[1] for p in pts])
-    if not len(xs) or improvement < xs.min() or improvement > xs.max():
-        return math.nan
-    return float(np.interp(improvement, xs, ys))
-
-
-def verdicts(rows: list[dict]) -> list[dict]:
-    """For each BIRIS point with alpha > 0: its bias against the remedies' at equal improvement."""
+    rng = np.random.default_rng(seed)
+    need = (1 + confidence) / 2
+    q = 100 * (1 - confidence) / 2
     out = []
-    for task, est in dict.fromkeys((r["task"], r["estimator"]) for r in rows):
-        mine = [r for r in rows if r["task"] == task and r["estimator"] == est]
-        remedies = [r for r in mine if "BIRIS" not in r["method"] or r["alpha"] == 0.0]
-        for r in mine:
-            if "BIRIS" not in r["method"] or r["alpha"] == 0.0:
-                continue
-            ref = baseline_bias_at(remedies, r["improvement"])
-            if math.isnan(ref):
-                verdict = "outside the remedies' range"
-            else:
-                verdict = "BIRIS lower" if abs(r["rel_bias"]) < abs(ref) else "remedies lower"
-            out.append(
-                {
-                    "task": r["task"],
+    for cell in cells:
+        n = len(cell.seeds)
+        idx = np.concatenate([np.arange(n)[None], rng.integers(0, n, (reps, n))])
+        mean_j = cell.j[:, idx].mean(axis=-1)  # (methods, 1 + reps); column 0: the sample
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            rel = (cell.j_hat[:, idx].mean(axis=-1) - mean_j) / mean_j
+        rel = np.where(np.isfinite(rel), rel, np.nan)
+        impr = mean_j - cell.j_behavior[idx].mean(axis=-1)[None]
+        for est in dict.fromkeys(mt.estimator for mt in cell.methods):
+            mine = [i for i, mt in enumerate(cell.methods) if mt.estimator == est]
+            remedies = [i for i in mine if _is_remedy(cell.methods[i])]
+            for i in mine:
+                if i in remedies:
+                    continue
+                ref = _interp_columns(impr[i], impr[remedies], rel[remedies])
+                d = np.abs(rel[i]) - np.abs(ref)
+                boot = d[1:]
+                if np.isnan(d[0]):
+                    verdict, lo, hi = VERDICTS[3], math.nan, math.nan
+                else:
+                    lo, hi = (np.nanpercentile(boot, [q, 100 - q]) if np.isfinite(boot).any()
+                              else (math.nan, math.nan))  # fmt: skip
+                    if np.mean(boot < 0) >= need:
+                        verdict = VERDICTS[0]
+                    elif np.mean(boot > 0) >= need:
+                        verdict = VERDICTS[1]
+                    else:
+                        verdict = VERDICTS[2]
+                out.append({
+                    "task": TASK_LABELS.get(cell.task, cell.task),
                     "estimator": est,
-                    "alpha": r["alpha"],
-                    "improvement": r["improvement"],
-                    "rel. bias (BIRIS)": r["rel_bias"],
-                    "rel. bias (remedies, same improvement)": ref,
+                    "alpha": cell.methods[i].alpha,
+                    "improvement": float(impr[i, 0]),
+                    "rel. bias (BIRIS)": float(rel[i, 0]),
+                    "rel. bias (remedies, same improvement)": float(ref[0]),
+                    "|BIRIS| - |remedies|": float(d[0]),
+                    "ci_low": float(lo),
+                    "ci_high": float(hi),
                     "verdict": verdict,
-                }
-            )
+                })  # fmt: skip
     return out
 
 

@@ -202,7 +202,7 @@ def build_blocks(
         elif layout == "grad-steps":
             b, data = grad_steps_section(store, name, jobs, figs)
         elif layout == "tradeoff":
-            b, data = tradeoff_section(store, name, jobs, figs)
+            b, data = tradeoff_section(store, name, jobs, figs, reps)
         elif layout == "table2":
             b, data = table2_section(store, name, jobs, figs, reps)
         elif layout == "curves":

@@ -1,7 +1,8 @@
 """The paper's claims C1-C11, each judged from a report's summary by a stated rule.
 
 Verdicts: "reproduced", "partly reproduced", "not reproduced", or "not testable at this
-budget" (with why). MiniGrid claims (C1-C6) count cells of the Table 1 sweep; MuJoCo
+budget" (with why). MiniGrid claims (C1-C6) count cells of a Table 1 sweep (the one with
+the most seeds judges; the others are shown as smaller budgets); MuJoCo
 claims (C7-C11) use rliable's probability of improvement P(X > Y) with its 95%
 stratified-bootstrap CI: reproduced when the CI lies on the claimed side of 0.5, not
 reproduced when it lies on the other side, not testable when it spans 0.5, when every
@@ -127,9 +128,11 @@ def _table1_claims(t1: dict, tradeoff: dict | None = None, name: str | None = No
         f"inside our 95% CI in {inside}/{len(pairs)}; mean true improvement PG+IS "
         f"{mean['PG+IS']:.4f} -> +BIRIS {mean['PG+IS+BIRIS']:.4f}, PG+WIS {mean['PG+WIS']:.4f} "
         f"-> +BIRIS {mean['PG+WIS+BIRIS']:.4f}; {p_text}. " + (
-            f"Against fewer or smaller steps at equal true improvement: BIRIS has the lower "
-            f"|bias| in {tradeoff['wins']} of {tradeoff['comparable']} points"
-            if tradeoff else "No tradeoff sweep in the store (fewer or smaller steps)"),
+            "Against fewer or smaller steps at equal true improvement (paired bootstrap, "
+            f"95%), of {tradeoff['comparable']} points: BIRIS lower in {tradeoff['wins']}, the "
+            f"remedies lower in {tradeoff['losses']}, no clear difference in "
+            f"{tradeoff['unclear']}" if tradeoff
+            else "No tradeoff sweep in the store (fewer or smaller steps)"),
         budget, verdict))  # fmt: skip
 
     delta = max(r["delta"] for r in rows)
@@ -137,8 +140,9 @@ def _table1_claims(t1: dict, tradeoff: dict | None = None, name: str | None = No
     out.append(_row(f"C6 Theorem 4's bound holds with frequency >= 1 - delta ({1 - delta:g})",
                     f"lowest coverage over {len(rows)} (cell, method) pairs: {cov:.3f}", budget,
                     "reproduced" if cov >= 1 - delta else "not reproduced"))  # fmt: skip
+    size = (min(seeds), len(tasks), len(sizes))  # more seeds judge first
     for r in out:
-        r["_sweep"] = name
+        r["_sweep"], r["_size"] = name, size
     return out
 
 
@@ -351,13 +355,13 @@ def _ablation_claims(summary: dict) -> list[dict]:
 
 def _judged(summary: dict) -> list[dict]:
     """Every claim at every budget judged, in the order C1 ... C11."""
-    t1 = next(((k, v) for k, v in summary.items() if v.get("layout") == "table1"), None)
+    t1 = [(k, v) for k, v in summary.items() if v.get("layout") == "table1"]
     has_mujoco = any(v.get("layout") in ("table2", "ablation") for v in summary.values())
-    if t1 is None and not has_mujoco:
+    if not t1 and not has_mujoco:
         return []
     tr = next((v["tradeoff"] for v in summary.values() if v.get("layout") == "tradeoff"
                and v.get("tradeoff")), None)  # fmt: skip
-    rows = _table1_claims(t1[1], tr, t1[0]) if t1 else []
+    rows = [r for name, data in t1 for r in _table1_claims(data, tr, name)]
     rows += _mujoco_claims(summary)
     order = {}  # C1 ... C11 as first met; a claim's budgets largest first (a stable sort)
     for r in rows:

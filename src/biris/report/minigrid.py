@@ -13,13 +13,20 @@ from biris.experiments.kinds import TABLE1_METRICS, Table1Kind
 from biris.experiments.store import Store
 from biris.experiments.sweep import file_slug
 from biris.gridworld.cell import CellResult
-from biris.gridworld.table1 import TASK_LABELS, box_plots, paper_layout, summarise
+from biris.gridworld.table1 import (
+    TASK_LABELS,
+    box_plots,
+    paper_layout,
+    seed_set_rows,
+    summarise,
+)
 from biris.gridworld.tradeoff import (
+    VERDICTS,
     grad_steps_plot,
     grad_steps_table,
+    paired_verdicts,
     tradeoff_plot,
     tradeoff_rows,
-    verdicts,
 )
 from biris.report.aggregates import finite, rliable_pairs, stack_runs
 from biris.report.common import group_jobs, value_of
@@ -103,6 +110,8 @@ def table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
             digits=3,
         ),  # fmt: skip
     ]
+    spread_blocks, spread = _seed_set_blocks(cells, jobs)
+    blocks += spread_blocks
     box = figs / f"{file_slug(sweep)}_boxplots.png"
     box_plots(cells, box)
     blocks.append(Figure(box, "J (blue) and J_hat (green) per method and cell; whiskers min to "
@@ -145,17 +154,69 @@ def table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
             ),  # fmt: skip
             Table(rows_p),
         ]
-    return blocks, {"table1_rows": rows, "aggregates": aggregates}
+    out = {"table1_rows": rows, "aggregates": aggregates}
+    if spread:
+        out["seed_sets"] = spread
+    return blocks, out
 
 
-def tradeoff_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict]:
+def _seed_set_blocks(cells, jobs) -> tuple[list[Block], list[dict]]:
+    """Where every cell ran in two or more seed groups (jobs): each figure per group."""
+    sets: dict[tuple, list] = {}
+    for group in group_jobs(jobs).values():
+        p = group[0]["params"]
+        sets[(p["task"], p["m"])] = sorted((tuple(j["seeds"]) for j in group), key=min)
+    if not cells or any(len(sets.get((c.task, c.m), ())) < 2 for c in cells):
+        return [], []
+    rows = [r for c in cells for r in seed_set_rows(c, sets[(c.task, c.m)])]
+    names = sorted({len(sets[(c.task, c.m)]) for c in cells})
+    sizes = sorted({len(x) for c in cells for x in sets[(c.task, c.m)]})
+    lines = []
+    for label, pick in (("PG+IS and PG+WIS", lambda me: "BIRIS" not in me),
+                        ("PG+IS+BIRIS and PG+WIS+BIRIS", lambda me: "BIRIS" in me)):  # fmt: skip
+        mine = [r for r in rows if r["method"] != "J(pi_hat)" and pick(r["method"])]
+        spreads = [r["spread"] for r in mine if np.isfinite(r["spread"])]
+        rel = [r["spread"] / abs(r["all"]) for r in mine
+               if np.isfinite(r["spread"]) and r["all"] != 0]  # fmt: skip
+        judged = [r["paper within range"] for r in mine if r["paper within range"] is not None]
+        if spreads:
+            lines.append(
+                f"{label}: the figure moves between groups by a median of "
+                f"{np.median(spreads):.3f} ({100 * np.median(rel):.0f}% of its all-seed "
+                f"value), at most {max(spreads):.3f}; the paper's figure lies within the "
+                f"groups' range in {sum(judged)}/{len(judged)} (cell, method) pairs."
+            )
+    blocks: list[Block] = [
+        Heading("Between seed groups", 3),
+        Para(
+            f"The same cells over {count(names, 'disjoint seed group')} of "
+            f"{count(sizes, 'seed')}: the relative reuse bias of each group, of all seeds, "
+            "and the spread (largest minus smallest group). A figure that one group gives "
+            "and another does not is a property of the seeds, not of the method. The row "
+            "J(pi_hat) is the behaviour policy's mean exact return per group, the figure's "
+            "denominator. " + " ".join(lines)
+        ),
+        Table(rows, digits=3),
+    ]
+    return blocks, rows
+
+
+def tradeoff_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Block], dict]:
     cells = table1_cells(store, jobs)
     if not cells:
         return [Para("No finished jobs yet.")], {}
     rows = tradeoff_rows(cells)
-    table = verdicts(rows)
-    wins = sum(v["verdict"] == "BIRIS lower" for v in table)
-    comparable = sum(v["verdict"] != "outside the remedies' range" for v in table)
+    table = paired_verdicts(cells, reps=reps)
+    counts = {v: sum(r["verdict"] == v for r in table) for v in VERDICTS}
+    comparable = len(table) - counts[VERDICTS[3]]
+    point_wins = sum(r["|BIRIS| - |remedies|"] < 0 for r in table)  # NaN compares False
+    shown = [
+        {k: v for k, v in r.items() if k not in ("|BIRIS| - |remedies|", "ci_low", "ci_high")}
+        | {"|BIRIS| - |remedies| [95% CI]": (
+            "-" if r["verdict"] == VERDICTS[3] else
+            f"{r['|BIRIS| - |remedies|']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]")}
+        for r in table
+    ]  # fmt: skip
     chosen = []
     for task, est in dict.fromkeys((r["task"], r["estimator"]) for r in rows):
         pts = [r for r in rows if r["task"] == task and r["estimator"] == est
@@ -174,10 +235,13 @@ def tradeoff_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict]
             f"m = {c.m}, {count(len(c.seeds), 'seed')}; every recipe of a task shares the seeds' "
             "networks and buffers. A BIRIS point is compared with the remedies without "
             "BIRIS (fewer steps, smaller lr) at the same true improvement J(trained) - "
-            f"J(pi_hat): **BIRIS has the lower |bias| in {wins} of {comparable} comparable "
-            "points.**"
+            "J(pi_hat), by a paired bootstrap over the seeds of d = |bias(BIRIS)| - "
+            f"|bias(remedies)| ({reps} resamples, 95%). Of {comparable} comparable points, "
+            f"**BIRIS is lower in {counts[VERDICTS[0]]}, the remedies in "
+            f"{counts[VERDICTS[1]]}, and {counts[VERDICTS[2]]} show no clear difference** "
+            f"(on point estimates alone BIRIS would be lower in {point_wins})."
         ),  # fmt: skip
-        Table(table),
+        Table(shown),
         Para(
             "The alpha with the smallest |bias| per task and estimator (chosen by "
             "outcome, declared as such), against the base recipe (alpha 0):"
@@ -189,7 +253,9 @@ def tradeoff_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict]
             "fewer steps, smaller lr (top: IS, bottom: WIS).",
         ),  # fmt: skip
     ]
-    return blocks, {"tradeoff": {"wins": wins, "comparable": comparable, "verdicts": table,
+    return blocks, {"tradeoff": {"wins": counts[VERDICTS[0]], "losses": counts[VERDICTS[1]],
+                                 "unclear": counts[VERDICTS[2]], "comparable": comparable,
+                                 "point_wins": point_wins, "verdicts": table,
                                  "chosen_alpha": chosen}}  # fmt: skip
 
 
