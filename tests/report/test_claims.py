@@ -197,8 +197,10 @@ def test_the_table1_sweep_with_the_most_seeds_judges():
     def rows(seeds, wis_scale):
         out = []
         for k, task in enumerate(("5x5", "6x6", "8x8", "16x16")):
-            out += [t1_row(task, 30, "PG+IS", k + 1.0) | {"seeds": seeds},
-                    t1_row(task, 30, "PG+WIS", wis_scale * (k + 1)) | {"seeds": seeds}]
+            out += [
+                t1_row(task, 30, "PG+IS", k + 1.0) | {"seeds": seeds},
+                t1_row(task, 30, "PG+WIS", wis_scale * (k + 1)) | {"seeds": seeds},
+            ]
         return out
 
     few = {"layout": "table1", "table1_rows": rows(50, 2.0), "aggregates": {}}  # WIS larger
