@@ -109,7 +109,8 @@ class CellResult:
 def task_mdp(task: str, layout_seed: int | None = None) -> GridMDP:
     """The task's MDP; with ``layout_seed``, the one layout of ``reset(seed=layout_seed)``.
 
-    A fixed layout makes tasks whose grid is random per reset (e.g. FourRooms) enumerable.
+    A fixed layout makes tasks whose grid or start is random per reset (e.g. FourRooms)
+    enumerable; a task with a fixed grid and start (e.g. DistShift1) needs none.
     """
     if layout_seed is None:
         return build_mdp(task)
@@ -136,12 +137,9 @@ def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
     if not tasks:
         raise InputError("tasks must list at least one task")
     for t in tasks:
-        try:  # raises ValueError naming the supported ids, or why it cannot be enumerated
-            task_mdp(t, layout_seed)
-        except ValueError as err:
-            if "layout changes" in str(err):
-                raise InputError(f"{err}; on the command line: --layout-seed N") from None
-            raise
+        # InputError naming the supported ids, or why it cannot be enumerated (a random
+        # layout or start: with both ways to fix it, layout_seed and --layout-seed)
+        task_mdp(t, layout_seed)
     return tasks
 
 

@@ -6,6 +6,11 @@ builder refuses (``ValueError`` with the reason) any task for which (cell, dir) 
 sufficient, fixed state: a layout that changes between resets, steps that change the
 grid or use randomness, objects the agent can carry, rewards of another form, or too
 many states.
+
+The initial-state distribution is EmptyEnv's reset logic, modelled exactly (a fixed start,
+or a uniform start over the empty cells and directions); for any other env class it is
+the start that the real env's seeded resets all give, and a start that changes between
+resets is refused. With ``fixed_seed`` the layout and start are those of one seed.
 """
 
 from __future__ import annotations
@@ -27,8 +32,20 @@ __all__ = [
 
 SUPPORTED_TASKS: tuple[str, ...] = PAPER_TABLE1_TASKS
 
-# Number of extra seeds reset to check that the grid layout does not depend on the seed.
-_LAYOUT_CHECK_SEEDS = 8
+# Number of extra seeded resets compared with ``reset(seed=seed)``: the grid layout, and
+# (for env classes whose reset logic is not modelled) the start, must be the same in all
+# of them. Assumed: a layout or start that is the same over these 1 + 32 seeded resets is
+# fixed. A uniform random choice among n >= 2 layouts or starts passes unnoticed with
+# probability n**-32 <= 2.4e-10; a choice that is almost never made (or that no seed in
+# seed ... seed + 32 makes) can pass.
+_RESET_CHECK_SEEDS = 32
+
+# How a refused task can still be built: on the one layout and start of one seed.
+_USE_A_FIXED_LAYOUT = (
+    "use a fixed layout, the one of reset(seed=N) that every episode then uses: "
+    "layout_seed=N in Python (build_mdp(task, seed=N, fixed_seed=True)), --layout-seed N "
+    "on the command line"
+)
 
 
 def goal_reward(t, max_steps: int):
@@ -138,7 +155,7 @@ def _registered_minigrid_ids() -> list[str]:
 def _unknown(task_id: str, why: str) -> InputError:
     return InputError(
         f"{why}: {task_id!r}. Supported task ids: {', '.join(SUPPORTED_TASKS)} "
-        "(other deterministic MiniGrid tasks over a fixed grid may also be built)."
+        "(other deterministic MiniGrid tasks with a fixed grid and start may also be built)."
     )
 
 
@@ -168,11 +185,18 @@ def _grid_state(grid) -> list:
     return [None if o is None else (o, o.encode()) for o in grid.grid]
 
 
-def _init_support(u, task_id: str, fixed_seed: bool) -> dict[tuple[int, int, int], float]:
-    """Initial-state distribution, derived from the env's reset logic."""
+def _agent_state(u) -> tuple[int, int, int]:
+    return int(u.agent_pos[0]), int(u.agent_pos[1]), int(u.agent_dir)
+
+
+def _init_support(
+    u, task_id: str, fixed_seed: bool, starts: set[tuple[int, int, int]]
+) -> dict[tuple[int, int, int], float]:
+    """Initial-state distribution: EmptyEnv's reset logic exactly, else the one start
+    that every reset of the layout check gave (``starts``)."""
     from minigrid.envs.empty import EmptyEnv
 
-    start = (int(u.agent_pos[0]), int(u.agent_pos[1]), int(u.agent_dir))
+    start = _agent_state(u)
     if fixed_seed:
         return {start: 1.0}
     if type(u) is EmptyEnv:
@@ -189,10 +213,13 @@ def _init_support(u, task_id: str, fixed_seed: bool) -> dict[tuple[int, int, int
         ]
         p = 1.0 / (4 * len(cells))
         return {(x, y, d): p for (x, y) in cells for d in range(4)}
+    if starts == {start}:  # the same start in every seeded reset: taken as fixed
+        return {start: 1.0}
     raise InputError(
-        f"cannot enumerate {task_id}: the initial-state distribution of "
-        f"{type(u).__name__} is not known to biris (only EmptyEnv's reset logic is "
-        "modelled); pass fixed_seed=True to use the single start state of reset(seed=seed)"
+        f"cannot enumerate {task_id}: its start changes between resets "
+        f"({len(starts)} starts over {_RESET_CHECK_SEEDS + 1} seeds) and the start "
+        f"distribution of {type(u).__name__} is not known to biris (only EmptyEnv's is "
+        f"modelled); {_USE_A_FIXED_LAYOUT}"
     )
 
 
@@ -208,27 +235,30 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
     n_actions = int(u.action_space.n)
     max_steps = int(u.max_steps)
 
-    # 1. The layout must not depend on the reset seed (unless the caller fixes the seed).
+    # 1. The layout must not depend on the reset seed (unless the caller fixes the seed);
+    # the starts of the same resets are the evidence for a fixed start.
+    starts: set[tuple[int, int, int]] = set()
     if not fixed_seed:
         u.reset(seed=seed)
         grid0 = u.grid.encode()
-        for k in range(1, _LAYOUT_CHECK_SEEDS + 1):
+        starts.add(_agent_state(u))
+        for k in range(1, _RESET_CHECK_SEEDS + 1):
             u.reset(seed=seed + k)
             if not np.array_equal(u.grid.encode(), grid0):
                 raise InputError(
                     f"cannot enumerate {task_id}: its grid layout changes between resets "
                     f"(seed {seed} vs {seed + k}), so (cell, dir) of one fixed grid is not "
-                    "the state; pass fixed_seed=True to build the MDP of the layout that "
-                    "reset(seed=seed) generates (every episode must then use that seed)"
+                    f"the state; {_USE_A_FIXED_LAYOUT}"
                 )
+            starts.add(_agent_state(u))
     u.reset(seed=seed)
     grid0 = u.grid.encode()
     grid0_state = _grid_state(u.grid)
     if u.carrying is not None:
         raise InputError(f"cannot enumerate {task_id}: the agent starts carrying an object")
 
-    init = _init_support(u, task_id, fixed_seed)
-    start = (int(u.agent_pos[0]), int(u.agent_pos[1]), int(u.agent_dir))
+    init = _init_support(u, task_id, fixed_seed, starts)
+    start = _agent_state(u)
     if start not in init:
         raise InputError(
             f"cannot enumerate {task_id}: reset(seed={seed}) starts at {start}, outside the "
@@ -244,8 +274,7 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
         u.step_count = 0
         u._np_random = rng  # the step must not depend on the env's random stream
         obs, r, term, trunc, _ = u.step(a)
-        pos = (int(u.agent_pos[0]), int(u.agent_pos[1]), int(u.agent_dir))
-        return pos, float(r), bool(term), obs["image"], u.carrying
+        return _agent_state(u), float(r), bool(term), obs["image"], u.carrying
 
     # 2. Breadth-first enumeration of the states reachable from the initial support.
     saved_rng = u._np_random
@@ -377,11 +406,14 @@ def build_mdp(
 
     Args:
         task_id: a gymnasium id; ``SUPPORTED_TASKS`` are checked against the env in the
-            test suite, other deterministic MiniGrid tasks over a fixed grid also work.
+            test suite, other deterministic MiniGrid tasks with a fixed grid and a fixed
+            start (e.g. DistShift1) also work. The start of EmptyEnv's random-start tasks
+            is modelled (uniform); any other start that changes between resets is refused.
         seed: the seed of the ``reset`` used to read the layout.
         fixed_seed: build the MDP of the single layout and start state that
-            ``reset(seed=seed)`` generates (for tasks such as FourRooms whose layout is
-            random). Every episode of the real env must then be reset with this seed.
+            ``reset(seed=seed)`` generates (for tasks such as FourRooms whose layout or
+            start is random). Every episode of the real env must then be reset with this
+            seed.
         max_states: refuse tasks with more reachable (cell, dir) states.
 
     Raises:
