@@ -35,10 +35,13 @@ def random_table_policy(mdp, seed: int, greedy: tuple = (0.3, 0.7)) -> np.ndarra
 
 # Real-env Monte-Carlo samples, shared by several test modules (the real env is slow):
 # task -> (episodes, greedy range of the sampled policy). The 5x5 policy is weak (about
-# 77% reach the goal, the rest is truncated), the Random-6x6 one strong but short.
+# 77% reach the goal, the rest is truncated), the Random-6x6 one strong but short. On
+# DistShift1 (not EmptyEnv: start read from the real env) about 65% reach the goal and
+# most of the rest end in lava.
 MC_TASKS = {
     "MiniGrid-Empty-5x5-v0": (500, (0.0, 0.2)),
     "MiniGrid-Empty-Random-6x6-v0": (2000, (0.15, 0.5)),
+    "MiniGrid-DistShift1-v0": (1000, (0.3, 0.7)),
 }
 
 

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import minigrid  # noqa: F401
 import numpy as np
 import pytest
-from conftest import random_table_policy
+from conftest import random_table_policy, shortest_path_actions
 
 from biris.gridworld import (
     build_mdp,
@@ -77,14 +77,21 @@ def test_matches_dense_float64_reference(task):
 
 
 @pytest.mark.parametrize(
-    "task", ["MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0", "MiniGrid-Empty-16x16-v0"]
+    "task",
+    [
+        "MiniGrid-Empty-5x5-v0",
+        "MiniGrid-Empty-8x8-v0",
+        "MiniGrid-Empty-16x16-v0",
+        "MiniGrid-DistShift1-v0",  # not EmptyEnv: its start is read from the real env
+    ],
 )
 def test_deterministic_policy_equals_one_real_episode(task):
-    """Deterministic start, dynamics and policy: J is the return of one real episode."""
+    """Deterministic start, dynamics and policy: J is the return of one real episode
+    (three forward-heavy random policies, and a shortest path to the goal)."""
     mdp = build_mdp(task)
     rng = np.random.default_rng(3)
-    for _ in range(3):
-        actions = rng.choice([0, 1, 2, 2, 2], size=mdp.n_states)  # forward-heavy
+    policies = [rng.choice([0, 1, 2, 2, 2], size=mdp.n_states) for _ in range(3)]
+    for actions in [*policies, shortest_path_actions(mdp)]:
         env = gym.make(task)
         env.reset(seed=0)
         u = env.unwrapped
@@ -98,7 +105,7 @@ def test_deterministic_policy_equals_one_real_episode(task):
         pi = np.eye(7)[actions]
         ev = exact_evaluation(mdp, pi)
         assert float(ev.expected_return) == pytest.approx(total, abs=1e-5)
-        assert float(ev.goal_probability) == pytest.approx(float(term), abs=1e-6)
+        assert float(ev.goal_probability) == pytest.approx(float(term and r > 0), abs=1e-6)
         assert float(ev.expected_length) == pytest.approx(steps, rel=1e-6)
 
 

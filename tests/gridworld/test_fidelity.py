@@ -15,10 +15,15 @@ def _agent(u):
     return int(u.agent_pos[0]), int(u.agent_pos[1]), int(u.agent_dir)
 
 
-@pytest.mark.parametrize("task", SUPPORTED_TASKS)
+# Tasks with a fixed grid and start that are not EmptyEnv: lava, no layout seed.
+FIXED_START_TASKS = ("MiniGrid-DistShift1-v0", "MiniGrid-DistShift2-v0")
+
+
+@pytest.mark.parametrize("task", SUPPORTED_TASKS + FIXED_START_TASKS)
 def test_every_transition_and_observation(task):
     """Put the real (wrapped) env in every state at a random step count, take every
-    action, and compare position, direction, image, reward and termination."""
+    action, and compare position, direction, image, reward and termination (a terminal
+    step that does not enter the goal, into lava, pays nothing)."""
     mdp = build_mdp(task)
     rng = np.random.default_rng(0)
     env = gym.make(task)
@@ -31,12 +36,13 @@ def test_every_transition_and_observation(task):
             u.agent_pos, u.agent_dir, u.step_count = (int(x), int(y)), int(d), k
             obs, r, term, trunc, _ = env.step(a)
             nxt = mdp.next_state[s, a]
-            assert term == (nxt == mdp.n_states) == mdp.enters_goal[s, a]
+            assert term == (nxt == mdp.n_states)
             assert not trunc
             if term:
-                assert r == pytest.approx(mdp.goal_reward(k), abs=1e-12)
+                want = mdp.goal_reward(k) if mdp.enters_goal[s, a] else 0.0
+                assert r == pytest.approx(want, abs=1e-12)
             else:
-                assert r == 0
+                assert r == 0 and not mdp.enters_goal[s, a]
                 assert _agent(u) == tuple(mdp.cells_dirs[nxt])
                 # The image returned by the real step is the table's image of nxt.
                 np.testing.assert_array_equal(obs["image"], mdp.obs[nxt])
@@ -99,15 +105,21 @@ def test_random_start_distribution_matches_resets(task):
     assert p > 1e-3, p
 
 
-@pytest.mark.parametrize("task", ["MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-16x16-v0"])
+@pytest.mark.parametrize(
+    "task", ["MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-16x16-v0", *FIXED_START_TASKS]
+)
 def test_fixed_start(task):
     mdp = build_mdp(task)
     env = gym.make(task)
-    starts = set()
-    for seed in range(20):
+    starts, grids = set(), set()
+    for seed in [*range(20), 10**6]:  # also seeds beyond the builder's reset check
         env.reset(seed=seed)
         starts.add(_agent(env.unwrapped))
-    assert starts == {(1, 1, 0)}
+        grids.add(env.unwrapped.grid.encode().tobytes())
+    env.reset()  # and an unseeded reset
+    starts.add(_agent(env.unwrapped))
+    env.close()
+    assert starts == {(1, 1, 0)} and grids == {mdp.grid.tobytes()}
     assert mdp.init_dist[mdp.state_of(1, 1, 0)] == 1.0
 
 

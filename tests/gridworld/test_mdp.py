@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
+import minigrid  # noqa: F401
 import numpy as np
 import pytest
 
@@ -111,9 +113,52 @@ def test_unknown_task_lists_supported_ids(bad):
         assert task in str(err.value)
 
 
-def test_random_layout_refused_unless_seed_fixed():
-    with pytest.raises(ValueError, match="layout changes between resets"):
-        build_mdp("MiniGrid-FourRooms-v0")
+@pytest.mark.parametrize("task", ["MiniGrid-DistShift1-v0", "MiniGrid-DistShift2-v0"])
+def test_fixed_grid_and_start_builds_without_a_seed(task):
+    # DistShift: fixed walls, lava strips and goal; start (1, 1) facing east.
+    mdp = build_mdp(task)
+    assert not mdp.fixed_seed
+    assert mdp.init_dist[mdp.state_of(1, 1, 0)] == 1.0 and mdp.init_dist.sum() == 1.0
+    terminal = mdp.next_state == mdp.n_states
+    assert mdp.enters_goal.sum() == 2  # from the two cells next to the goal, facing it
+    assert (terminal & ~mdp.enters_goal).sum() >= 1  # into lava
+
+
+@pytest.mark.parametrize("task", ["MiniGrid-FourRooms-v0", "MiniGrid-LavaGapS5-v0"])
+def test_random_layout_refused_unless_seed_fixed(task):
+    # FourRooms: random walls, start and goal; LavaGapS5: a random gap in the lava.
+    with pytest.raises(ValueError, match="layout changes between resets") as err:
+        build_mdp(task)
+    msg = str(err.value)
+    assert "\n" not in msg
+    for way in ("layout_seed=N", "fixed_seed=True", "--layout-seed N"):
+        assert way in msg
+    assert build_mdp(task, seed=1, fixed_seed=True).init_dist.max() == 1.0
+
+
+@pytest.fixture
+def random_start_task():
+    """DistShift1's fixed grid with ``place_agent``'s random start (not modelled)."""
+    task = "MiniGrid-DistShift1-RandomStart-test-v0"
+    gym.register(task, entry_point="minigrid.envs:DistShiftEnv",
+                 kwargs={"agent_start_pos": None})  # fmt: skip
+    yield task
+    gym.registry.pop(task)
+
+
+def test_random_start_refused_unless_seed_fixed(random_start_task):
+    with pytest.raises(ValueError, match="start changes between resets") as err:
+        build_mdp(random_start_task)
+    msg = str(err.value)
+    assert "\n" not in msg and "DistShiftEnv" in msg
+    for way in ("layout_seed=N", "fixed_seed=True", "--layout-seed N"):
+        assert way in msg
+    mdp = build_mdp(random_start_task, seed=2, fixed_seed=True)
+    env = gym.make(random_start_task)
+    env.reset(seed=2)
+    u = env.unwrapped
+    assert mdp.init_dist[mdp.state_of(*u.agent_pos, u.agent_dir)] == 1.0
+    env.close()
 
 
 def test_carried_objects_refused():

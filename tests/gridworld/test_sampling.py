@@ -26,7 +26,8 @@ def _check_consistent(mdp, buf, pi_hat):
     np.testing.assert_array_equal(counts.sum((-1, -2)), lengths)
     assert (counts[..., np.asarray(pi_hat) == 0] == 0).all()
     assert ((lengths >= 1) & (lengths <= mdp.max_steps)).all()
-    np.testing.assert_array_equal(lengths[~reached], mdp.max_steps)
+    if not ((mdp.next_state == mdp.n_states) & ~mdp.enters_goal).any():  # no lava:
+        np.testing.assert_array_equal(lengths[~reached], mdp.max_steps)  # truncated
     np.testing.assert_allclose(returns[reached], mdp.goal_reward(lengths[reached] - 1), rtol=1e-6)
     assert (returns[~reached] == 0).all()
 
