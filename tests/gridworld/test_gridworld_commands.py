@@ -125,9 +125,31 @@ def test_verdicts_compare_within_one_task_and_estimator():
 def test_random_layout_task_needs_a_layout_seed(tmp_path, capsys):
     fr = "MiniGrid-FourRooms-v0"
     assert main(["table1", "--tasks", fr, "--out", str(tmp_path / "a")]) == 2
-    assert "layout" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "layout changes between resets" in err[-1] and "--layout-seed N" in err[-1]
     argv = ["table1", "--tasks", fr, "--layout-seed", "0", "--sizes", "2", "--seeds", "2",
             "--steps", "2", "--out", str(tmp_path / "b")]  # fmt: skip
     assert main([*argv, "--no-progress"]) == 0
     rows = list(csv.DictReader((tmp_path / "b" / "table1.csv").open()))
     assert len(rows) == 4 and all(float(r["mean_j"]) > 0 for r in rows)
+
+
+@pytest.mark.parametrize("command", ["table1", "tradeoff", "grad-steps"])
+def test_tasks_accepted_with_and_without_a_layout_seed(command, tmp_path, capsys, monkeypatch):
+    """Every job is checked before any work: DistShift1 (fixed grid and start) passes as it
+    is, FourRooms only with --layout-seed, which each command passes on to its jobs."""
+    import biris.cli.minigrid as cli
+
+    swept = []
+    monkeypatch.setattr(
+        cli, "run_and_report", lambda sweep, **_: swept.append(sweep) or ("", {}, [])
+    )
+    small = ["--seeds", "2", "--out", str(tmp_path / "o")]
+    fr = "MiniGrid-FourRooms-v0"
+    assert main([command, "--tasks", "MiniGrid-DistShift1-v0", *small]) == 0
+    assert main([command, "--tasks", fr, *small]) == 2
+    assert "--layout-seed N" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert main([command, "--tasks", fr, "--layout-seed", "3", *small]) == 0
+    assert len(swept) == 2
+    assert [j.params.get("layout_seed") for j in swept[0].jobs] == [None] * len(swept[0].jobs)
+    assert {j.params["layout_seed"] for j in swept[1].jobs} == {3}

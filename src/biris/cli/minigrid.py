@@ -51,8 +51,8 @@ class Table1Command(_Run):
     """Table 1: relative reuse bias of PG+IS/WIS with and without BIRIS on MiniGrid (Sec. 5.2)."""
 
     tasks: tuple[str, ...] | None = None
-    """MiniGrid task ids (any deterministic MiniGrid task over a fixed grid; default: the
-    paper's six Empty tasks)."""
+    """MiniGrid task ids (any deterministic MiniGrid task with a fixed grid and start, or
+    one layout of a random one with --layout-seed; default: the paper's six Empty tasks)."""
     sizes: tuple[int, ...] | None = None
     """Replay buffer sizes m (trajectories), each >= 2 (default: 30 40 50)."""
     seeds: int | None = None
@@ -72,8 +72,9 @@ class Table1Command(_Run):
     delta: float = 0.05
     """Theorem 4's failure probability, in (0, 1)."""
     layout_seed: int | None = None
-    """Use the one layout of reset(seed=layout_seed): makes random-layout tasks such as
-    MiniGrid-FourRooms-v0 enumerable. Default: the task's own (fixed) grid."""
+    """Use the one layout and start of reset(seed=layout_seed): makes tasks whose layout or
+    start is random, such as MiniGrid-FourRooms-v0, enumerable. Default: the task's own
+    (fixed) grid and start."""
     quick: bool = False
     """A small subset (5x5 and 8x8, m = 30, 20 seeds) in well under a minute; refused
     together with --tasks, --sizes or --seeds."""
@@ -127,6 +128,8 @@ class TradeoffCommand(_Run):
     """Base number of gradient steps."""
     init: Literal["torch", "flax"] = "torch"
     """CNN initialisation."""
+    layout_seed: int | None = None
+    """Use the one layout and start of reset(seed=layout_seed), as in biris table1."""
     out: Path = Path("out/tradeoff")
     """Output folder: report.md, report.html, summary.json, tradeoff.csv, figures/."""
 
@@ -139,6 +142,8 @@ class TradeoffCommand(_Run):
         spec["fixed"].update(m=self.m, alphas=list(self.alphas), step_counts=list(self.step_counts),
                              lrs=list(self.lrs), lr=self.lr, steps=self.steps,
                              init=self.init)  # fmt: skip
+        if self.layout_seed is not None:
+            spec["fixed"]["layout_seed"] = self.layout_seed
         return _finish(spec, "biris tradeoff", self.out, self, "tradeoff.csv",
                        lambda data: data.get("tradeoff", {}).get("verdicts", []))  # fmt: skip
 
@@ -163,6 +168,8 @@ class GradStepsCommand(_Run):
     """Adam learning rate."""
     init: Literal["torch", "flax"] = "torch"
     """CNN initialisation."""
+    layout_seed: int | None = None
+    """Use the one layout and start of reset(seed=layout_seed), as in biris table1."""
     out: Path = Path("out/grad_steps")
     """Output folder: report.md, report.html, summary.json, grad_steps.csv, figures/."""
 
@@ -174,5 +181,7 @@ class GradStepsCommand(_Run):
         spec.update(seeds=seeds, seed_group=len(seeds))
         spec["fixed"].update(m=self.m, checkpoints=sorted(set(self.checkpoints)),
                              alpha=self.alpha, lr=self.lr, init=self.init)  # fmt: skip
+        if self.layout_seed is not None:
+            spec["fixed"]["layout_seed"] = self.layout_seed
         return _finish(spec, "biris grad-steps", self.out, self, "grad_steps.csv",
                        lambda data: data.get("grad_steps", []))  # fmt: skip

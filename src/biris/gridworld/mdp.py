@@ -43,8 +43,8 @@ _RESET_CHECK_SEEDS = 32
 # How a refused task can still be built: on the one layout and start of one seed.
 _USE_A_FIXED_LAYOUT = (
     "use a fixed layout, the one of reset(seed=N) that every episode then uses: "
-    "layout_seed=N in Python (build_mdp(task, seed=N, fixed_seed=True)), --layout-seed N "
-    "on the command line"
+    "layout_seed=N in Python or a sweep file (build_mdp(task, seed=N, fixed_seed=True)), "
+    "--layout-seed N on the command line"
 )
 
 
