@@ -13,9 +13,15 @@
 - ``biris_loss``: ``L_BIRIS = L_RL + alpha * L`` (Sec. 4.2).
 
 ``|1 - exp(x)|`` is evaluated as ``|expm1(x)|``: exact near x = 0, +inf (not NaN) for
-ratios beyond the float range. Its gradient at x = 0 (pi == pi_hat) is the subgradient
-0, as PyTorch's ``abs`` gives (``jax.numpy.abs`` would give 1 there, a full step away
-from pi_hat before the policy has moved).
+ratios beyond the float range.
+
+The gradient at a ratio of exactly 1 (x = 0) is a convention. The trajectory-level forms
+(``biris_penalty``, ``biris_penalty_from_weights``) take the subgradient 0 there, as the
+paper's PyTorch code does: the first step from pi = pi_hat is then the estimator's step
+alone. ``state_biris_penalty`` keeps ``jax.numpy.abs``'s gradient 1 at x = 0, with which
+the MuJoCo results of ``docs/results/`` were obtained; exact ratios of 1 occur there on
+the first updates after the warm-up, whose stored ``log pi_hat`` came from the same,
+not yet updated actor.
 """
 
 from __future__ import annotations
@@ -51,7 +57,7 @@ def biris_penalty_from_weights(log_weights, *, mask=None) -> jax.Array:
     if mask is None:
         check_no_nan("log_weights", log_weights)
         return _mean_abs_expm1(log_weights)
-    return state_biris_penalty(log_weights, mask=mask)
+    return _masked_mean("log_weights", _abs_expm1, log_weights, mask)
 
 
 def _abs_expm1(x):
@@ -74,15 +80,22 @@ def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
     log_ratio = jnp.asarray(log_ratio)
     if log_ratio.size == 0:
         raise InputError("empty batch: log_ratio has no entries")
-    check_no_nan("log_ratio", log_ratio, mask)
+    abs_expm1 = lambda x: jnp.abs(jnp.expm1(x))  # noqa: E731  (gradient 1 at x = 0)
     if mask is None:
-        return jnp.mean(_abs_expm1(log_ratio))
+        check_no_nan("log_ratio", log_ratio)
+        return jnp.mean(abs_expm1(log_ratio))
+    return _masked_mean("log_ratio", abs_expm1, log_ratio, mask)
+
+
+def _masked_mean(name: str, terms_of, x, mask):
+    """Mean of ``terms_of(x)`` over the entries where ``mask`` is True."""
     mask = jnp.asarray(mask, dtype=bool)
-    check_same_shape("mask", mask, "log_ratio", log_ratio)
+    check_same_shape("mask", mask, name, x)
+    check_no_nan(name, x, mask)
     if is_concrete(mask) and not bool(mask.any()):
         raise InputError("empty batch: mask selects no entries")
     # mask before expm1: a huge masked-out entry would otherwise give inf * 0 = NaN gradients
-    terms = _abs_expm1(jnp.where(mask, log_ratio, 0.0))
+    terms = terms_of(jnp.where(mask, x, 0.0))
     return jnp.sum(jnp.where(mask, terms, 0.0)) / jnp.sum(mask)
 
 
