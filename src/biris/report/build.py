@@ -41,6 +41,7 @@ import numpy as np
 
 from biris import __version__
 from biris._format import count
+from biris._provenance import short_revision
 from biris.agents.result import diverged_records, diverged_text
 from biris.errors import InputError
 from biris.experiments.store import Store
@@ -182,7 +183,7 @@ def build_blocks(
             counts[j["status"]] += 1
         diverged = [j for j in jobs if j["status"] == "done" and j["info"].get("diverged")]
         n_div = len(diverged)
-        revs = sorted({j["git_revision"][:10] for j in jobs if j.get("git_revision")})
+        revs = sorted({short_revision(j["git_revision"]) for j in jobs if j.get("git_revision")})
         titles[name] = f"Sweep `{name}` ({layout})"
         sec: list[Block] = [Heading(titles[name])]
         desc = sw["spec"].get("description", "")
