@@ -62,8 +62,8 @@ def test_a_sweep_loaded_with_overrides_stores_them():
 
 def test_shipped_sweeps_expand():
     counts = {"table1.toml": 18, "table2.toml": 300, "ablate_clip.toml": 40,
-              "ablate_alpha.toml": 30, "smoke.toml": 6, "tradeoff.toml": 6,
-              "grad_steps.toml": 2}  # fmt: skip
+              "ablate_alpha.toml": 30, "smoke.toml": 6, "tradeoff.toml": 24,
+              "grad_steps.toml": 2, "table1_200seeds.toml": 72}  # fmt: skip
     for name, n in counts.items():
         assert len(load_sweep(ROOT / "sweeps" / name).jobs) == n, name
     for path in (ROOT / "sweeps" / "reduced").glob("*.toml"):

@@ -69,27 +69,33 @@ def test_fewer_steps_in_one_batch_equal_a_separate_run():
     np.testing.assert_allclose(ckpt[1].j[0], mixed.j[1], rtol=1e-5)
 
 
-@pytest.mark.parametrize("estimator", ["is", "wis"])
-def test_first_biris_gradient_is_exactly_zero_at_pi_hat(estimator):
+@pytest.fixture(scope="module")
+def first_steps():
+    """IS and WIS with alpha 0 and 3, evaluated after 1 and 2 steps (one compiled step);
+    and alpha 3 trained for 2 steps straight."""
+
+    def run(alpha, **kw):
+        methods = [Method("is", "is", alpha, 1e-4, 2), Method("wis", "wis", alpha, 1e-4, 2)]
+        return run_cell(TASK, 6, [1, 2], methods, **kw)
+
+    return run(0.0, checkpoints=[1, 2]), run(3.0, checkpoints=[1, 2]), run(3.0)
+
+
+def test_first_biris_gradient_is_exactly_zero_at_pi_hat(first_steps):
     # At step 0 pi == pi_hat: the log-weights are exactly 0 and the penalty's gradient
     # (the subgradient 0 of |1 - w| at w = 1) adds exactly nothing, so one step with BIRIS
     # is one step without it, bit for bit (the same program: alpha is an input). From the
     # second step on the penalty acts.
-    def j(alpha, steps):
-        methods = [Method("m", estimator, alpha, 1e-4, steps)]
-        return run_cell("MiniGrid-Empty-8x8-v0", 30, [0, 1, 2], methods).j
-
-    np.testing.assert_array_equal(j(3.0, 1), j(0.0, 1))
-    assert not np.array_equal(j(3.0, 2), j(0.0, 2))
+    without, with_biris, _ = first_steps
+    np.testing.assert_array_equal(with_biris[0].j, without[0].j)
+    assert not np.any(with_biris[1].j == without[1].j)
 
 
-def test_biris_reference_carries_across_checkpoint_segments():
+def test_biris_reference_carries_across_checkpoint_segments(first_steps):
     # the reference log pi_hat is set at step 0 only: a later segment does not reset it
-    method = Method("b", "is", 1.0, 1e-4, 99)
-    straight = run_cell(TASK, 6, [1, 2], [Method("b", "is", 1.0, 1e-4, 8)])
-    ckpt = run_cell(TASK, 6, [1, 2], [method], checkpoints=[3, 8])
-    np.testing.assert_allclose(ckpt[1].j, straight.j, rtol=1e-5)
-    np.testing.assert_allclose(ckpt[1].eps2, straight.eps2, rtol=1e-4)
+    _, segments, straight = first_steps
+    np.testing.assert_allclose(segments[1].j, straight.j, rtol=1e-5)
+    np.testing.assert_allclose(segments[1].eps2, straight.eps2, rtol=1e-4)
 
 
 def test_counts_log_weights_equal_per_step_log_weights():
