@@ -5,14 +5,24 @@ from __future__ import annotations
 
 import numpy as np
 
+from biris.errors import InputError
+
 
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
     """P(X > Y) averaged over tasks, ties counting one half: rliable's
     ``metrics.probability_of_improvement`` (the Mann-Whitney U over nx * ny per task),
-    computed with one broadcast comparison instead of a scipy call per task, which makes
-    its 2000-resample bootstrap over 18 cells take a second rather than a minute."""
-    x, y = np.asarray(scores_x)[:, None, :], np.asarray(scores_y)[None, :, :]
-    return float(((x > y).mean(axis=(0, 1)) + 0.5 * (x == y).mean(axis=(0, 1))).mean())
+    from the ranks of each task's pooled scores (ties get their average rank) instead of
+    a scipy call per task, which makes its 2000-resample bootstrap over 18 cells of 200
+    runs take seconds rather than minutes."""
+    from scipy.stats import rankdata
+
+    x, y = np.asarray(scores_x, np.float64), np.asarray(scores_y, np.float64)
+    if np.isnan(x).any() or np.isnan(y).any():
+        raise InputError("scores contain NaN: give every run a score (e.g. with finite())")
+    nx, ny = len(x), len(y)
+    ranks = rankdata(np.concatenate([x, y]), axis=0)[:nx]  # (nx, tasks)
+    u = ranks.sum(axis=0) - nx * (nx + 1) / 2  # per task: #(x > y) + #(x == y) / 2
+    return float((u / (nx * ny)).mean())
 
 
 def interval_estimates(scores: dict, func, reps: int, seed: int):
