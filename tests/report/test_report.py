@@ -255,6 +255,18 @@ def test_probability_of_improvement_is_rliables():
     assert probability_of_improvement(same, same) == pytest.approx(0.5)
 
 
+def test_iqm_is_rliables():
+    from rliable import metrics
+
+    from biris.report.aggregates import iqm
+
+    rng = np.random.default_rng(1)
+    for shape in ((5, 2), (7, 1), (200, 18)):
+        x = np.round(rng.normal(size=shape), 1)  # ties included
+        assert iqm(x) == pytest.approx(metrics.aggregate_iqm(x), rel=1e-12)
+    assert np.isnan(iqm(np.array([[1.0, np.nan]])))
+
+
 def test_bootstrap_cis_repeat_and_leave_numpys_global_state_alone():
     from biris.report.aggregates import rliable_pairs
 

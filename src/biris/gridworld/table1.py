@@ -43,8 +43,8 @@ def _mean_ci(x: np.ndarray, confidence: float, seed: int) -> tuple[float, float,
     return est.value, est.ci_low, est.ci_high
 
 
-def summarise(cell: CellResult, confidence: float = 0.95, seed: int = 0) -> list[dict]:
-    """One row per method of a cell (the CSV_FIELDS)."""
+def summarise(cell: CellResult, confidence: float | None = 0.95, seed: int = 0) -> list[dict]:
+    """One row per method of a cell (the CSV_FIELDS); ``confidence=None``: no CIs (NaN)."""
     rows = []
     label = TASK_LABELS.get(cell.task, cell.task)
     for i, mt in enumerate(cell.methods):

@@ -113,8 +113,9 @@ def paired_verdicts(cells, *, reps: int = 2000, confidence: float = 0.95, seed: 
 
 def tradeoff_rows(cells) -> list[dict]:
     """summarise() rows of the cells, each labelled with its family (base, BIRIS (alpha),
-    fewer steps, smaller lr)."""
-    rows = [r for c in cells for r in summarise(c)]
+    fewer steps, smaller lr): point figures only (their CIs are NaN; the verdicts' CIs
+    come from ``paired_verdicts``)."""
+    rows = [r for c in cells for r in summarise(c, confidence=None)]
     for r in rows:
         base = "BIRIS" in r["method"] and r["alpha"] == 0.0  # the base recipe
         r["family"] = "base" if base else _family(r["method"])

@@ -51,11 +51,22 @@ def rliable_pairs(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int, se
     return [(k, float(est[k]), *map(float, np.ravel(ci[k]))) for k in pairs]
 
 
+def iqm(scores: np.ndarray) -> float:
+    """The interquartile mean over all runs and tasks: rliable's ``aggregate_iqm``
+    (scipy's ``trim_mean`` of 25 % on the raveled scores) by the same partition and mean,
+    without scipy's per-call wrapper, which took most of a 2000-resample bootstrap."""
+    a = np.asarray(scores, np.float64).ravel()
+    if a.size == 0 or np.isnan(a).any():
+        return np.nan
+    low = int(0.25 * a.size)
+    return np.mean(np.partition(a, (low, a.size - low - 1))[low : a.size - low])
+
+
 def rliable_iqm(scores: dict[str, np.ndarray], reps: int, seed: int):
     from rliable import metrics
 
     def agg(x):
-        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+        return np.array([iqm(x), metrics.aggregate_mean(x)])
 
     est, ci = interval_estimates(scores, agg, reps, seed)
     return {k: (est[k], ci[k]) for k in scores}

@@ -268,7 +268,7 @@ def grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dic
     for n in checkpoints:
         for cell in table1_cells(store, done, checkpoint=n):
             seeds.add(len(cell.seeds))
-            for r in summarise(cell):
+            for r in summarise(cell, confidence=None):  # the table shows no CIs
                 rows.append(r | {"steps": n})
     rows.sort(key=lambda r: (r["task"], r["method"], r["steps"]))
     path = figs / f"{file_slug(sweep)}_grad_steps.png"
