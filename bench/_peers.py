@@ -22,10 +22,17 @@ def peer_model(lib: str, algo: str, env_id: str, warmup: int, seed: int = 0):
         import stable_baselines3 as mod
     env = gym.make(env_id)
     common = dict(
-        buffer_size=1_000_000, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,
-        gradient_steps=1, learning_starts=warmup, policy_kwargs={"net_arch": [256, 256]},
-        seed=seed, verbose=0,
-    )  # fmt: skip
+        buffer_size=1_000_000,
+        batch_size=256,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        learning_starts=warmup,
+        policy_kwargs={"net_arch": [256, 256]},
+        seed=seed,
+        verbose=0,
+    )
     if lib == "sb3":
         common["device"] = "cpu"
     if algo == "sac":
@@ -33,6 +40,12 @@ def peer_model(lib: str, algo: str, env_id: str, warmup: int, seed: int = 0):
     n = env.action_space.shape[0]
     noise = NormalActionNoise(np.zeros(n), 0.1 * np.ones(n))
     return mod.TD3(
-        "MlpPolicy", env, learning_rate=3e-4, action_noise=noise, policy_delay=2,
-        target_policy_noise=0.2, target_noise_clip=0.5, **common,
-    )  # fmt: skip
+        "MlpPolicy",
+        env,
+        learning_rate=3e-4,
+        action_noise=noise,
+        policy_delay=2,
+        target_policy_noise=0.2,
+        target_noise_clip=0.5,
+        **common,
+    )

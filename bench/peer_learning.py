@@ -42,8 +42,11 @@ def main():
                 mean, std = evaluate_policy(
                     self.model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True
                 )
-                print(f"sbx {args.algo} {args.env} seed {args.seed} step {self.num_timesteps}: "
-                      f"test return {mean:.1f} +- {std:.1f}", flush=True)  # fmt: skip
+                print(
+                    f"sbx {args.algo} {args.env} seed {args.seed} step {self.num_timesteps}: "
+                    f"test return {mean:.1f} +- {std:.1f}",
+                    flush=True,
+                )
             return True
 
     model.learn(args.steps, callback=Evaluate())

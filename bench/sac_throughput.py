@@ -111,9 +111,13 @@ class PeerBare:
         from sbx.common.type_aliases import ReplayBufferSamplesNp
 
         self.data = ReplayBufferSamplesNp(
-            s.observations.numpy(), s.actions.numpy(), s.next_observations.numpy(),
-            s.dones.numpy().flatten(), s.rewards.numpy().flatten(), gamma,
-        )  # fmt: skip
+            s.observations.numpy(),
+            s.actions.numpy(),
+            s.next_observations.numpy(),
+            s.dones.numpy().flatten(),
+            s.rewards.numpy().flatten(),
+            gamma,
+        )
         self.obs = s.observations.numpy()[:1]
         self.u = 0
         self.window(4)  # compiled, both actor-delay branches
@@ -125,16 +129,32 @@ class PeerBare:
             off = (self.u + 1) % m.policy_delay
             if self.algo == "sac":
                 pol.qf_state, pol.actor_state, m.ent_coef_state, m.key, _ = m._train(
-                    m.tau, m.target_entropy, 1, self.data, m.policy_delay, off,
-                    pol.qf_state, pol.actor_state, m.ent_coef_state, m.key,
-                )  # fmt: skip
+                    m.tau,
+                    m.target_entropy,
+                    1,
+                    self.data,
+                    m.policy_delay,
+                    off,
+                    pol.qf_state,
+                    pol.actor_state,
+                    m.ent_coef_state,
+                    m.key,
+                )
                 m.key, k = jax.random.split(m.key)
                 np.asarray(pol.sample_action(pol.actor_state, self.obs, k))
             else:
                 pol.qf_state, pol.actor_state, m.key, _ = m._train(
-                    m.tau, 1, self.data, m.policy_delay, off, m.target_policy_noise,
-                    m.target_noise_clip, pol.qf_state, pol.actor_state, m.key,
-                )  # fmt: skip
+                    m.tau,
+                    1,
+                    self.data,
+                    m.policy_delay,
+                    off,
+                    m.target_policy_noise,
+                    m.target_noise_clip,
+                    pol.qf_state,
+                    pol.actor_state,
+                    m.key,
+                )
                 np.asarray(pol.select_action(pol.actor_state, self.obs))
             self.u += 1
         return n / (time.perf_counter() - t)
@@ -213,9 +233,11 @@ def main():
     fields = dict(env=args.env, steps=total, warmup=args.warmup, eval_every=10**9)
     platform = jax.devices()[0].platform
     peers = not args.no_peers and peers_available()
-    print(f"{args.env}, batch 256, 256x256, {args.warmup} warm-up steps, {args.rounds} rounds "
-          f"of {args.window} steps, {os.cpu_count()} CPUs, jax {jax.__version__} on {platform}"
-          + ("" if peers else "; SBX/SB3 not run (not installed, or --no-peers)"))  # fmt: skip
+    print(
+        f"{args.env}, batch 256, 256x256, {args.warmup} warm-up steps, {args.rounds} rounds "
+        f"of {args.window} steps, {os.cpu_count()} CPUs, jax {jax.__version__} on {platform}"
+        + ("" if peers else "; SBX/SB3 not run (not installed, or --no-peers)")
+    )
 
     for algo in ("sac", "td3"):
         base, biris = make_config(algo, **fields), make_config(algo, biris_alpha=0.05, **fields)
@@ -241,12 +263,18 @@ def main():
         if peers:
             print(f"  ours / sbx         {ratio(rates, 'ours', 'sbx')}   (goal >= 1.30)")
             print(f"  ours / sb3         {ratio(rates, 'ours', 'sb3')}")
-            print(f"  bare / sbx         {ratio(rates, 'bare', 'sbx')}   (ours / sbx if our "
-                  "loop cost nothing)")  # fmt: skip
-            print(f"  bare / sbx bare    {ratio(rates, 'bare', 'sbx bare')}   (compiled update "
-                  "against compiled update)")  # fmt: skip
-            print(f"  sbx / sbx bare     {ratio(rates, 'sbx', 'sbx bare')}   (SBX's loop "
-                  "against its own update)")  # fmt: skip
+            print(
+                f"  bare / sbx         {ratio(rates, 'bare', 'sbx')}   (ours / sbx if our "
+                "loop cost nothing)"
+            )
+            print(
+                f"  bare / sbx bare    {ratio(rates, 'bare', 'sbx bare')}   (compiled update "
+                "against compiled update)"
+            )
+            print(
+                f"  sbx / sbx bare     {ratio(rates, 'sbx', 'sbx bare')}   (SBX's loop "
+                "against its own update)"
+            )
 
     seeds = {
         "1 seed": Ours(make_config("sac", **fields)),
@@ -255,13 +283,17 @@ def main():
     rates = measure(seeds, args.rounds, args.window)
     one, two = (statistics.median(r) for r in rates.values())
     apart = independent_processes(make_config("sac", **fields), args.rounds * args.window)
-    print(f"\nSAC seeds: 1 seed alone {one:.1f} steps/s; 2 seeds batched {two:.1f} per seed "
-          f"({two / one - 1:+.1%} per seed, goal >= -10%); 2 independent processes at once "
-          f"{np.mean(apart):.1f} per seed ({np.mean(apart) / one - 1:+.1%} per seed: the "
-          "most two seeds can get from this machine)")  # fmt: skip
+    print(
+        f"\nSAC seeds: 1 seed alone {one:.1f} steps/s; 2 seeds batched {two:.1f} per seed "
+        f"({two / one - 1:+.1%} per seed, goal >= -10%); 2 independent processes at once "
+        f"{np.mean(apart):.1f} per seed ({np.mean(apart) / one - 1:+.1%} per seed: the "
+        "most two seeds can get from this machine)"
+    )
     declared, resident = humanoid_buffer_memory()
-    print(f"Humanoid-v5 buffer, 1M transitions: {declared / 2**30:.2f} GiB declared, "
-          f"{resident / 2**30:.2f} GiB resident once full (goal <= 3 GiB)")  # fmt: skip
+    print(
+        f"Humanoid-v5 buffer, 1M transitions: {declared / 2**30:.2f} GiB declared, "
+        f"{resident / 2**30:.2f} GiB resident once full (goal <= 3 GiB)"
+    )
 
 
 if __name__ == "__main__":

@@ -115,10 +115,17 @@ def reference_run(task: str, m: int, seed: int, methods, n_eval: int = 100) -> f
         state = adam.init(params)
         grad = jax.grad(
             lambda p, mt=mt: _loss(
-                p, images, actions, traj, logp_hat, jnp.concatenate([returns, jnp.zeros(1)]),
-                mt.alpha, mt.estimator, m,
+                p,
+                images,
+                actions,
+                traj,
+                logp_hat,
+                jnp.concatenate([returns, jnp.zeros(1)]),
+                mt.alpha,
+                mt.estimator,
+                m,
             )
-        )  # fmt: skip
+        )
         for _ in range(mt.steps):
             updates, state = adam.update(grad(params), state, params)
             params = optax.apply_updates(params, updates)
@@ -137,9 +144,13 @@ def main(argv=None) -> int:
         default=None,
         help="MiniGrid task ids (default: the six of Table 1; --quick: 5x5, 8x8)",
     )
-    ap.add_argument("--ref-m", type=int, default=None,
-                    help="buffer size of the reference runs (default: the middle size ours "
-                         "runs, so both time the same cells)")  # fmt: skip
+    ap.add_argument(
+        "--ref-m",
+        type=int,
+        default=None,
+        help="buffer size of the reference runs (default: the middle size ours "
+        "runs, so both time the same cells)",
+    )
     ap.add_argument("--ref-seeds", type=int, default=2, help="reference seeds per task")
     args = ap.parse_args(argv)
     quick_tasks = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
@@ -148,34 +159,49 @@ def main(argv=None) -> int:
     ref_m = sizes[len(sizes) // 2] if args.ref_m is None else args.ref_m
     n_seeds = 10 if args.quick else 50
     methods = paper_methods()
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {len(tasks)} tasks x "
-          f"{len(sizes)} sizes x {len(methods)} methods x {n_seeds} seeds", flush=True)  # fmt: skip
+    print(
+        f"jax {jax.__version__} on {jax.devices()[0].platform}, {len(tasks)} tasks x "
+        f"{len(sizes)} sizes x {len(methods)} methods x {n_seeds} seeds",
+        flush=True,
+    )
 
     base = load_spec(Path(__file__).resolve().parents[1] / "sweeps" / "table1.toml")
     ours, ref = {}, {}
     with tempfile.TemporaryDirectory() as tmp, Store(Path(tmp) / "s.db") as store:
         for task in tasks:  # one sweep per task, so that each task has its own time
-            spec = {**base, "name": f"bench-{task}", "grid": {"task": [task], "m": list(sizes)},
-                    "seeds": n_seeds, "seed_group": n_seeds}  # fmt: skip
+            spec = {
+                **base,
+                "name": f"bench-{task}",
+                "grid": {"task": [task], "m": list(sizes)},
+                "seeds": n_seeds,
+                "seed_group": n_seeds,
+            }
             t0 = time.perf_counter()
             outcome = run_sweep(expand(spec), store, workers=1, progress=False)
             ours[task] = time.perf_counter() - t0
             assert not outcome.failed, outcome.summary()
-            print(f"  ours {TASK_LABELS.get(task, task)}: {len(sizes) * len(methods) * n_seeds} "
-                  f"trained policies in {ours[task]:.1f} s (cold for the first task)",
-                  flush=True)  # fmt: skip
+            print(
+                f"  ours {TASK_LABELS.get(task, task)}: {len(sizes) * len(methods) * n_seeds} "
+                f"trained policies in {ours[task]:.1f} s (cold for the first task)",
+                flush=True,
+            )
     runs = len(tasks) * len(sizes) * len(methods) * n_seeds
     total_ours = sum(ours.values())
-    print(f"ours: {runs} trained policies (exact J) in {total_ours:.1f} s, "
-          f"peak RSS {peak_rss_gib():.2f} GiB", flush=True)  # fmt: skip
+    print(
+        f"ours: {runs} trained policies (exact J) in {total_ours:.1f} s, "
+        f"peak RSS {peak_rss_gib():.2f} GiB",
+        flush=True,
+    )
     for task in tasks:
         per_run = [reference_run(task, ref_m, s, methods) for s in range(args.ref_seeds)]
         sec = float(np.min(per_run))  # the fastest seed: the least compile time in it
         ref[task] = sec * len(sizes) * len(methods) * n_seeds
-        print(f"  reference {TASK_LABELS.get(task, task)}: {sec:.2f} s per (method, seed) run "
-              f"at m={ref_m} -> {ref[task]:.0f} s for its {len(sizes) * len(methods) * n_seeds} "
-              f"runs (extrapolated); ratio reference / ours {ref[task] / ours[task]:.0f}x",
-              flush=True)  # fmt: skip
+        print(
+            f"  reference {TASK_LABELS.get(task, task)}: {sec:.2f} s per (method, seed) run "
+            f"at m={ref_m} -> {ref[task]:.0f} s for its {len(sizes) * len(methods) * n_seeds} "
+            f"runs (extrapolated); ratio reference / ours {ref[task] / ours[task]:.0f}x",
+            flush=True,
+        )
     print(
         f"reference (extrapolated from the fastest of {args.ref_seeds} seed(s) per task, "
         f"so mostly compiled; ours is timed cold): {sum(ref.values()):.0f} s"

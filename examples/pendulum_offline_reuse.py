@@ -120,8 +120,11 @@ def make_trainer(args: Args):
 
 def wis(w, part, args: Args) -> float:
     target = gaussian_logp(w, part.observations, part.actions, args.sigma)
-    return float(weighted_is(target, part.behavior_logp, part.rewards,
-                             lengths=part.lengths, discount=args.gamma))  # fmt: skip
+    return float(
+        weighted_is(
+            target, part.behavior_logp, part.rewards, lengths=part.lengths, discount=args.gamma
+        )
+    )
 
 
 def true_return(w, envs, args: Args, seed: int) -> float:
@@ -140,28 +143,41 @@ def main(args: Args) -> None:
         data = from_minari(record(args, path))
     print(f"dataset: {len(data)} episodes of {data.rewards.shape[1]} steps, log pi_hat logged")
     train = make_trainer(args)
-    envs = [gym.make("Pendulum-v1", max_episode_steps=args.horizon)
-            for _ in range(args.true_episodes)]  # fmt: skip
+    envs = [
+        gym.make("Pendulum-v1", max_episode_steps=args.horizon) for _ in range(args.true_episodes)
+    ]
     m = args.episodes_per_half
     rows = []
     for k in range(args.runs):
         part = data.select(np.arange(2 * m * k, 2 * m * (k + 1)))
         buffer, held_out = part.split(0.5, seed=args.seed + k)
-        w = train(jnp.asarray(BEHAVIOUR_W, jnp.float32), buffer.observations, buffer.actions,
-                  buffer.rewards, buffer.behavior_logp, buffer.lengths)  # fmt: skip
+        w = train(
+            jnp.asarray(BEHAVIOUR_W, jnp.float32),
+            buffer.observations,
+            buffer.actions,
+            buffer.rewards,
+            buffer.behavior_logp,
+            buffer.lengths,
+        )
         w = np.asarray(w, np.float64)
         rows.append((wis(w, buffer, args), wis(w, held_out, args), true_return(w, envs, args, k)))
-        print(f"run {k}: J_hat(training half) {rows[-1][0]:8.2f}  J_hat(held-out half) "
-              f"{rows[-1][1]:8.2f}  J (env rollouts) {rows[-1][2]:8.2f}")  # fmt: skip
+        print(
+            f"run {k}: J_hat(training half) {rows[-1][0]:8.2f}  J_hat(held-out half) "
+            f"{rows[-1][1]:8.2f}  J (env rollouts) {rows[-1][2]:8.2f}"
+        )
     j_train, j_held, j_true = map(np.array, zip(*rows))
     b_train = reuse_bias(j_train, j_true)
     b_held = reuse_bias(j_held, j_true)
     j_beh = true_return(BEHAVIOUR_W, envs, args, 10_000)
     print(f"behaviour policy: J = {j_beh:.2f}; trained policies: mean J = {j_true.mean():.2f}")
-    print(f"reuse bias, training half - J: {b_train.value:.2f} [{b_train.ci_low:.2f}, "
-          f"{b_train.ci_high:.2f}]")  # fmt: skip
-    print(f"held-out half - J:             {b_held.value:.2f} [{b_held.ci_low:.2f}, "
-          f"{b_held.ci_high:.2f}]")  # fmt: skip
+    print(
+        f"reuse bias, training half - J: {b_train.value:.2f} [{b_train.ci_low:.2f}, "
+        f"{b_train.ci_high:.2f}]"
+    )
+    print(
+        f"held-out half - J:             {b_held.value:.2f} [{b_held.ci_low:.2f}, "
+        f"{b_held.ci_high:.2f}]"
+    )
 
 
 if __name__ == "__main__":

@@ -15,10 +15,23 @@ import inspect
 import sys
 from pathlib import Path
 
-PACKAGES = ("ope", "regularizers", "theory", "gridworld", "agents", "buffers", "experiments",
-            "report")  # fmt: skip
-MODULES = ("biris.diagnostics", "biris.data", "biris.gridworld.cell", "biris.gridworld.harness",
-           "biris.published")  # fmt: skip
+PACKAGES = (
+    "ope",
+    "regularizers",
+    "theory",
+    "gridworld",
+    "agents",
+    "buffers",
+    "experiments",
+    "report",
+)
+MODULES = (
+    "biris.diagnostics",
+    "biris.data",
+    "biris.gridworld.cell",
+    "biris.gridworld.harness",
+    "biris.published",
+)
 OUT = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
 
@@ -48,8 +61,11 @@ def _entry(name: str, obj) -> str:
 def _names(module) -> list[str]:
     names = getattr(module, "__all__", None)
     if names is None:
-        names = [n for n, v in vars(module).items() if not n.startswith("_")
-                 and getattr(v, "__module__", None) == module.__name__]  # fmt: skip
+        names = [
+            n
+            for n, v in vars(module).items()
+            if not n.startswith("_") and getattr(v, "__module__", None) == module.__name__
+        ]
     return sorted(names)
 
 

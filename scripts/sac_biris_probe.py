@@ -52,16 +52,25 @@ def main(args: Args) -> None:
 
     if list(args.stops) != sorted(args.stops) or args.stops[0] < 1:
         raise SystemExit(f"--stops must be increasing positive steps, got {args.stops}")
-    cfg = make_config("sac", env=args.env, biris_alpha=args.alpha, biris_space=args.space,
-                      biris_clip=args.clip,
-                      steps=args.stops[-1], eval_every=10**9, seed=args.seed)  # fmt: skip
+    cfg = make_config(
+        "sac",
+        env=args.env,
+        biris_alpha=args.alpha,
+        biris_space=args.space,
+        biris_clip=args.clip,
+        steps=args.stops[-1],
+        eval_every=10**9,
+        seed=args.seed,
+    )
     trainer = Trainer(cfg)
     net = GaussianActor(cfg.resolve().hidden, trainer.buffers[0].action.shape[-1])
     beta = cfg.resolve().biris_beta
     np.set_printoptions(precision=2, suppress=True, linewidth=200)
     clip = f"clip in {args.space} space" if args.clip else "no clip"
-    print(f"SAC+BIRIS alpha {args.alpha}, {clip}, {args.env}, seed "
-          f"{args.seed}; {args.sample} stored transitions scored at each stop")  # fmt: skip
+    print(
+        f"SAC+BIRIS alpha {args.alpha}, {clip}, {args.env}, seed "
+        f"{args.seed}; {args.sample} stored transitions scored at each stop"
+    )
     for stop in args.stops:
         trainer.run(until=stop)
         buf = trainer.buffers[0]
@@ -78,8 +87,10 @@ def main(args: Args) -> None:
         penalty = np.abs(np.expm1(np.minimum(log_ratio, 80.0)))
         edge = (np.abs(buf.action[idx]) > 0.999).any(axis=1)
         recent = np.abs(buf.action[max(n - 2000, 0) : n]) > 0.999
-        print(f"step {stop}: |mu| per dim {np.abs(np.asarray(mean)).mean(0)}, "
-              f"log-std per dim {np.asarray(log_std).mean(0)}")  # fmt: skip
+        print(
+            f"step {stop}: |mu| per dim {np.abs(np.asarray(mean)).mean(0)}, "
+            f"log-std per dim {np.asarray(log_std).mean(0)}"
+        )
         print(
             f"    penalty {penalty.mean():.3g}, largest log-ratio {log_ratio.max():.1f}, "
             f"share from edge actions {penalty[edge].sum() / penalty.sum():.2f}, "

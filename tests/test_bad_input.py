@@ -25,9 +25,21 @@ pytestmark = pytest.mark.xdist_group("bad-input")
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "sweeps" / "smoke.toml"
-TINY_TRAIN = ["--env", "InvertedPendulum-v5", "--steps", "100", "--warmup", "50",
-              "--batch-size", "16", "--hidden", "8", "--buffer-size", "200",
-              "--no-progress"]  # fmt: skip
+TINY_TRAIN = [
+    "--env",
+    "InvertedPendulum-v5",
+    "--steps",
+    "100",
+    "--warmup",
+    "50",
+    "--batch-size",
+    "16",
+    "--hidden",
+    "8",
+    "--buffer-size",
+    "200",
+    "--no-progress",
+]
 
 
 def listing(root: Path) -> dict[str, tuple]:
@@ -44,8 +56,17 @@ def built(tmp_path_factory):
     """A store of the smoke sweep (6 finished jobs) and its CSV export."""
     d = tmp_path_factory.mktemp("built")
     store = d / "s.db"
-    args = ["sweep", str(SMOKE), "--store", str(store), "--workers", "1", "--no-progress",
-            "--set", "sleep_s=0"]  # fmt: skip
+    args = [
+        "sweep",
+        str(SMOKE),
+        "--store",
+        str(store),
+        "--workers",
+        "1",
+        "--no-progress",
+        "--set",
+        "sleep_s=0",
+    ]
     assert main(args) == 0
     assert main(["export", str(store), "--out", str(d / "export")]) == 0
     return SimpleNamespace(store=store, export=d / "export")
@@ -117,203 +138,447 @@ def _old_store(s) -> str:
 INF_SWEEP = 'name = "b"\nkind = "synthetic"\n[grid]\nmean = [inf]\n'
 NAN_SWEEP = 'name = "b"\nkind = "synthetic"\n[fixed]\nmean = nan\n'
 TABLE1_SWEEP = 'name = "t"\nkind = "table1"\n[fixed]\nlr = 1e300\n'
-MUJOCO_SWEEP = ('name = "m"\nkind = "mujoco"\n[fixed]\nenv = "InvertedPendulum-v5"\n'
-                "buffer_size = 1_000_000_000_000\n")  # fmt: skip
+MUJOCO_SWEEP = (
+    'name = "m"\nkind = "mujoco"\n[fixed]\nenv = "InvertedPendulum-v5"\n'
+    "buffer_size = 1_000_000_000_000\n"
+)
 NAME_SWEEP = 'name = "../../x/pwn"\nkind = "synthetic"\n'
 DOT_SWEEP = 'name = ".hidden"\nkind = "synthetic"\n'
 
 # (id, argv built in the scene s, what the one line must say)
 CASES = [
     # sweep files, overrides and options: refused before the store is opened or made
-    ("sweep-inf-parameter", lambda s: ["sweep", _toml(s, INF_SWEEP), "--store", _new(s)],
-     "mean must be in (-inf, inf), got inf"),
-    ("sweep-nan-parameter", lambda s: ["sweep", _toml(s, NAN_SWEEP), "--store", _new(s)],
-     "mean must be in (-inf, inf), got nan"),
-    ("sweep-set-inf", lambda s: ["sweep", str(SMOKE), "--store", _new(s), "--set",
-                                 "sleep_s=inf"], "sleep_s must be in [0, inf), got inf"),
-    ("sweep-absurd-lr", lambda s: ["sweep", _toml(s, TABLE1_SWEEP), "--store", _new(s)],
-     "lr must be in [0, 1], got 1e+300"),
-    ("sweep-huge-buffer", lambda s: ["sweep", _toml(s, MUJOCO_SWEEP), "--store", _new(s)],
-     "buffer_size 1000000000000 needs"),
-    ("sweep-name-traversal", lambda s: ["sweep", _toml(s, NAME_SWEEP), "--store", _new(s)],
-     "the sweep name must be 1 to 100 of the characters A-Z a-z 0-9 . _ -"),
-    ("sweep-name-leading-dot", lambda s: ["sweep", _toml(s, DOT_SWEEP), "--store",
-                                          _new(s)], "not starting with '.'"),
-    ("sweep-set-name-slash", lambda s: ["sweep", str(SMOKE), "--store", _new(s),
-                                        "--set", "name=a/b"], "got 'a/b'"),
-    ("sweep-workers-0", lambda s: ["sweep", str(SMOKE), "--store", _new(s),
-                                   "--workers", "0"], "workers must be >= 1, got 0"),
-    ("sweep-resources-local", lambda s: ["sweep", str(SMOKE), "--store", _new(s),
-                                         "--gpus-per-job", "0.5"],
-     "--cpus-per-job and --gpus-per-job are for --backend ray"),
-    ("sweep-stop-after-inf", lambda s: ["sweep", str(SMOKE), "--store", _new(s),
-                                        "--stop-after", "inf"],
-     "--stop-after must be minutes >= 0"),
-    ("sweep-store-under-a-file", lambda s: ["sweep", str(SMOKE), "--store", str(s.file / "n.db")],
-     "is a file"),
-    ("sweep-store-is-a-folder", lambda s: ["sweep", str(SMOKE), "--store", str(s.tmp)],
-     "--store must be a file path"),
-    ("sweep-store-not-a-store", lambda s: ["sweep", str(SMOKE), "--store", str(s.file)],
-     "is not a biris store"),
-    ("sweep-dry-run-damaged-store", lambda s: ["sweep", str(SMOKE), "--dry-run", "--store",
-                                               _damaged(s)], "is damaged"),
-    ("sweep-incompatible-store", lambda s: ["sweep", str(SMOKE), "--store", _old_store(s)],
-     "incompatible version of biris (store schema 0"),
+    (
+        "sweep-inf-parameter",
+        lambda s: ["sweep", _toml(s, INF_SWEEP), "--store", _new(s)],
+        "mean must be in (-inf, inf), got inf",
+    ),
+    (
+        "sweep-nan-parameter",
+        lambda s: ["sweep", _toml(s, NAN_SWEEP), "--store", _new(s)],
+        "mean must be in (-inf, inf), got nan",
+    ),
+    (
+        "sweep-set-inf",
+        lambda s: ["sweep", str(SMOKE), "--store", _new(s), "--set", "sleep_s=inf"],
+        "sleep_s must be in [0, inf), got inf",
+    ),
+    (
+        "sweep-absurd-lr",
+        lambda s: ["sweep", _toml(s, TABLE1_SWEEP), "--store", _new(s)],
+        "lr must be in [0, 1], got 1e+300",
+    ),
+    (
+        "sweep-huge-buffer",
+        lambda s: ["sweep", _toml(s, MUJOCO_SWEEP), "--store", _new(s)],
+        "buffer_size 1000000000000 needs",
+    ),
+    (
+        "sweep-name-traversal",
+        lambda s: ["sweep", _toml(s, NAME_SWEEP), "--store", _new(s)],
+        "the sweep name must be 1 to 100 of the characters A-Z a-z 0-9 . _ -",
+    ),
+    (
+        "sweep-name-leading-dot",
+        lambda s: ["sweep", _toml(s, DOT_SWEEP), "--store", _new(s)],
+        "not starting with '.'",
+    ),
+    (
+        "sweep-set-name-slash",
+        lambda s: ["sweep", str(SMOKE), "--store", _new(s), "--set", "name=a/b"],
+        "got 'a/b'",
+    ),
+    (
+        "sweep-workers-0",
+        lambda s: ["sweep", str(SMOKE), "--store", _new(s), "--workers", "0"],
+        "workers must be >= 1, got 0",
+    ),
+    (
+        "sweep-resources-local",
+        lambda s: ["sweep", str(SMOKE), "--store", _new(s), "--gpus-per-job", "0.5"],
+        "--cpus-per-job and --gpus-per-job are for --backend ray",
+    ),
+    (
+        "sweep-stop-after-inf",
+        lambda s: ["sweep", str(SMOKE), "--store", _new(s), "--stop-after", "inf"],
+        "--stop-after must be minutes >= 0",
+    ),
+    (
+        "sweep-store-under-a-file",
+        lambda s: ["sweep", str(SMOKE), "--store", str(s.file / "n.db")],
+        "is a file",
+    ),
+    (
+        "sweep-store-is-a-folder",
+        lambda s: ["sweep", str(SMOKE), "--store", str(s.tmp)],
+        "--store must be a file path",
+    ),
+    (
+        "sweep-store-not-a-store",
+        lambda s: ["sweep", str(SMOKE), "--store", str(s.file)],
+        "is not a biris store",
+    ),
+    (
+        "sweep-dry-run-damaged-store",
+        lambda s: ["sweep", str(SMOKE), "--dry-run", "--store", _damaged(s)],
+        "is damaged",
+    ),
+    (
+        "sweep-incompatible-store",
+        lambda s: ["sweep", str(SMOKE), "--store", _old_store(s)],
+        "incompatible version of biris (store schema 0",
+    ),
     # status
     ("status-missing-store", lambda s: ["status", str(s.tmp / "none.db")], "does not exist"),
     ("status-not-a-store", lambda s: ["status", str(s.file)], "is not a biris store"),
     ("status-damaged-store", lambda s: ["status", _damaged(s)], "is damaged"),
     ("status-store-is-a-folder", lambda s: ["status", str(s.tmp)], "is a folder, not a store file"),
-    ("status-forget-unknown", lambda s: ["status", str(s.store), "--forget", "smok"],
-     "no sweep 'smok' in this store (did you mean 'smoke'?)"),
+    (
+        "status-forget-unknown",
+        lambda s: ["status", str(s.store), "--forget", "smok"],
+        "no sweep 'smok' in this store (did you mean 'smoke'?)",
+    ),
     # export
-    ("export-out-is-a-file", lambda s: ["export", str(s.store), "--out", str(s.file)],
-     "--out must be a folder"),
-    ("export-out-under-a-file", lambda s: ["export", str(s.store), "--out", str(s.file / "e")],
-     "is a file"),
-    ("export-digits-0", lambda s: ["export", str(s.store), "--out", str(s.tmp / "e"), "--digits",
-                                   "0"], "digits must be an integer in [1, 17], got 0"),
-    ("export-damaged-store", lambda s: ["export", _damaged(s), "--out", str(s.tmp / "e")],
-     "is damaged"),
+    (
+        "export-out-is-a-file",
+        lambda s: ["export", str(s.store), "--out", str(s.file)],
+        "--out must be a folder",
+    ),
+    (
+        "export-out-under-a-file",
+        lambda s: ["export", str(s.store), "--out", str(s.file / "e")],
+        "is a file",
+    ),
+    (
+        "export-digits-0",
+        lambda s: ["export", str(s.store), "--out", str(s.tmp / "e"), "--digits", "0"],
+        "digits must be an integer in [1, 17], got 0",
+    ),
+    (
+        "export-damaged-store",
+        lambda s: ["export", _damaged(s), "--out", str(s.tmp / "e")],
+        "is damaged",
+    ),
     # import of a hand-edited or cut export: the file and the row are named, no store left
-    ("import-bad-json", lambda s: ["import", _edit(s, "jobs", _set(1, "params", "{oops")),
-                                   "--store", _new(s)],
-     "jobs.csv, row 2: params is not valid JSON"),
-    ("import-json-of-wrong-type", lambda s: ["import", _edit(s, "jobs", _set(2, "seeds", "5")),
-                                             "--store", _new(s)],
-     "jobs.csv, row 3: seeds must be a JSON list"),
-    ("import-bad-json-spec", lambda s: ["import", _edit(s, "sweeps", _set(1, "spec", "[1,")),
-                                        "--store", _new(s)],
-     "sweeps.csv, row 2: spec is not valid JSON"),
-    ("import-short-row", lambda s: ["import", _edit(s, "sweep_jobs",
-                                                    lambda r: r[:3] + [r[3][:2]] + r[4:]),
-                                    "--store", _new(s)],
-     "sweep_jobs.csv, row 4: 2 fields, the header has 3"),
-    ("import-duplicate-row", lambda s: ["import", _edit(s, "jobs", lambda r: r + [r[1]]),
-                                        "--store", _new(s)],
-     "jobs.csv, row 8: a duplicate row"),
-    ("import-unknown-status", lambda s: ["import", _edit(s, "jobs", _set(1, "status", "finished")),
-                                         "--store", _new(s)],
-     "jobs.csv, row 2: status must be one of pending, running, done, failed, got 'finished'"),
-    ("import-truncated-curves", lambda s: ["import", _truncate(s, "curves", 7), "--store",
-                                           _new(s)],
-     "curves.csv: truncated (its last row has no line end)"),
-    ("import-non-numeric-metric", lambda s: ["import", _edit(s, "metrics", _set(1, "m0", "abc")),
-                                             "--store", _new(s)],
-     "metrics.csv, row 2: m0 must be a number, got 'abc'"),
-    ("import-non-integer-seed", lambda s: ["import", _edit(s, "curves", _set(3, "seed", "x")),
-                                           "--store", _new(s)],
-     "curves.csv, row 4: seed must be an integer, got 'x'"),
-    ("import-sweep-name-traversal", lambda s: ["import", _edit(s, "sweeps",
-                                                               _set(1, "sweep", "../../x/pwn")),
-                                               "--store", _new(s)],
-     "sweeps.csv, row 2: the sweep name must be"),
-    ("import-store-exists", lambda s: ["import", str(s.export), "--store", str(s.store)],
-     "exists; import into a new store file"),
-    ("import-store-under-a-file", lambda s: ["import", str(s.export), "--store",
-                                             str(s.file / "n.db")], "is a file"),
-    ("import-not-an-export", lambda s: ["import", str(s.tmp), "--store", _new(s)],
-     "is not a store export: missing"),
+    (
+        "import-bad-json",
+        lambda s: ["import", _edit(s, "jobs", _set(1, "params", "{oops")), "--store", _new(s)],
+        "jobs.csv, row 2: params is not valid JSON",
+    ),
+    (
+        "import-json-of-wrong-type",
+        lambda s: ["import", _edit(s, "jobs", _set(2, "seeds", "5")), "--store", _new(s)],
+        "jobs.csv, row 3: seeds must be a JSON list",
+    ),
+    (
+        "import-bad-json-spec",
+        lambda s: ["import", _edit(s, "sweeps", _set(1, "spec", "[1,")), "--store", _new(s)],
+        "sweeps.csv, row 2: spec is not valid JSON",
+    ),
+    (
+        "import-short-row",
+        lambda s: [
+            "import",
+            _edit(s, "sweep_jobs", lambda r: r[:3] + [r[3][:2]] + r[4:]),
+            "--store",
+            _new(s),
+        ],
+        "sweep_jobs.csv, row 4: 2 fields, the header has 3",
+    ),
+    (
+        "import-duplicate-row",
+        lambda s: ["import", _edit(s, "jobs", lambda r: r + [r[1]]), "--store", _new(s)],
+        "jobs.csv, row 8: a duplicate row",
+    ),
+    (
+        "import-unknown-status",
+        lambda s: ["import", _edit(s, "jobs", _set(1, "status", "finished")), "--store", _new(s)],
+        "jobs.csv, row 2: status must be one of pending, running, done, failed, got 'finished'",
+    ),
+    (
+        "import-truncated-curves",
+        lambda s: ["import", _truncate(s, "curves", 7), "--store", _new(s)],
+        "curves.csv: truncated (its last row has no line end)",
+    ),
+    (
+        "import-non-numeric-metric",
+        lambda s: ["import", _edit(s, "metrics", _set(1, "m0", "abc")), "--store", _new(s)],
+        "metrics.csv, row 2: m0 must be a number, got 'abc'",
+    ),
+    (
+        "import-non-integer-seed",
+        lambda s: ["import", _edit(s, "curves", _set(3, "seed", "x")), "--store", _new(s)],
+        "curves.csv, row 4: seed must be an integer, got 'x'",
+    ),
+    (
+        "import-sweep-name-traversal",
+        lambda s: [
+            "import",
+            _edit(s, "sweeps", _set(1, "sweep", "../../x/pwn")),
+            "--store",
+            _new(s),
+        ],
+        "sweeps.csv, row 2: the sweep name must be",
+    ),
+    (
+        "import-store-exists",
+        lambda s: ["import", str(s.export), "--store", str(s.store)],
+        "exists; import into a new store file",
+    ),
+    (
+        "import-store-under-a-file",
+        lambda s: ["import", str(s.export), "--store", str(s.file / "n.db")],
+        "is a file",
+    ),
+    (
+        "import-not-an-export",
+        lambda s: ["import", str(s.tmp), "--store", _new(s)],
+        "is not a store export: missing",
+    ),
     # report
-    ("report-out-is-a-file", lambda s: ["report", str(s.store), "--out", str(s.file)],
-     "--out must be a folder"),
-    ("report-out-under-a-file", lambda s: ["report", str(s.store), "--out", str(s.file / "r")],
-     "is a file"),
-    ("report-sweep-name-traversal", lambda s: ["report", _edit(s, "sweeps",
-                                                               _set(1, "sweep", "../../pwn")),
-                                               "--out", str(s.tmp / "a" / "b" / "r")],
-     "sweeps.csv, row 2: the sweep name must be"),
-    ("report-damaged-store", lambda s: ["report", _damaged(s), "--out", str(s.tmp / "r")],
-     "is damaged"),
-    ("report-bad-export-row", lambda s: ["report", _edit(s, "metrics", _set(2, "m1", "1.5x")),
-                                         "--out", str(s.tmp / "r")],
-     "metrics.csv, row 3: m1 must be a number, got '1.5x'"),
-    ("report-reps", lambda s: ["report", str(s.store), "--out", str(s.tmp / "r"), "--reps", "5"],
-     "reps must be an integer >= 10, got 5"),
-    ("report-missing-source", lambda s: ["report", str(s.tmp / "nope"), "--out",
-                                         str(s.tmp / "r")],
-     "is neither a store file nor an export folder"),
-    ("report-store-without-sweeps", lambda s: ["report", _empty_store(s), "--out",
-                                               str(s.tmp / "r")], "the store holds no sweep"),
+    (
+        "report-out-is-a-file",
+        lambda s: ["report", str(s.store), "--out", str(s.file)],
+        "--out must be a folder",
+    ),
+    (
+        "report-out-under-a-file",
+        lambda s: ["report", str(s.store), "--out", str(s.file / "r")],
+        "is a file",
+    ),
+    (
+        "report-sweep-name-traversal",
+        lambda s: [
+            "report",
+            _edit(s, "sweeps", _set(1, "sweep", "../../pwn")),
+            "--out",
+            str(s.tmp / "a" / "b" / "r"),
+        ],
+        "sweeps.csv, row 2: the sweep name must be",
+    ),
+    (
+        "report-damaged-store",
+        lambda s: ["report", _damaged(s), "--out", str(s.tmp / "r")],
+        "is damaged",
+    ),
+    (
+        "report-bad-export-row",
+        lambda s: ["report", _edit(s, "metrics", _set(2, "m1", "1.5x")), "--out", str(s.tmp / "r")],
+        "metrics.csv, row 3: m1 must be a number, got '1.5x'",
+    ),
+    (
+        "report-reps",
+        lambda s: ["report", str(s.store), "--out", str(s.tmp / "r"), "--reps", "5"],
+        "reps must be an integer >= 10, got 5",
+    ),
+    (
+        "report-missing-source",
+        lambda s: ["report", str(s.tmp / "nope"), "--out", str(s.tmp / "r")],
+        "is neither a store file nor an export folder",
+    ),
+    (
+        "report-store-without-sweeps",
+        lambda s: ["report", _empty_store(s), "--out", str(s.tmp / "r")],
+        "the store holds no sweep",
+    ),
     # train: every output checked before any training
-    ("train-policy-under-a-file", lambda s: ["train", *TINY_TRAIN, "--save-policy",
-                                             str(s.file / "p.msgpack")], "is a file"),
-    ("train-policy-is-a-folder", lambda s: ["train", *TINY_TRAIN, "--save-policy", str(s.tmp)],
-     "--save-policy must be a file path"),
-    ("train-store-is-a-folder", lambda s: ["train", *TINY_TRAIN, "--store", str(s.tmp)],
-     "--store must be a file path"),
-    ("train-checkpoint-dir-is-a-file", lambda s: ["train", *TINY_TRAIN, "--checkpoint-dir",
-                                                  str(s.file)],
-     "--checkpoint-dir must be a folder"),
-    ("train-tensorboard-is-a-file", lambda s: ["train", *TINY_TRAIN, "--tensorboard", str(s.file)],
-     "--tensorboard must be a folder"),
-    ("train-huge-buffer", lambda s: ["train", "--env", "InvertedPendulum-v5", "--buffer-size",
-                                     "1000000000000"],
-     "buffer_size 1000000000000 needs"),
-    ("train-absurd-lr", lambda s: ["train", *TINY_TRAIN, "--actor-lr", "1e300"],
-     "actor_lr must be in (0, 1], got 1e+300"),
-    ("train-inf-alpha", lambda s: ["train", *TINY_TRAIN, "--biris-alpha", "inf"],
-     "biris_alpha must be in [0, 3.40282e+38], got inf"),
-    ("train-nan-gamma", lambda s: ["train", *TINY_TRAIN, "--gamma", "nan"],
-     "gamma must be in [0, 1], got nan"),
-    ("train-hidden-twice", lambda s: ["train", "--hidden", "8", "--hidden", "16"],
-     "--hidden is given twice; give its values after one --hidden"),
-    ("train-resume-without-checkpoint", lambda s: ["train", "--resume", "--checkpoint-dir",
-                                                   str(s.tmp)], "no checkpoint to resume"),
+    (
+        "train-policy-under-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--save-policy", str(s.file / "p.msgpack")],
+        "is a file",
+    ),
+    (
+        "train-policy-is-a-folder",
+        lambda s: ["train", *TINY_TRAIN, "--save-policy", str(s.tmp)],
+        "--save-policy must be a file path",
+    ),
+    (
+        "train-store-is-a-folder",
+        lambda s: ["train", *TINY_TRAIN, "--store", str(s.tmp)],
+        "--store must be a file path",
+    ),
+    (
+        "train-checkpoint-dir-is-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--checkpoint-dir", str(s.file)],
+        "--checkpoint-dir must be a folder",
+    ),
+    (
+        "train-tensorboard-is-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--tensorboard", str(s.file)],
+        "--tensorboard must be a folder",
+    ),
+    (
+        "train-huge-buffer",
+        lambda s: ["train", "--env", "InvertedPendulum-v5", "--buffer-size", "1000000000000"],
+        "buffer_size 1000000000000 needs",
+    ),
+    (
+        "train-absurd-lr",
+        lambda s: ["train", *TINY_TRAIN, "--actor-lr", "1e300"],
+        "actor_lr must be in (0, 1], got 1e+300",
+    ),
+    (
+        "train-inf-alpha",
+        lambda s: ["train", *TINY_TRAIN, "--biris-alpha", "inf"],
+        "biris_alpha must be in [0, 3.40282e+38], got inf",
+    ),
+    (
+        "train-nan-gamma",
+        lambda s: ["train", *TINY_TRAIN, "--gamma", "nan"],
+        "gamma must be in [0, 1], got nan",
+    ),
+    (
+        "train-hidden-twice",
+        lambda s: ["train", "--hidden", "8", "--hidden", "16"],
+        "--hidden is given twice; give its values after one --hidden",
+    ),
+    (
+        "train-resume-without-checkpoint",
+        lambda s: ["train", "--resume", "--checkpoint-dir", str(s.tmp)],
+        "no checkpoint to resume",
+    ),
     # the MiniGrid commands
-    ("table1-absurd-lr", lambda s: ["table1", "--lr", "1e300", "--out", str(s.tmp / "o")],
-     "lr must be in [0, 1], got 1e+300"),
-    ("table1-inf-alpha", lambda s: ["table1", "--alpha", "inf", "--out", str(s.tmp / "o")],
-     "alpha must be in [0, 3.40282e+38], got inf"),
-    ("table1-inf-delta", lambda s: ["table1", "--delta", "inf", "--out", str(s.tmp / "o")],
-     "delta must be in (0, 1), got inf"),
-    ("table1-quick-with-seeds", lambda s: ["table1", "--quick", "--seeds", "3", "--out",
-                                           str(s.tmp / "o")], "drop --seeds or --quick"),
-    ("table1-quick-with-tasks", lambda s: ["table1", "--quick", "--tasks",
-                                           "MiniGrid-Empty-5x5-v0", "--out", str(s.tmp / "o")],
-     "drop --tasks or --quick"),
-    ("table1-quick-with-sizes", lambda s: ["table1", "--quick", "--sizes", "40", "--out",
-                                           str(s.tmp / "o")], "drop --sizes or --quick"),
-    ("table1-seeds-0", lambda s: ["table1", "--seeds", "0", "--out", str(s.tmp / "o")],
-     "seeds must be an integer >= 1"),
-    ("table1-unknown-task", lambda s: ["table1", "--tasks", "MiniGrid-Nope-v0", "--out",
-                                       str(s.tmp / "o")], "Supported task ids"),
-    ("table1-size-1", lambda s: ["table1", "--sizes", "1", "--out", str(s.tmp / "o")],
-     "m must be an integer >= 2"),
-    ("table1-store-is-a-folder", lambda s: ["table1", "--quick", "--store", str(s.tmp),
-                                            "--out", str(s.tmp / "o")],
-     "--store must be a file path"),
-    ("table1-out-is-a-file", lambda s: ["table1", "--quick", "--out", str(s.file)],
-     "--out must be a folder"),
-    ("table1-tasks-twice", lambda s: ["table1", "--tasks", "MiniGrid-Empty-5x5-v0", "--tasks",
-                                      "MiniGrid-Empty-8x8-v0"], "--tasks is given twice"),
-    ("tradeoff-absurd-lrs", lambda s: ["tradeoff", "--lrs", "1e300", "--out", str(s.tmp / "o")],
-     "lr must be in [0, 1], got 1e+300"),
-    ("grad-steps-out-under-a-file", lambda s: ["grad-steps", "--out", str(s.file / "g")],
-     "is a file"),
+    (
+        "table1-absurd-lr",
+        lambda s: ["table1", "--lr", "1e300", "--out", str(s.tmp / "o")],
+        "lr must be in [0, 1], got 1e+300",
+    ),
+    (
+        "table1-inf-alpha",
+        lambda s: ["table1", "--alpha", "inf", "--out", str(s.tmp / "o")],
+        "alpha must be in [0, 3.40282e+38], got inf",
+    ),
+    (
+        "table1-inf-delta",
+        lambda s: ["table1", "--delta", "inf", "--out", str(s.tmp / "o")],
+        "delta must be in (0, 1), got inf",
+    ),
+    (
+        "table1-quick-with-seeds",
+        lambda s: ["table1", "--quick", "--seeds", "3", "--out", str(s.tmp / "o")],
+        "drop --seeds or --quick",
+    ),
+    (
+        "table1-quick-with-tasks",
+        lambda s: [
+            "table1",
+            "--quick",
+            "--tasks",
+            "MiniGrid-Empty-5x5-v0",
+            "--out",
+            str(s.tmp / "o"),
+        ],
+        "drop --tasks or --quick",
+    ),
+    (
+        "table1-quick-with-sizes",
+        lambda s: ["table1", "--quick", "--sizes", "40", "--out", str(s.tmp / "o")],
+        "drop --sizes or --quick",
+    ),
+    (
+        "table1-seeds-0",
+        lambda s: ["table1", "--seeds", "0", "--out", str(s.tmp / "o")],
+        "seeds must be an integer >= 1",
+    ),
+    (
+        "table1-unknown-task",
+        lambda s: ["table1", "--tasks", "MiniGrid-Nope-v0", "--out", str(s.tmp / "o")],
+        "Supported task ids",
+    ),
+    (
+        "table1-size-1",
+        lambda s: ["table1", "--sizes", "1", "--out", str(s.tmp / "o")],
+        "m must be an integer >= 2",
+    ),
+    (
+        "table1-store-is-a-folder",
+        lambda s: ["table1", "--quick", "--store", str(s.tmp), "--out", str(s.tmp / "o")],
+        "--store must be a file path",
+    ),
+    (
+        "table1-out-is-a-file",
+        lambda s: ["table1", "--quick", "--out", str(s.file)],
+        "--out must be a folder",
+    ),
+    (
+        "table1-tasks-twice",
+        lambda s: [
+            "table1",
+            "--tasks",
+            "MiniGrid-Empty-5x5-v0",
+            "--tasks",
+            "MiniGrid-Empty-8x8-v0",
+        ],
+        "--tasks is given twice",
+    ),
+    (
+        "tradeoff-absurd-lrs",
+        lambda s: ["tradeoff", "--lrs", "1e300", "--out", str(s.tmp / "o")],
+        "lr must be in [0, 1], got 1e+300",
+    ),
+    (
+        "grad-steps-out-under-a-file",
+        lambda s: ["grad-steps", "--out", str(s.file / "g")],
+        "is a file",
+    ),
     # theory and bound
-    ("stability-plot-under-a-file", lambda s: ["theory", "stability", "--plot",
-                                               str(s.file / "s.png")], "is a file"),
-    ("stability-plot-is-a-folder", lambda s: ["theory", "stability", "--plot", str(s.folder_png)],
-     "plot must be a file path"),
-    ("stability-inf-step-size", lambda s: ["theory", "stability", "--step-sizes", "inf", "--plot",
-                                           str(s.tmp / "s.png")],
-     "step size must be in (0, inf), got inf"),
-    ("stability-M-twice", lambda s: ["theory", "stability", "--M", "0", "--M", "1"],
-     "--M is given twice"),
-    ("bound-inf-eps1", lambda s: ["bound", "--m", "30", "--eps1", "inf", "--eps2", "0.1"],
-     "eps1 must be in [0, inf), got inf"),
+    (
+        "stability-plot-under-a-file",
+        lambda s: ["theory", "stability", "--plot", str(s.file / "s.png")],
+        "is a file",
+    ),
+    (
+        "stability-plot-is-a-folder",
+        lambda s: ["theory", "stability", "--plot", str(s.folder_png)],
+        "plot must be a file path",
+    ),
+    (
+        "stability-inf-step-size",
+        lambda s: ["theory", "stability", "--step-sizes", "inf", "--plot", str(s.tmp / "s.png")],
+        "step size must be in (0, inf), got inf",
+    ),
+    (
+        "stability-M-twice",
+        lambda s: ["theory", "stability", "--M", "0", "--M", "1"],
+        "--M is given twice",
+    ),
+    (
+        "bound-inf-eps1",
+        lambda s: ["bound", "--m", "30", "--eps1", "inf", "--eps2", "0.1"],
+        "eps1 must be in [0, inf), got inf",
+    ),
     # table2 and the ablations: outputs checked before the first run trains
-    ("table2-out-under-a-file", lambda s: ["table2", "--envs", "InvertedPendulum-v5",
-                                           *TINY_TRAIN[2:], "--out", str(s.file / "t")],
-     "is a file"),
-    ("table2-out-is-a-file", lambda s: ["table2", "--envs", "InvertedPendulum-v5",
-                                        *TINY_TRAIN[2:], "--out", str(s.file)],
-     "--out must be a folder"),
+    (
+        "table2-out-under-a-file",
+        lambda s: [
+            "table2",
+            "--envs",
+            "InvertedPendulum-v5",
+            *TINY_TRAIN[2:],
+            "--out",
+            str(s.file / "t"),
+        ],
+        "is a file",
+    ),
+    (
+        "table2-out-is-a-file",
+        lambda s: [
+            "table2",
+            "--envs",
+            "InvertedPendulum-v5",
+            *TINY_TRAIN[2:],
+            "--out",
+            str(s.file),
+        ],
+        "--out must be a folder",
+    ),
     ("evaluate-damaged-policy", lambda s: ["evaluate", str(s.file)], "not a biris policy file"),
-    ("ablate-betas-twice", lambda s: ["ablate", "clip", "--betas", "-1", "--betas", "-2"],
-     "--betas is given twice"),
-]  # fmt: skip
+    (
+        "ablate-betas-twice",
+        lambda s: ["ablate", "clip", "--betas", "-1", "--betas", "-2"],
+        "--betas is given twice",
+    ),
+]
 
 
 @pytest.fixture
@@ -321,9 +586,13 @@ def scene(built, tmp_path, monkeypatch):
     """The folder a case runs in (also its working folder, so that a default output path
     would show in the listing): a regular file, a copy of the store and of its export."""
     monkeypatch.chdir(tmp_path)
-    s = SimpleNamespace(tmp=tmp_path, file=tmp_path / "a-file.txt",
-                        store=tmp_path / "s.db", export=tmp_path / "export",
-                        folder_png=tmp_path / "d.png")  # fmt: skip
+    s = SimpleNamespace(
+        tmp=tmp_path,
+        file=tmp_path / "a-file.txt",
+        store=tmp_path / "s.db",
+        export=tmp_path / "export",
+        folder_png=tmp_path / "d.png",
+    )
     s.file.write_text("not a folder, not a store\n")
     shutil.copy(built.store, s.store)
     shutil.copytree(built.export, s.export)
@@ -380,15 +649,28 @@ def test_unparsable_arguments_exit_2_without_traceback(argv, match, scene, capsy
 
 def _cli(args: list[str], cwd: Path, **kwargs) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    return subprocess.run([sys.executable, "-m", "biris.cli", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300, **kwargs)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "biris.cli", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        **kwargs,
+    )
 
 
 @pytest.mark.parametrize(
     "case_id",
-    ["sweep-inf-parameter", "report-damaged-store", "import-bad-json", "train-policy-under-a-file",
-     "table1-absurd-lr", "table1-tasks-twice"],
-)  # fmt: skip
+    [
+        "sweep-inf-parameter",
+        "report-damaged-store",
+        "import-bad-json",
+        "train-policy-under-a-file",
+        "table1-absurd-lr",
+        "table1-tasks-twice",
+    ],
+)
 def test_through_a_real_process(case_id, scene):
     argv, match = next((c[1], c[2]) for c in CASES if c[0] == case_id)
     args = argv(scene)
@@ -455,8 +737,17 @@ def locked(tmp_path):
     ro.mkdir()
     (ro / "inside.txt").write_text("x")
     store = ro / "s.db"
-    args = ["sweep", str(SMOKE), "--store", str(store), "--workers", "1", "--no-progress",
-            "--set", "sleep_s=0"]  # fmt: skip
+    args = [
+        "sweep",
+        str(SMOKE),
+        "--store",
+        str(store),
+        "--workers",
+        "1",
+        "--no-progress",
+        "--set",
+        "sleep_s=0",
+    ]
     assert main(args) == 0
     for p in (tmp_path, base):
         p.chmod(0o777)
@@ -469,33 +760,58 @@ def locked(tmp_path):
 
 NO_PERMISSION = "no permission to write in"
 READ_ONLY_CASES = [
-    ("sweep-store-in-read-only-folder", lambda L: ["sweep", str(SMOKE), "--store",
-                                                   str(L.ro / "new.db")], NO_PERMISSION),
-    ("sweep-into-read-only-store", lambda L: ["sweep", str(SMOKE), "--store", str(L.store)],
-     "is read-only"),
-    ("status-forget-in-read-only-store", lambda L: ["status", str(L.store), "--forget", "smoke"],
-     "is read-only"),
-    ("export-out-in-read-only-folder", lambda L: ["export", str(L.store), "--out",
-                                                  str(L.ro / "e")], NO_PERMISSION),
-    ("import-store-in-read-only-folder", lambda L: ["import", str(L.base), "--store",
-                                                    str(L.ro / "n.db")], NO_PERMISSION),
-    ("report-out-in-read-only-folder", lambda L: ["report", str(L.store), "--out",
-                                                  str(L.ro / "r")], NO_PERMISSION),
-    ("train-policy-in-read-only-folder", lambda L: ["train", *TINY_TRAIN, "--save-policy",
-                                                    str(L.ro / "p.msgpack")], NO_PERMISSION),
-    ("train-checkpoint-dir-in-read-only-folder", lambda L: ["train", *TINY_TRAIN,
-                                                            "--checkpoint-dir", str(L.ro / "ck")],
-     NO_PERMISSION),
-    ("stability-plot-in-read-only-folder", lambda L: ["theory", "stability", "--plot",
-                                                      str(L.ro / "s.png")],
-     NO_PERMISSION),
-    ("table1-out-in-read-only-folder", lambda L: ["table1", "--out", str(L.ro)],
-     NO_PERMISSION),
-]  # fmt: skip
+    (
+        "sweep-store-in-read-only-folder",
+        lambda L: ["sweep", str(SMOKE), "--store", str(L.ro / "new.db")],
+        NO_PERMISSION,
+    ),
+    (
+        "sweep-into-read-only-store",
+        lambda L: ["sweep", str(SMOKE), "--store", str(L.store)],
+        "is read-only",
+    ),
+    (
+        "status-forget-in-read-only-store",
+        lambda L: ["status", str(L.store), "--forget", "smoke"],
+        "is read-only",
+    ),
+    (
+        "export-out-in-read-only-folder",
+        lambda L: ["export", str(L.store), "--out", str(L.ro / "e")],
+        NO_PERMISSION,
+    ),
+    (
+        "import-store-in-read-only-folder",
+        lambda L: ["import", str(L.base), "--store", str(L.ro / "n.db")],
+        NO_PERMISSION,
+    ),
+    (
+        "report-out-in-read-only-folder",
+        lambda L: ["report", str(L.store), "--out", str(L.ro / "r")],
+        NO_PERMISSION,
+    ),
+    (
+        "train-policy-in-read-only-folder",
+        lambda L: ["train", *TINY_TRAIN, "--save-policy", str(L.ro / "p.msgpack")],
+        NO_PERMISSION,
+    ),
+    (
+        "train-checkpoint-dir-in-read-only-folder",
+        lambda L: ["train", *TINY_TRAIN, "--checkpoint-dir", str(L.ro / "ck")],
+        NO_PERMISSION,
+    ),
+    (
+        "stability-plot-in-read-only-folder",
+        lambda L: ["theory", "stability", "--plot", str(L.ro / "s.png")],
+        NO_PERMISSION,
+    ),
+    ("table1-out-in-read-only-folder", lambda L: ["table1", "--out", str(L.ro)], NO_PERMISSION),
+]
 
 
-def test_unwritable_paths_are_refused_and_read_only_stores_read(locked, tmp_path,
-                                                                 monkeypatch, capsys):  # fmt: skip
+def test_unwritable_paths_are_refused_and_read_only_stores_read(
+    locked, tmp_path, monkeypatch, capsys
+):
     run = _unprivileged(tmp_path, locked.ro, monkeypatch, capsys)
     before = listing(locked.base)
     for case_id, argv, match in READ_ONLY_CASES:
@@ -507,8 +823,9 @@ def test_unwritable_paths_are_refused_and_read_only_stores_read(locked, tmp_path
     assert status == 0, err
     assert "| smoke | synthetic | plain" in out
     assert listing(locked.base) == before  # no -wal or -shm file beside the store either
-    status, out, err = run(["export", str(locked.store), "--out", str(locked.base / "e")],
-                           locked.base)  # fmt: skip
+    status, out, err = run(
+        ["export", str(locked.store), "--out", str(locked.base / "e")], locked.base
+    )
     assert status == 0, err
     assert (locked.base / "e" / "jobs.csv").is_file()
 
@@ -524,8 +841,17 @@ def test_store_paths_with_uri_characters_reopen(tmp_path, capsys):
     """'#', '?' and '%' in a store's path: the sweep runs, the store reopens, no stray file."""
     folder = tmp_path / "a#b?c%d"
     store = folder / "s#1?x%20.db"
-    args = ["sweep", str(SMOKE), "--store", str(store), "--workers", "1", "--no-progress",
-            "--set", "sleep_s=0"]  # fmt: skip
+    args = [
+        "sweep",
+        str(SMOKE),
+        "--store",
+        str(store),
+        "--workers",
+        "1",
+        "--no-progress",
+        "--set",
+        "sleep_s=0",
+    ]
     assert main(args) == 0
     assert main(["status", str(store)]) == 0
     assert "| smoke | synthetic | plain" in capsys.readouterr().out

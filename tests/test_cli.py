@@ -75,8 +75,18 @@ def test_console_script_exit_code_and_no_traceback():
 
 def test_closed_stdout_stops_quietly_with_status_141():
     """`biris ... | head` must not end in a BrokenPipeError traceback."""
-    cmd = [sys.executable, "-m", "biris.cli", "bound", "--m", "30", "--eps1", "0.1",
-           "--eps2", "0.2"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "biris.cli",
+        "bound",
+        "--m",
+        "30",
+        "--eps1",
+        "0.1",
+        "--eps2",
+        "0.2",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc.stdout.close()  # the reader leaves before the first line is written
     status = proc.wait(timeout=120)  # what it writes to stderr fits the pipe's buffer
@@ -95,8 +105,7 @@ def test_parsing_arguments_imports_no_jax():
         "try:\n    biris.cli.main(['train', '--biris-alpha', '-1'])\nexcept SystemExit:\n    pass\n"
         f"print(' '.join(m for m in {heavy!r} if m in sys.modules))"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "", f"imported at parse time: {proc.stdout.strip()}"
 
@@ -126,8 +135,9 @@ def test_a_fault_that_is_not_bad_input_keeps_its_traceback_and_exits_1(tmp_path)
         "from biris.cli import main\n"
         "sys.exit(main(['bound', '--m', '30', '--eps1', '0.1', '--eps2', '0.2']))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=120)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 1
     assert "Traceback" in proc.stderr and "ValueError: an internal fault" in proc.stderr
     assert "biris: error" not in proc.stderr

@@ -119,8 +119,14 @@ def fill(buffer, episodes):
         t = len(ep["actions"])
         for k in range(t):
             term = float(ep.get("terminal", False) and k == t - 1)
-            buffer.add(ep["observations"][k], ep["actions"][k], ep["rewards"][k],
-                       ep["observations"][k + 1], term, ep["behavior_logp"][k])  # fmt: skip
+            buffer.add(
+                ep["observations"][k],
+                ep["actions"][k],
+                ep["rewards"][k],
+                ep["observations"][k + 1],
+                term,
+                ep["behavior_logp"][k],
+            )
 
 
 def test_episodes_from_a_replay_buffer():

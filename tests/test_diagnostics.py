@@ -69,9 +69,14 @@ def test_ci_covers_the_spread_of_episode_returns():
         return obs[:, 1:2]
 
     est = actor_critic_reuse_error(
-        policy, lambda o, a: np.zeros(len(o)), np.zeros((4, 2), np.float32),
-        lambda: Countdown(1), episodes=20, gamma=1.0, seed=0,
-    )  # fmt: skip
+        policy,
+        lambda o, a: np.zeros(len(o)),
+        np.zeros((4, 2), np.float32),
+        lambda: Countdown(1),
+        episodes=20,
+        gamma=1.0,
+        seed=0,
+    )
     returns = np.arange(20.0)
     assert est.mc_return == pytest.approx(returns.mean())
     assert est.ci_low < -returns.mean() < est.ci_high
@@ -79,9 +84,14 @@ def test_ci_covers_the_spread_of_episode_returns():
     half = 1.96 * returns.std() / np.sqrt(20)
     assert half / 1.5 < (est.ci_high - est.ci_low) / 2 < half * 1.5
     none = actor_critic_reuse_error(
-        policy, lambda o, a: np.zeros(len(o)), np.zeros((4, 2), np.float32),
-        lambda: Countdown(1), episodes=20, gamma=1.0, confidence=None,
-    )  # fmt: skip
+        policy,
+        lambda o, a: np.zeros(len(o)),
+        np.zeros((4, 2), np.float32),
+        lambda: Countdown(1),
+        episodes=20,
+        gamma=1.0,
+        confidence=None,
+    )
     assert np.isnan(none.ci_low) and none.reuse_error == est.reuse_error
 
 
@@ -93,8 +103,15 @@ def test_rollout_steps_envs_together_and_honours_its_options():
         calls.append(obs.shape)
         return np.ones((len(obs), 1), np.float32)
 
-    runs = rollout(policy, envs, gamma=0.5, seeds=[7, 8, 9], to_env=lambda a: 2 * a,
-                   active=[True, True, False], max_steps=4)  # fmt: skip
+    runs = rollout(
+        policy,
+        envs,
+        gamma=0.5,
+        seeds=[7, 8, 9],
+        to_env=lambda a: 2 * a,
+        active=[True, True, False],
+        max_steps=4,
+    )
     np.testing.assert_array_equal(runs.lengths, [3, 4, 0])
     np.testing.assert_array_equal(runs.returns, [6.0, 8.0, 0.0])
     np.testing.assert_allclose(runs.discounted_returns, [2 * 1.75, 2 * 1.875, 0.0])
@@ -103,20 +120,32 @@ def test_rollout_steps_envs_together_and_honours_its_options():
 
 
 def test_parts_and_spacing():
-    parts = reuse_error_parts(np.array([3.0, 4.0]), np.array([1.0, 2.0]),
-                              np.array([[1.0, 3.0], [0.0, 0.0]]))  # fmt: skip
+    parts = reuse_error_parts(
+        np.array([3.0, 4.0]), np.array([1.0, 2.0]), np.array([[1.0, 3.0], [0.0, 0.0]])
+    )
     np.testing.assert_array_equal(parts["mc_return"], [2.0, 0.0])
     np.testing.assert_array_equal(parts["reuse_error"], [1.0, 4.0])
     np.testing.assert_array_equal(parts["reuse_error_init"], [-1.0, 2.0])
     np.testing.assert_array_equal(evenly_spaced(10, 4), [0, 3, 6, 9])
     np.testing.assert_array_equal(evenly_spaced(3, 100), [0, 1, 2])
     est = actor_critic_reuse_error(
-        constant(0.0), q_sum, np.array([[t, 0] for t in range(10)], np.float32),
-        lambda: Countdown(2), episodes=2, gamma=0.9, max_states=4,
-    )  # fmt: skip
+        constant(0.0),
+        q_sum,
+        np.array([[t, 0] for t in range(10)], np.float32),
+        lambda: Countdown(2),
+        episodes=2,
+        gamma=0.9,
+        max_states=4,
+    )
     assert est.n_states == 4 and est.q_buffer == pytest.approx(np.mean([0, 3, 6, 9]))
-    one = actor_critic_reuse_error(constant(1.0), q_sum, np.array([[2, 0]], np.float32),
-                                   lambda: Countdown(1), episodes=2, gamma=0.9)  # fmt: skip
+    one = actor_critic_reuse_error(
+        constant(1.0),
+        q_sum,
+        np.array([[2, 0]], np.float32),
+        lambda: Countdown(1),
+        episodes=2,
+        gamma=0.9,
+    )
     assert one.reuse_error == one.ci_low == one.ci_high == pytest.approx(2.0)
 
 
@@ -146,8 +175,14 @@ def test_mean_q_under_jit_and_vmap():
     ],
 )
 def test_bad_input_is_named(kwargs, message):
-    args = dict(policy=constant(0.0), q_fn=q_sum, states=np.zeros((3, 2), np.float32),
-                env_fn=lambda: Countdown(2), episodes=2, gamma=0.9)  # fmt: skip
+    args = dict(
+        policy=constant(0.0),
+        q_fn=q_sum,
+        states=np.zeros((3, 2), np.float32),
+        env_fn=lambda: Countdown(2),
+        episodes=2,
+        gamma=0.9,
+    )
     with pytest.raises(ValueError, match=message):
         actor_critic_reuse_error(**{**args, **kwargs})
 
@@ -158,9 +193,17 @@ def test_equals_the_trainers_figure_on_the_same_run(monkeypatch):
     from biris.agents.envs import make_env
 
     cfg = make_config(
-        "sac", env="InvertedPendulum-v5", steps=200, warmup=64, batch_size=32,
-        hidden=(16, 16), buffer_size=500, eval_every=100, eval_episodes=3, reuse_states=40,
-    )  # fmt: skip
+        "sac",
+        env="InvertedPendulum-v5",
+        steps=200,
+        warmup=64,
+        batch_size=32,
+        hidden=(16, 16),
+        buffer_size=500,
+        eval_every=100,
+        eval_episodes=3,
+        reuse_states=40,
+    )
     trainer = Trainer(cfg)
     trainer.run()
     k = len(trainer.eval_steps)  # the index the next evaluation seeds its episodes with
@@ -180,7 +223,13 @@ def test_equals_the_trainers_figure_on_the_same_run(monkeypatch):
         to_env=trainer.spec.to_env,
         max_states=cfg.reuse_states,
     )
-    for name in ("q_buffer", "q_init", "mc_return", "reuse_error", "reuse_error_init",
-                 "return_mean"):  # fmt: skip
+    for name in (
+        "q_buffer",
+        "q_init",
+        "mc_return",
+        "reuse_error",
+        "reuse_error_init",
+        "return_mean",
+    ):
         np.testing.assert_allclose(getattr(est, name), ev[name][0], rtol=1e-5, atol=1e-5)
     assert est.ci_low <= est.reuse_error <= est.ci_high

@@ -49,8 +49,9 @@ def test_every_documented_command_parses(path):
 
 def test_readme_python_example_runs():
     (code,) = _blocks(ROOT / "README.md", "python")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=600, cwd=ROOT)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.strip().splitlines()
     assert [ln.split()[0] for ln in lines] == ["PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS"]
@@ -58,8 +59,12 @@ def test_readme_python_example_runs():
 
 
 def test_api_reference_is_current():
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "api_reference.py"),
-                           "--check"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "api_reference.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
 
 

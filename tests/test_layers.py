@@ -28,8 +28,11 @@ def _imports() -> dict[str, set[str]]:
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 if node.module.startswith("biris"):
                     deps.add(node.module)
-                    deps |= {f"{node.module}.{a.name}" for a in node.names
-                             if f"{node.module}.{a.name}" in modules}  # fmt: skip
+                    deps |= {
+                        f"{node.module}.{a.name}"
+                        for a in node.names
+                        if f"{node.module}.{a.name}" in modules
+                    }
         graph[name] = {d for d in deps if d in modules and d != name}
     return graph
 

@@ -259,7 +259,7 @@ def test_properties_shapes_masks_extremes(n, horizon, scale, seed):
                 rewards=np.zeros((0, 3)),
             ),
             "empty batch",
-        ),  # fmt: skip
+        ),
         (dict(target_logp=np.array([[np.nan, 0, 0]] * 2)), "target_logp contains NaN"),
         (dict(rewards=np.array([[np.nan, 0, 0]] * 2)), "rewards contains NaN"),
         (dict(behavior_logp=np.array([[-np.inf, 0, 0]] * 2)), "behavior_logp contains -inf"),

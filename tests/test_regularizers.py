@@ -46,8 +46,9 @@ def test_sac_log_ratio_clip():
     log_hat = np.array([0.5, -3.0, -0.4])
     np.testing.assert_allclose(sac_log_ratio(log_pi, log_hat, clip=False), [0, 0, 1.6], rtol=1e-6)
     # clip to [-1, 0]: 0.5 -> 0, -3 -> -1, -0.4 stays
-    np.testing.assert_allclose(sac_log_ratio(log_pi, log_hat, beta=-1.0), [0.5, -2.0, 1.6],
-                               rtol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        sac_log_ratio(log_pi, log_hat, beta=-1.0), [0.5, -2.0, 1.6], rtol=1e-6
+    )
     # with log pi_hat > 0 the clipped "ratio" is pi itself, even when pi == pi_hat
     assert float(np.exp(sac_log_ratio(np.array([2.0]), np.array([2.0])))[0]) == pytest.approx(
         np.exp(2.0), rel=1e-6
@@ -81,7 +82,7 @@ def test_gaussian_ratio_matches_density_ratio(sigma):
                 np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), sigma=0.0
             ),
             "sigma must be in",
-        ),  # fmt: skip
+        ),
         (lambda: gaussian_log_ratio(np.zeros(2), np.zeros(3), np.zeros(2)), "one shape"),
         (lambda: state_biris_penalty(np.zeros(0)), "empty batch"),
         (lambda: state_biris_penalty(np.zeros(2), mask=[False, False]), "selects no entries"),

@@ -12,20 +12,26 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _biris(args, tmp_path, **env):
     env = {**os.environ, **env}
-    return subprocess.run([sys.executable, "-m", "biris.cli", *args], capture_output=True,
-                          text=True, timeout=300, cwd=tmp_path, env=env)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "biris.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env=env,
+    )
 
 
 def test_a_job_kind_of_ones_own_runs_through_sweep_store_and_report(tmp_path):
     path = os.pathsep.join([str(ROOT / "examples"), os.environ.get("PYTHONPATH", "")])
     store = tmp_path / "b.db"
     sweep = str(ROOT / "examples" / "bandit_sweep.toml")
-    proc = _biris(["sweep", sweep, "--store", str(store), "--no-progress"], tmp_path,
-                  PYTHONPATH=path)  # fmt: skip
+    proc = _biris(
+        ["sweep", sweep, "--store", str(store), "--no-progress"], tmp_path, PYTHONPATH=path
+    )
     assert proc.returncode == 0, proc.stderr
     assert "4 jobs" in proc.stdout or "4 run" in proc.stdout, proc.stdout
-    proc = _biris(["report", str(store), "--out", str(tmp_path / "r")], tmp_path,
-                  PYTHONPATH=path)  # fmt: skip
+    proc = _biris(["report", str(store), "--out", str(tmp_path / "r")], tmp_path, PYTHONPATH=path)
     assert proc.returncode == 0, proc.stderr
     md = (tmp_path / "r" / "report.md").read_text()
     assert "Sweep `bandit-reuse` (plain)" in md and "| bandit m=10 | is " in md

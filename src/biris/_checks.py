@@ -113,11 +113,15 @@ def _where_writable(name: str, path: Path, target: Path) -> None:
     if not existing.is_dir():
         raise InputError(f"{where}: {str(existing)!r} is a file, not a folder")
     if hasattr(os, "statvfs") and os.statvfs(existing).f_flag & os.ST_RDONLY:
-        raise InputError(f"{where}: {str(existing)!r} is on a read-only file system; give a "
-                         "path on a writable one")  # fmt: skip
+        raise InputError(
+            f"{where}: {str(existing)!r} is on a read-only file system; give a "
+            "path on a writable one"
+        )
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"{where}: no permission to write in {str(existing)!r}; give a path "
-                         "in a folder you may write in")  # fmt: skip
+        raise InputError(
+            f"{where}: no permission to write in {str(existing)!r}; give a path "
+            "in a folder you may write in"
+        )
 
 
 def check_output_file(name: str, path) -> Path:

@@ -261,14 +261,17 @@ def from_minari(dataset, *, behavior_logp_key: str = DEFAULT_KEY, episode_indice
     for ep in episodes:
         infos = ep.infos or {}
         if behavior_logp_key not in infos:
-            raise _missing_key(f"dataset {name!r} (episode {ep.id}'s step infos)",
-                               behavior_logp_key, infos.keys())  # fmt: skip
-        rows.append({
-            "observations": ep.observations,
-            "actions": ep.actions,
-            "rewards": ep.rewards,
-            DEFAULT_KEY: infos[behavior_logp_key],
-        })  # fmt: skip
+            raise _missing_key(
+                f"dataset {name!r} (episode {ep.id}'s step infos)", behavior_logp_key, infos.keys()
+            )
+        rows.append(
+            {
+                "observations": ep.observations,
+                "actions": ep.actions,
+                "rewards": ep.rewards,
+                DEFAULT_KEY: infos[behavior_logp_key],
+            }
+        )
     return from_episodes(rows)
 
 

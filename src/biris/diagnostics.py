@@ -77,8 +77,10 @@ def rollout(
     alive = np.ones(k, bool) if active is None else np.array(active, bool).reshape(-1)
     if alive.shape != (k,):
         raise InputError(f"active must have shape ({k},), got {np.shape(active)}")
-    first = [env.reset(seed=None if seeds is None else int(s))[0]
-             for env, s in zip(envs, seeds if seeds is not None else [None] * k)]  # fmt: skip
+    first = [
+        env.reset(seed=None if seeds is None else int(s))[0]
+        for env, s in zip(envs, seeds if seeds is not None else [None] * k)
+    ]
     obs = np.zeros((k, *np.shape(first[0])), dtype)
     for j, o in enumerate(first):
         obs[j] = o
@@ -239,8 +241,15 @@ def actor_critic_reuse_error(
     q_buf = _q_values(policy, q_fn, states, "buffer states")
     envs = [env_fn() for _ in range(episodes)]
     try:
-        runs = rollout(policy, envs, gamma=gamma, seeds=reset_seeds, to_env=to_env,
-                       dtype=states.dtype, max_steps=max_steps)  # fmt: skip
+        runs = rollout(
+            policy,
+            envs,
+            gamma=gamma,
+            seeds=reset_seeds,
+            to_env=to_env,
+            dtype=states.dtype,
+            max_steps=max_steps,
+        )
     finally:
         for env in envs:
             env.close()
@@ -254,9 +263,13 @@ def actor_critic_reuse_error(
         q_sample = q_buf if len(q_buf) > 1 else np.repeat(q_buf, 2)
         lo, hi = bootstrap_ci(
             lambda q, g, axis: np.mean(q, axis=axis) - np.mean(g, axis=axis),
-            q_sample, runs.discounted_returns, confidence=confidence,
-            n_resamples=n_resamples, seed=seed, paired=False,
-        )  # fmt: skip
+            q_sample,
+            runs.discounted_returns,
+            confidence=confidence,
+            n_resamples=n_resamples,
+            seed=seed,
+            paired=False,
+        )
     return ReuseErrorEstimate(
         reuse_error=float(parts["reuse_error"]),
         ci_low=lo,

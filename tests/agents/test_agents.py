@@ -91,8 +91,9 @@ def test_known_mujoco_model_warnings_are_dropped_and_others_kept(tmp_path, capsy
         "from biris.agents.envs import mujoco_warning\n"
         "mujoco_warning('Nan, Inf or huge value in QACC at DOF 0')\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=120)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout + proc.stderr
     assert "settotalmass" not in out

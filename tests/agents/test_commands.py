@@ -7,17 +7,40 @@ import pytest
 from biris.cli import main
 
 TINY = [
-    "--steps", "120", "--warmup", "64", "--batch-size", "32", "--hidden", "16", "16",
-    "--buffer-size", "500", "--eval-every", "60", "--eval-episodes", "2", "--no-progress",
-]  # fmt: skip
+    "--steps",
+    "120",
+    "--warmup",
+    "64",
+    "--batch-size",
+    "32",
+    "--hidden",
+    "16",
+    "16",
+    "--buffer-size",
+    "500",
+    "--eval-every",
+    "60",
+    "--eval-episodes",
+    "2",
+    "--no-progress",
+]
 GRID = ["--workers", "1"]  # tiny runs: one process shares the compiled programs
 
 
 def test_train_prints_curve_records_the_run_and_saves_the_policy(capsys, tmp_path):
     store, policy = tmp_path / "s.db", tmp_path / "out" / "actor.msgpack"  # a folder to make
     argv = ["train", "--algo", "td3", "--replay", "per", "--biris-alpha", "0.05"]
-    argv += ["--env", "InvertedPendulum-v5", "--seeds", "2", "--store", str(store),
-             "--save-policy", str(policy), *TINY]  # fmt: skip
+    argv += [
+        "--env",
+        "InvertedPendulum-v5",
+        "--seeds",
+        "2",
+        "--store",
+        str(store),
+        "--save-policy",
+        str(policy),
+        *TINY,
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "td3+per+biris on InvertedPendulum-v5, seeds 0..1" in text
@@ -133,9 +156,22 @@ def test_ablations_tiny(capsys, tmp_path):
 
 
 def test_ablate_clip_in_pre_tanh_space(capsys, tmp_path):
-    argv = ["ablate", "clip", "--betas", "-1", "--biris-space", "pre-tanh", "--env",
-            "InvertedPendulum-v5", "--seeds", "1", "--out", str(tmp_path), *TINY,
-            *GRID]  # fmt: skip
+    argv = [
+        "ablate",
+        "clip",
+        "--betas",
+        "-1",
+        "--biris-space",
+        "pre-tanh",
+        "--env",
+        "InvertedPendulum-v5",
+        "--seeds",
+        "1",
+        "--out",
+        str(tmp_path),
+        *TINY,
+        *GRID,
+    ]
     assert main(argv) == 0
     assert "sac+biris (pre-tanh)" in capsys.readouterr().out
     with pytest.raises(SystemExit) as exit_:  # a choice tyro checks while parsing

@@ -174,13 +174,15 @@ def test_sac_alpha_loss_sign():
 
 
 def _sac(cfg):
-    return make_sac_losses(gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma,
-                           biris=cfg.biris)  # fmt: skip
+    return make_sac_losses(
+        gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma, biris=cfg.biris
+    )
 
 
 def _td3(cfg):
-    return dict(gamma=cfg.gamma, policy_noise=cfg.policy_noise, noise_clip=cfg.noise_clip,
-                biris=cfg.biris)  # fmt: skip
+    return dict(
+        gamma=cfg.gamma, policy_noise=cfg.policy_noise, noise_clip=cfg.noise_clip, biris=cfg.biris
+    )
 
 
 def det_actor_apply(p, obs):

@@ -8,8 +8,16 @@ import pytest
 
 from biris.agents import Trainer, make_config
 
-SHORT = dict(steps=200, warmup=64, batch_size=32, hidden=(16, 16), buffer_size=500,
-             eval_every=100, eval_episodes=2, reuse_states=50)  # fmt: skip
+SHORT = dict(
+    steps=200,
+    warmup=64,
+    batch_size=32,
+    hidden=(16, 16),
+    buffer_size=500,
+    eval_every=100,
+    eval_episodes=2,
+    reuse_states=50,
+)
 
 
 def pendulum():

@@ -96,11 +96,13 @@ def test_resume_gives_the_uninterrupted_result(tmp_path):
 
 
 def test_non_finite_loss_names_seed_and_step(tmp_path):
-    cfg = make_config("sac", **{**TINY, "env": "BirisTestNaNReward-v0", "checkpoint_every": 50,
-                               "eval_every": 50})  # fmt: skip
+    cfg = make_config(
+        "sac", **{**TINY, "env": "BirisTestNaNReward-v0", "checkpoint_every": 50, "eval_every": 50}
+    )
     trainer = Trainer(cfg, checkpoint_dir=tmp_path)
-    with pytest.raises(NonFiniteLossError, match=r"seed 0: critic_loss became nan at step \d+"
-                       ) as err:  # fmt: skip
+    with pytest.raises(
+        NonFiniteLossError, match=r"seed 0: critic_loss became nan at step \d+"
+    ) as err:
         trainer.run()
     assert trainer.step > 100
     assert (tmp_path / CHECKPOINT_FILE).is_file()  # the last good checkpoint stays
@@ -187,11 +189,17 @@ def test_tensorboard_scalars_per_seed(tmp_path):
     for k, seed in enumerate(result.seeds):
         scalars = read_scalars(tmp_path / f"seed_{seed}")
         ret = [(s, v) for t, s, v in scalars if t == "eval/return_mean"]
-        assert ret == [(120, pytest.approx(result.curves["return_mean"][k, 0])),
-                       (240, pytest.approx(result.curves["return_mean"][k, 1]))]  # fmt: skip
+        assert ret == [
+            (120, pytest.approx(result.curves["return_mean"][k, 0])),
+            (240, pytest.approx(result.curves["return_mean"][k, 1])),
+        ]
         tags = {t for t, _, _ in scalars}
-        assert {"eval/reuse_error", "train/critic_loss", "train/actor_loss",
-                "perf/steps_per_s"} <= tags  # fmt: skip
+        assert {
+            "eval/reuse_error",
+            "train/critic_loss",
+            "train/actor_loss",
+            "perf/steps_per_s",
+        } <= tags
 
 
 def test_progress_rate_follows_the_current_phase(monkeypatch):

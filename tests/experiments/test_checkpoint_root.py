@@ -15,10 +15,20 @@ from biris.experiments.kinds import MujocoKind
 # its module fixtures are built once: every test of the file on one xdist worker
 pytestmark = pytest.mark.xdist_group("checkpoint-root")
 
-FIXED = {"env": "InvertedPendulum-v5", "algo": "td3", "replay": "per", "steps": 300,
-         "warmup": 64, "batch_size": 32, "hidden": [16, 16], "buffer_size": 500,
-         "eval_every": 150, "eval_episodes": 2, "reuse_states": 50,
-         "checkpoint_every": 100}  # fmt: skip
+FIXED = {
+    "env": "InvertedPendulum-v5",
+    "algo": "td3",
+    "replay": "per",
+    "steps": 300,
+    "warmup": 64,
+    "batch_size": 32,
+    "hidden": [16, 16],
+    "buffer_size": 500,
+    "eval_every": 150,
+    "eval_episodes": 2,
+    "reuse_states": 50,
+    "checkpoint_every": 100,
+}
 
 
 def mujoco_sweep(**top):
@@ -58,8 +68,7 @@ def resume_and_check(sweep, store_path, root, uninterrupted, **kwargs):
 
 def test_a_local_root_given_to_run_sweep(tmp_path, uninterrupted):
     root = str(tmp_path / "shared" / "ckpt")
-    resume_and_check(mujoco_sweep(), tmp_path / "s.db", root, uninterrupted,
-                     checkpoint_root=root)  # fmt: skip
+    resume_and_check(mujoco_sweep(), tmp_path / "s.db", root, uninterrupted, checkpoint_root=root)
     assert not (tmp_path / "s.db.checkpoints").exists()  # not the default folder
 
 
@@ -73,8 +82,7 @@ def test_a_file_uri_from_the_sweep_file(tmp_path, uninterrupted):
 def test_an_in_memory_fsspec_filesystem(tmp_path, uninterrupted):
     pytest.importorskip("fsspec")
     root = f"memory://biris-test-{uuid.uuid4().hex}/ckpt"
-    resume_and_check(mujoco_sweep(), tmp_path / "s.db", root, uninterrupted,
-                     checkpoint_root=root)  # fmt: skip
+    resume_and_check(mujoco_sweep(), tmp_path / "s.db", root, uninterrupted, checkpoint_root=root)
 
 
 def test_the_default_stays_beside_the_store(tmp_path, uninterrupted):

@@ -25,9 +25,19 @@ ray = pytest.importorskip("ray")
 # one xdist worker runs every test that starts Ray: two Ray instances on one machine clash
 pytestmark = [pytest.mark.cluster, pytest.mark.xdist_group("ray")]
 
-FIXED = {"env": "InvertedPendulum-v5", "algo": "td3", "steps": 1500, "warmup": 200,
-         "batch_size": 32, "hidden": [32, 32], "buffer_size": 5000, "eval_every": 500,
-         "eval_episodes": 2, "reuse_states": 50, "checkpoint_every": 500}  # fmt: skip
+FIXED = {
+    "env": "InvertedPendulum-v5",
+    "algo": "td3",
+    "steps": 1500,
+    "warmup": 200,
+    "batch_size": 32,
+    "hidden": [32, 32],
+    "buffer_size": 5000,
+    "eval_every": 500,
+    "eval_episodes": 2,
+    "reuse_states": 50,
+    "checkpoint_every": 500,
+}
 HANG_S = 300  # a stage that takes longer than this has hung
 
 
@@ -52,11 +62,15 @@ def cluster():
     """Head (no CPU: jobs go to the workers) and two worker nodes of one CPU each."""
     from ray.cluster_utils import Cluster
 
-    c = Cluster(initialize_head=True, head_node_args={
-        "num_cpus": 0, "include_dashboard": False,
-        # find a dead node in ~3 s rather than Ray's default of ~30 s
-        "_system_config": {"health_check_period_ms": 1000,
-                           "health_check_failure_threshold": 3}})  # fmt: skip
+    c = Cluster(
+        initialize_head=True,
+        head_node_args={
+            "num_cpus": 0,
+            "include_dashboard": False,
+            # find a dead node in ~3 s rather than Ray's default of ~30 s
+            "_system_config": {"health_check_period_ms": 1000, "health_check_failure_threshold": 3},
+        },
+    )
     workers = [c.add_node(num_cpus=1) for _ in range(2)]
     c.wait_for_nodes()
     ray.init(address=c.address, log_to_driver=False)
@@ -77,8 +91,9 @@ def test_a_lost_node_and_a_killed_driver_lose_no_work(cluster, tmp_path):
     def drive():
         try:
             with Store(db) as st:
-                outcome["o"] = run_sweep(first, st, backend="ray", retries=3, progress=False,
-                                         checkpoint_root=root)  # fmt: skip
+                outcome["o"] = run_sweep(
+                    first, st, backend="ray", retries=3, progress=False, checkpoint_root=root
+                )
         except BaseException as err:  # seen by the test, not lost in the thread
             errors.append(err)
 
@@ -108,9 +123,22 @@ def test_a_lost_node_and_a_killed_driver_lose_no_work(cluster, tmp_path):
         'name = "c"\nkind = "mujoco"\nseeds = [0, 1, 2]\n[fixed]\n'
         + "".join(f"{k} = {v!r}\n".replace("'", '"') for k, v in FIXED.items())
     )
-    argv = [sys.executable, "-m", "biris.cli", "sweep", str(tmp_path / "sweep.toml"),
-            "--store", str(db), "--backend", "ray", "--address", c.address,
-            "--checkpoint-root", root, "--no-progress"]  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "biris.cli",
+        "sweep",
+        str(tmp_path / "sweep.toml"),
+        "--store",
+        str(db),
+        "--backend",
+        "ray",
+        "--address",
+        c.address,
+        "--checkpoint-root",
+        root,
+        "--no-progress",
+    ]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     third = expand(sweep_spec([0, 1, 2])).jobs[2]
     folder = CheckpointDir(join(root, third.job_id))

@@ -15,8 +15,15 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def mujoco(env="Hopper-v5", steps=100_000, **top):
-    return expand({"name": "m", "kind": "mujoco", "seeds": 1,
-                   "fixed": {"env": env, "steps": steps, "algo": "td3"}, **top})  # fmt: skip
+    return expand(
+        {
+            "name": "m",
+            "kind": "mujoco",
+            "seeds": 1,
+            "fixed": {"env": env, "steps": steps, "algo": "td3"},
+            **top,
+        }
+    )
 
 
 def measured(env, rate, n=1, label="td3"):
@@ -27,8 +34,11 @@ def measured(env, rate, n=1, label="td3"):
 def test_a_job_is_its_steps_over_the_median_rate_of_jobs_like_it():
     (job,) = mujoco().jobs
     rates = [measured("Hopper-v5", r) for r in (100.0, 200.0, 120.0)]
-    rates += [measured("Ant-v5", 10.0), measured("Hopper-v5", 1.0, n=2),
-              measured("Hopper-v5", 1.0, label="sac")]  # fmt: skip
+    rates += [
+        measured("Ant-v5", 10.0),
+        measured("Hopper-v5", 1.0, n=2),
+        measured("Hopper-v5", 1.0, label="sac"),
+    ]
     e = estimate(job, rates)
     assert e.seconds == 100_000 / 120.0 and e.basis == "120 steps/s, 3 jobs"
     other = estimate(job, [measured("Ant-v5", 50.0), measured("Walker2d-v5", 70.0)])
@@ -45,12 +55,23 @@ def test_the_committed_measurements_give_table2_its_figures():
     """The figure of a full-budget SAC job on InvertedPendulum is 1M steps over the median
     steps/s of the committed done SAC jobs on that task (read here straight from the CSV)."""
     with open(COMMITTED / "jobs.csv", newline="") as f:
-        rows = [r for r in csv.DictReader(f) if r["kind"] == "mujoco" and r["label"] == "sac"
-                and r["status"] == "done"
-                and json.loads(r["params"])["env"] == "InvertedPendulum-v5"]  # fmt: skip
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if r["kind"] == "mujoco"
+            and r["label"] == "sac"
+            and r["status"] == "done"
+            and json.loads(r["params"])["env"] == "InvertedPendulum-v5"
+        ]
     rate = statistics.median(json.loads(r["info"])["steps_per_s"] for r in rows)
-    sweep = expand({"name": "t", "kind": "mujoco", "seeds": 1,
-                    "fixed": {"env": "InvertedPendulum-v5", "algo": "sac"}})  # fmt: skip
+    sweep = expand(
+        {
+            "name": "t",
+            "kind": "mujoco",
+            "seeds": 1,
+            "fixed": {"env": "InvertedPendulum-v5", "algo": "sac"},
+        }
+    )
     e = estimate(sweep.jobs[0], measurements(None))
     assert e.seconds == pytest.approx(1_000_000 / rate, rel=1e-12) and len(rows) >= 5
     assert e.sources == ("docs/results/store (a 2-core CPU, no GPU, two jobs at a time)",)
@@ -63,7 +84,6 @@ def test_dry_run_prints_estimates_and_writes_nothing(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| est. time |" in out and "estimated job time:" in out and "in all (300 of 300" in out
     assert "wall time with" in out and not store.exists()
-    assert main([*argv, "--set", "seed_group=10", "--backend", "ray",
-                 "--gpus-per-job", "0.5"]) == 0  # fmt: skip
+    assert main([*argv, "--set", "seed_group=10", "--backend", "ray", "--gpus-per-job", "0.5"]) == 0
     out = capsys.readouterr().out
     assert "none of the 30 jobs has a measurement" in out and "no GPU was measured" in out

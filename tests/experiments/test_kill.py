@@ -43,10 +43,21 @@ def count(path, status: str = "done") -> int:
 
 
 def start(file, store, workers):
-    cmd = [sys.executable, "-m", "biris.cli", "sweep", str(file), "--store", str(store),
-           "--workers", str(workers), "--no-progress"]  # fmt: skip
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "biris.cli",
+        "sweep",
+        str(file),
+        "--store",
+        str(store),
+        "--workers",
+        str(workers),
+        "--no-progress",
+    ]
+    return subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
 
 
 def kill_when(proc, store, target: int, rng, timeout=120.0) -> int:
@@ -83,8 +94,12 @@ def test_pool_workers_stop_when_the_sweep_dies(tmp_path):
     alive = children
     while alive and time.time() < deadline:
         time.sleep(0.5)
-        alive = [p for p in alive if os.path.exists(f"/proc/{p}")
-                 and "zombie" not in open(f"/proc/{p}/status").read().lower()]  # fmt: skip
+        alive = [
+            p
+            for p in alive
+            if os.path.exists(f"/proc/{p}")
+            and "zombie" not in open(f"/proc/{p}/status").read().lower()
+        ]
     try:
         assert not alive, f"workers {alive} outlived the sweep"
     finally:

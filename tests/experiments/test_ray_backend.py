@@ -12,8 +12,9 @@ pytestmark = pytest.mark.xdist_group("ray")
 
 
 def synthetic(**top):
-    return expand({"name": "s", "kind": "synthetic", "seeds": 2,
-                   "fixed": {"curve_points": 2}, **top})  # fmt: skip
+    return expand(
+        {"name": "s", "kind": "synthetic", "seeds": 2, "fixed": {"curve_points": 2}, **top}
+    )
 
 
 @pytest.fixture
@@ -27,14 +28,19 @@ def fake_gpu_ray():
 
 def test_cpus_and_gpus_per_job_reach_the_ray_task(tmp_path, fake_gpu_ray):
     with Store(tmp_path / "r.db") as st:
-        out = run_sweep(synthetic(), st, backend="ray", progress=False, cpus_per_job=0.5,
-                        gpus_per_job=0.25)  # fmt: skip
+        out = run_sweep(
+            synthetic(), st, backend="ray", progress=False, cpus_per_job=0.5, gpus_per_job=0.25
+        )
         assert out.ran == 2 and not out.failed
         for job in st.jobs("s"):
             assert job["info"]["ray_resources"] == {"CPU": 0.5, "GPU": 0.25}
         # the sweep file's settings, when the command line gives none
-        out = run_sweep(synthetic(name="t", seeds=[5], cpus_per_job=1, gpus_per_job=1), st,
-                        backend="ray", progress=False)  # fmt: skip
+        out = run_sweep(
+            synthetic(name="t", seeds=[5], cpus_per_job=1, gpus_per_job=1),
+            st,
+            backend="ray",
+            progress=False,
+        )
         (job,) = st.jobs("t")
         assert job["info"]["ray_resources"] == {"CPU": 1.0, "GPU": 1.0}
         # and by default one CPU, no GPU
@@ -63,8 +69,11 @@ def test_a_ray_instance_the_sweep_starts_listens_on_localhost_only(tmp_path, mon
     def start_and_look(ray_module, workers):
         start(ray_module, workers)
         ours = {p.pid for p in psutil.Process().children(recursive=True)}
-        seen["addresses"] = {c.laddr.ip for c in psutil.net_connections(kind="inet")
-                             if c.status == psutil.CONN_LISTEN and c.pid in ours}  # fmt: skip
+        seen["addresses"] = {
+            c.laddr.ip
+            for c in psutil.net_connections(kind="inet")
+            if c.status == psutil.CONN_LISTEN and c.pid in ours
+        }
         seen["nodes"] = {n["NodeManagerAddress"] for n in ray_module.nodes()}
 
     monkeypatch.setattr(runner, "_init_local_ray", start_and_look)

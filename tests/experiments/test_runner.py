@@ -13,15 +13,24 @@ from biris.experiments.store import TABLES
 
 def synthetic(**fixed):
     fixed = {"curve_points": 5, **fixed}
-    return expand({"name": "s", "kind": "synthetic", "seeds": 4, "seed_group": 2,
-                   "fixed": fixed, "grid": {"mean": [0.0, 1.0, 2.0]}})  # fmt: skip
+    return expand(
+        {
+            "name": "s",
+            "kind": "synthetic",
+            "seeds": 4,
+            "seed_group": 2,
+            "fixed": fixed,
+            "grid": {"mean": [0.0, 1.0, 2.0]},
+        }
+    )
 
 
 def content(st):
     """What must agree between runs: every table but the timing/owner columns of jobs."""
     out = {t: st.rows(t) for t in TABLES if t != "jobs"}
-    out["jobs"] = st.rows("jobs", ["job_id", "kind", "label", "params", "seeds", "version",
-                                   "status", "error"])  # fmt: skip
+    out["jobs"] = st.rows(
+        "jobs", ["job_id", "kind", "label", "params", "seeds", "version", "status", "error"]
+    )
     return out
 
 
@@ -62,8 +71,12 @@ def test_stop_after_starts_no_job_once_its_time_has_passed(tmp_path, workers, mo
         monkeypatch.setattr(runner, "_clock", lambda: 10.0 * st.counts("s")["done"])
         out = run_sweep(sweep, st, workers=workers, progress=False, stop_after_s=5)
         assert (out.ran, out.not_started, out.failed) == (workers, 6 - workers, [])
-        assert st.counts("s") == {"pending": 6 - workers, "running": 0, "done": workers,
-                                  "failed": 0}  # fmt: skip
+        assert st.counts("s") == {
+            "pending": 6 - workers,
+            "running": 0,
+            "done": workers,
+            "failed": 0,
+        }
         monkeypatch.undo()
         rest = run_sweep(sweep, st, workers=workers, progress=False)
         assert (rest.skipped, rest.ran, rest.not_started) == (workers, 6 - workers, 0)
@@ -82,8 +95,10 @@ def test_stop_after_does_not_count_jobs_another_process_took(tmp_path, workers, 
         # the other process has run the last two jobs and is running the one before
         for job in sweep.jobs[-2:]:
             st.db.execute("UPDATE jobs SET status = 'done' WHERE job_id = ?", (job.job_id,))
-        st.db.execute("UPDATE jobs SET status = 'running', owner = ? WHERE job_id = ?",
-                      (other, sweep.jobs[-3].job_id))  # fmt: skip
+        st.db.execute(
+            "UPDATE jobs SET status = 'running', owner = ? WHERE job_id = ?",
+            (other, sweep.jobs[-3].job_id),
+        )
         st.db.commit()
         # once this process has finished a job (10 s on this clock), the 5 s are up
         ran_here = {"n": 0}
@@ -99,8 +114,12 @@ def test_stop_after_does_not_count_jobs_another_process_took(tmp_path, workers, 
         # it ran `workers` of the first three jobs; the others were taken, or stay pending
         assert out.ran == workers and out.not_started == 3 - workers
         assert f"{3 - workers} not started" in out.summary()
-        assert st.counts("s") == {"pending": 3 - workers, "running": 1, "done": 2 + workers,
-                                  "failed": 0}  # fmt: skip
+        assert st.counts("s") == {
+            "pending": 3 - workers,
+            "running": 1,
+            "done": 2 + workers,
+            "failed": 0,
+        }
 
 
 def test_bad_runner_arguments(tmp_path):
@@ -134,15 +153,28 @@ def test_progress_line_counts_other_processes_work(tmp_path):
     """Two processes on one store: each line counts the jobs the other finished, and the
     ETA shares the remaining jobs among them."""
     store = {"done": 1, "elsewhere": 0}  # what the shared store says
-    bar = SweepProgress("s", 6, done=1, stream=io.StringIO(), workers=1,
-                        poll=lambda: (store["done"], store["elsewhere"]))  # fmt: skip
+    bar = SweepProgress(
+        "s",
+        6,
+        done=1,
+        stream=io.StringIO(),
+        workers=1,
+        poll=lambda: (store["done"], store["elsewhere"]),
+    )
     bar.start -= 100.0  # one job took 100 s here
     store.update(done=3, elsewhere=1)  # the other process finished one too
     bar.job_finished("a", True)
     assert "[s] 3/6 jobs done" in bar.out.getvalue() and bar.eta() == pytest.approx(150, 0.01)
     # a process that starts between two finished jobs is seen at the next poll
-    bar = SweepProgress("s", 6, stream=Terminal(), workers=1, every_s=0.0, poll_every_s=0.0,
-                        poll=lambda: (store["done"], store["elsewhere"]))  # fmt: skip
+    bar = SweepProgress(
+        "s",
+        6,
+        stream=Terminal(),
+        workers=1,
+        every_s=0.0,
+        poll_every_s=0.0,
+        poll=lambda: (store["done"], store["elsewhere"]),
+    )
     bar.show(force=True)
     store.update(elsewhere=2)
     bar.start -= 100.0
@@ -152,8 +184,10 @@ def test_progress_line_counts_other_processes_work(tmp_path):
     with Store(tmp_path / "o.db") as st:
         st.add_sweep(sweep)
         other = f"{socket.gethostname()}:{os.getppid()}"  # a live process, not this one
-        st.db.execute("UPDATE jobs SET status = 'running', owner = ? WHERE job_id = ?",
-                      (other, sweep.jobs[0].job_id))  # fmt: skip
+        st.db.execute(
+            "UPDATE jobs SET status = 'running', owner = ? WHERE job_id = ?",
+            (other, sweep.jobs[0].job_id),
+        )
         st.db.commit()
         assert st.running_elsewhere(j.job_id for j in sweep.jobs) == 1
         buf = io.StringIO()

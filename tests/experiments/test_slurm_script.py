@@ -25,11 +25,14 @@ def test_the_sbatch_script_parses():
         ("45:10", 45),
         ("0:30", 0),
         ("UNLIMITED", 1000000),
-    ],  # fmt: skip
+    ],
 )
 def test_minutes_left_reads_squeue(squeue, minutes):
     """Sourced, the script defines its functions and runs nothing."""
-    run = subprocess.run(["bash", "-c", f'source "{SCRIPT}" && minutes_left {squeue}'],
-                         capture_output=True, text=True)  # fmt: skip
+    run = subprocess.run(
+        ["bash", "-c", f'source "{SCRIPT}" && minutes_left {squeue}'],
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == str(minutes)

@@ -14,10 +14,15 @@ def sweep(n=2):
 
 
 def result(job):
-    return JobResult(metrics=[("x", job.seeds[0], "a", 1.5), ("x", job.seeds[0], "nan", math.nan),
-                              ("x", job.seeds[0], "inf", math.inf)],
-                     curves=[("x", job.seeds[0], "y", t, t * 0.5) for t in range(3)],
-                     info={"wall_s": 0.25})  # fmt: skip
+    return JobResult(
+        metrics=[
+            ("x", job.seeds[0], "a", 1.5),
+            ("x", job.seeds[0], "nan", math.nan),
+            ("x", job.seeds[0], "inf", math.inf),
+        ],
+        curves=[("x", job.seeds[0], "y", t, t * 0.5) for t in range(3)],
+        info={"wall_s": 0.25},
+    )
 
 
 def test_record_marks_done_with_every_row(tmp_path):
@@ -57,8 +62,10 @@ def test_a_dead_owner_releases_its_job(tmp_path):
     with Store(tmp_path / "r.db") as st:
         st.add_sweep(sw)
         job = sw.jobs[0]
-        st.db.execute("UPDATE jobs SET status='running', owner=? WHERE job_id=?",
-                      (f"{__import__('socket').gethostname()}:999999999", job.job_id))  # fmt: skip
+        st.db.execute(
+            "UPDATE jobs SET status='running', owner=? WHERE job_id=?",
+            (f"{__import__('socket').gethostname()}:999999999", job.job_id),
+        )
         assert st.claim(job)  # pid 999999999 does not exist
 
 
@@ -127,8 +134,7 @@ def test_prune_drops_jobs_no_sweep_holds(tmp_path):
         for job in old.jobs:
             st.claim(job)
             st.record(job, result(job))
-        new = expand({"name": "s", "kind": "synthetic", "seeds": 2,
-                      "grid": {"mean": [0.0, 5.0]}})  # fmt: skip
+        new = expand({"name": "s", "kind": "synthetic", "seeds": 2, "grid": {"mean": [0.0, 5.0]}})
         st.add_sweep(new)  # same name: the mean=1 jobs leave the sweep
         assert st.prune() == 2
         assert len(st.rows("jobs")) == 4 and st.prune() == 0

@@ -11,8 +11,13 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def spec(**kw):
-    base = {"name": "s", "kind": "synthetic", "seeds": 4, "seed_group": 2,
-            "grid": {"mean": [0.0, 1.0, 2.0]}}  # fmt: skip
+    base = {
+        "name": "s",
+        "kind": "synthetic",
+        "seeds": 4,
+        "seed_group": 2,
+        "grid": {"mean": [0.0, 1.0, 2.0]},
+    }
     base.update(kw)
     return base
 
@@ -26,8 +31,13 @@ def test_expansion_is_grid_times_variants_times_seed_groups():
     # defaults are filled in, so the id does not depend on how a value was written
     full = expand(spec(fixed={"n_metrics": 3, "sleep_s": 0.0}))
     assert [j.job_id for j in full.jobs] == [j.job_id for j in expand(spec()).jobs]
-    assert full.jobs[0].params == {"mean": 0.0, "n_metrics": 3, "curve_points": 20,
-                                   "sleep_s": 0.0, "fail": False}  # fmt: skip
+    assert full.jobs[0].params == {
+        "mean": 0.0,
+        "n_metrics": 3,
+        "curve_points": 20,
+        "sleep_s": 0.0,
+        "fail": False,
+    }
 
 
 def test_job_id_changes_with_params_seeds_and_version():
@@ -56,14 +66,22 @@ def test_a_sweep_loaded_with_overrides_stores_them():
     sw = load_sweep(path, ["seeds=1", "sleep_s=0"])
     assert sw.spec["set"] == ["seeds=1", "sleep_s=0"] and sw.spec["seeds"] == [0]
     # the job ids are those of the same parameters without the record
-    assert [j.job_id for j in sw.jobs] == [j.job_id for j in expand(apply_overrides(
-        load_spec(path), ["seeds=1", "sleep_s=0"])).jobs]  # fmt: skip
+    assert [j.job_id for j in sw.jobs] == [
+        j.job_id for j in expand(apply_overrides(load_spec(path), ["seeds=1", "sleep_s=0"])).jobs
+    ]
 
 
 def test_shipped_sweeps_expand():
-    counts = {"table1.toml": 18, "table2.toml": 300, "ablate_clip.toml": 40,
-              "ablate_alpha.toml": 30, "smoke.toml": 6, "tradeoff.toml": 24,
-              "grad_steps.toml": 2, "table1_200seeds.toml": 72}  # fmt: skip
+    counts = {
+        "table1.toml": 18,
+        "table2.toml": 300,
+        "ablate_clip.toml": 40,
+        "ablate_alpha.toml": 30,
+        "smoke.toml": 6,
+        "tradeoff.toml": 24,
+        "grad_steps.toml": 2,
+        "table1_200seeds.toml": 72,
+    }
     for name, n in counts.items():
         assert len(load_sweep(ROOT / "sweeps" / name).jobs) == n, name
     for path in (ROOT / "sweeps" / "reduced").glob("*.toml"):
@@ -137,8 +155,10 @@ def test_table1_params_are_checked():
     tr = expand({**base, "fixed": {"recipe": "tradeoff"}}).jobs[0].params
     assert "methods" not in tr and tr["alphas"][0] == 0.0
     sw = expand({**base, "fixed": {"methods": ["PG+IS"]}, "grid": {"m": [30, 40]}})
-    assert [j.label for j in sw.jobs] == ["MiniGrid-Empty-5x5-v0 m=30",
-                                          "MiniGrid-Empty-5x5-v0 m=40"]  # fmt: skip
+    assert [j.label for j in sw.jobs] == [
+        "MiniGrid-Empty-5x5-v0 m=30",
+        "MiniGrid-Empty-5x5-v0 m=40",
+    ]
 
 
 def test_committed_jobs_keep_their_ids():
@@ -183,8 +203,12 @@ def test_reduced_100k_sweeps_share_the_table2_jobs():
     space = load_sweep(ROOT / "sweeps/reduced/sac_biris_space_100k.toml")
     table2 = load_sweep(ROOT / "sweeps/reduced/table2_100k.toml")
     labels = {j.job_id: j.label for j in space.jobs}
-    assert set(labels.values()) == {"sac", "sac+biris", "sac+biris (pre-tanh)",
-                                    "sac+biris (no clip)"}  # fmt: skip
+    assert set(labels.values()) == {
+        "sac",
+        "sac+biris",
+        "sac+biris (pre-tanh)",
+        "sac+biris (no clip)",
+    }
     for label in ("sac", "sac+biris"):  # SAC and the paper's formula: the table2 jobs
         shared = {j.job_id for j in table2.jobs if j.label == label}
         assert shared == {i for i, lab in labels.items() if lab == label}, label

@@ -30,8 +30,12 @@ def test_sweep_status_export(tmp_path, capsys):
     )
     assert main(["export", str(store), "--out", str(tmp_path / "e")]) == 0
     assert sorted(p.name for p in (tmp_path / "e").iterdir()) == [
-        "curves.csv", "jobs.csv", "metrics.csv", "sweep_jobs.csv", "sweeps.csv"
-    ]  # fmt: skip
+        "curves.csv",
+        "jobs.csv",
+        "metrics.csv",
+        "sweep_jobs.csv",
+        "sweeps.csv",
+    ]
     # a new machine: import the export, and the sweep has nothing left to run
     new = tmp_path / "new.db"
     assert main(["import", str(tmp_path / "e"), "--store", str(new)]) == 0
@@ -54,8 +58,17 @@ def test_failed_jobs_exit_1_with_their_error(tmp_path, capsys):
     """Failed jobs are a result (printed, status 1), not bad input (status 2)."""
     store = tmp_path / "f.db"
     smoke = str(ROOT / "sweeps" / "smoke.toml")
-    args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--set", "fail=true",
-            "--no-progress"]  # fmt: skip
+    args = [
+        "sweep",
+        smoke,
+        "--store",
+        str(store),
+        "--workers",
+        "1",
+        "--set",
+        "fail=true",
+        "--no-progress",
+    ]
     assert main(args) == 1
     out = capsys.readouterr().out
     assert "6 failed" in out and "synthetic failure" in out and "re-run to retry" in out
@@ -80,9 +93,22 @@ def test_repeated_set_adds_up_and_the_store_holds_them_all(tmp_path, capsys):
     """--set a=1 --set b=2 applies both (it kept only the last): the form the sweep files'
     headers and docs/results.md show."""
     store, smoke = tmp_path / "s.db", str(ROOT / "sweeps" / "smoke.toml")
-    args = ["sweep", smoke, "--store", str(store), "--workers", "1", "--no-progress",
-            "--set", "sleep_s=0", "--set", "seeds=2", "--set", "name=smoke-two",
-            "n_metrics=1"]  # fmt: skip
+    args = [
+        "sweep",
+        smoke,
+        "--store",
+        str(store),
+        "--workers",
+        "1",
+        "--no-progress",
+        "--set",
+        "sleep_s=0",
+        "--set",
+        "seeds=2",
+        "--set",
+        "name=smoke-two",
+        "n_metrics=1",
+    ]
     assert main(args) == 0
     assert "sweep smoke-two: 3 jobs" in capsys.readouterr().out  # 2 seeds in groups of 2
     with Store(store, create=False) as st:

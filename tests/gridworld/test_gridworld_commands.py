@@ -35,8 +35,20 @@ def test_table1_quick_writes_every_output(tmp_path, capsys):
 
 def test_table1_resumes_from_its_store(tmp_path, capsys):
     """--store keeps the jobs: the same command again runs nothing and gives the same table."""
-    argv = ["table1", "--tasks", T5, "--sizes", "3", "--seeds", "2", "--steps", "2",
-            "--store", str(tmp_path / "s.db"), "--no-progress"]  # fmt: skip
+    argv = [
+        "table1",
+        "--tasks",
+        T5,
+        "--sizes",
+        "3",
+        "--seeds",
+        "2",
+        "--steps",
+        "2",
+        "--store",
+        str(tmp_path / "s.db"),
+        "--no-progress",
+    ]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
     capsys.readouterr()
     assert main([*argv, "--out", str(tmp_path / "b")]) == 0
@@ -55,8 +67,22 @@ def test_quick_with_explicit_tasks_sizes_or_seeds_is_refused(flag, tmp_path, cap
 
 
 def test_tradeoff_and_grad_steps_small(tmp_path):
-    argv = ["tradeoff", "--tasks", T5, "--seeds", "3", "--alphas", "0.1", "1",
-            "--step-counts", "5", "--lrs", "5e-5", "--out", str(tmp_path / "t")]  # fmt: skip
+    argv = [
+        "tradeoff",
+        "--tasks",
+        T5,
+        "--seeds",
+        "3",
+        "--alphas",
+        "0.1",
+        "1",
+        "--step-counts",
+        "5",
+        "--lrs",
+        "5e-5",
+        "--out",
+        str(tmp_path / "t"),
+    ]
     assert main(argv) == 0
     text = (tmp_path / "t" / "report.md").read_text()
     assert "verdict" in text
@@ -64,8 +90,18 @@ def test_tradeoff_and_grad_steps_small(tmp_path):
     assert {float(r["alpha"]) for r in verdicts} == {0.1, 1.0}
     assert {r["estimator"] for r in verdicts} == {"is", "wis"}
     _png_ok(tmp_path / "t" / "figures" / "tradeoff_tradeoff.png")
-    argv = ["grad-steps", "--tasks", T5, "--seeds", "3", "--checkpoints", "5", "15",
-            "--out", str(tmp_path / "g")]  # fmt: skip
+    argv = [
+        "grad-steps",
+        "--tasks",
+        T5,
+        "--seeds",
+        "3",
+        "--checkpoints",
+        "5",
+        "15",
+        "--out",
+        str(tmp_path / "g"),
+    ]
     assert main(argv) == 0
     rows = list(csv.DictReader((tmp_path / "g" / "grad_steps.csv").open()))
     assert sorted({int(r["steps"]) for r in rows}) == [5, 15] and len(rows) == 8
@@ -80,7 +116,11 @@ def test_tradeoff_recipes_and_their_families():
     names = [m.name for m in methods]
     assert names == ["IS+BIRIS a=0", "IS+BIRIS a=0.1", "IS steps=5", "IS lr=5e-05"]
     assert [(m.alpha, m.lr, m.steps) for m in methods] == [
-        (0.0, 1e-4, 20), (0.1, 1e-4, 20), (0.0, 1e-4, 5), (0.0, 5e-5, 20)]  # fmt: skip
+        (0.0, 1e-4, 20),
+        (0.1, 1e-4, 20),
+        (0.0, 1e-4, 5),
+        (0.0, 5e-5, 20),
+    ]
     assert [_family(n) for n in names[1:]] == ["BIRIS (alpha)", "fewer steps", "smaller lr"]
 
 
@@ -116,10 +156,23 @@ def _tradeoff_cell(task, points, n=40, noise=0.0, seed=0):
     wobble = 1 + noise * rng.standard_normal((len(methods), n))
     j_hat = j * (1 + np.array([b for _, _, b in points.values()])[:, None] * wobble)
     zeros = np.zeros_like(j)
-    return CellResult(task=task, m=30, seeds=tuple(range(n)), methods=methods, delta=0.05,
-                      j=j, j_hat=j_hat, j_hat_is=j_hat, j_hat_wis=j_hat, p_goal=zeros,
-                      eps1=zeros, eps2=zeros, ess=zeros + 30, j_behavior=np.full(n, 0.1),
-                      buffer_return=np.full(n, 0.1))  # fmt: skip
+    return CellResult(
+        task=task,
+        m=30,
+        seeds=tuple(range(n)),
+        methods=methods,
+        delta=0.05,
+        j=j,
+        j_hat=j_hat,
+        j_hat_is=j_hat,
+        j_hat_wis=j_hat,
+        p_goal=zeros,
+        eps1=zeros,
+        eps2=zeros,
+        ess=zeros + 30,
+        j_behavior=np.full(n, 0.1),
+        buffer_return=np.full(n, 0.1),
+    )
 
 
 def test_paired_verdicts_compare_within_one_task_and_estimator():
@@ -165,8 +218,21 @@ def test_random_layout_task_needs_a_layout_seed(tmp_path, capsys):
     assert main(["table1", "--tasks", fr, "--out", str(tmp_path / "a")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "layout changes between resets" in err[-1] and "--layout-seed N" in err[-1]
-    argv = ["table1", "--tasks", fr, "--layout-seed", "0", "--sizes", "2", "--seeds", "2",
-            "--steps", "2", "--out", str(tmp_path / "b")]  # fmt: skip
+    argv = [
+        "table1",
+        "--tasks",
+        fr,
+        "--layout-seed",
+        "0",
+        "--sizes",
+        "2",
+        "--seeds",
+        "2",
+        "--steps",
+        "2",
+        "--out",
+        str(tmp_path / "b"),
+    ]
     assert main([*argv, "--no-progress"]) == 0
     rows = list(csv.DictReader((tmp_path / "b" / "table1.csv").open()))
     assert len(rows) == 4 and all(float(r["mean_j"]) > 0 for r in rows)

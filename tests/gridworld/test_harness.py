@@ -110,8 +110,10 @@ def test_counts_log_weights_equal_per_step_log_weights():
     counts_u = np.einsum("msa,su->mua", counts, np.asarray(tables.state_to_image))
     ours = np.asarray(_log_weights(jnp.asarray(counts_u), logp, logp_hat))
     image = np.asarray(tables.image_of_state)
-    steps = [[(s, a) for s in range(mdp.n_states) for a in range(7)
-              for _ in range(int(counts[i, s, a]))] for i in range(4)]  # fmt: skip
+    steps = [
+        [(s, a) for s in range(mdp.n_states) for a in range(7) for _ in range(int(counts[i, s, a]))]
+        for i in range(4)
+    ]
     horizon = max(len(x) for x in steps)
     t = np.zeros((4, horizon))
     b = np.zeros((4, horizon))
@@ -125,8 +127,9 @@ def test_counts_log_weights_equal_per_step_log_weights():
 def test_images_are_deduplicated_without_loss():
     mdp = build_mdp("MiniGrid-Empty-16x16-v0")
     tables = _tables(mdp)
-    np.testing.assert_array_equal(np.asarray(tables.images)[np.asarray(tables.image_of_state)],
-                                  mdp.obs)  # fmt: skip
+    np.testing.assert_array_equal(
+        np.asarray(tables.images)[np.asarray(tables.image_of_state)], mdp.obs
+    )
     assert tables.images.shape[0] < mdp.n_states
 
 

@@ -140,8 +140,7 @@ def test_random_layout_refused_unless_seed_fixed(task):
 def random_start_task():
     """DistShift1's fixed grid with ``place_agent``'s random start (not modelled)."""
     task = "MiniGrid-DistShift1-RandomStart-test-v0"
-    gym.register(task, entry_point="minigrid.envs:DistShiftEnv",
-                 kwargs={"agent_start_pos": None})  # fmt: skip
+    gym.register(task, entry_point="minigrid.envs:DistShiftEnv", kwargs={"agent_start_pos": None})
     yield task
     gym.registry.pop(task)
 

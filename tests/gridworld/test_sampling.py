@@ -72,8 +72,11 @@ def test_table_sampling_matches_exact_values(task):
     ev = exact_evaluation(mdp, pi)
     ret, lengths = np.asarray(buf.returns), np.asarray(buf.lengths, float)
     reached = np.asarray(buf.reached_goal, float)
-    for est, exact in [(ret, ev.expected_return), (lengths, ev.expected_length),
-                       (reached, ev.goal_probability)]:  # fmt: skip
+    for est, exact in [
+        (ret, ev.expected_return),
+        (lengths, ev.expected_length),
+        (reached, ev.goal_probability),
+    ]:
         se = est.std(ddof=1) / np.sqrt(m)
         assert abs(est.mean() - float(exact)) < 3.5 * se, (est.mean(), exact, se)
     # Mean visit counts of the most visited state-action pairs: E N[s,a] = visits(s) pi(a|s).

@@ -28,8 +28,13 @@ from biris.integrations.sb3 import (  # noqa: E402
 
 def small():
     """Small settings, a fresh dict each time (SB3 writes into ``policy_kwargs``)."""
-    return dict(learning_starts=100, batch_size=32, buffer_size=2000, seed=0,
-                policy_kwargs=dict(net_arch=[32, 32]))  # fmt: skip
+    return dict(
+        learning_starts=100,
+        batch_size=32,
+        buffer_size=2000,
+        seed=0,
+        policy_kwargs=dict(net_arch=[32, 32]),
+    )
 
 
 @pytest.fixture(autouse=True)
@@ -81,8 +86,9 @@ def jax_penalty(model, samples, logp):
             log_pi, log_pi_hat = sac_biris_log_densities(
                 mean.numpy(), log_std.numpy(), act, logp.numpy(), model.biris_space
             )
-            ratio = jx.sac_log_ratio(log_pi, log_pi_hat, beta=model.biris_beta,
-                                     clip=model.biris_clip)  # fmt: skip
+            ratio = jx.sac_log_ratio(
+                log_pi, log_pi_hat, beta=model.biris_beta, clip=model.biris_clip
+            )
         else:
             mu = model.actor(obs).numpy()
             ratio = networks.gaussian_log_density(act, mu, model.biris_sigma) - logp.numpy()
@@ -133,8 +139,9 @@ def test_penalty_on_a_batch_equals_biris_regularizers_and_enters_the_actor_step(
     expect = torch.autograd.grad(model.biris_alpha * penalty, actor_params, allow_unused=True)
     assert any(e is not None and e.abs().sum() > 0 for e in expect)
     for got, e in zip(seen["grads"], expect):
-        torch.testing.assert_close(got, torch.zeros_like(got) if e is None else e,
-                                   rtol=1e-5, atol=1e-7)  # fmt: skip
+        torch.testing.assert_close(
+            got, torch.zeros_like(got) if e is None else e, rtol=1e-5, atol=1e-7
+        )
 
 
 @pytest.mark.parametrize("cls", [SACBIRIS, TD3BIRIS])
@@ -231,8 +238,7 @@ def test_a_short_biris_run_trains_and_logs(make, tmp_path):
     model = make()
     model.set_logger(configure(str(tmp_path), ["csv"]))
     start = params(model)
-    model.learn(300, log_interval=1, callback=ReuseErrorCallback(make_env, every=150,
-                                                                 episodes=2))  # fmt: skip
+    model.learn(300, log_interval=1, callback=ReuseErrorCallback(make_env, every=150, episodes=2))
     rows = read_csv(tmp_path)
     penalty = [float(r["train/biris_penalty"]) for r in rows if r.get("train/biris_penalty")]
     assert len(penalty) >= 3 and all(np.isfinite(penalty)) and all(p > 0 for p in penalty)

@@ -27,16 +27,20 @@ def test_sac_log_ratio_with_the_clips_edges(beta, clip):
     log_pi = rng.normal(0, 2, 64).astype(np.float32)
     edges = [beta, 0.0, beta - 1e-4, beta + 1e-4, -1e-4, 1e-4, beta - 5, 5.0]
     log_pi_hat = np.concatenate([rng.normal(-0.5, 2, 56), edges]).astype(np.float32)
-    close(th.sac_log_ratio(t(log_pi), t(log_pi_hat), beta=beta, clip=clip),
-          jx.sac_log_ratio(log_pi, log_pi_hat, beta=beta, clip=clip))  # fmt: skip
+    close(
+        th.sac_log_ratio(t(log_pi), t(log_pi_hat), beta=beta, clip=clip),
+        jx.sac_log_ratio(log_pi, log_pi_hat, beta=beta, clip=clip),
+    )
 
 
 @pytest.mark.parametrize("sigma", [1.0, 0.1, 2.5])
 def test_gaussian_log_ratio(sigma):
     rng = np.random.default_rng(1)
     a, mu, mu_hat = (rng.uniform(-1, 1, (32, 3)).astype(np.float32) for _ in range(3))
-    close(th.gaussian_log_ratio(t(a), t(mu), t(mu_hat), sigma=sigma),
-          jx.gaussian_log_ratio(a, mu, mu_hat, sigma=sigma))  # fmt: skip
+    close(
+        th.gaussian_log_ratio(t(a), t(mu), t(mu_hat), sigma=sigma),
+        jx.gaussian_log_ratio(a, mu, mu_hat, sigma=sigma),
+    )
 
 
 def test_state_biris_penalty_with_and_without_mask():
@@ -60,13 +64,19 @@ def test_densities_match_the_agents_including_saturated_actions():
     log_std = rng.uniform(-3, 1, (40, 2)).astype(np.float32)
     action = np.tanh(rng.normal(0, 2, (40, 2))).astype(np.float32)
     action[:4] = [[1.0, -1.0], [0.9999999, 0.5], [-0.999999, 0.0], [1 - 1e-6, -1 + 1e-6]]
-    close(th.tanh_gaussian_log_prob(t(mean), t(log_std), t(action)),
-          networks.tanh_gaussian_log_prob(mean, log_std, action))  # fmt: skip
-    close(th.pre_tanh_log_prob(t(mean), t(log_std), t(action)),
-          networks.pre_tanh_log_prob(mean, log_std, action))  # fmt: skip
+    close(
+        th.tanh_gaussian_log_prob(t(mean), t(log_std), t(action)),
+        networks.tanh_gaussian_log_prob(mean, log_std, action),
+    )
+    close(
+        th.pre_tanh_log_prob(t(mean), t(log_std), t(action)),
+        networks.pre_tanh_log_prob(mean, log_std, action),
+    )
     close(th.tanh_log_det(t(action)), networks.tanh_log_det(action))
-    close(th.gaussian_log_density(t(action), t(mean), 0.3),
-          networks.gaussian_log_density(action, mean, 0.3))  # fmt: skip
+    close(
+        th.gaussian_log_density(t(action), t(mean), 0.3),
+        networks.gaussian_log_density(action, mean, 0.3),
+    )
     assert th.uniform_log_density(3) == networks.uniform_log_density(3)
     logp_hat = rng.normal(-1, 1, 40).astype(np.float32)
     for space in ("action", "pre-tanh"):

@@ -4,10 +4,21 @@ from biris.report.claims import _p_verdict, claims_by_budget, claims_table
 
 
 def t1_row(task, m, method, rel, j_hat=2.0, j=1.0, lo=None, hi=None, paper=0.5, cov=1.0):
-    return {"task": task, "m": m, "method": method, "rel_bias": rel, "mean_j_hat": j_hat,
-            "mean_j": j, "rel_bias_lo": rel - 0.1 if lo is None else lo,
-            "rel_bias_hi": rel + 0.1 if hi is None else hi, "paper_rel_bias": paper,
-            "improvement": 0.01, "seeds": 50, "delta": 0.05, "bound_coverage": cov}  # fmt: skip
+    return {
+        "task": task,
+        "m": m,
+        "method": method,
+        "rel_bias": rel,
+        "mean_j_hat": j_hat,
+        "mean_j": j,
+        "rel_bias_lo": rel - 0.1 if lo is None else lo,
+        "rel_bias_hi": rel + 0.1 if hi is None else hi,
+        "paper_rel_bias": paper,
+        "improvement": 0.01,
+        "seeds": 50,
+        "delta": 0.05,
+        "bound_coverage": cov,
+    }
 
 
 def table1_summary(rows):
@@ -23,9 +34,12 @@ def test_table1_rules():
     for m, scale in ((30, 2.0), (50, 1.0)):
         for k, task in enumerate(("5x5", "6x6", "8x8", "16x16")):
             base = scale * (k + 1)
-            rows += [t1_row(task, m, "PG+IS", base), t1_row(task, m, "PG+WIS", base / 2),
-                     t1_row(task, m, "PG+IS+BIRIS", base / 4, paper=base / 4),
-                     t1_row(task, m, "PG+WIS+BIRIS", base / 8, paper=base / 8)]  # fmt: skip
+            rows += [
+                t1_row(task, m, "PG+IS", base),
+                t1_row(task, m, "PG+WIS", base / 2),
+                t1_row(task, m, "PG+IS+BIRIS", base / 4, paper=base / 4),
+                t1_row(task, m, "PG+WIS+BIRIS", base / 8, paper=base / 8),
+            ]
     v = verdicts(table1_summary(rows))
     assert v["C1"] == v["C2"] == v["C3"] == v["C4"] == v["C5"] == v["C6"] == "reproduced"
     assert v["C7"] == "not testable: not run" and v["C9"] == "not testable: not run"
@@ -49,14 +63,23 @@ def test_probability_verdicts():
     # a zero-width CI at 0.5 is not a tie by itself: it can be one task lost and another
     # won in every resample
     assert "saturated" not in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False)
-    assert "P = 0.50 points neither way" in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">",
-                                                       False, seeds=1)  # fmt: skip
+    assert "P = 0.50 points neither way" in _p_verdict(
+        {"p": 0.5, "ci": [0.5, 0.5]}, ">", False, seeds=1
+    )
 
 
 def mujoco(figs, steps=20_000, agg=None, seeds=5, env="Walker2d-v5"):
-    data = {f"{n}|{env}": {"table2": f, "best_per_seed": f, "smoothness": f[1],
-                               "steps": steps, "seeds": seeds, "paper": None}
-            for n, f in figs.items()}  # fmt: skip
+    data = {
+        f"{n}|{env}": {
+            "table2": f,
+            "best_per_seed": f,
+            "smoothness": f[1],
+            "steps": steps,
+            "seeds": seeds,
+            "paper": None,
+        }
+        for n, f in figs.items()
+    }
     return {"t2": {"layout": "table2", "table2": data, "aggregates": agg or {}}}
 
 
@@ -66,8 +89,10 @@ def test_mujoco_rules():
     assert "saturated" in v["C7"] and "saturated" in v["C8"]
     assert v["C11"].startswith("not reproduced at this budget")  # equal spreads: not lower
     figs = {"sac": (900.0, 50.0), "sac+biris": (950.0, 20.0), "sac+per": (800.0, 60.0)}
-    agg = {"SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
-           "SAC+PER vs SAC": {"p": 0.3, "ci": [0.1, 0.45]}}  # fmt: skip
+    agg = {
+        "SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
+        "SAC+PER vs SAC": {"p": 0.3, "ci": [0.1, 0.45]},
+    }
     v = verdicts(mujoco(figs, agg=agg))
     # TD3 was not run: no TD3 verdict; below 1M steps a verdict is one of its budget
     assert v["C7"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
@@ -75,13 +100,17 @@ def test_mujoco_rules():
     assert verdicts(mujoco(figs, agg=agg, steps=1_000_000))["C7"] == "SAC+BIRIS: reproduced"
     assert v["C11"] == "reproduced at this budget (1/1 pairs, 5 seeds)"
     worse = verdicts(mujoco(figs | {"sac+biris": (850.0, 20.0)}, agg=agg))  # smoother, lower
-    assert worse["C11"] == ("reproduced at this budget (1/1 pairs, 5 seeds); in 1 of the 1 "
-                            "lower-spread pairs the +BIRIS best return is lower too (a curve "
-                            "that stays low spreads less)")  # fmt: skip
+    assert worse["C11"] == (
+        "reproduced at this budget (1/1 pairs, 5 seeds); in 1 of the 1 "
+        "lower-spread pairs the +BIRIS best return is lower too (a curve "
+        "that stays low spreads less)"
+    )
     tie = {"sac": (1000.0, 0.0), "sac+biris": (1000.0, 0.0), "sac+per": (800.0, 60.0)}
     v = verdicts(mujoco(tie, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.5, 0.5]}}))
-    assert v["C7"] == "SAC+BIRIS: not testable at this budget: both score the same in every " \
-                      "seed (saturated)"  # fmt: skip
+    assert (
+        v["C7"] == "SAC+BIRIS: not testable at this budget: both score the same in every "
+        "seed (saturated)"
+    )
     few = verdicts(mujoco(figs, agg=agg, seeds=2))
     assert few["C7"].startswith(
         "SAC+BIRIS: not testable at this budget: too few seeds for a CI (2, at least 5"
@@ -119,13 +148,26 @@ def test_mujoco_rules():
 
 def test_ablation_rules():
     def abl(key, vals, steps, seeds=5):
-        data = {f"{key} {k}": {"key": {key: k}, "table2": f, "best_per_seed": f, "steps": steps,
-                               "seeds": seeds, "final": [0, 0], "smoothness": 0.0}
-                for k, f in vals.items()}  # fmt: skip
+        data = {
+            f"{key} {k}": {
+                "key": {key: k},
+                "table2": f,
+                "best_per_seed": f,
+                "steps": steps,
+                "seeds": seeds,
+                "final": [0, 0],
+                "smoothness": 0.0,
+            }
+            for k, f in vals.items()
+        }
         return {"a": {"layout": "ablation", "ablation": data}}
 
-    clip = {-0.5: (5000.0, 300.0), -1.0: (5200.0, 300.0), -2.0: (4900.0, 250.0),
-            -10.0: (1000.0, 100.0)}  # fmt: skip
+    clip = {
+        -0.5: (5000.0, 300.0),
+        -1.0: (5200.0, 300.0),
+        -2.0: (4900.0, 250.0),
+        -10.0: (1000.0, 100.0),
+    }
     assert verdicts(abl("biris_beta", clip, 1_000_000))["C9"] == "reproduced"
     mine = abl("biris_beta", clip, 1_000_000)  # the same ablation on a task of one's own
     for row in mine["a"]["ablation"].values():
@@ -133,8 +175,9 @@ def test_ablation_rules():
     assert verdicts(mine)["C9"] == "not testable: not run"
     no_collapse = clip | {-10.0: (5000.0, 100.0)}
     assert verdicts(abl("biris_beta", no_collapse, 1_000_000))["C9"].startswith("not reproduced")
-    small = verdicts(abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 30_000,
-                         seeds=3))  # fmt: skip
+    small = verdicts(
+        abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 30_000, seeds=3)
+    )
     assert (
         small["C10"]
         == "not testable at this budget (alike at 30000 steps, but 3 seeds, at least 5)"
@@ -142,11 +185,23 @@ def test_ablation_rules():
     five = abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 100_000)
     assert verdicts(five)["C10"] == "reproduced at this budget (5 seeds)"
     # of two alpha sweeps the larger budget judges; a sweep varying other keys too does not
-    both = {"b": abl("biris_alpha", {0.01: (1.0, 0.0), 0.1: (9.0, 0.0)}, 30_000)["a"],
-            "c": {"layout": "ablation", "ablation": {"x": {
-                "key": {"biris_alpha": 0.05, "biris_space": "action"}, "table2": (1.0, 0.0),
-                "best_per_seed": (1.0, 0.0), "steps": 10**6, "seeds": 5, "final": [0, 0],
-                "smoothness": 0.0}}}} | five  # fmt: skip
+    both = {
+        "b": abl("biris_alpha", {0.01: (1.0, 0.0), 0.1: (9.0, 0.0)}, 30_000)["a"],
+        "c": {
+            "layout": "ablation",
+            "ablation": {
+                "x": {
+                    "key": {"biris_alpha": 0.05, "biris_space": "action"},
+                    "table2": (1.0, 0.0),
+                    "best_per_seed": (1.0, 0.0),
+                    "steps": 10**6,
+                    "seeds": 5,
+                    "final": [0, 0],
+                    "smoothness": 0.0,
+                }
+            },
+        },
+    } | five
     row = next(r for r in claims_table(both) if r["claim"].startswith("C10"))
     assert row["budget"] == "sweep a: 100000 steps, 5 seeds"
 
@@ -164,10 +219,16 @@ def test_a_sweep_on_a_task_of_ones_own_is_not_judged_as_the_papers():
 
 
 def test_one_row_per_claim_judged_at_the_largest_budget():
-    figs = {"sac": (900.0, 50.0), "sac+biris": (950.0, 20.0), "td3": (800.0, 60.0),
-            "td3+biris": (700.0, 90.0)}  # fmt: skip
-    agg = {"SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
-           "TD3+BIRIS vs TD3": {"p": 0.2, "ci": [0.05, 0.4]}}  # fmt: skip
+    figs = {
+        "sac": (900.0, 50.0),
+        "sac+biris": (950.0, 20.0),
+        "td3": (800.0, 60.0),
+        "td3+biris": (700.0, 90.0),
+    }
+    agg = {
+        "SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
+        "TD3+BIRIS vs TD3": {"p": 0.2, "ci": [0.05, 0.4]},
+    }
     small = mujoco(figs, steps=20_000, agg=agg, seeds=10)["t2"]  # more seeds, fewer steps
     large = mujoco(figs, steps=100_000, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.2, 0.8]}})
     summary = {"a-small": small, "b-large": large["t2"]}
@@ -181,7 +242,9 @@ def test_one_row_per_claim_judged_at_the_largest_budget():
     # the smaller budget keeps its own verdicts, by the same rules
     rest = claims_by_budget(summary)
     assert [(r["claim"].split()[0], r["budget"].split(":")[0]) for r in rest] == [
-        ("C7", "sweep a-small"), ("C11", "sweep a-small")]  # fmt: skip
+        ("C7", "sweep a-small"),
+        ("C11", "sweep a-small"),
+    ]
     assert rest[0]["verdict"] == (
         "SAC+BIRIS: reproduced at this budget (10 seeds); "
         "TD3+BIRIS: not reproduced at this budget (10 seeds)"

@@ -17,6 +17,7 @@ def test_committed_report_is_what_the_committed_export_gives(tmp_path):
     want = json.loads((REPORT / "summary.json").read_text())
     assert got == want, "run: biris report docs/results/store --out docs/results/report"
     # the same Markdown but for its third line, which names where it was written
-    got_md, want_md = (p.read_text().splitlines() for p in (tmp_path / "report.md",
-                                                             REPORT / "report.md"))  # fmt: skip
+    got_md, want_md = (
+        p.read_text().splitlines() for p in (tmp_path / "report.md", REPORT / "report.md")
+    )
     assert got_md[:2] + got_md[3:] == want_md[:2] + want_md[3:]

@@ -26,32 +26,93 @@ from biris.report.mujoco import _varied_keys
 pytestmark = pytest.mark.xdist_group("report")
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY = dict(env="InvertedPendulum-v5", steps=200, warmup=64, batch_size=32, hidden=[16, 16],
-            buffer_size=500, eval_every=100, eval_episodes=2, reuse_states=50)  # fmt: skip
+TINY = dict(
+    env="InvertedPendulum-v5",
+    steps=200,
+    warmup=64,
+    batch_size=32,
+    hidden=[16, 16],
+    buffer_size=500,
+    eval_every=100,
+    eval_episodes=2,
+    reuse_states=50,
+)
 
 
 def sweeps():
     return [
-        expand({"name": "t1", "kind": "table1", "layout": "table1", "seeds": 4, "seed_group": 2,
-                "fixed": {"task": "MiniGrid-Empty-8x8-v0", "m": 30}}),
-        expand({"name": "t2", "kind": "mujoco", "layout": "table2", "seeds": 2, "seed_group": 2,
-                "fixed": TINY, "variant": [{"algo": "sac"}, {"algo": "sac", "biris_alpha": 0.05}]}),
-        expand({"name": "clip", "kind": "mujoco", "layout": "ablation", "seeds": 2,
-                "seed_group": 2, "fixed": {**TINY, "biris_alpha": 0.05},
-                "grid": {"biris_beta": [-1.0, -2.0]}}),
+        expand(
+            {
+                "name": "t1",
+                "kind": "table1",
+                "layout": "table1",
+                "seeds": 4,
+                "seed_group": 2,
+                "fixed": {"task": "MiniGrid-Empty-8x8-v0", "m": 30},
+            }
+        ),
+        expand(
+            {
+                "name": "t2",
+                "kind": "mujoco",
+                "layout": "table2",
+                "seeds": 2,
+                "seed_group": 2,
+                "fixed": TINY,
+                "variant": [{"algo": "sac"}, {"algo": "sac", "biris_alpha": 0.05}],
+            }
+        ),
+        expand(
+            {
+                "name": "clip",
+                "kind": "mujoco",
+                "layout": "ablation",
+                "seeds": 2,
+                "seed_group": 2,
+                "fixed": {**TINY, "biris_alpha": 0.05},
+                "grid": {"biris_beta": [-1.0, -2.0]},
+            }
+        ),
         # the t2 jobs again (shared ids, nothing retrained) as an ablation over BIRIS on/off
-        expand({"name": "onoff", "kind": "mujoco", "layout": "ablation", "seeds": 2,
-                "seed_group": 2, "fixed": {**TINY, "algo": "sac"},
-                "variant": [{"biris_alpha": 0.0}, {"biris_alpha": 0.05, "biris_beta": -1.0}]}),
+        expand(
+            {
+                "name": "onoff",
+                "kind": "mujoco",
+                "layout": "ablation",
+                "seeds": 2,
+                "seed_group": 2,
+                "fixed": {**TINY, "algo": "sac"},
+                "variant": [{"biris_alpha": 0.0}, {"biris_alpha": 0.05, "biris_beta": -1.0}],
+            }
+        ),
         expand({"name": "smoke", "kind": "synthetic", "seeds": 2}),
-        expand({"name": "tr", "kind": "table1", "layout": "tradeoff", "seeds": 3,
-                "seed_group": 3, "fixed": {"task": "MiniGrid-Empty-5x5-v0", "recipe": "tradeoff",
-                                           "alphas": [0.1], "step_counts": [2],
-                                           "lrs": [5e-5]}}),
-        expand({"name": "gs", "kind": "table1", "layout": "grad-steps", "seeds": 3,
-                "seed_group": 3, "fixed": {"task": "MiniGrid-Empty-5x5-v0",
-                                           "checkpoints": [2, 5]}}),
-    ]  # fmt: skip
+        expand(
+            {
+                "name": "tr",
+                "kind": "table1",
+                "layout": "tradeoff",
+                "seeds": 3,
+                "seed_group": 3,
+                "fixed": {
+                    "task": "MiniGrid-Empty-5x5-v0",
+                    "recipe": "tradeoff",
+                    "alphas": [0.1],
+                    "step_counts": [2],
+                    "lrs": [5e-5],
+                },
+            }
+        ),
+        expand(
+            {
+                "name": "gs",
+                "kind": "table1",
+                "layout": "grad-steps",
+                "seeds": 3,
+                "seed_group": 3,
+                "fixed": {"task": "MiniGrid-Empty-5x5-v0", "checkpoints": [2, 5]},
+            }
+        ),
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -83,9 +144,16 @@ def test_report_sections_tables_and_figures(report):
     out, written = report
     assert {p.name for p in written} >= {"report.md", "report.html", "summary.json"}
     md = (out / "report.md").read_text()
-    for heading in ("Sweep `t1` (table1)", "Sweep `t2` (table2)", "Sweep `clip` (ablation)",
-                    "Sweep `smoke` (plain)", "Sweep `tr` (tradeoff)", "Sweep `gs` (grad-steps)",
-                    "rliable aggregates", "The paper's claims (C1-C11)"):  # fmt: skip
+    for heading in (
+        "Sweep `t1` (table1)",
+        "Sweep `t2` (table2)",
+        "Sweep `clip` (ablation)",
+        "Sweep `smoke` (plain)",
+        "Sweep `tr` (tradeoff)",
+        "Sweep `gs` (grad-steps)",
+        "rliable aggregates",
+        "The paper's claims (C1-C11)",
+    ):
         assert heading in md, heading
     assert "| m | method | 8x8 |" in md and "(2.04)" in md  # paper's number beside ours
     assert "SAC+BIRIS" in md and "(5797.9 ± 492.1)" not in md  # no paper value: not Table 2's tasks
@@ -100,9 +168,12 @@ def test_report_sections_tables_and_figures(report):
     # tradeoff: 2 estimators x (BIRIS at alpha 0.1, fewer steps, smaller lr) vs the base
     tr = summary["tr"]["tradeoff"]
     assert len(tr["verdicts"]) == 2 and tr["comparable"] <= 2
-    assert {v["verdict"] for v in tr["verdicts"]} <= {"BIRIS lower", "remedies lower",
-                                                       "no clear difference",
-                                                       "outside the remedies' range"}  # fmt: skip
+    assert {v["verdict"] for v in tr["verdicts"]} <= {
+        "BIRIS lower",
+        "remedies lower",
+        "no clear difference",
+        "outside the remedies' range",
+    }
     assert tr["wins"] + tr["losses"] + tr["unclear"] == tr["comparable"]
     assert [r["steps"] for r in summary["gs"]["grad_steps"]][:2] == [2, 5]
     assert f"of {tr['comparable']} points: BIRIS lower in {tr['wins']}" in next(
@@ -110,18 +181,28 @@ def test_report_sections_tables_and_figures(report):
     )
     # two seed groups per cell: each figure per group, and the behaviour's J per group
     spread = summary["t1"]["seed_sets"]
-    assert {r["method"] for r in spread} == {"PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS",
-                                             "J(pi_hat)"}  # fmt: skip
+    assert {r["method"] for r in spread} == {
+        "PG+IS",
+        "PG+WIS",
+        "PG+IS+BIRIS",
+        "PG+WIS+BIRIS",
+        "J(pi_hat)",
+    }
     assert all(len([k for k in r if k.startswith("seeds ")]) == 2 for r in spread)
     assert "### Between seed groups" in md
     figures = sorted((out / "figures").glob("*.png"))
     # curves: one task panel of 4.2 x 3.4 inches at 120 dpi; box plots: one 3.2 x 2.8 inch
     # panel per (task, m) cell at 110 dpi
-    expected = {"t1_boxplots.png": (352, 308), "t1_fig1b.png": (352, 308),
-                "t2_return_mean.png": (504, 408), "t2_reuse_error.png": (504, 408),
-                "clip_return_mean.png": (504, 408), "onoff_return_mean.png": (504, 408),
-                "tr_tradeoff.png": (363, 660),
-                "gs_grad_steps.png": (396, 660)}  # fmt: skip
+    expected = {
+        "t1_boxplots.png": (352, 308),
+        "t1_fig1b.png": (352, 308),
+        "t2_return_mean.png": (504, 408),
+        "t2_reuse_error.png": (504, 408),
+        "clip_return_mean.png": (504, 408),
+        "onoff_return_mean.png": (504, 408),
+        "tr_tradeoff.png": (363, 660),
+        "gs_grad_steps.png": (396, 660),
+    }
     assert {f.name: png_size(f) for f in figures} == expected
     import matplotlib.image
 
@@ -137,9 +218,18 @@ def test_report_reads_top_down_with_a_table_of_contents(report):
     section, in the Markdown (GitHub's anchors) and in the HTML page (ids)."""
     out = report[0]
     md = (out / "report.md").read_text()
-    order = ["The paper's claims (C1-C11)"] + [f"Sweep `{n}` ({lay})" for n, lay in (
-        ("t1", "table1"), ("tr", "tradeoff"), ("gs", "grad-steps"), ("t2", "table2"),
-        ("clip", "ablation"), ("onoff", "ablation"), ("smoke", "plain"))]  # fmt: skip
+    order = ["The paper's claims (C1-C11)"] + [
+        f"Sweep `{n}` ({lay})"
+        for n, lay in (
+            ("t1", "table1"),
+            ("tr", "tradeoff"),
+            ("gs", "grad-steps"),
+            ("t2", "table2"),
+            ("clip", "ablation"),
+            ("onoff", "ablation"),
+            ("smoke", "plain"),
+        )
+    ]
     assert [ln[3:] for ln in md.splitlines() if ln.startswith("## ")] == order
     toc = [ln for ln in md.splitlines() if ln.startswith("- [")]
     assert toc == [f"- [{h}](#{anchor(h)})" for h in order]
@@ -161,14 +251,18 @@ def test_sweeps_on_tasks_of_ones_own_come_after_the_papers():
         return {"table2": {f"sac|{env}": {"steps": steps, "seeds": 5}}}
 
     def clip(env):
-        return {"ablation": {"b": {"key": {"biris_beta": -1.0}, "steps": 10, "seeds": 5,
-                                   "env": env}}}  # fmt: skip
+        return {
+            "ablation": {"b": {"key": {"biris_beta": -1.0}, "steps": 10, "seeds": 5, "env": env}}
+        }
 
-    sweeps = {"mine": ("table2", t2("Pendulum-v1", 10**6)),
-              "small": ("table2", t2("Walker2d-v5", 10)),
-              "large": ("table2", t2("Walker2d-v5", 1000)),
-              "my-clip": ("ablation", clip("Pendulum-v1")),
-              "clip": ("ablation", clip("Ant-v5")), "t1": ("table1", {})}  # fmt: skip
+    sweeps = {
+        "mine": ("table2", t2("Pendulum-v1", 10**6)),
+        "small": ("table2", t2("Walker2d-v5", 10)),
+        "large": ("table2", t2("Walker2d-v5", 1000)),
+        "my-clip": ("ablation", clip("Pendulum-v1")),
+        "clip": ("ablation", clip("Ant-v5")),
+        "t1": ("table1", {}),
+    }
     keys = {n: _reading_order(i, lay, d) for i, (n, (lay, d)) in enumerate(sweeps.items())}
     assert sorted(keys, key=keys.get) == ["t1", "large", "small", "clip", "mine", "my-clip"]
 
@@ -178,8 +272,14 @@ def test_claims_section_gives_one_row_per_claim_and_links_its_sweep(report):
     summary = json.loads((out / "summary.json").read_text())
     claims = [r["claim"].split()[0] for r in summary["claims"]]
     assert claims == sorted(set(claims), key=lambda c: int(c[1:]))  # once each, in order
-    assert list(summary["claims"][0]) == ["claim", "verdict", "budget", "evidence",
-                                          "smaller budgets", "sweep"]  # fmt: skip
+    assert list(summary["claims"][0]) == [
+        "claim",
+        "verdict",
+        "budget",
+        "evidence",
+        "smaller budgets",
+        "sweep",
+    ]
     md = (out / "report.md").read_text()
     assert "| claim | verdict | budget | evidence | smaller budgets |" in md
     assert "C1-C6 [`t1`](#sweep-t1-table1)" in md
@@ -222,23 +322,34 @@ def test_html_is_self_contained_and_every_figure_loads_in_chromium(store, report
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip("no chromium on PATH (.ci/run installs Debian's chromium)")
-    cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-           "--no-first-run", "--disable-background-networking", "--disable-component-update",
-           "--disable-sync", f"--user-data-dir={store / 'chromium-profile'}",
-           "--virtual-time-budget=5000", "--dump-dom", (out / "report.html").as_uri()]  # fmt: skip
+    cmd = [
+        chromium,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={store / 'chromium-profile'}",
+        "--virtual-time-budget=5000",
+        "--dump-dom",
+        (out / "report.html").as_uri(),
+    ]
     dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
     assert f'data-figures="{n}/{n}"' in dom, dom[:300]
 
 
 def test_report_command_and_bad_source(store, tmp_path, capsys):
-    assert main(["report", str(store / "export"), "--out", str(tmp_path / "r"),
-                 "--reps", "100"]) == 0  # fmt: skip
+    assert (
+        main(["report", str(store / "export"), "--out", str(tmp_path / "r"), "--reps", "100"]) == 0
+    )
     assert (tmp_path / "r" / "report.html").exists()
     assert main(["report", str(tmp_path / "nope.db"), "--out", str(tmp_path / "x")]) == 2
     assert "neither a store file nor an export folder" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
-    assert main(["report", str(store / "export"), "--out", str(tmp_path / "y"),
-                 "--reps", "1"]) == 2  # fmt: skip
+    assert main(["report", str(store / "export"), "--out", str(tmp_path / "y"), "--reps", "1"]) == 2
     assert not (tmp_path / "y").exists()
 
 
@@ -293,19 +404,27 @@ def test_published_curve_rows_compare_at_equal_updates():
 
     steps = [5000, 10000, 15000, 20000, 25000, 30000]
     by = {
-        ("sac", "HalfCheetah-v5"): run("sac", "HalfCheetah-v5", 5000, steps,
-                                       [[0, 1, 2, 3, 4, 900], [0, 1, 2, 3, 4, 700]]),
+        ("sac", "HalfCheetah-v5"): run(
+            "sac", "HalfCheetah-v5", 5000, steps, [[0, 1, 2, 3, 4, 900], [0, 1, 2, 3, 4, 700]]
+        ),
         # 2k warm-up, evaluations every 4k: updates 2k, 6k, ..., 18k; 10k is the last on the grid
-        ("td3", "Walker2d-v5"): run("td3", "Walker2d-v5", 2000, range(4000, 20001, 4000),
-                                    [[1, 2, 50, 4, 5], [1, 2, 30, 4, 5]]),
-        ("sac", "InvertedPendulum-v5"): run("sac", "InvertedPendulum-v5", 5000, steps,
-                                            [[0] * 6, [0] * 6]),  # no published curve
-    }  # fmt: skip
+        ("td3", "Walker2d-v5"): run(
+            "td3",
+            "Walker2d-v5",
+            2000,
+            range(4000, 20001, 4000),
+            [[1, 2, 50, 4, 5], [1, 2, 30, 4, 5]],
+        ),
+        ("sac", "InvertedPendulum-v5"): run(
+            "sac", "InvertedPendulum-v5", 5000, steps, [[0] * 6, [0] * 6]
+        ),  # no published curve
+    }
     published = _published_rows(by)
     rows = [row for row, _ in published]
     assert [(r["method"], r["task"], r["updates"], r["steps (ours)"]) for r in rows] == [
-        ("SAC", "HalfCheetah-v5", 25000, 30000), ("TD3", "Walker2d-v5", 10000, 12000)
-    ]  # fmt: skip
+        ("SAC", "HalfCheetah-v5", 25000, 30000),
+        ("TD3", "Walker2d-v5", 10000, 12000),
+    ]
     (hc, hc_values), (_, w2d_values) = published
     assert hc_values["ours"] == (800.0, 100.0)
     assert hc_values["tianshou"] == TIANSHOU_CURVES[("sac", "HalfCheetah-v5")][25000]
@@ -314,27 +433,45 @@ def test_published_curve_rows_compare_at_equal_updates():
 
 
 def test_ablation_varied_keys_from_grid_and_variants():
-    spec = {"fixed": {"algo": "sac", "biris_clip": True},
-            "grid": {"env": ["A", "B"], "seeds_only": [1]},
-            "variant": [{"biris_space": "action"}, {"biris_space": "pre-tanh"},
-                        {"biris_space": "action", "biris_clip": False}]}  # fmt: skip
+    spec = {
+        "fixed": {"algo": "sac", "biris_clip": True},
+        "grid": {"env": ["A", "B"], "seeds_only": [1]},
+        "variant": [
+            {"biris_space": "action"},
+            {"biris_space": "pre-tanh"},
+            {"biris_space": "action", "biris_clip": False},
+        ],
+    }
     assert _varied_keys(spec) == ["env", "biris_space", "biris_clip"]
     assert _varied_keys({"grid": {"biris_beta": [-1.0, -2.0]}}) == ["biris_beta"]
     assert _varied_keys({"variant": [{"algo": "sac"}, {"algo": "sac"}]}) == ["label"]
 
 
 def test_failed_jobs_are_listed_with_their_task_and_error(tmp_path):
-    sw = expand({"name": "div", "kind": "mujoco", "layout": "table2", "seeds": 2,
-                 "seed_group": 1, "fixed": {**TINY, "algo": "sac"}})  # fmt: skip
+    sw = expand(
+        {
+            "name": "div",
+            "kind": "mujoco",
+            "layout": "table2",
+            "seeds": 2,
+            "seed_group": 1,
+            "fixed": {**TINY, "algo": "sac"},
+        }
+    )
     with Store(tmp_path / "r.db") as st:
         st.add_sweep(sw)
-        st.fail(sw.jobs[1], "NonFiniteLossError: seed 1: critic_loss became nan at step 150\n"
-                            "Traceback (most recent call last): ...")  # fmt: skip
+        st.fail(
+            sw.jobs[1],
+            "NonFiniteLossError: seed 1: critic_loss became nan at step 150\n"
+            "Traceback (most recent call last): ...",
+        )
     build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "2 jobs: 0 done, 1 failed, 1 not finished" in md
-    assert ("Failed jobs: sac on InvertedPendulum-v5 seeds [1]: NonFiniteLossError: seed 1: "
-            "critic_loss became nan at step 150") in md  # fmt: skip
+    assert (
+        "Failed jobs: sac on InvertedPendulum-v5 seeds [1]: NonFiniteLossError: seed 1: "
+        "critic_loss became nan at step 150"
+    ) in md
     assert "Traceback" not in md
 
 
@@ -344,15 +481,23 @@ def test_a_sweep_registered_with_overrides_says_so(tmp_path):
         st.add_sweep(sw)
     build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
     md = (tmp_path / "rep" / "report.md").read_text()
-    assert ("Registered with `--set seeds=1`, `--set sleep_s=0` over the sweep file. "
-            "3 jobs: 0 done") in md  # fmt: skip
+    assert (
+        "Registered with `--set seeds=1`, `--set sleep_s=0` over the sweep file. 3 jobs: 0 done"
+    ) in md
 
 
 def _nan_sweep(db, name: str, env: str, seed_group: int) -> list[dict]:
     """Run SAC, seeds 0 and 1, on a task whose reward turns NaN; the sweep's jobs."""
-    sw = expand({"name": name, "kind": "mujoco", "layout": "table2", "seeds": 2,
-                 "seed_group": seed_group, "fixed": {**TINY, "algo": "sac", "eval_every": 50,
-                                                     "env": env}})  # fmt: skip
+    sw = expand(
+        {
+            "name": name,
+            "kind": "mujoco",
+            "layout": "table2",
+            "seeds": 2,
+            "seed_group": seed_group,
+            "fixed": {**TINY, "algo": "sac", "eval_every": 50, "env": env},
+        }
+    )
     with Store(db) as st:
         out = run_sweep(sw, st, workers=1, progress=False)
         assert not out.failed, out.summary()
@@ -425,9 +570,13 @@ def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
     from biris.report.mujoco import _smoothness
 
     nan = np.nan
-    r = RunResult(make_config("sac", warmup=5), [0, 1], [10, 20, 30],
-                  {"return_mean": np.array([[1.0, 5.0, 3.0], [3.0, nan, nan]])},
-                  diverged=[{"seeds": [1]}])  # fmt: skip
+    r = RunResult(
+        make_config("sac", warmup=5),
+        [0, 1],
+        [10, 20, 30],
+        {"return_mean": np.array([[1.0, 5.0, 3.0], [3.0, nan, nan]])},
+        diverged=[{"seeds": [1]}],
+    )
     assert r.complete() == ([10], pytest.approx(np.array([[1.0], [3.0]])))
     assert r.table2_figure() == (2.0, 1.0)  # only the evaluation both seeds reached
     assert r.best_per_seed() == (4.0, 1.0)  # each seed's own best: 5 and 3
@@ -441,9 +590,12 @@ def test_evaluations_before_the_warm_up_ends_do_not_count():
     from biris.agents.result import RunResult
     from biris.report.mujoco import _smoothness
 
-    r = RunResult(make_config("sac", warmup=10), [0, 1], [5, 10, 20, 30],
-                  {"return_mean": np.array([[980.0, 970.0, 300.0, 500.0],
-                                            [990.0, 960.0, 100.0, 700.0]])})  # fmt: skip
+    r = RunResult(
+        make_config("sac", warmup=10),
+        [0, 1],
+        [5, 10, 20, 30],
+        {"return_mean": np.array([[980.0, 970.0, 300.0, 500.0], [990.0, 960.0, 100.0, 700.0]])},
+    )
     assert r.learned().tolist() == [False, False, True, True]
     assert r.complete() == ([20, 30], pytest.approx(np.array([[300.0, 500.0], [100.0, 700.0]])))
     assert r.table2_figure() == (600.0, 100.0)
@@ -457,10 +609,17 @@ def test_a_run_that_diverged_before_its_first_evaluation_is_named_not_counted(tm
     with none at all is left out of the tables, its runs still listed."""
     from biris.experiments.kinds import JobResult
 
-    sw = expand({"name": "early", "kind": "mujoco", "layout": "table2", "seeds": 2,
-                 "seed_group": 1, "fixed": {**TINY, "eval_every": 150,
-                                            "env": "BirisTestNaNReward-v0"},
-                 "variant": [{"algo": "sac"}, {"algo": "td3"}]})  # fmt: skip
+    sw = expand(
+        {
+            "name": "early",
+            "kind": "mujoco",
+            "layout": "table2",
+            "seeds": 2,
+            "seed_group": 1,
+            "fixed": {**TINY, "eval_every": 150, "env": "BirisTestNaNReward-v0"},
+            "variant": [{"algo": "sac"}, {"algo": "td3"}],
+        }
+    )
     with Store(tmp_path / "r.db") as st:
         out = run_sweep(sw, st, workers=1, progress=False)
         assert not out.failed, out.summary()
@@ -469,14 +628,18 @@ def test_a_run_that_diverged_before_its_first_evaluation_is_named_not_counted(tm
             assert st.curves(j["job_id"]) == []
         # as if SAC's seed 1 had run to the end: one evaluation at step 150
         job = next(j for j in sw.jobs if j.label == "sac" and list(j.seeds) == [1])
-        st.record(job, JobResult(metrics=[("sac", 1, "best_return", 3.0)],
-                                 curves=[("sac", 1, "return_mean", 150, 3.0)]))  # fmt: skip
+        st.record(
+            job,
+            JobResult(
+                metrics=[("sac", 1, "best_return", 3.0)],
+                curves=[("sac", 1, "return_mean", 150, 3.0)],
+            ),
+        )
     build_report(tmp_path / "r.db", tmp_path / "rep", reps=10)
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "4 jobs: 4 done (3 diverged), 0 failed" in md
     assert "1 more diverged before its first evaluation" in md
-    assert ("td3 on BirisTestNaNReward-v0 seeds [1]: seed 1: critic_loss became nan at step "
-            in md)  # fmt: skip
+    assert "td3 on BirisTestNaNReward-v0 seeds [1]: seed 1: critic_loss became nan at step " in md
     assert "no evaluation before it" in md
     cells = json.loads((tmp_path / "rep" / "summary.json").read_text())["early"]["table2"]
     assert list(cells) == ["sac|BirisTestNaNReward-v0"]
@@ -490,8 +653,10 @@ def test_the_markdown_report_escapes_the_text_of_a_store(tmp_path):
 
     from markdown_it import MarkdownIt
 
-    hostile = ("<script>alert(1)</script> [click](javascript:alert(1)) ![x](http://t.test/p.png) "
-               "<http://t.test> a | b")  # fmt: skip
+    hostile = (
+        "<script>alert(1)</script> [click](javascript:alert(1)) ![x](http://t.test/p.png) "
+        "<http://t.test> a | b"
+    )
     sweep = tmp_path / "h.toml"
     sweep.write_text(
         f'name = "hostile"\nkind = "synthetic"\ndescription = "{hostile}"\n'

@@ -134,8 +134,9 @@ def filesystem(uri: str):
         import pyarrow
         import pyarrow.fs as pafs
     except ImportError:
-        raise InputError(f"a checkpoint URI ({uri}) needs pyarrow: python -m pip install "
-                         "pyarrow") from None  # fmt: skip
+        raise InputError(
+            f"a checkpoint URI ({uri}) needs pyarrow: python -m pip install pyarrow"
+        ) from None
     try:
         return pafs.FileSystem.from_uri(uri)
     except pyarrow.ArrowInvalid as err:

@@ -173,8 +173,9 @@ class ExperimentConfig:
     @property
     def biris(self) -> BirisSettings:
         """The BIRIS settings the actor loss reads."""
-        return BirisSettings(self.biris_alpha, self.biris_beta, self.biris_clip,
-                             self.biris_space, self.biris_sigma)  # fmt: skip
+        return BirisSettings(
+            self.biris_alpha, self.biris_beta, self.biris_clip, self.biris_space, self.biris_sigma
+        )
 
     @property
     def name(self) -> str:
@@ -187,10 +188,23 @@ class ExperimentConfig:
         default: runs with equal keys share compiled programs."""
         c = self.resolve()
         loop_only = (
-            "replay", "env", "steps", "seeds", "seed", "batch_size", "buffer_size", "warmup",
-            "per_alpha", "per_beta", "per_beta_final", "per_eps", "eval_every",
-            "eval_episodes", "reuse_states", "checkpoint_every",
-        )  # fmt: skip
+            "replay",
+            "env",
+            "steps",
+            "seeds",
+            "seed",
+            "batch_size",
+            "buffer_size",
+            "warmup",
+            "per_alpha",
+            "per_beta",
+            "per_beta_final",
+            "per_eps",
+            "eval_every",
+            "eval_episodes",
+            "reuse_states",
+            "checkpoint_every",
+        )
         defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in loop_only}
         return dataclasses.replace(c, **defaults)
 

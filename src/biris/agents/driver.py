@@ -62,12 +62,17 @@ def train_to_end(trainer: Trainer, progress: Progress | None = None) -> RunResul
         while trainer.step < cfg.steps:
             trainer.run(until=trainer.step + chunk)
             if progress is not None:
-                last = (np.nanmean(trainer.curves["return_mean"][-1]) if trainer.eval_steps
-                        else math.nan)  # fmt: skip
+                last = (
+                    np.nanmean(trainer.curves["return_mean"][-1])
+                    if trainer.eval_steps
+                    else math.nan
+                )
                 rate = (trainer.step - start_step) / max(time.perf_counter() - start, 1e-9)
-                progress(trainer.step / cfg.steps,
-                         f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
-                         f"{rate:.0f} steps/s, last eval {last:.1f}")  # fmt: skip
+                progress(
+                    trainer.step / cfg.steps,
+                    f"{cfg.name} {cfg.env} step {trainer.step}/{cfg.steps} "
+                    f"{rate:.0f} steps/s, last eval {last:.1f}",
+                )
     except NonFiniteLossError:
         pass  # every seed stopped: the result holds the evaluations before, and why
     return trainer.result()

@@ -74,8 +74,7 @@ def build_env(env_id: str, env_fn=None, wrappers=()) -> gym.Env:
             raise InputError(f"wrappers must be callables env -> env, got {wrap!r}")
         env = wrap(env)
     if not isinstance(env, gym.Env):
-        raise InputError(f"the env of {env_id!r} must be a gymnasium.Env, got "
-                         f"{type(env).__name__}")  # fmt: skip
+        raise InputError(f"the env of {env_id!r} must be a gymnasium.Env, got {type(env).__name__}")
     return env
 
 
@@ -158,8 +157,11 @@ def snapshot(env) -> dict:
     if data is None:
         raise InputError(f"checkpoints support MuJoCo tasks only, not {env.spec.id!r}")
     fresh = _array_fields(mujoco.MjData(env.unwrapped.model))
-    arrays = {name: value.copy() for name, value in _array_fields(data).items()
-              if name in fresh and fresh[name].shape == value.shape}  # fmt: skip
+    arrays = {
+        name: value.copy()
+        for name, value in _array_fields(data).items()
+        if name in fresh and fresh[name].shape == value.shape
+    }
     limit = _time_limit(env)
     return {
         "mujoco": mujoco.__version__,
@@ -181,8 +183,11 @@ def restore(env, snap: dict) -> None:
             f"the checkpoint's environment state was saved by MuJoCo {snap.get('mujoco')}, "
             f"this is MuJoCo {mujoco.__version__}: it does not carry across versions"
         )
-    if not (isinstance(snap.get("arrays"), dict) and isinstance(snap.get("scalars"), dict)
-            and (snap.get("elapsed") is None or type(snap.get("elapsed")) is int)):  # fmt: skip
+    if not (
+        isinstance(snap.get("arrays"), dict)
+        and isinstance(snap.get("scalars"), dict)
+        and (snap.get("elapsed") is None or type(snap.get("elapsed")) is int)
+    ):
         raise InputError(f"the checkpoint's environment state of {env.spec.id} is damaged")
     model, data = env.unwrapped.model, env.unwrapped.data
     mujoco.mj_resetData(model, data)  # an empty arena, array sizes those of the model

@@ -78,8 +78,9 @@ class RunResult:
         """Each seed's best evaluation return, over the evaluations after the warm-up that
         it reached."""
         r = np.asarray(self.curves["return_mean"])[:, self.learned()]
-        return np.array([row[~np.isnan(row)].max() if (~np.isnan(row)).any() else math.nan
-                         for row in r])  # fmt: skip
+        return np.array(
+            [row[~np.isnan(row)].max() if (~np.isnan(row)).any() else math.nan for row in r]
+        )
 
 
 def diverged_records(info: dict, seeds) -> list[dict]:
@@ -96,8 +97,11 @@ def diverged_records(info: dict, seeds) -> list[dict]:
 
 def diverged_text(d: dict) -> str:
     """One line for a seed recorded as diverged (an entry of ``diverged_records``)."""
-    kept = (f"evaluations to step {d['last_eval']} kept" if d.get("last_eval") is not None
-            else "no evaluation before it")  # fmt: skip
+    kept = (
+        f"evaluations to step {d['last_eval']} kept"
+        if d.get("last_eval") is not None
+        else "no evaluation before it"
+    )
     return (
         f"seed {d['seed']}: {d['loss']} became {d['value']} at step "
         f"{d['step']} (update {d['update']}); {kept}"

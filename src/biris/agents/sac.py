@@ -59,9 +59,13 @@ def sac_biris_log_densities(mean, log_std, action, behavior_logp, space: str):
 
 
 def make_sac_losses(
-    actor_apply, critic_apply, act_dim: int, *, gamma: float = 0.99,
+    actor_apply,
+    critic_apply,
+    act_dim: int,
+    *,
+    gamma: float = 0.99,
     biris: BirisSettings = NO_BIRIS,
-):  # fmt: skip
+):
     """The three pure SAC losses ``(critic_loss, actor_loss, alpha_loss)``.
 
     ``actor_apply(params, obs) -> (mean, log_std)``; ``critic_apply(params, obs, action) -> (B,)``

@@ -28,8 +28,12 @@ VERSION = 1
 def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) -> Path:
     """Write the actors (a pytree whose leaves have a leading seed axis) atomically."""
     path = Path(path)
-    header = {"format": FORMAT, "version": VERSION, "config": dataclasses.asdict(cfg),
-              "seeds": [int(s) for s in seeds]}  # fmt: skip
+    header = {
+        "format": FORMAT,
+        "version": VERSION,
+        "config": dataclasses.asdict(cfg),
+        "seeds": [int(s) for s in seeds],
+    }
     blob = serialization.msgpack_serialize(
         {"header": json.dumps(header), "actor": jax.tree.map(np.asarray, jax.device_get(actor))}
     )
@@ -53,8 +57,10 @@ def load_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], d
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise InputError(f"{path} is not a biris policy file")
     if header.get("version") != VERSION:
-        raise InputError(f"{path} is a policy file of version {header.get('version')!r}; "
-                         f"this biris reads version {VERSION}")  # fmt: skip
+        raise InputError(
+            f"{path} is a policy file of version {header.get('version')!r}; "
+            f"this biris reads version {VERSION}"
+        )
     c = header["config"]
     cfg = ExperimentConfig(**{**c, "hidden": tuple(c["hidden"])})
     return cfg, list(header["seeds"]), data["actor"]
@@ -80,8 +86,10 @@ def evaluate_policy(
     want = jax.tree.map(jnp.shape, template.actor)
     got = jax.tree.map(lambda x: jnp.shape(x)[1:], actor)
     if jax.tree.structure(want) != jax.tree.structure(got) or want != got:
-        raise InputError(f"the saved actor does not fit {env_id!r} (its observation or action "
-                         f"size differs from {cfg.env!r}'s)")  # fmt: skip
+        raise InputError(
+            f"the saved actor does not fit {env_id!r} (its observation or action "
+            f"size differs from {cfg.env!r}'s)"
+        )
     greedy = jax.jit(lambda a, obs: agent.greedy(template.replace(actor=a), obs))
     out = np.zeros((len(seeds), episodes))
     starts = np.random.SeedSequence(seed).generate_state(episodes)

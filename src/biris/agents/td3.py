@@ -41,9 +41,14 @@ class TD3State:
 
 
 def make_td3_losses(
-    actor_apply, critic_apply, *, gamma: float = 0.99, policy_noise: float = 0.2,
-    noise_clip: float = 0.5, biris: BirisSettings = NO_BIRIS,
-):  # fmt: skip
+    actor_apply,
+    critic_apply,
+    *,
+    gamma: float = 0.99,
+    policy_noise: float = 0.2,
+    noise_clip: float = 0.5,
+    biris: BirisSettings = NO_BIRIS,
+):
     """The two pure TD3 losses ``(critic_loss, actor_loss)``, each returning ``(loss, aux)``.
 
     ``actor_apply(params, obs) -> action``; ``critic_apply(params, obs, action) -> (B,)``.
@@ -88,9 +93,13 @@ def make_td3(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
     actor_net = DeterministicActor(cfg.hidden, act_dim)
     critic_net = Critic(cfg.hidden)
     critic_loss, actor_loss = make_td3_losses(
-        actor_net.apply, critic_net.apply, gamma=cfg.gamma, policy_noise=cfg.policy_noise,
-        noise_clip=cfg.noise_clip, biris=cfg.biris,
-    )  # fmt: skip
+        actor_net.apply,
+        critic_net.apply,
+        gamma=cfg.gamma,
+        policy_noise=cfg.policy_noise,
+        noise_clip=cfg.noise_clip,
+        biris=cfg.biris,
+    )
     actor_tx = optax.adam(cfg.actor_lr)
     critic_tx = optax.adam(cfg.critic_lr)
 

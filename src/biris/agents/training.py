@@ -65,8 +65,7 @@ class NonFiniteLossError(FloatingPointError):
     trainer of several seeds stops that seed there and trains the others on; it raises
     this once no seed is left, with the evaluations done before in ``Trainer.result()``."""
 
-    def __init__(self, message: str, *, seed=None, loss=None, value=None, step=None,
-                 update=None):  # fmt: skip
+    def __init__(self, message: str, *, seed=None, loss=None, value=None, step=None, update=None):
         super().__init__(message)
         self.seed, self.loss, self.value, self.step, self.update = seed, loss, value, step, update
 
@@ -251,9 +250,13 @@ class _Progress:
 
             console = Console(file=self.out, force_terminal=True)
             self._bar = Progress(
-                TextColumn("step"), MofNCompleteColumn(), BarColumn(),
-                TextColumn("{task.fields[status]}"), console=console, auto_refresh=False,
-            )  # fmt: skip
+                TextColumn("step"),
+                MofNCompleteColumn(),
+                BarColumn(),
+                TextColumn("{task.fields[status]}"),
+                console=console,
+                auto_refresh=False,
+            )
             self._task = self._bar.add_task("train", total=self.total, status="")
             self._bar.start()
         self._bar.update(self._task, completed=step, status=self.status(step))
@@ -288,8 +291,9 @@ def _programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: boo
         return state, key, action, logp, metrics
 
     def q_of_greedy(state, obs):
-        return mean_q(functools.partial(agent.greedy, state),
-                      functools.partial(agent.q_value, state), obs)  # fmt: skip
+        return mean_q(
+            functools.partial(agent.greedy, state), functools.partial(agent.q_value, state), obs
+        )
 
     steps = {
         flag: jit(jax.vmap(lambda s, b, o, k, f=flag: fused(s, b, o, k, f)), donate_argnums=(0,))
@@ -348,8 +352,11 @@ class Trainer:
         self.envs = [self.make_env() for _ in range(cfg.seeds)]
         self.spec: TaskSpec = env_spec(self.envs[0], cfg.env)
         cfg.check_memory(self.spec.obs_dim, self.spec.act_dim)  # before any allocation
-        self.checkpoint_dir = (checkpoint_dir if checkpoint_dir is None or is_uri(checkpoint_dir)
-                               else Path(checkpoint_dir))  # fmt: skip
+        self.checkpoint_dir = (
+            checkpoint_dir
+            if checkpoint_dir is None or is_uri(checkpoint_dir)
+            else Path(checkpoint_dir)
+        )
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
         self._run_start = None  # when the run() in progress began (for wall_s)
         self.progress = _Progress(cfg.steps) if progress else None
@@ -385,9 +392,14 @@ class Trainer:
         c, s = self.cfg, self.spec
         if c.replay == "per":
             return PrioritizedReplayBuffer(
-                c.buffer_size, s.obs_dim, s.act_dim, rng, alpha=c.per_alpha, beta=c.per_beta,
+                c.buffer_size,
+                s.obs_dim,
+                s.act_dim,
+                rng,
+                alpha=c.per_alpha,
+                beta=c.per_beta,
                 eps=c.per_eps,
-            )  # fmt: skip
+            )
         return ReplayBuffer(c.buffer_size, s.obs_dim, s.act_dim, rng)
 
     # ---- checkpoints -------------------------------------------------------------------
@@ -414,13 +426,20 @@ class Trainer:
             cfg = _config_from_json(ck["config"])
         except (KeyError, TypeError) as err:
             raise InputError(f"{where} is a damaged checkpoint (its config: {err})") from None
-        self = cls(cfg, env_fn=env_fn, wrappers=wrappers, checkpoint_dir=checkpoint_dir,
-                   progress=progress, tensorboard_dir=tensorboard_dir)  # fmt: skip
+        self = cls(
+            cfg,
+            env_fn=env_fn,
+            wrappers=wrappers,
+            checkpoint_dir=checkpoint_dir,
+            progress=progress,
+            tensorboard_dir=tensorboard_dir,
+        )
         try:
             self._load_state(ck)
         except (KeyError, TypeError, IndexError) as err:
-            raise InputError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})"
-                             ) from None  # fmt: skip
+            raise InputError(
+                f"{where} is a damaged checkpoint ({type(err).__name__}: {err})"
+            ) from None
         except ValueError as err:
             raise InputError(f"{where}: {err}") from None
         if self.progress is not None:
@@ -432,8 +451,9 @@ class Trainer:
         leaves, treedef = jax.tree.flatten(self.state)
         saved = ck["state"]
         if len(saved) != len(leaves):
-            raise InputError(f"its network state has {len(saved)} arrays, this config's "
-                             f"{len(leaves)}")  # fmt: skip
+            raise InputError(
+                f"its network state has {len(saved)} arrays, this config's {len(leaves)}"
+            )
         for i, (x, ref) in enumerate(zip(saved, leaves)):
             _check_array(f"network state array {i}", x, ref.shape, ref.dtype)
         keys = jax.random.key_data(self.keys)
@@ -451,8 +471,7 @@ class Trainer:
         for name in EVAL_FIELDS:
             c = ck["curves"][name]
             if not (isinstance(c, np.ndarray) and c.shape == (len(eval_steps), n)):
-                raise InputError(f"curve {name} must be an array of shape "
-                                 f"{(len(eval_steps), n)}")  # fmt: skip
+                raise InputError(f"curve {name} must be an array of shape {(len(eval_steps), n)}")
             curves[name] = list(c)
         pending = ck["pending"]
         if pending is not None:
@@ -462,8 +481,9 @@ class Trainer:
         for name in ("step", "updates"):
             if type(ck[name]) is not int or ck[name] < 0:
                 raise InputError(f"{name} must be an integer >= 0")
-        if not (isinstance(ck["diverged"], list)
-                and all(isinstance(d, dict) for d in ck["diverged"])):  # fmt: skip
+        if not (
+            isinstance(ck["diverged"], list) and all(isinstance(d, dict) for d in ck["diverged"])
+        ):
             raise InputError("diverged must be a list of records")
         wall_s = ck["wall_s"]
         if not (isinstance(wall_s, int | float) and math.isfinite(wall_s) and wall_s >= 0):
@@ -474,8 +494,9 @@ class Trainer:
         restarted = []
         for i, (env, snap) in enumerate(zip(self.envs, ck["envs"])):
             if snap is None:  # no simulator state: this seed's episode starts afresh
-                seed = int(np.random.SeedSequence([self.seeds[i], 3, ck["step"]])
-                           .generate_state(1)[0])  # fmt: skip
+                seed = int(
+                    np.random.SeedSequence([self.seeds[i], 3, ck["step"]]).generate_state(1)[0]
+                )
                 restarted.append((i, env.reset(seed=seed)[0]))
             elif not supports_snapshot(env):
                 raise InputError("it holds a MuJoCo state, and this task has none")
@@ -503,8 +524,9 @@ class Trainer:
         wall_s = self.wall_s
         if self._run_start is not None:  # inside run(): the time of this run so far too
             wall_s += _clock() - self._run_start
-        curves = {k: (np.stack(v) if v else np.zeros((0, self.cfg.seeds)))
-                  for k, v in self.curves.items()}  # fmt: skip
+        curves = {
+            k: (np.stack(v) if v else np.zeros((0, self.cfg.seeds))) for k, v in self.curves.items()
+        }
         ck = {
             "config": _config_to_json(self.cfg),
             "state": [np.asarray(x) for x in jax.tree.leaves(jax.device_get(self.state))],
@@ -613,16 +635,20 @@ class Trainer:
             self._eval_envs = [[self.make_env() for _ in range(e)] for _ in range(n)]
         k = len(self.eval_steps)
         envs = [env for row in self._eval_envs for env in row]
-        seeds = [int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
-                 for s in self.seeds for j in range(e)]  # fmt: skip
+        seeds = [
+            int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
+            for s in self.seeds
+            for j in range(e)
+        ]
 
         def greedy(obs):  # all seeds' test episodes, (n * e, obs_dim), in one vmapped call
             actions = self._greedy(self.state, jnp.asarray(obs.reshape(n, e, -1)))
             return np.asarray(actions).reshape(n * e, -1)
 
         active = ~self.stopped.repeat(e)  # a stopped seed has no evaluation
-        runs = rollout(greedy, envs, gamma=c.gamma, seeds=seeds, to_env=self.spec.to_env,
-                       active=active)  # fmt: skip
+        runs = rollout(
+            greedy, envs, gamma=c.gamma, seeds=seeds, to_env=self.spec.to_env, active=active
+        )
         ret = runs.returns.reshape(n, e)
         init_obs = runs.initial_obs.reshape(n, e, -1)
         idx = evenly_spaced(len(self.buffers[0]), c.reuse_states)
@@ -669,10 +695,12 @@ class Trainer:
             self._learn()
             if self.tensorboard is not None:
                 self._tb_metrics.update(self.last_metrics)
-        if self.tensorboard is not None and (self.step % self.log_every == 0
-                                             or self.step == c.steps):  # fmt: skip
-            self.tensorboard.write_train(self.seeds, self.step, self._tb_metrics,
-                                         self.train_returns)  # fmt: skip
+        if self.tensorboard is not None and (
+            self.step % self.log_every == 0 or self.step == c.steps
+        ):
+            self.tensorboard.write_train(
+                self.seeds, self.step, self._tb_metrics, self.train_returns
+            )
         if self.step % c.eval_every == 0 or self.step == c.steps:
             ev = self.evaluate()
             self.eval_steps.append(self.step)
@@ -685,8 +713,11 @@ class Trainer:
                 self.tensorboard.write(self.seeds, self.step, ev, rate)
             if self.checkpoint_dir is not None and c.checkpoint_every is None:
                 self.save_checkpoint()
-        if (self.checkpoint_dir is not None and c.checkpoint_every
-                and self.step % c.checkpoint_every == 0):  # fmt: skip
+        if (
+            self.checkpoint_dir is not None
+            and c.checkpoint_every
+            and self.step % c.checkpoint_every == 0
+        ):
             self.save_checkpoint()
         if self.progress is not None:
             self.progress(self.step)

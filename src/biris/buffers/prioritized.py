@@ -138,9 +138,14 @@ class PrioritizedReplayBuffer(ReplayBuffer):
     def state_dict(self) -> dict:
         """The uniform buffer's state, with the priorities of the stored transitions (the
         sum tree's leaves), ``max_priority`` and the exponents."""
-        return {**super().state_dict(), "priorities": self.tree.leaves(self.size),
-                "max_priority": self.max_priority, "alpha": self.alpha, "beta": self.beta,
-                "eps": self.eps}  # fmt: skip
+        return {
+            **super().state_dict(),
+            "priorities": self.tree.leaves(self.size),
+            "max_priority": self.max_priority,
+            "alpha": self.alpha,
+            "beta": self.beta,
+            "eps": self.eps,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)  # checks the priorities and exponents too
@@ -152,14 +157,23 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         super()._check_state(state)
         what = "the prioritized replay buffer's state"
         priorities = state.get("priorities")
-        if not (isinstance(priorities, np.ndarray) and priorities.dtype == np.float64
-                and priorities.shape == (state["size"],) and np.isfinite(priorities).all()
-                and (priorities >= 0).all()):  # fmt: skip
-            raise InputError(f"{what}: priorities must be a float64 array, finite and >= 0, "
-                             "of one per stored transition")  # fmt: skip
-        for name, check in (("alpha", dict(low=0.0)), ("beta", dict(low=0.0, high=1.0)),
-                            ("eps", dict(low=0.0, low_open=True)),
-                            ("max_priority", dict(low=0.0, low_open=True))):  # fmt: skip
+        if not (
+            isinstance(priorities, np.ndarray)
+            and priorities.dtype == np.float64
+            and priorities.shape == (state["size"],)
+            and np.isfinite(priorities).all()
+            and (priorities >= 0).all()
+        ):
+            raise InputError(
+                f"{what}: priorities must be a float64 array, finite and >= 0, "
+                "of one per stored transition"
+            )
+        for name, check in (
+            ("alpha", dict(low=0.0)),
+            ("beta", dict(low=0.0, high=1.0)),
+            ("eps", dict(low=0.0, low_open=True)),
+            ("max_priority", dict(low=0.0, low_open=True)),
+        ):
             check_real(f"{what}: {name}", state.get(name), **check)
 
     def update_priorities(self, indices, td_errors) -> None:

@@ -109,8 +109,14 @@ class ReplayBuffer:
     def state_dict(self) -> dict:
         """The buffer as arrays (the filled part of the storage) and JSON-able scalars
         (the generator's state among them); ``load_state_dict`` puts it back exactly."""
-        state = {"capacity": self.capacity, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                 "ptr": self.ptr, "size": self.size, "rng": rng_state(self.rng)}  # fmt: skip
+        state = {
+            "capacity": self.capacity,
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "ptr": self.ptr,
+            "size": self.size,
+            "rng": rng_state(self.rng),
+        }
         for name in self._ARRAYS:
             state[name] = getattr(self, name)[: self.size]
         return state
@@ -134,20 +140,24 @@ class ReplayBuffer:
             raise InputError(f"{what} must be a dict")
         for name in ("capacity", "obs_dim", "act_dim"):
             if state.get(name) != getattr(self, name):
-                raise InputError(f"{what}: {name} is {state.get(name)!r}, the buffer's "
-                                 f"{getattr(self, name)}")  # fmt: skip
+                raise InputError(
+                    f"{what}: {name} is {state.get(name)!r}, the buffer's {getattr(self, name)}"
+                )
         size, ptr = state.get("size"), state.get("ptr")
         if not (type(size) is int and 0 <= size <= self.capacity):
-            raise InputError(f"{what}: size must be an integer in [0, {self.capacity}], "
-                             f"got {size!r}")  # fmt: skip
+            raise InputError(
+                f"{what}: size must be an integer in [0, {self.capacity}], got {size!r}"
+            )
         full = size == self.capacity
         if not (type(ptr) is int and 0 <= ptr < self.capacity and (full or ptr == size)):
             raise InputError(f"{what}: ptr {ptr!r} does not fit size {size}")
         for name in self._ARRAYS:
             value, target = state.get(name), getattr(self, name)
             shape = (size, *target.shape[1:])
-            if not (isinstance(value, np.ndarray) and value.shape == shape
-                    and value.dtype == target.dtype):  # fmt: skip
-                raise InputError(f"{what}: {name} must be a {target.dtype} array of shape "
-                                 f"{shape}")  # fmt: skip
+            if not (
+                isinstance(value, np.ndarray)
+                and value.shape == shape
+                and value.dtype == target.dtype
+            ):
+                raise InputError(f"{what}: {name} must be a {target.dtype} array of shape {shape}")
         set_rng_state(np.random.default_rng(), state.get("rng"), what)  # a trial run

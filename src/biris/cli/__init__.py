@@ -100,9 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else list(argv)
     twice = repeated_option(args)
     if twice is not None:
-        print(f"biris: error: {twice} is given twice; give its values after one {twice} "
-              f"(only {' and '.join(REPEATABLE)} add up when repeated)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"biris: error: {twice} is given twice; give its values after one {twice} "
+            f"(only {' and '.join(REPEATABLE)} add up when repeated)",
+            file=sys.stderr,
+        )
         return 2
     cmd = tyro.cli(
         Command,

@@ -63,8 +63,13 @@ def _settings(spec: dict) -> dict:
 
 
 def _toml(v) -> str:
-    return json.dumps(v) if isinstance(v, str | list) else str(v).lower() if isinstance(
-        v, bool) else str(v)  # fmt: skip
+    return (
+        json.dumps(v)
+        if isinstance(v, str | list)
+        else str(v).lower()
+        if isinstance(v, bool)
+        else str(v)
+    )
 
 
 def write_rows_csv(rows: list[dict], path: Path) -> Path:
@@ -104,8 +109,9 @@ def run_and_report(
         if outcome.failed:
             where = "" if store is None else f"; store: {store} (re-run to retry them)"
             raise CommandFailed(outcome.summary() + where)
-        written = build_report(path, out, sweeps=[sweep.name], title=f"biris: {sweep.name}",
-                               command=command)  # fmt: skip
+        written = build_report(
+            path, out, sweeps=[sweep.name], title=f"biris: {sweep.name}", command=command
+        )
     summary = _read_summary(out)
     return (out / "report.md").read_text(), summary.get(sweep.name, {}), written
 

@@ -89,16 +89,29 @@ class SweepCommand:
                 with Store(self.store, create=False, readonly=True) as st:
                     status = st.status()
             run = _run_settings(self, sweep)
-            return dry_run_text(sweep, status, self.store, backend=self.backend,
-                                workers=self.workers, cpus_per_job=run["cpus_per_job"],
-                                gpus_per_job=run["gpus_per_job"])  # fmt: skip
+            return dry_run_text(
+                sweep,
+                status,
+                self.store,
+                backend=self.backend,
+                workers=self.workers,
+                cpus_per_job=run["cpus_per_job"],
+                gpus_per_job=run["gpus_per_job"],
+            )
         run = _run_settings(self, sweep)  # checked before the store is opened
         check_output_file("--store", self.store)  # the store opens (or is made) after the checks
         with Store(self.store) as st:
-            outcome = run_sweep(sweep, st, backend=self.backend, workers=self.workers,
-                                address=self.address, retries=self.retries,
-                                progress=self.progress, stop_after_s=stop_after_s,
-                                **run)  # fmt: skip
+            outcome = run_sweep(
+                sweep,
+                st,
+                backend=self.backend,
+                workers=self.workers,
+                address=self.address,
+                retries=self.retries,
+                progress=self.progress,
+                stop_after_s=stop_after_s,
+                **run,
+            )
         text = outcome.summary() + f"\nstore: {self.store}"
         if outcome.failed:  # a result, as a diverged run is: printed, with exit status 1
             return Output(text + "\n(re-run to retry the failed jobs)", 1)
@@ -145,12 +158,21 @@ class StatusCommand:
             pruned = st.prune() if self.prune else None
             rows, notes = [], []  # failed and diverged jobs, a line each
             for sw in st.sweeps():
-                rows.append({"sweep": sw["sweep"], "kind": sw["kind"], "layout": sw["layout"],
-                             **st.counts(sw["sweep"])})  # fmt: skip
+                rows.append(
+                    {
+                        "sweep": sw["sweep"],
+                        "kind": sw["kind"],
+                        "layout": sw["layout"],
+                        **st.counts(sw["sweep"]),
+                    }
+                )
                 jobs = st.jobs(sw["sweep"])
-                notes += [f"failed: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
-                          f"{(j['error'] or '').splitlines()[0]}"
-                          for j in jobs if j["status"] == "failed"]  # fmt: skip
+                notes += [
+                    f"failed: {sw['sweep']}: {j['label']} seeds {j['seeds']}: "
+                    f"{(j['error'] or '').splitlines()[0]}"
+                    for j in jobs
+                    if j["status"] == "failed"
+                ]
                 notes += [
                     f"diverged: {sw['sweep']}: {j['label']} seeds {j['seeds']}: " + diverged_text(d)
                     for j in jobs

@@ -43,8 +43,9 @@ def _group(spec: dict, seeds: list[int]) -> int:
 def _finish(spec: dict, source: str, out: Path, run: _Run, csv_name: str, rows_of) -> str:
     shipped = shipped_spec(spec["name"].removesuffix("-quick").replace("-", "_"))
     sweep = sweep_of(spec, source, shipped)  # every job checked before any work
-    text, data, written = run_and_report(sweep, store=run.store, out=out, progress=run.progress,
-                                         command=source)  # fmt: skip
+    text, data, written = run_and_report(
+        sweep, store=run.store, out=out, progress=run.progress, command=source
+    )
     rows = rows_of(data)
     if rows:
         written.append(write_rows_csv(rows, out / csv_name))
@@ -91,8 +92,9 @@ class Table1Command(_Run):
     def run(self) -> str:
         given = [f"--{k}" for k in QUICK if getattr(self, k) is not None]
         if self.quick and given:
-            raise InputError(f"--quick fixes the tasks, sizes and seeds; drop {', '.join(given)}"
-                             " or --quick")  # fmt: skip
+            raise InputError(
+                f"--quick fixes the tasks, sizes and seeds; drop {', '.join(given)} or --quick"
+            )
         pick = {k: (QUICK[k] if self.quick else getattr(self, k)) for k in QUICK}
         spec = shipped_spec("table1")
         if self.quick:
@@ -103,12 +105,24 @@ class Table1Command(_Run):
             spec["grid"]["m"] = list(pick["sizes"])
         seeds = _seeds(self.first_seed, spec["seeds"] if pick["seeds"] is None else pick["seeds"])
         spec.update(seeds=seeds, seed_group=_group(spec, seeds))
-        spec["fixed"].update(alpha=self.alpha, lr=self.lr, steps=self.steps, init=self.init,
-                             sampler=self.sampler, delta=self.delta)  # fmt: skip
+        spec["fixed"].update(
+            alpha=self.alpha,
+            lr=self.lr,
+            steps=self.steps,
+            init=self.init,
+            sampler=self.sampler,
+            delta=self.delta,
+        )
         if self.layout_seed is not None:
             spec["fixed"]["layout_seed"] = self.layout_seed
-        return _finish(spec, "biris table1", self.out, self, "table1.csv",
-                       lambda data: data.get("table1_rows", []))  # fmt: skip
+        return _finish(
+            spec,
+            "biris table1",
+            self.out,
+            self,
+            "table1.csv",
+            lambda data: data.get("table1_rows", []),
+        )
 
 
 @dataclass
@@ -147,13 +161,25 @@ class TradeoffCommand(_Run):
             spec["grid"]["task"] = list(self.tasks)
         seeds = _seeds(self.first_seed, self.seeds, minimum=2)
         spec.update(seeds=seeds, seed_group=_group(spec, seeds))
-        spec["fixed"].update(m=self.m, alphas=list(self.alphas), step_counts=list(self.step_counts),
-                             lrs=list(self.lrs), lr=self.lr, steps=self.steps,
-                             init=self.init)  # fmt: skip
+        spec["fixed"].update(
+            m=self.m,
+            alphas=list(self.alphas),
+            step_counts=list(self.step_counts),
+            lrs=list(self.lrs),
+            lr=self.lr,
+            steps=self.steps,
+            init=self.init,
+        )
         if self.layout_seed is not None:
             spec["fixed"]["layout_seed"] = self.layout_seed
-        return _finish(spec, "biris tradeoff", self.out, self, "tradeoff.csv",
-                       lambda data: data.get("tradeoff", {}).get("verdicts", []))  # fmt: skip
+        return _finish(
+            spec,
+            "biris tradeoff",
+            self.out,
+            self,
+            "tradeoff.csv",
+            lambda data: data.get("tradeoff", {}).get("verdicts", []),
+        )
 
 
 @dataclass
@@ -187,9 +213,20 @@ class GradStepsCommand(_Run):
             spec["grid"]["task"] = list(self.tasks)
         seeds = _seeds(self.first_seed, self.seeds, minimum=2)
         spec.update(seeds=seeds, seed_group=_group(spec, seeds))
-        spec["fixed"].update(m=self.m, checkpoints=sorted(set(self.checkpoints)),
-                             alpha=self.alpha, lr=self.lr, init=self.init)  # fmt: skip
+        spec["fixed"].update(
+            m=self.m,
+            checkpoints=sorted(set(self.checkpoints)),
+            alpha=self.alpha,
+            lr=self.lr,
+            init=self.init,
+        )
         if self.layout_seed is not None:
             spec["fixed"]["layout_seed"] = self.layout_seed
-        return _finish(spec, "biris grad-steps", self.out, self, "grad_steps.csv",
-                       lambda data: data.get("grad_steps", []))  # fmt: skip
+        return _finish(
+            spec,
+            "biris grad-steps",
+            self.out,
+            self,
+            "grad_steps.csv",
+            lambda data: data.get("grad_steps", []),
+        )

@@ -64,9 +64,15 @@ def record_run(store: Path, result: RunResult) -> str:
     cfg = result.config
     params = MujocoKind().params_of(cfg)
     name = f"train-{cfg.name.replace('+', '-')}-{cfg.env}"
-    spec = {"name": name, "kind": "mujoco", "layout": "curves", "seeds": list(result.seeds),
-            "seed_group": len(result.seeds), "fixed": params,
-            "description": f"`biris train` of {cfg.name} on {cfg.env}."}  # fmt: skip
+    spec = {
+        "name": name,
+        "kind": "mujoco",
+        "layout": "curves",
+        "seeds": list(result.seeds),
+        "seed_group": len(result.seeds),
+        "fixed": params,
+        "description": f"`biris train` of {cfg.name} on {cfg.env}.",
+    }
     sweep = sweep_of(spec, "biris train")
     with Store(store) as st:
         st.add_sweep(sweep)
@@ -104,20 +110,29 @@ class Train:
         for name, path in (("--save-policy", self.save_policy), ("--store", self.store)):
             if path is not None:
                 check_output_file(name, path)
-        for name, path in (("--checkpoint-dir", self.checkpoint_dir),
-                           ("--tensorboard", self.tensorboard)):  # fmt: skip
+        for name, path in (
+            ("--checkpoint-dir", self.checkpoint_dir),
+            ("--tensorboard", self.tensorboard),
+        ):
             if path is not None and not (name == "--checkpoint-dir" and self.resume):
                 check_output_dir(name, path)
         cfg = self.config if self.resume else self.config.validate()
         if not self.resume and cfg.steps <= cfg.warmup:
-            print(f"biris: warning: --steps {cfg.steps} does not exceed the warm-up of "
-                  f"{cfg.warmup} uniform random steps: the actor never learns (lower --warmup "
-                  "or raise --steps)", file=sys.stderr)  # fmt: skip
+            print(
+                f"biris: warning: --steps {cfg.steps} does not exceed the warm-up of "
+                f"{cfg.warmup} uniform random steps: the actor never learns (lower --warmup "
+                "or raise --steps)",
+                file=sys.stderr,
+            )
         from biris.agents.driver import make_trainer, train_to_end  # JAX: after the checks
 
-        trainer = make_trainer(cfg, checkpoint_dir=self.checkpoint_dir, resume=self.resume,
-                               progress=self.progress,
-                               tensorboard_dir=self.tensorboard)  # fmt: skip
+        trainer = make_trainer(
+            cfg,
+            checkpoint_dir=self.checkpoint_dir,
+            resume=self.resume,
+            progress=self.progress,
+            tensorboard_dir=self.tensorboard,
+        )
         trainer.log_every = self.log_every
         result = train_to_end(trainer)
         lines = _diverged_lines(result)
@@ -149,8 +164,10 @@ class Train:
         text = "\n\n".join([head, curve_table(result), figures, *tail])
         if not lines:
             return text
-        rule = ("Stopped on a NaN or infinite loss (the figures above are of the evaluations "
-                "before it; '(diverged)' marks them):")  # fmt: skip
+        rule = (
+            "Stopped on a NaN or infinite loss (the figures above are of the evaluations "
+            "before it; '(diverged)' marks them):"
+        )
         return Output("\n".join([text, "", rule, *(f"- {line}" for line in lines)]), 1)
 
 
@@ -172,12 +189,16 @@ class Evaluate:
 
         cfg, seeds, _ = load_policy(self.file)
         returns = evaluate_policy(self.file, self.episodes, env=self.env, seed=self.seed)
-        rows = [{"seed": s, "return mean": float(r.mean()), "return std": float(r.std())}
-                for s, r in zip(seeds, returns)]  # fmt: skip
+        rows = [
+            {"seed": s, "return mean": float(r.mean()), "return std": float(r.std())}
+            for s, r in zip(seeds, returns)
+        ]
         env = self.env or cfg.env
-        return (f"{cfg.name} on {env}, {self.episodes} episodes per seed: return "
-                f"{_pm((float(returns.mean()), float(returns.std())))} over all "
-                f"{returns.size} episodes\n\n{markdown_table(rows, digits=2)}")  # fmt: skip
+        return (
+            f"{cfg.name} on {env}, {self.episodes} episodes per seed: return "
+            f"{_pm((float(returns.mean()), float(returns.std())))} over all "
+            f"{returns.size} episodes\n\n{markdown_table(rows, digits=2)}"
+        )
 
 
 @dataclass
@@ -208,9 +229,14 @@ class Budget:
 
     def apply(self, spec: dict) -> dict:
         spec.update(seeds=self.seeds, seed_group=self.seed_group)
-        fixed = {"steps": self.steps, "batch_size": self.batch_size,
-                 "buffer_size": self.buffer_size, "hidden": list(self.hidden),
-                 "eval_every": self.eval_every, "eval_episodes": self.eval_episodes}  # fmt: skip
+        fixed = {
+            "steps": self.steps,
+            "batch_size": self.batch_size,
+            "buffer_size": self.buffer_size,
+            "hidden": list(self.hidden),
+            "eval_every": self.eval_every,
+            "eval_episodes": self.eval_episodes,
+        }
         if self.warmup is not None:  # over the sweep's own, also where a variant sets one
             fixed["warmup"] = self.warmup
             for v in spec.get("variant", []):
@@ -220,9 +246,14 @@ class Budget:
 
     def finish(self, spec: dict, shipped: str, source: str, out: Path, csv_rows) -> str:
         sweep = sweep_of(spec, source, shipped_spec(shipped))  # every job checked first
-        text, data, written = run_and_report(sweep, store=self.store, out=out,
-                                             workers=self.workers, progress=self.progress,
-                                             command=source)  # fmt: skip
+        text, data, written = run_and_report(
+            sweep,
+            store=self.store,
+            out=out,
+            workers=self.workers,
+            progress=self.progress,
+            command=source,
+        )
         rows = csv_rows(data)
         if rows:
             written.append(write_rows_csv(rows, out / f"{spec['name']}.csv"))
@@ -235,8 +266,10 @@ def _csv_rows(table: dict) -> list[dict]:
     def cell(v):
         return " ".join(map(str, v)) if isinstance(v, list | tuple) else v
 
-    rows = [{"row": k, **{f: cell(v) for f, v in d.items() if not isinstance(v, dict)}}
-            for k, d in table.items()]  # fmt: skip
+    rows = [
+        {"row": k, **{f: cell(v) for f, v in d.items() if not isinstance(v, dict)}}
+        for k, d in table.items()
+    ]
     keys = list(dict.fromkeys(k for r in rows for k in r))
     return [{k: r.get(k, "") for k in keys} for r in rows]
 
@@ -263,8 +296,9 @@ class Table2:
                 v["biris_alpha"] = self.biris_alpha
                 if v["algo"] == "sac" and self.biris_space != "action":
                     v["biris_space"] = self.biris_space
-        return self.budget.finish(spec, "table2", "biris table2", self.out,
-                                  lambda data: _csv_rows(data.get("table2", {})))  # fmt: skip
+        return self.budget.finish(
+            spec, "table2", "biris table2", self.out, lambda data: _csv_rows(data.get("table2", {}))
+        )
 
 
 @dataclass
@@ -287,8 +321,13 @@ class AblateClip:
         spec["fixed"].update(env=self.env, biris_alpha=self.biris_alpha)
         if self.biris_space != "action":
             spec["fixed"]["biris_space"] = self.biris_space
-        return self.budget.finish(spec, "ablate_clip", "biris ablate clip", self.out,
-                                  lambda data: _csv_rows(data.get("ablation", {})))  # fmt: skip
+        return self.budget.finish(
+            spec,
+            "ablate_clip",
+            "biris ablate clip",
+            self.out,
+            lambda data: _csv_rows(data.get("ablation", {})),
+        )
 
 
 @dataclass
@@ -310,8 +349,13 @@ class AblateAlpha:
         spec["fixed"].update(env=self.env)
         if self.biris_sigma != 1.0:
             spec["fixed"]["biris_sigma"] = self.biris_sigma
-        return self.budget.finish(spec, "ablate_alpha", "biris ablate alpha", self.out,
-                                  lambda data: _csv_rows(data.get("ablation", {})))  # fmt: skip
+        return self.budget.finish(
+            spec,
+            "ablate_alpha",
+            "biris ablate alpha",
+            self.out,
+            lambda data: _csv_rows(data.get("ablation", {})),
+        )
 
 
 AblateCommand = (

@@ -42,8 +42,13 @@ def _rows_of_export(folder: Path):
             if row.get("status") != "done":
                 continue
             try:
-                yield row["kind"], row["label"], json.loads(row["seeds"]), \
-                    json.loads(row["params"]), json.loads(row["info"] or "{}")  # fmt: skip
+                yield (
+                    row["kind"],
+                    row["label"],
+                    json.loads(row["seeds"]),
+                    json.loads(row["params"]),
+                    json.loads(row["info"] or "{}"),
+                )
             except (KeyError, ValueError):  # a row this reader cannot use: no measurement
                 continue
 
@@ -67,8 +72,12 @@ def measurements(store: Path | None = None, committed: Path | None = COMMITTED) 
     if store is not None and Path(store).is_file():
         sources.append((str(store), _rows_of_store(Path(store))))
     if committed is not None and Path(committed).is_dir():
-        sources.append((COMMITTED_NOTE if committed == COMMITTED else str(committed),
-                        _rows_of_export(Path(committed))))  # fmt: skip
+        sources.append(
+            (
+                COMMITTED_NOTE if committed == COMMITTED else str(committed),
+                _rows_of_export(Path(committed)),
+            )
+        )
     for name, rows in sources:
         for kind, label, seeds, params, info in rows:
             if isinstance(info, dict) and isinstance(params, dict) and isinstance(seeds, list):
@@ -91,20 +100,35 @@ def estimate(job, measured: list[Measured]) -> Estimate:
     """One ``Job``'s time, and what it rests on."""
     n = len(job.seeds)
     if job.kind == "mujoco":
-        like = [m for m in measured if m.kind == "mujoco" and m.label == job.label
-                and m.n_seeds == n and _shape(m.params) == _shape(job.params)
-                and isinstance(m.info.get("steps_per_s"), int | float)
-                and m.info["steps_per_s"] > 0]  # fmt: skip
+        like = [
+            m
+            for m in measured
+            if m.kind == "mujoco"
+            and m.label == job.label
+            and m.n_seeds == n
+            and _shape(m.params) == _shape(job.params)
+            and isinstance(m.info.get("steps_per_s"), int | float)
+            and m.info["steps_per_s"] > 0
+        ]
         same_task = [m for m in like if m.params.get("env") == job.params.get("env")]
         pool = same_task or like
         if not pool:
             return Estimate(None, "no measurement")
         rate = statistics.median(m.info["steps_per_s"] for m in pool)
         where = "" if same_task else " on other tasks"
-        return Estimate(job.params["steps"] / rate, f"{rate:.0f} steps/s, {len(pool)} jobs{where}",
-                        tuple(sorted({m.source for m in pool})))  # fmt: skip
-    like = [m for m in measured if m.kind == job.kind and m.label == job.label
-            and m.n_seeds == n and isinstance(m.info.get("wall_s"), int | float)]  # fmt: skip
+        return Estimate(
+            job.params["steps"] / rate,
+            f"{rate:.0f} steps/s, {len(pool)} jobs{where}",
+            tuple(sorted({m.source for m in pool})),
+        )
+    like = [
+        m
+        for m in measured
+        if m.kind == job.kind
+        and m.label == job.label
+        and m.n_seeds == n
+        and isinstance(m.info.get("wall_s"), int | float)
+    ]
     if not like:
         return Estimate(None, "no measurement")
     wall = statistics.median(m.info["wall_s"] for m in like)
@@ -117,19 +141,30 @@ def hours(seconds: float | None) -> str:
     return f"{seconds / 3600:.2f} h" if seconds >= 360 else f"{seconds / 60:.1f} min"
 
 
-def summary(jobs, estimates: list[Estimate], *, jobs_at_once: int | None = None,
-            cpus_per_job=None, gpus_per_job=None) -> str:  # fmt: skip
+def summary(
+    jobs,
+    estimates: list[Estimate],
+    *,
+    jobs_at_once: int | None = None,
+    cpus_per_job=None,
+    gpus_per_job=None,
+) -> str:
     """The lines under the job table: the total, what it rests on, what it leaves out."""
     known = [e.seconds for e in estimates if e.seconds is not None]
     missing = len(estimates) - len(known)
     if not known:
-        lines = [f"estimated job time: none of the {len(jobs)} jobs has a measurement to "
-                 "estimate from (done jobs of the same kind, label and seed-group size; "
-                 "for mujoco also the network widths and batch size)"]  # fmt: skip
+        lines = [
+            f"estimated job time: none of the {len(jobs)} jobs has a measurement to "
+            "estimate from (done jobs of the same kind, label and seed-group size; "
+            "for mujoco also the network widths and batch size)"
+        ]
     else:
         total = sum(known)
-        lines = [f"estimated job time: {hours(total)} in all ({len(known)} of {len(jobs)} jobs"
-                 + (f"; {missing} without a measurement" if missing else "") + ")"]  # fmt: skip
+        lines = [
+            f"estimated job time: {hours(total)} in all ({len(known)} of {len(jobs)} jobs"
+            + (f"; {missing} without a measurement" if missing else "")
+            + ")"
+        ]
         sources = sorted({src for e in estimates for src in e.sources})
         lines.append(
             "from the median steps/s (mujoco; else wall time) of done jobs with the same "
@@ -137,12 +172,16 @@ def summary(jobs, estimates: list[Estimate], *, jobs_at_once: int | None = None,
             f"other tasks), measured in {' and '.join(sources)}"
         )
         if cpus_per_job is not None:
-            lines.append(f"CPU-hours at {cpus_per_job:g} CPUs a job: "
-                         f"{total * cpus_per_job / 3600:.1f} (the rates were measured "
-                         "with one core a job)")  # fmt: skip
+            lines.append(
+                f"CPU-hours at {cpus_per_job:g} CPUs a job: "
+                f"{total * cpus_per_job / 3600:.1f} (the rates were measured "
+                "with one core a job)"
+            )
         if jobs_at_once:
-            lines.append(f"wall time with {jobs_at_once} jobs at a time: about "
-                         f"{hours(total / min(jobs_at_once, len(known)))}")  # fmt: skip
+            lines.append(
+                f"wall time with {jobs_at_once} jobs at a time: about "
+                f"{hours(total / min(jobs_at_once, len(known)))}"
+            )
     if gpus_per_job:
         lines.append(
             "no GPU was measured: these are CPU figures; a GPU's time is not "
@@ -151,8 +190,16 @@ def summary(jobs, estimates: list[Estimate], *, jobs_at_once: int | None = None,
     return "\n".join(lines)
 
 
-def dry_run_text(sweep, status: dict, store, *, backend="local", workers=None,
-                 cpus_per_job=None, gpus_per_job=None) -> str:  # fmt: skip
+def dry_run_text(
+    sweep,
+    status: dict,
+    store,
+    *,
+    backend="local",
+    workers=None,
+    cpus_per_job=None,
+    gpus_per_job=None,
+) -> str:
     """``biris sweep --dry-run``: the jobs, their state in the store, their estimated
     times and what those rest on, and the total."""
     from biris._format import markdown_table
@@ -160,9 +207,17 @@ def dry_run_text(sweep, status: dict, store, *, backend="local", workers=None,
 
     measured = measurements(store)
     times = [estimate(j, measured) for j in sweep.jobs]
-    rows = [{"job": j.job_id, "label": j.label, "seeds": f"{j.seeds[0]}..{j.seeds[-1]}",
-             "status": status.get(j.job_id, "new"), "est. time": hours(t.seconds),
-             "from": t.basis} for j, t in zip(sweep.jobs, times)]  # fmt: skip
+    rows = [
+        {
+            "job": j.job_id,
+            "label": j.label,
+            "seeds": f"{j.seeds[0]}..{j.seeds[-1]}",
+            "status": status.get(j.job_id, "new"),
+            "est. time": hours(t.seconds),
+            "from": t.basis,
+        }
+        for j, t in zip(sweep.jobs, times)
+    ]
     at_once = (workers or default_workers(sweep.kind)) if backend == "local" else workers
     cpus = cpus_per_job if cpus_per_job is not None else sweep.cpus_per_job
     gpus = gpus_per_job if gpus_per_job is not None else sweep.gpus_per_job

@@ -125,8 +125,20 @@ RECIPES = ("paper", "tradeoff")
 _UNUSED = {"paper": ("alphas", "step_counts", "lrs"), "tradeoff": ("methods", "alpha")}
 
 
-TABLE1_METRICS = ("j", "j_hat", "j_hat_is", "j_hat_wis", "p_goal", "eps1", "eps2", "ess",
-                  "bound", "bound_held", "j_behavior", "buffer_return")  # fmt: skip
+TABLE1_METRICS = (
+    "j",
+    "j_hat",
+    "j_hat_is",
+    "j_hat_wis",
+    "p_goal",
+    "eps1",
+    "eps2",
+    "ess",
+    "bound",
+    "bound_held",
+    "j_behavior",
+    "buffer_return",
+)
 
 
 class Table1Kind(Kind):
@@ -155,9 +167,17 @@ class Table1Kind(Kind):
             d.pop(k)
         # the one check of a cell's arguments, as run_cell makes it (the methods check
         # their alpha, lr and steps)
-        check_cell(p.task, p.m, (0,), self.methods(d), init=p.init, sampler=p.sampler,
-                   delta=p.delta, checkpoints=p.checkpoints,
-                   layout_seed=p.layout_seed)  # fmt: skip
+        check_cell(
+            p.task,
+            p.m,
+            (0,),
+            self.methods(d),
+            init=p.init,
+            sampler=p.sampler,
+            delta=p.delta,
+            checkpoints=p.checkpoints,
+            layout_seed=p.layout_seed,
+        )
         return d
 
     def label(self, params: dict) -> str:
@@ -167,8 +187,16 @@ class Table1Kind(Kind):
         if params.get("recipe", "paper") == "tradeoff":
             alphas = tuple(params["alphas"])
             alphas = alphas if 0.0 in alphas else (0.0, *alphas)  # the base recipe anchors both
-            return tuple(sweep_methods(("is", "wis"), alphas, params["step_counts"],
-                                       params["lrs"], params["lr"], params["steps"]))  # fmt: skip
+            return tuple(
+                sweep_methods(
+                    ("is", "wis"),
+                    alphas,
+                    params["step_counts"],
+                    params["lrs"],
+                    params["lr"],
+                    params["steps"],
+                )
+            )
         all_ = paper_methods(alpha=params["alpha"], lr=params["lr"], steps=params["steps"])
         return tuple(mt for mt in all_ if mt.name in params["methods"])
 
@@ -177,9 +205,17 @@ class Table1Kind(Kind):
 
         context.report(0.0, f"{self.label(params)}, seeds {seeds[0]}..{seeds[-1]}")
         cks = params.get("checkpoints")
-        cells = run_cell(params["task"], params["m"], seeds, self.methods(params),
-                         init=params["init"], sampler=params["sampler"], delta=params["delta"],
-                         layout_seed=params["layout_seed"], checkpoints=cks)  # fmt: skip
+        cells = run_cell(
+            params["task"],
+            params["m"],
+            seeds,
+            self.methods(params),
+            init=params["init"],
+            sampler=params["sampler"],
+            delta=params["delta"],
+            layout_seed=params["layout_seed"],
+            checkpoints=cks,
+        )
         out = JobResult()
         for n, cell in zip([None] if cks is None else cks, [cells] if cks is None else cells):
             for i, mt in enumerate(cell.methods):
@@ -359,16 +395,21 @@ def get_kind(name: str) -> Kind:
     if not sep:
         close = difflib.get_close_matches(name, list(KINDS), n=1, cutoff=0.6)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise InputError(f"kind must be one of {sorted(KINDS)} or a dotted path "
-                         f"'module:Class' to a Kind of your own, got {name!r}{hint}")  # fmt: skip
+        raise InputError(
+            f"kind must be one of {sorted(KINDS)} or a dotted path "
+            f"'module:Class' to a Kind of your own, got {name!r}{hint}"
+        )
     try:
         cls = getattr(importlib.import_module(module), attr, None)
     except ImportError as err:
-        raise InputError(f"kind {name!r}: cannot import module {module!r} ({err}); it must be "
-                         "installed or on PYTHONPATH") from None  # fmt: skip
+        raise InputError(
+            f"kind {name!r}: cannot import module {module!r} ({err}); it must be "
+            "installed or on PYTHONPATH"
+        ) from None
     if not (isinstance(cls, type) and issubclass(cls, Kind)):
-        raise InputError(f"kind {name!r}: {module}.{attr} must be a subclass of "
-                         "biris.experiments.kinds.Kind")  # fmt: skip
+        raise InputError(
+            f"kind {name!r}: {module}.{attr} must be a subclass of biris.experiments.kinds.Kind"
+        )
     return cls()
 
 

@@ -145,8 +145,10 @@ class SweepOutcome:
             f"{self.ran} run now ({len(self.failed)} failed) in {self.wall_s:.1f} s"
         )
         if self.not_started:
-            text += (f"; {self.not_started} not started (the --stop-after time had passed): "
-                     "the next run of the same command starts them")  # fmt: skip
+            text += (
+                f"; {self.not_started} not started (the --stop-after time had passed): "
+                "the next run of the same command starts them"
+            )
         for label, err in self.failed:
             text += f"\n  failed: {label}: {err.splitlines()[-1] if err else ''}"
         return text
@@ -279,8 +281,15 @@ def run_sweep(
     def poll() -> tuple[int, int]:  # other processes may share the store
         return _done_and_elsewhere(store, ids)
 
-    bar = SweepProgress(sweep.name, len(sweep.jobs), done=skipped, stream=stream,
-                        enabled=progress, workers=workers, poll=poll)  # fmt: skip
+    bar = SweepProgress(
+        sweep.name,
+        len(sweep.jobs),
+        done=skipped,
+        stream=stream,
+        enabled=progress,
+        workers=workers,
+        poll=poll,
+    )
     bar.show(force=True)
     start = _clock()
     failed: list[tuple[str, str]] = []
@@ -310,8 +319,9 @@ def run_sweep(
 
     with _sigterm_as_interrupt():
         if todo and backend == "ray":
-            left = _run_ray(todo, store, finish, workers, address, retries, bar, root,
-                            resources, may_start)  # fmt: skip
+            left = _run_ray(
+                todo, store, finish, workers, address, retries, bar, root, resources, may_start
+            )
         elif todo and workers == 1:
             claims = _Claims(store)
             try:
@@ -323,8 +333,9 @@ def run_sweep(
                         continue
                     ck = _checkpoint_dir(store, job, root)
                     try:
-                        result = execute(job.to_json(), ck, lambda f, m, j=job: bar.job_progress(
-                            j.job_id, f, m))  # fmt: skip
+                        result = execute(
+                            job.to_json(), ck, lambda f, m, j=job: bar.job_progress(j.job_id, f, m)
+                        )
                     except Exception as err:  # recorded as failed; the sweep goes on
                         finish(job, err=_error_text(err))
                     else:
@@ -340,8 +351,9 @@ def run_sweep(
     # or be running them: only the rest wait for the next run of the command
     done, elsewhere = _done_and_elsewhere(store, [j.job_id for j in left])
     not_started = len(left) - done - elsewhere
-    return SweepOutcome(sweep.name, len(sweep.jobs), skipped, ran, failed,
-                        _clock() - start, not_started)  # fmt: skip
+    return SweepOutcome(
+        sweep.name, len(sweep.jobs), skipped, ran, failed, _clock() - start, not_started
+    )
 
 
 # ---- process pool ------------------------------------------------------------------
@@ -411,8 +423,9 @@ def _run_pool(todo, store, finish, workers, bar, may_start, root=None) -> list[J
     manager.start(_exit_with_parent, (os.getpid(),))  # its server, too, exits with the sweep
     try:
         queue = manager.Queue()
-        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                   initargs=(queue, os.getpid()))  # fmt: skip
+        pool = ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_init_worker, initargs=(queue, os.getpid())
+        )
         running, pending, claims = {}, list(todo), _Claims(store)
         try:
 
@@ -486,8 +499,13 @@ def _init_local_ray(ray, workers: int) -> None:
     is off while this instance starts: nothing from another machine can reach it."""
     from ray._private import ray_constants
 
-    kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False,
-                  num_cpus=workers, _node_ip_address="127.0.0.1")  # fmt: skip
+    kwargs = dict(
+        include_dashboard=False,
+        log_to_driver=False,
+        configure_logging=False,
+        num_cpus=workers,
+        _node_ip_address="127.0.0.1",
+    )
     old = ray_constants.ENABLE_RAY_CLUSTER
     ray_constants.ENABLE_RAY_CLUSTER = False
     try:
@@ -499,8 +517,10 @@ def _init_local_ray(ray, workers: int) -> None:
 def _task_options(resources: dict, retries: int) -> dict:
     """``ray.remote`` options of a job's task (a GPU task gets a fresh worker process, Ray's
     default, so that JAX starts on the GPU Ray gave it and frees it at the end)."""
-    opts = {"num_cpus": 1 if resources.get("num_cpus") is None else resources["num_cpus"],
-            "max_retries": retries}  # fmt: skip
+    opts = {
+        "num_cpus": 1 if resources.get("num_cpus") is None else resources["num_cpus"],
+        "max_retries": retries,
+    }
     if resources.get("num_gpus"):
         opts["num_gpus"] = resources["num_gpus"]
     return opts
@@ -512,8 +532,10 @@ def _check_feasible(ray, opts: dict) -> None:
     for key, name in (("num_cpus", "CPU"), ("num_gpus", "GPU")):
         if opts.get(key, 0) > have.get(name, 0):
             flag = "--cpus-per-job" if name == "CPU" else "--gpus-per-job"
-            raise InputError(f"{flag} {opts[key]:g}: the Ray cluster has {have.get(name, 0):g} "
-                             f"{name}s in all, so no job could start")  # fmt: skip
+            raise InputError(
+                f"{flag} {opts[key]:g}: the Ray cluster has {have.get(name, 0):g} "
+                f"{name}s in all, so no job could start"
+            )
 
 
 def _run_ray(
@@ -543,8 +565,12 @@ def _run_ray(
         if address is None:
             _init_local_ray(ray, workers)
         else:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                     configure_logging=False)  # fmt: skip
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=False,
+                configure_logging=False,
+            )
     refs, claims = {}, _Claims(store)
     try:
         opts = _task_options(resources, retries)
@@ -552,8 +578,7 @@ def _run_ray(
         # the progress queue lives on the driver's node, so that losing a worker node does
         # not lose it
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=True)
-        queue = Queue(maxsize=10_000,
-                      actor_options={"num_cpus": 0, "scheduling_strategy": here})  # fmt: skip
+        queue = Queue(maxsize=10_000, actor_options={"num_cpus": 0, "scheduling_strategy": here})
         remote = ray.remote(**opts)(_ray_execute)
         share = opts.get("num_gpus", 0.0)
         pending = list(todo)

@@ -71,13 +71,28 @@ CREATE TABLE IF NOT EXISTS curves (
 """
 
 COLUMNS = {
-    "jobs": ("job_id", "kind", "label", "params", "seeds", "version", "status", "error",
-             "attempts", "owner", "started", "finished", "wall_s", "info", "git_revision"),
+    "jobs": (
+        "job_id",
+        "kind",
+        "label",
+        "params",
+        "seeds",
+        "version",
+        "status",
+        "error",
+        "attempts",
+        "owner",
+        "started",
+        "finished",
+        "wall_s",
+        "info",
+        "git_revision",
+    ),
     "sweeps": ("sweep", "kind", "layout", "spec"),
     "sweep_jobs": ("sweep", "job_id", "position"),
     "metrics": ("job_id", "variant", "seed", "name", "value"),
     "curves": ("job_id", "variant", "seed", "name", "step", "value"),
-}  # fmt: skip
+}
 
 
 def _real(v: float):
@@ -137,8 +152,7 @@ class Store:
             else:
                 check_output_file("store", p)
                 p.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(target, timeout=60, isolation_level=None,
-                                  uri=self.readonly)  # fmt: skip
+        self.db = sqlite3.connect(target, timeout=60, isolation_level=None, uri=self.readonly)
         self.db.row_factory = sqlite3.Row
         try:
             if self.readonly:
@@ -201,9 +215,15 @@ class Store:
                 self.db.execute(
                     "INSERT OR IGNORE INTO jobs (job_id, kind, label, params, seeds, version, "
                     "status) VALUES (?, ?, ?, ?, ?, ?, 'pending')",
-                    (job.job_id, job.kind, job.label, canonical_json(job.params),
-                     canonical_json(list(job.seeds)), job.version),
-                )  # fmt: skip
+                    (
+                        job.job_id,
+                        job.kind,
+                        job.label,
+                        canonical_json(job.params),
+                        canonical_json(list(job.seeds)),
+                        job.version,
+                    ),
+                )
                 self.db.execute(
                     "INSERT INTO sweep_jobs VALUES (?, ?, ?)", (sweep.name, job.job_id, i)
                 )
@@ -243,9 +263,14 @@ class Store:
             self.db.execute(
                 "UPDATE jobs SET status = 'done', error = NULL, owner = NULL, finished = ?, "
                 "wall_s = ?, info = ?, git_revision = ? WHERE job_id = ?",
-                (time.time(), _real(result.info.get("wall_s")),
-                 canonical_json(result.info), git_revision, job.job_id),
-            )  # fmt: skip
+                (
+                    time.time(),
+                    _real(result.info.get("wall_s")),
+                    canonical_json(result.info),
+                    git_revision,
+                    job.job_id,
+                ),
+            )
 
     def fail(self, job: Job, error: str) -> None:
         with self.transaction():
@@ -303,8 +328,9 @@ class Store:
         """How many of these jobs another live process is running."""
         ids = set(job_ids)
         rows = self.db.execute("SELECT job_id, owner FROM jobs WHERE status = 'running'")
-        return sum(r["job_id"] in ids and r["owner"] != _owner() and _owner_alive(r["owner"])
-                   for r in rows)  # fmt: skip
+        return sum(
+            r["job_id"] in ids and r["owner"] != _owner() and _owner_alive(r["owner"]) for r in rows
+        )
 
     def counts(self, sweep: str | None = None) -> dict[str, int]:
         q = "SELECT status, COUNT(*) AS n FROM jobs"
@@ -360,8 +386,9 @@ class Store:
 
     # ---- export / import -------------------------------------------------------------
 
-    def export(self, out_dir: str | os.PathLike, fmt: str = "csv",
-               digits: int | None = None) -> list[Path]:  # fmt: skip
+    def export(
+        self, out_dir: str | os.PathLike, fmt: str = "csv", digits: int | None = None
+    ) -> list[Path]:
         """Every table as ``<table>.csv`` (or ``.parquet``) in ``out_dir``, atomically.
 
         In CSV, ``metrics.csv`` is wide: one row per (job, variant, seed), one column per
@@ -470,8 +497,9 @@ class _ExportRows:
         for r in self.reader:
             self.line = self.reader.line_num
             if len(r) != len(self.header):
-                raise self._error(f"{len(r)} fields, the header has {len(self.header)} "
-                                  "(a short, long or cut row)")  # fmt: skip
+                raise self._error(
+                    f"{len(r)} fields, the header has {len(self.header)} (a short, long or cut row)"
+                )
             if self.table == "metrics":
                 yield from self._long(r)
             else:
@@ -501,8 +529,9 @@ class _ExportRows:
             except json.JSONDecodeError as err:
                 raise self._error(f"{column} is not valid JSON ({err})") from None
             if not isinstance(value, _JSON[column]):
-                raise self._error(f"{column} must be a JSON {_JSON[column].__name__}, "
-                                  f"got {text[:40]!r}")  # fmt: skip
+                raise self._error(
+                    f"{column} must be a JSON {_JSON[column].__name__}, got {text[:40]!r}"
+                )
         return text
 
     def _long(self, r):

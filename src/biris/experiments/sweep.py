@@ -45,8 +45,18 @@ LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "
 RUN_KEYS = ("checkpoint_root", "cpus_per_job", "gpus_per_job")
 """Where and with what a sweep runs, not what its jobs compute (no part of a job's id);
 the command line's --checkpoint-root, --cpus-per-job and --gpus-per-job win over them."""
-TOP_KEYS = ("name", "kind", "layout", "description", "seeds", "seed_group", "fixed", "grid",
-            "variant", *RUN_KEYS)  # fmt: skip
+TOP_KEYS = (
+    "name",
+    "kind",
+    "layout",
+    "description",
+    "seeds",
+    "seed_group",
+    "fixed",
+    "grid",
+    "variant",
+    *RUN_KEYS,
+)
 
 
 def did_you_mean(word: str, choices) -> str:
@@ -97,12 +107,18 @@ class Job:
     job_id: str = field(init=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "job_id", job_hash(self.kind, self.params, self.seeds,
-                                                    self.version))  # fmt: skip
+        object.__setattr__(
+            self, "job_id", job_hash(self.kind, self.params, self.seeds, self.version)
+        )
 
     def to_json(self) -> dict:
-        return {"kind": self.kind, "label": self.label, "params": self.params,
-                "seeds": list(self.seeds), "version": self.version}  # fmt: skip
+        return {
+            "kind": self.kind,
+            "label": self.label,
+            "params": self.params,
+            "seeds": list(self.seeds),
+            "version": self.version,
+        }
 
 
 def canonical_json(obj) -> str:
@@ -228,8 +244,9 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
             if key in ("seed", "seeds"):
                 raise InputError(f"{source}: {where} sets {key!r}; give seeds at the top level")
             if key not in allowed:
-                raise _unknown(f"parameter of kind {kind_name!r} in {source} ({where}):", key,
-                               allowed)  # fmt: skip
+                raise _unknown(
+                    f"parameter of kind {kind_name!r} in {source} ({where}):", key, allowed
+                )
     groups = [tuple(seeds[i : i + group]) for i in range(0, len(seeds), group)]
     for g in groups:
         kind.check_seeds(g)
@@ -250,8 +267,15 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
                 seen.add(job.job_id)
                 jobs.append(job)
     stored = {**spec, "seeds": seeds, "seed_group": group, "layout": layout}
-    return Sweep(name, kind_name, layout, spec.get("description", ""), tuple(jobs), stored,
-                 **_run_settings(spec, source))  # fmt: skip
+    return Sweep(
+        name,
+        kind_name,
+        layout,
+        spec.get("description", ""),
+        tuple(jobs),
+        stored,
+        **_run_settings(spec, source),
+    )
 
 
 def check_resource(name: str, value) -> float | None:

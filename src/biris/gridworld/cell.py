@@ -182,5 +182,12 @@ def check_cell(
             raise InputError(f"checkpoints must be increasing step counts, got {list(checkpoints)}")
     if task is not None:
         check_tasks([task], layout_seed)
-    return dict(m=m, seeds=seeds, methods=methods, init=init, sampler=sampler, delta=delta,
-                checkpoints=checkpoints)  # fmt: skip
+    return dict(
+        m=m,
+        seeds=seeds,
+        methods=methods,
+        init=init,
+        sampler=sampler,
+        delta=delta,
+        checkpoints=checkpoints,
+    )

@@ -112,8 +112,9 @@ def _objective(estimator: str):
     return loss
 
 
-def _train(net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images, alpha,
-           lr, limit):  # fmt: skip
+def _train(
+    net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images, alpha, lr, limit
+):
     """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller.
 
     The log-weights are taken against ``logp_ref_u``, log pi_hat as this very program
@@ -163,8 +164,9 @@ def _adam_init(params):
 
 
 @partial(jax.jit, static_argnames=("net", "estimator", "n_steps"))
-def _train_batch(net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images,
-                 alphas, lrs, limits):  # fmt: skip
+def _train_batch(
+    net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images, alphas, lrs, limits
+):
     """Train (method, seed) pairs: params and references have leading axes (k methods, N seeds)."""
     train = jax.vmap(
         jax.vmap(
@@ -173,8 +175,9 @@ def _train_batch(net, estimator, n_steps, params, opt_state, logp_ref_u, first, 
         ),
         in_axes=(0, 0, 0, None, None, None, 0, 0, 0),
     )
-    params, opt_state, logp_ref_u = train(params, opt_state, logp_ref_u, first, buf, images,
-                                          alphas, lrs, limits)  # fmt: skip
+    params, opt_state, logp_ref_u = train(
+        params, opt_state, logp_ref_u, first, buf, images, alphas, lrs, limits
+    )
     logp = jax.vmap(jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images))))(params)
     return params, opt_state, logp_ref_u, logp
 
@@ -249,8 +252,21 @@ def prepare_cell(
         returns = jnp.stack([p.returns for p in parts])
     counts_u = _aggregate(counts, tables.state_to_image)
     base = exact_evaluation(mdp, pi_hat)
-    return PreparedCell(task, seeds, m_stream, init, layout_seed, tables, net, params0,
-                        logp_hat_u, pi_hat, base, counts_u, returns)  # fmt: skip
+    return PreparedCell(
+        task,
+        seeds,
+        m_stream,
+        init,
+        layout_seed,
+        tables,
+        net,
+        params0,
+        logp_hat_u,
+        pi_hat,
+        base,
+        counts_u,
+        returns,
+    )
 
 
 @jax.jit
@@ -289,23 +305,37 @@ def run_cell(
     checkpoint instead, evaluating the same training runs after that many steps; the
     methods' own ``steps`` are then ignored.
     """
-    args = check_cell(None if prepared is not None else task, m, seeds, methods, init=init,
-                      sampler=sampler, delta=delta, checkpoints=checkpoints,
-                      layout_seed=layout_seed)  # fmt: skip
+    args = check_cell(
+        None if prepared is not None else task,
+        m,
+        seeds,
+        methods,
+        init=init,
+        sampler=sampler,
+        delta=delta,
+        checkpoints=checkpoints,
+        layout_seed=layout_seed,
+    )
     m, seeds, methods, delta = args["m"], args["seeds"], args["methods"], args["delta"]
     checkpoints = None if args["checkpoints"] is None else list(args["checkpoints"])
     if prepared is None:
         prepared = prepare_cell(task, seeds, m, init=init, sampler=sampler, layout_seed=layout_seed)
     elif (prepared.task, prepared.seeds, prepared.init, prepared.layout_seed) != (
-        task, seeds, init, layout_seed
-    ):  # fmt: skip
+        task,
+        seeds,
+        init,
+        layout_seed,
+    ):
         raise InputError("prepared was built for another task, seeds, init or layout")
     elif prepared.m < m:
         raise InputError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
     tables, net = prepared.tables, prepared.net
     params0, logp_hat_u, pi_hat, base = (
-        prepared.params0, prepared.logp_hat_u, prepared.pi_hat, prepared.base
-    )  # fmt: skip
+        prepared.params0,
+        prepared.logp_hat_u,
+        prepared.pi_hat,
+        prepared.base,
+    )
     # pad every buffer to the stream length, masked: one compile serves every m <= it
     mask = jnp.broadcast_to(jnp.arange(prepared.m) < m, prepared.returns.shape)
     buf = Buffer(prepared.counts_u, prepared.returns, mask)
@@ -335,8 +365,19 @@ def run_cell(
         for c, stop in enumerate(group_stops):
             # step counter t restarts per segment: shift the limits by what is done
             params, opt_state, logp_ref_u, logp = _train_batch(
-                net, g.estimator, stop - done, params, opt_state, logp_ref_u, done == 0, buf,
-                tables.images, alphas, lrs, limits - done)  # fmt: skip
+                net,
+                g.estimator,
+                stop - done,
+                params,
+                opt_state,
+                logp_ref_u,
+                done == 0,
+                buf,
+                tables.images,
+                alphas,
+                lrs,
+                limits - done,
+            )
             done = stop
             logp_all[c, g.idx] = np.asarray(logp)
     cells = []

@@ -29,12 +29,33 @@ TASK_LABELS = {
     "MiniGrid-Empty-16x16-v0": "16x16",
 }
 CSV_FIELDS = (
-    "task", "m", "method", "estimator", "alpha", "lr", "steps", "seeds",
-    "rel_bias", "rel_bias_lo", "rel_bias_hi", "rel_bias_mean_of_ratios", "paper_rel_bias",
-    "reuse_bias", "reuse_bias_lo", "reuse_bias_hi", "mean_j", "mean_j_hat", "mean_j_behavior",
-    "improvement", "improvement_lo", "improvement_hi", "mean_eps1", "mean_eps2",
-    "bound_coverage", "delta",
-)  # fmt: skip
+    "task",
+    "m",
+    "method",
+    "estimator",
+    "alpha",
+    "lr",
+    "steps",
+    "seeds",
+    "rel_bias",
+    "rel_bias_lo",
+    "rel_bias_hi",
+    "rel_bias_mean_of_ratios",
+    "paper_rel_bias",
+    "reuse_bias",
+    "reuse_bias_lo",
+    "reuse_bias_hi",
+    "mean_j",
+    "mean_j_hat",
+    "mean_j_behavior",
+    "improvement",
+    "improvement_lo",
+    "improvement_hi",
+    "mean_eps1",
+    "mean_eps2",
+    "bound_coverage",
+    "delta",
+)
 
 
 def _mean_ci(x: np.ndarray, confidence: float, seed: int) -> tuple[float, float, float]:
@@ -66,18 +87,34 @@ def summarise(cell: CellResult, confidence: float | None = 0.95, seed: int = 0) 
             im_v, im_lo, im_hi = _mean_ci(impr, confidence, seed)
         rows.append(
             dict(
-                task=label, m=cell.m, method=mt.name, estimator=mt.estimator, alpha=mt.alpha,
-                lr=mt.lr, steps=mt.steps, seeds=len(cell.seeds), rel_bias=rel_v,
-                rel_bias_lo=rel_lo, rel_bias_hi=rel_hi, rel_bias_mean_of_ratios=mor,
+                task=label,
+                m=cell.m,
+                method=mt.name,
+                estimator=mt.estimator,
+                alpha=mt.alpha,
+                lr=mt.lr,
+                steps=mt.steps,
+                seeds=len(cell.seeds),
+                rel_bias=rel_v,
+                rel_bias_lo=rel_lo,
+                rel_bias_hi=rel_hi,
+                rel_bias_mean_of_ratios=mor,
                 paper_rel_bias=PAPER_TABLE1.get((cell.task, cell.m, mt.name), math.nan),
-                reuse_bias=b_v, reuse_bias_lo=b_lo, reuse_bias_hi=b_hi,
-                mean_j=float(j.mean()), mean_j_hat=float(j_hat.mean()),
-                mean_j_behavior=float(cell.j_behavior.mean()), improvement=im_v,
-                improvement_lo=im_lo, improvement_hi=im_hi, mean_eps1=float(cell.eps1[i].mean()),
+                reuse_bias=b_v,
+                reuse_bias_lo=b_lo,
+                reuse_bias_hi=b_hi,
+                mean_j=float(j.mean()),
+                mean_j_hat=float(j_hat.mean()),
+                mean_j_behavior=float(cell.j_behavior.mean()),
+                improvement=im_v,
+                improvement_lo=im_lo,
+                improvement_hi=im_hi,
+                mean_eps1=float(cell.eps1[i].mean()),
                 mean_eps2=float(cell.eps2[i].mean()),
-                bound_coverage=float(cell.bound_held[i].mean()), delta=cell.delta,
+                bound_coverage=float(cell.bound_held[i].mean()),
+                delta=cell.delta,
             )
-        )  # fmt: skip
+        )
     return rows
 
 
@@ -94,18 +131,38 @@ def seed_set_rows(cell: CellResult, sets: Sequence[Sequence[int]]) -> list[dict]
     rows = []
     for i, mt in enumerate(cell.methods):
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            per = [float((cell.j_hat[i, k].mean() - cell.j[i, k].mean()) / cell.j[i, k].mean())
-                   for k in idx]  # fmt: skip
+            per = [
+                float((cell.j_hat[i, k].mean() - cell.j[i, k].mean()) / cell.j[i, k].mean())
+                for k in idx
+            ]
             whole = float((cell.j_hat[i].mean() - cell.j[i].mean()) / cell.j[i].mean())
         paper = PAPER_TABLE1.get((cell.task, cell.m, mt.name), math.nan)
         within = None if math.isnan(paper) else bool(min(per) <= paper <= max(per))
-        rows.append({"task": label, "m": cell.m, "method": mt.name, **dict(zip(names, per)),
-                     "all": whole, "spread": max(per) - min(per), "paper": paper,
-                     "paper within range": within})  # fmt: skip
+        rows.append(
+            {
+                "task": label,
+                "m": cell.m,
+                "method": mt.name,
+                **dict(zip(names, per)),
+                "all": whole,
+                "spread": max(per) - min(per),
+                "paper": paper,
+                "paper within range": within,
+            }
+        )
     behaviour = [float(cell.j_behavior[k].mean()) for k in idx]
-    rows.append({"task": label, "m": cell.m, "method": "J(pi_hat)", **dict(zip(names, behaviour)),
-                 "all": float(cell.j_behavior.mean()), "spread": max(behaviour) - min(behaviour),
-                 "paper": math.nan, "paper within range": None})  # fmt: skip
+    rows.append(
+        {
+            "task": label,
+            "m": cell.m,
+            "method": "J(pi_hat)",
+            **dict(zip(names, behaviour)),
+            "all": float(cell.j_behavior.mean()),
+            "spread": max(behaviour) - min(behaviour),
+            "paper": math.nan,
+            "paper within range": None,
+        }
+    )
     return rows
 
 

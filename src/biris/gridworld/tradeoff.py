@@ -42,16 +42,16 @@ def _interp_columns(x: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray
     return np.where(inside, y0 + t * (y1 - y0), np.nan)
 
 
-VERDICTS = ("BIRIS lower", "remedies lower", "no clear difference",
-            "outside the remedies' range")  # fmt: skip
+VERDICTS = ("BIRIS lower", "remedies lower", "no clear difference", "outside the remedies' range")
 
 
 def _is_remedy(method) -> bool:
     return "BIRIS" not in method.name or method.alpha == 0.0
 
 
-def paired_verdicts(cells, *, reps: int = 2000, confidence: float = 0.95, seed: int = 0
-                    ) -> list[dict]:  # fmt: skip
+def paired_verdicts(
+    cells, *, reps: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> list[dict]:
     """For each BIRIS point (alpha > 0): its |relative bias| against the remedies' at the
     same true improvement, with a paired bootstrap over the seeds.
 
@@ -88,26 +88,31 @@ def paired_verdicts(cells, *, reps: int = 2000, confidence: float = 0.95, seed: 
                 if np.isnan(d[0]):
                     verdict, lo, hi = VERDICTS[3], math.nan, math.nan
                 else:
-                    lo, hi = (np.nanpercentile(boot, [q, 100 - q]) if np.isfinite(boot).any()
-                              else (math.nan, math.nan))  # fmt: skip
+                    lo, hi = (
+                        np.nanpercentile(boot, [q, 100 - q])
+                        if np.isfinite(boot).any()
+                        else (math.nan, math.nan)
+                    )
                     if np.mean(boot < 0) >= need:
                         verdict = VERDICTS[0]
                     elif np.mean(boot > 0) >= need:
                         verdict = VERDICTS[1]
                     else:
                         verdict = VERDICTS[2]
-                out.append({
-                    "task": TASK_LABELS.get(cell.task, cell.task),
-                    "estimator": est,
-                    "alpha": cell.methods[i].alpha,
-                    "improvement": float(impr[i, 0]),
-                    "rel. bias (BIRIS)": float(rel[i, 0]),
-                    "rel. bias (remedies, same improvement)": float(ref[0]),
-                    "|BIRIS| - |remedies|": float(d[0]),
-                    "ci_low": float(lo),
-                    "ci_high": float(hi),
-                    "verdict": verdict,
-                })  # fmt: skip
+                out.append(
+                    {
+                        "task": TASK_LABELS.get(cell.task, cell.task),
+                        "estimator": est,
+                        "alpha": cell.methods[i].alpha,
+                        "improvement": float(impr[i, 0]),
+                        "rel. bias (BIRIS)": float(rel[i, 0]),
+                        "rel. bias (remedies, same improvement)": float(ref[0]),
+                        "|BIRIS| - |remedies|": float(d[0]),
+                        "ci_low": float(lo),
+                        "ci_high": float(hi),
+                        "verdict": verdict,
+                    }
+                )
     return out
 
 
@@ -136,8 +141,13 @@ def tradeoff_plot(rows, path) -> None:
                 if fam != "BIRIS (alpha)":
                     pts = [r for r in mine if _family(r["method"]) == fam]
                 pts = sorted(pts + base, key=lambda r: r["improvement"])
-                ax.plot([r["improvement"] for r in pts], [r["rel_bias"] for r in pts], style,
-                        label=fam, markersize=4)  # fmt: skip
+                ax.plot(
+                    [r["improvement"] for r in pts],
+                    [r["rel_bias"] for r in pts],
+                    style,
+                    label=fam,
+                    markersize=4,
+                )
             ax.set_title(f"{task}, PG+{est.upper()}", fontsize=9)
             ax.set_xlabel("true improvement", fontsize=8)
             ax.set_ylabel("relative reuse bias", fontsize=8)
@@ -149,10 +159,16 @@ def tradeoff_plot(rows, path) -> None:
 
 def grad_steps_table(rows: list[dict]) -> list[dict]:
     return [
-        {"task": r["task"], "method": r["method"], "steps": r["steps"], "rel. bias": r["rel_bias"],
-         "improvement": r["improvement"], "mean eps2": r["mean_eps2"]}
+        {
+            "task": r["task"],
+            "method": r["method"],
+            "steps": r["steps"],
+            "rel. bias": r["rel_bias"],
+            "improvement": r["improvement"],
+            "mean eps2": r["mean_eps2"],
+        }
         for r in rows
-    ]  # fmt: skip
+    ]
 
 
 def grad_steps_plot(rows: list[dict], path) -> None:

@@ -227,8 +227,9 @@ class TD3BIRIS(_BirisAgent, TD3):
     ``train`` (each calls SB3's; tested with stable-baselines3 2.9.x).
     """
 
-    def __init__(self, policy, env, *args, biris_alpha: float = 0.05, biris_sigma: float = 1.0,
-                 **kwargs):  # fmt: skip
+    def __init__(
+        self, policy, env, *args, biris_alpha: float = 0.05, biris_sigma: float = 1.0, **kwargs
+    ):
         self.biris_alpha = check_real("biris_alpha", biris_alpha, low=0.0)
         self.biris_sigma = check_real("biris_sigma", biris_sigma, low=0.0, low_open=True)
         self._check_biris_kwargs(kwargs)
@@ -239,8 +240,9 @@ class TD3BIRIS(_BirisAgent, TD3):
 
     def biris_penalty(self, samples, behavior_logp) -> th.Tensor:
         """``L_BR`` of a batch under the current actor (see the class)."""
-        log_pi = gaussian_log_density(samples.actions, self.actor(samples.observations),
-                                      self.biris_sigma)  # fmt: skip
+        log_pi = gaussian_log_density(
+            samples.actions, self.actor(samples.observations), self.biris_sigma
+        )
         return state_biris_penalty(log_pi - behavior_logp)
 
 
@@ -306,8 +308,11 @@ class ReuseErrorCallback(BaseCallback):
             o = model.policy.obs_to_tensor(obs)[0]
             a = th.as_tensor(np.asarray(actions), dtype=th.float32, device=model.device)
             qs = th.cat(model.critic(o, a), dim=1)
-            q = {"mean": lambda: qs.mean(1), "min": lambda: qs.min(1).values,
-                 "first": lambda: qs[:, 0]}[self.q]()  # fmt: skip
+            q = {
+                "mean": lambda: qs.mean(1),
+                "min": lambda: qs.min(1).values,
+                "first": lambda: qs[:, 0],
+            }[self.q]()
         return q.cpu().numpy()
 
     def _policy(self, obs) -> np.ndarray:
@@ -330,11 +335,16 @@ class ReuseErrorCallback(BaseCallback):
             confidence=self.confidence,
             seed=self.seed,
         )
-        for key, value in (("error", est.reuse_error), ("ci_low", est.ci_low),
-                           ("ci_high", est.ci_high), ("q_buffer", est.q_buffer),
-                           ("mc_return", est.mc_return), ("q_init", est.q_init),
-                           ("error_init", est.reuse_error_init),
-                           ("test_return", est.return_mean)):  # fmt: skip
+        for key, value in (
+            ("error", est.reuse_error),
+            ("ci_low", est.ci_low),
+            ("ci_high", est.ci_high),
+            ("q_buffer", est.q_buffer),
+            ("mc_return", est.mc_return),
+            ("q_init", est.q_init),
+            ("error_init", est.reuse_error_init),
+            ("test_return", est.return_mean),
+        ):
             self.logger.record(f"reuse/{key}", value)
         self.logger.dump(self.num_timesteps)
         self.history.append((self.num_timesteps, est))

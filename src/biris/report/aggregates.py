@@ -39,8 +39,9 @@ def interval_estimates(scores: dict, func, reps: int, seed: int):
     try:
         with warnings.catch_warnings():  # arch's notice about RandomState, not ours to fix
             warnings.simplefilter("ignore", FutureWarning)
-            return rly.get_interval_estimates(scores, func, reps=reps,
-                                              random_state=np.random.RandomState(seed))  # fmt: skip
+            return rly.get_interval_estimates(
+                scores, func, reps=reps, random_state=np.random.RandomState(seed)
+            )
     finally:
         np.random.set_state(saved)  # noqa: NPY002
 

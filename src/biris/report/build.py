@@ -81,8 +81,10 @@ def _plain_section(store, sweep, jobs) -> tuple[list[Block], dict]:
             continue
         for r in store.metrics(j["job_id"]):
             acc[(j["label"], r["variant"], r["name"])].append(value_of(r["value"]))
-    rows = [{"job": k[0], "variant": k[1], "metric": k[2], "runs": len(v),
-             "mean": float(np.mean(v))} for k, v in sorted(acc.items())]  # fmt: skip
+    rows = [
+        {"job": k[0], "variant": k[1], "metric": k[2], "runs": len(v), "mean": float(np.mean(v))}
+        for k, v in sorted(acc.items())
+    ]
     return [Table(rows)], {}
 
 
@@ -105,8 +107,9 @@ def _reading_order(index: int, layout: str, data: dict) -> tuple:
     ablation sweeps count as the paper's as the claims do: on Table 2's tasks."""
     if layout in ("table1", "tradeoff", "grad-steps"):
         return (("table1", "tradeoff", "grad-steps").index(layout), (), index)
-    t2 = {c: v for c, v in (data.get("table2") or {}).items()
-          if c.split("|")[1] in PAPER_TABLE2_TASKS}  # fmt: skip
+    t2 = {
+        c: v for c, v in (data.get("table2") or {}).items() if c.split("|")[1] in PAPER_TABLE2_TASKS
+    }
     if layout == "table2" and t2:
         return (3, tuple(-x for x in budget_size(t2)), index)
     abl = data.get("ablation") or {}
@@ -137,17 +140,27 @@ def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]
     shown = [{k: v for k, v in r.items() if k != "sweep"} for r in rows]
     blocks: list[Block] = [
         Heading("The paper's claims (C1-C11)"),
-        Para("Each claim judged from the sweeps below, by the rules of `biris.report.claims` "
-             "(stated in each row). MuJoCo claims are judged with rliable's probability of "
-             "improvement and its CI. Each verdict is that of the claim's largest budget "
-             "(most steps, then most seeds, then most tasks); the sweeps of its smaller "
-             "budgets are named in the last column and judged in the table after this one."),
+        Para(
+            "Each claim judged from the sweeps below, by the rules of `biris.report.claims` "
+            "(stated in each row). MuJoCo claims are judged with rliable's probability of "
+            "improvement and its CI. Each verdict is that of the claim's largest budget "
+            "(most steps, then most seeds, then most tasks); the sweeps of its smaller "
+            "budgets are named in the last column and judged in the table after this one."
+        ),
         Table(shown, bold={(i, "verdict") for i in range(len(shown))}),
-    ]  # fmt: skip
+    ]
     if links:
-        blocks.append(Para("Where each verdict comes from: " + "; ".join(
-            f"{keys[0] if len(keys) == 1 else keys[0] + '-' + keys[-1]} "
-            f"[`{name}`](#{anchor(titles[name])})" for keys, name in links) + "."))  # fmt: skip
+        blocks.append(
+            Para(
+                "Where each verdict comes from: "
+                + "; ".join(
+                    f"{keys[0] if len(keys) == 1 else keys[0] + '-' + keys[-1]} "
+                    f"[`{name}`](#{anchor(titles[name])})"
+                    for keys, name in links
+                )
+                + "."
+            )
+        )
     if smaller:
         blocks += [
             Heading("The claims at smaller budgets", 3),
@@ -189,15 +202,23 @@ def build_blocks(
         desc = sw["spec"].get("description", "")
         sets = sw["spec"].get("set", [])
         if sets:  # the store holds the file as overridden, which its description may not say
-            desc += (" " if desc else "") + "Registered with " + ", ".join(
-                f"`--set {s}`" for s in sets) + " over the sweep file."  # fmt: skip
-        sec.append(Para(
-            (desc + " " if desc else "")
-            + f"{count(len(jobs), 'job')}: {counts['done']} done"
-            + (f" ({n_div} diverged)" if n_div else "") + f", {counts['failed']} failed, "
-            f"{counts['pending'] + counts['running']} not finished. Code: "
-            + (", ".join(f"`{r}`" for r in revs) if revs else "unknown revision") + "."
-        ))  # fmt: skip
+            desc += (
+                (" " if desc else "")
+                + "Registered with "
+                + ", ".join(f"`--set {s}`" for s in sets)
+                + " over the sweep file."
+            )
+        sec.append(
+            Para(
+                (desc + " " if desc else "")
+                + f"{count(len(jobs), 'job')}: {counts['done']} done"
+                + (f" ({n_div} diverged)" if n_div else "")
+                + f", {counts['failed']} failed, "
+                f"{counts['pending'] + counts['running']} not finished. Code: "
+                + (", ".join(f"`{r}`" for r in revs) if revs else "unknown revision")
+                + "."
+            )
+        )
         if layout == "table1":
             b, data = table1_section(store, name, jobs, figs, reps)
         elif layout == "grad-steps":
@@ -213,14 +234,26 @@ def build_blocks(
         else:
             b, data = _plain_section(store, name, jobs)
         if diverged:
-            b.append(Para("Diverged runs (counted with their evaluations before it): " + "; ".join(
-                f"{_job_name(j)}: {diverged_text(d)}"
-                for j in diverged for d in diverged_records(j["info"], j["seeds"]))))  # fmt: skip
+            b.append(
+                Para(
+                    "Diverged runs (counted with their evaluations before it): "
+                    + "; ".join(
+                        f"{_job_name(j)}: {diverged_text(d)}"
+                        for j in diverged
+                        for d in diverged_records(j["info"], j["seeds"])
+                    )
+                )
+            )
         failed = [j for j in jobs if j["status"] == "failed"]
         if failed:
-            b.append(Para("Failed jobs: " + "; ".join(
-                f"{_job_name(j)}: {(j['error'] or '').splitlines()[0]}"
-                for j in failed)))  # fmt: skip
+            b.append(
+                Para(
+                    "Failed jobs: "
+                    + "; ".join(
+                        f"{_job_name(j)}: {(j['error'] or '').splitlines()[0]}" for j in failed
+                    )
+                )
+            )
         sections.append((_reading_order(len(sections), layout, data), sec + b))
         summary[name] = {"layout": layout, "counts": dict(counts), **data}
     rows, smaller = claims_table(summary), claims_by_budget(summary)
@@ -269,7 +302,7 @@ def build_report(
                     f"(`biris report {source} --out {out_dir}`)."
                     if command is None
                     else f"Generated by biris {__version__}: `{command}`."
-                ),  # fmt: skip
+                ),
             ]
             blocks = head + [Contents()] + blocks
             (tmp / "report.md").write_text(to_markdown(blocks, tmp))

@@ -68,14 +68,20 @@ def _anchors(blocks: list[Block]) -> dict[int, str]:
 
 def _contents_markdown(blocks: list[Block], level: int) -> str:
     ids = _anchors(blocks)
-    return "\n".join(f"- [{b.text}](#{ids[id(b)]})" for b in blocks
-                     if isinstance(b, Heading) and b.level == level)  # fmt: skip
+    return "\n".join(
+        f"- [{b.text}](#{ids[id(b)]})"
+        for b in blocks
+        if isinstance(b, Heading) and b.level == level
+    )
 
 
 def _contents_html(blocks: list[Block], level: int) -> str:
     ids = _anchors(blocks)
-    items = "".join(f'<li><a href="#{ids[id(b)]}">{_inline(b.text)}</a></li>' for b in blocks
-                    if isinstance(b, Heading) and b.level == level)  # fmt: skip
+    items = "".join(
+        f'<li><a href="#{ids[id(b)]}">{_inline(b.text)}</a></li>'
+        for b in blocks
+        if isinstance(b, Heading) and b.level == level
+    )
     return f"<nav><ul>{items}</ul></nav>"
 
 
@@ -198,16 +204,20 @@ def to_html(blocks: list[Block], title: str) -> str:
                 cells = []
                 for k in keys:
                     c = html.escape(_cell(r[k], b.digits))
-                    cells.append(f"<td><strong>{c}</strong></td>" if (i, k) in b.bold
-                                 else f"<td>{c}</td>")  # fmt: skip
+                    cells.append(
+                        f"<td><strong>{c}</strong></td>" if (i, k) in b.bold else f"<td>{c}</td>"
+                    )
                 rows.append("<tr>" + "".join(cells) + "</tr>")
-            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}"
-                        "</tbody></table>")  # fmt: skip
+            body.append(
+                f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+            )
         elif isinstance(b, Figure):
             data = base64.b64encode(Path(b.path).read_bytes()).decode()
             cap = html.escape(b.caption)
-            body.append(f'<figure><img src="data:image/png;base64,{data}" alt="{cap}">'
-                        f"<figcaption>{cap}</figcaption></figure>")  # fmt: skip
+            body.append(
+                f'<figure><img src="data:image/png;base64,{data}" alt="{cap}">'
+                f"<figcaption>{cap}</figcaption></figure>"
+            )
     return (
         f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f"<title>{html.escape(title)}</title><style>{_CSS}</style></head>\n"

@@ -53,16 +53,25 @@ def table1_cells(store: Store, jobs: list[dict], checkpoint: int | None = None):
         }
         cells.append(
             CellResult(
-                task=params["task"], m=params["m"], seeds=tuple(seeds), methods=methods,
-                delta=params["delta"], j=arr["j"], j_hat=arr["j_hat"],
-                j_hat_is=arr["j_hat_is"], j_hat_wis=arr["j_hat_wis"], p_goal=arr["p_goal"],
-                eps1=arr["eps1"], eps2=arr["eps2"], ess=arr["ess"],
-                j_behavior=arr["j_behavior"][0], buffer_return=arr["buffer_return"][0],
+                task=params["task"],
+                m=params["m"],
+                seeds=tuple(seeds),
+                methods=methods,
+                delta=params["delta"],
+                j=arr["j"],
+                j_hat=arr["j_hat"],
+                j_hat_is=arr["j_hat_is"],
+                j_hat_wis=arr["j_hat_wis"],
+                p_goal=arr["p_goal"],
+                eps1=arr["eps1"],
+                eps2=arr["eps2"],
+                ess=arr["ess"],
+                j_behavior=arr["j_behavior"][0],
+                buffer_return=arr["buffer_return"][0],
             )
-        )  # fmt: skip
+        )
     order = list(TASK_LABELS)
-    cells.sort(key=lambda c: (order.index(c.task) if c.task in order else len(order), c.task,
-                              c.m))  # fmt: skip
+    cells.sort(key=lambda c: (order.index(c.task) if c.task in order else len(order), c.task, c.m))
     return cells
 
 
@@ -88,7 +97,7 @@ def table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
         Para(
             "95% paired-bootstrap CIs; improvement = J(trained) - J(pi_hat); coverage = "
             "fraction of runs with |J_hat_IS - J| <= Theorem 4's bound."
-        ),  # fmt: skip
+        ),
         Table(
             [
                 {
@@ -108,14 +117,19 @@ def table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
                 for r in rows
             ],
             digits=3,
-        ),  # fmt: skip
+        ),
     ]
     spread_blocks, spread = _seed_set_blocks(cells, jobs)
     blocks += spread_blocks
     box = figs / f"{file_slug(sweep)}_boxplots.png"
     box_plots(cells, box)
-    blocks.append(Figure(box, "J (blue) and J_hat (green) per method and cell; whiskers min to "
-                              "max, box quartiles, green plus the mean."))  # fmt: skip
+    blocks.append(
+        Figure(
+            box,
+            "J (blue) and J_hat (green) per method and cell; whiskers min to "
+            "max, box quartiles, green plus the mean.",
+        )
+    )
     fig1b = [c for c in cells if c.task == "MiniGrid-Empty-8x8-v0" and c.m == 30]
     if fig1b:
         path = figs / f"{file_slug(sweep)}_fig1b.png"
@@ -136,14 +150,19 @@ def table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
         for (label, p_err, lo_e, hi_e), (_, p_imp, lo_i, hi_i) in zip(
             rliable_pairs(pairs_err, reps, 0), rliable_pairs(pairs_imp, reps, 1)
         ):
-            rows_p.append({"comparison": label,
-                           "P(smaller abs reuse error) [95% CI]": f"{p_err:.3f} [{lo_e:.3f}, "
-                                                                  f"{hi_e:.3f}]",
-                           "P(larger true improvement) [95% CI]": f"{p_imp:.3f} [{lo_i:.3f}, "
-                                                                  f"{hi_i:.3f}]"})  # fmt: skip
-            aggregates[label] = {"p_smaller_error": p_err, "p_smaller_error_ci": [lo_e, hi_e],
-                                 "p_larger_improvement": p_imp,
-                                 "p_larger_improvement_ci": [lo_i, hi_i]}  # fmt: skip
+            rows_p.append(
+                {
+                    "comparison": label,
+                    "P(smaller abs reuse error) [95% CI]": f"{p_err:.3f} [{lo_e:.3f}, {hi_e:.3f}]",
+                    "P(larger true improvement) [95% CI]": f"{p_imp:.3f} [{lo_i:.3f}, {hi_i:.3f}]",
+                }
+            )
+            aggregates[label] = {
+                "p_smaller_error": p_err,
+                "p_smaller_error_ci": [lo_e, hi_e],
+                "p_larger_improvement": p_imp,
+                "p_larger_improvement_ci": [lo_i, hi_i],
+            }
         blocks += [
             Heading("rliable aggregates", 3),
             Para(
@@ -151,7 +170,7 @@ def table1_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
                 f"{len(cells)} (task, m) cells as tasks, per-run scores -|J_hat - J| and "
                 f"J(trained) - J(pi_hat); stratified-bootstrap 95% CIs ({reps} resamples). "
                 "0.5 = no difference."
-            ),  # fmt: skip
+            ),
             Table(rows_p),
         ]
     out = {"table1_rows": rows, "aggregates": aggregates}
@@ -172,12 +191,15 @@ def _seed_set_blocks(cells, jobs) -> tuple[list[Block], list[dict]]:
     names = sorted({len(sets[(c.task, c.m)]) for c in cells})
     sizes = sorted({len(x) for c in cells for x in sets[(c.task, c.m)]})
     lines = []
-    for label, pick in (("PG+IS and PG+WIS", lambda me: "BIRIS" not in me),
-                        ("PG+IS+BIRIS and PG+WIS+BIRIS", lambda me: "BIRIS" in me)):  # fmt: skip
+    for label, pick in (
+        ("PG+IS and PG+WIS", lambda me: "BIRIS" not in me),
+        ("PG+IS+BIRIS and PG+WIS+BIRIS", lambda me: "BIRIS" in me),
+    ):
         mine = [r for r in rows if r["method"] != "J(pi_hat)" and pick(r["method"])]
         spreads = [r["spread"] for r in mine if np.isfinite(r["spread"])]
-        rel = [r["spread"] / abs(r["all"]) for r in mine
-               if np.isfinite(r["spread"]) and r["all"] != 0]  # fmt: skip
+        rel = [
+            r["spread"] / abs(r["all"]) for r in mine if np.isfinite(r["spread"]) and r["all"] != 0
+        ]
         judged = [r["paper within range"] for r in mine if r["paper within range"] is not None]
         if spreads:
             lines.append(
@@ -212,21 +234,37 @@ def tradeoff_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bl
     point_wins = sum(r["|BIRIS| - |remedies|"] < 0 for r in table)  # NaN compares False
     shown = [
         {k: v for k, v in r.items() if k not in ("|BIRIS| - |remedies|", "ci_low", "ci_high")}
-        | {"|BIRIS| - |remedies| [95% CI]": (
-            "-" if r["verdict"] == VERDICTS[3] else
-            f"{r['|BIRIS| - |remedies|']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]")}
+        | {
+            "|BIRIS| - |remedies| [95% CI]": (
+                "-"
+                if r["verdict"] == VERDICTS[3]
+                else f"{r['|BIRIS| - |remedies|']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"
+            )
+        }
         for r in table
-    ]  # fmt: skip
+    ]
     chosen = []
     for task, est in dict.fromkeys((r["task"], r["estimator"]) for r in rows):
-        pts = [r for r in rows if r["task"] == task and r["estimator"] == est
-               and r["family"] in ("base", "BIRIS (alpha)")]  # fmt: skip
+        pts = [
+            r
+            for r in rows
+            if r["task"] == task
+            and r["estimator"] == est
+            and r["family"] in ("base", "BIRIS (alpha)")
+        ]
         best = min(pts, key=lambda r: abs(r["rel_bias"]))
         base = next(r for r in pts if r["family"] == "base")
-        chosen.append({"task": task, "estimator": est, "alpha": best["alpha"],
-                       "rel. bias": best["rel_bias"], "improvement": best["improvement"],
-                       "rel. bias at alpha 0": base["rel_bias"],
-                       "improvement at alpha 0": base["improvement"]})  # fmt: skip
+        chosen.append(
+            {
+                "task": task,
+                "estimator": est,
+                "alpha": best["alpha"],
+                "rel. bias": best["rel_bias"],
+                "improvement": best["improvement"],
+                "rel. bias at alpha 0": base["rel_bias"],
+                "improvement at alpha 0": base["improvement"],
+            }
+        )
     path = figs / f"{file_slug(sweep)}_tradeoff.png"
     tradeoff_plot(rows, path)
     c = cells[0]
@@ -240,23 +278,30 @@ def tradeoff_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bl
             f"**BIRIS is lower in {counts[VERDICTS[0]]}, the remedies in "
             f"{counts[VERDICTS[1]]}, and {counts[VERDICTS[2]]} show no clear difference** "
             f"(on point estimates alone BIRIS would be lower in {point_wins})."
-        ),  # fmt: skip
+        ),
         Table(shown),
         Para(
             "The alpha with the smallest |bias| per task and estimator (chosen by "
             "outcome, declared as such), against the base recipe (alpha 0):"
-        ),  # fmt: skip
+        ),
         Table(chosen, digits=4),
         Figure(
             path,
             "Relative reuse bias against true improvement: BIRIS over alpha, "
             "fewer steps, smaller lr (top: IS, bottom: WIS).",
-        ),  # fmt: skip
+        ),
     ]
-    return blocks, {"tradeoff": {"wins": counts[VERDICTS[0]], "losses": counts[VERDICTS[1]],
-                                 "unclear": counts[VERDICTS[2]], "comparable": comparable,
-                                 "point_wins": point_wins, "verdicts": table,
-                                 "chosen_alpha": chosen}}  # fmt: skip
+    return blocks, {
+        "tradeoff": {
+            "wins": counts[VERDICTS[0]],
+            "losses": counts[VERDICTS[1]],
+            "unclear": counts[VERDICTS[2]],
+            "comparable": comparable,
+            "point_wins": point_wins,
+            "verdicts": table,
+            "chosen_alpha": chosen,
+        }
+    }
 
 
 def grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dict]:
@@ -283,6 +328,6 @@ def grad_steps_section(store, sweep, jobs, figs: Path) -> tuple[list[Block], dic
         Table(grad_steps_table(rows)),
         Figure(
             path, "Relative reuse bias (top) and true improvement (bottom) over gradient steps."
-        ),  # fmt: skip
+        ),
     ]
     return blocks, {"grad_steps": grad_steps_table(rows)}

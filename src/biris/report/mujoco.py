@@ -38,8 +38,10 @@ def mujoco_results(store: Store, jobs: list[dict]):
             wall += j["wall_s"] or 0.0
             rows = store.curves(j["job_id"])
             reached = {r["seed"] for r in rows}
-            diverged += [d | {"counted": bool(reached & set(d["seeds"]))}
-                         for d in diverged_records(j["info"], j["seeds"])]  # fmt: skip
+            diverged += [
+                d | {"counted": bool(reached & set(d["seeds"]))}
+                for d in diverged_records(j["info"], j["seeds"])
+            ]
             for r in rows:
                 per_seed[r["seed"]][r["name"]][r["step"]] = value_of(r["value"])
         seeds = sorted(per_seed)
@@ -76,11 +78,20 @@ def _published_rows(by: dict) -> list[tuple[dict, dict]]:
         u = max(done)
         ret = complete[:, steps.index(u + warmup)]
         ours, theirs = (float(ret.mean()), float(ret.std())), curve[u]
-        rows.append(({"method": name.upper(), "task": env, "updates": u,
-                     "steps (ours)": u + warmup, "ours": _pm(ours, len(r.seeds)),
-                     "Tianshou": _pm(theirs),
-                     "ours / Tianshou": f"{ours[0] / theirs[0]:.2f}" if theirs[0] > 0 else ""},
-                     {"updates": u, "ours": ours, "tianshou": theirs}))  # fmt: skip
+        rows.append(
+            (
+                {
+                    "method": name.upper(),
+                    "task": env,
+                    "updates": u,
+                    "steps (ours)": u + warmup,
+                    "ours": _pm(ours, len(r.seeds)),
+                    "Tianshou": _pm(theirs),
+                    "ours / Tianshou": f"{ours[0] / theirs[0]:.2f}" if theirs[0] > 0 else "",
+                },
+                {"updates": u, "ours": ours, "tianshou": theirs},
+            )
+        )
     return rows
 
 
@@ -110,8 +121,9 @@ def _diverged_note(r) -> str:
     k, m = _n_diverged(r), _n_diverged(r, counted=False)
     parts = [f"{k} of {len(r.seeds)} diverged"] if k else []
     if m:
-        parts.append(f"{m} more diverged before {'its' if m == 1 else 'their'} first "
-                     "evaluation, not counted")  # fmt: skip
+        parts.append(
+            f"{m} more diverged before {'its' if m == 1 else 'their'} first evaluation, not counted"
+        )
     return f" ({'; '.join(parts)})" if parts else ""
 
 
@@ -120,10 +132,12 @@ def table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
     if not results:
         return [Para("No finished jobs yet.")], {}
     order = ["sac", "sac+per", "sac+biris", "td3", "td3+per", "td3+biris"]
-    names = sorted({r.config.name for r, _ in results},
-                   key=lambda n: (order.index(n) if n in order else 99, n))  # fmt: skip
-    envs = list(dict.fromkeys(r.config.env for r, _ in sorted(
-        results, key=lambda x: x[0].config.env)))  # fmt: skip
+    names = sorted(
+        {r.config.name for r, _ in results}, key=lambda n: (order.index(n) if n in order else 99, n)
+    )
+    envs = list(
+        dict.fromkeys(r.config.env for r, _ in sorted(results, key=lambda x: x[0].config.env))
+    )
     by = {(r.config.name, r.config.env): r for r, _ in results}
     budget = sorted({(r.config.steps, len(r.seeds)) for r, _ in results})
     table, bold, best_rows, smooth_rows, data = [], set(), [], [], {}
@@ -142,11 +156,16 @@ def table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
             srow[e] = smooth if k > 1 else "n/a (1 seed)"
             if fig[0] == best[e]:
                 bold.add((len(table), e))
-            data[f"{n}|{e}"] = {"table2": fig, "best_per_seed": r.best_per_seed(),
-                                "smoothness": smooth, "steps": r.config.steps,
-                                "seeds": len(r.seeds), "paper": paper,
-                                "diverged": _n_diverged(r),
-                                "diverged_early": _n_diverged(r, counted=False)}  # fmt: skip
+            data[f"{n}|{e}"] = {
+                "table2": fig,
+                "best_per_seed": r.best_per_seed(),
+                "smoothness": smooth,
+                "steps": r.config.steps,
+                "seeds": len(r.seeds),
+                "paper": paper,
+                "diverged": _n_diverged(r),
+                "diverged_early": _n_diverged(r, counted=False),
+            }
         table.append(row)
         best_rows.append(brow)
         smooth_rows.append(srow)
@@ -160,14 +179,14 @@ def table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
             "the untrained actor, the same for every variant of a seed); in brackets the "
             "paper's 1M-step figure, which a smaller budget is not expected to reach. Best "
             "of each column in bold."
-        ),  # fmt: skip
+        ),
         Table(table, bold),
         Para("Alternative figure: mean ± std over seeds of each seed's best evaluation."),
         Table(best_rows),
         Para(
             "Curve spread (C11): across-seed std of the test return, averaged over the "
             "evaluations after the warm-up (lower = smoother across seeds)."
-        ),  # fmt: skip
+        ),
         Table(smooth_rows, digits=1),
     ]
     if any(r.diverged for r, _ in results):
@@ -180,7 +199,7 @@ def table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
                 "(Tianshou's MuJoCo benchmark, v3 tasks, 10 seeds; its x axis counts steps "
                 "after the random warm-up): ours is the across-seed mean ± std of the test "
                 "return at the evaluation where that many updates were done."
-            ),  # fmt: skip
+            ),
             Table([row for row, _ in published]),
         ]
         for row, values in published:
@@ -203,13 +222,17 @@ def table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
     aggregates = {}
     if envs_n:
         scores = {
-            n.upper(): stack_runs([by[(n, e)].best() / norm[e] for e in envs_n])
-            for n in names
-        }  # fmt: skip
+            n.upper(): stack_runs([by[(n, e)].best() / norm[e] for e in envs_n]) for n in names
+        }
         iqm = rliable_iqm(scores, reps, 0)
-        iqm_rows = [{"method": k, "IQM [95% CI]": f"{v[0][0]:.3f} [{v[1][0][0]:.3f}, "
-                     f"{v[1][1][0]:.3f}]", "mean [95% CI]": f"{v[0][1]:.3f} [{v[1][0][1]:.3f}, "
-                     f"{v[1][1][1]:.3f}]"} for k, v in iqm.items()]  # fmt: skip
+        iqm_rows = [
+            {
+                "method": k,
+                "IQM [95% CI]": f"{v[0][0]:.3f} [{v[1][0][0]:.3f}, {v[1][1][0]:.3f}]",
+                "mean [95% CI]": f"{v[0][1]:.3f} [{v[1][0][1]:.3f}, {v[1][1][1]:.3f}]",
+            }
+            for k, v in iqm.items()
+        ]
         pairs = {}
         for algo in ("sac", "td3"):
             for variant in ("biris", "per"):
@@ -218,19 +241,22 @@ def table2_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
                     pairs[f"{x} vs {y}"] = (scores[x], scores[y])
         p_rows = []
         for label, p, lo, hi in rliable_pairs(pairs, reps, 1) if pairs else []:
-            p_rows.append({"comparison": label, "P(X > Y) [95% CI]": f"{p:.3f} [{lo:.3f}, "
-                                                                      f"{hi:.3f}]"})  # fmt: skip
+            p_rows.append(
+                {"comparison": label, "P(X > Y) [95% CI]": f"{p:.3f} [{lo:.3f}, {hi:.3f}]"}
+            )
             aggregates[label] = {"p": p, "ci": [lo, hi]}
         for k, v in iqm.items():
-            aggregates[f"IQM {k}"] = {"iqm": float(v[0][0]), "ci": [float(v[1][0][0]),
-                                                                    float(v[1][1][0])]}  # fmt: skip
+            aggregates[f"IQM {k}"] = {
+                "iqm": float(v[0][0]),
+                "ci": [float(v[1][0][0]), float(v[1][1][0])],
+            }
         blocks += [
             Heading("rliable aggregates", 3),
             Para(
                 f"Scores: each seed's best test return divided by the paper's SAC figure of "
                 f"the task ({', '.join(envs_n)}); stratified-bootstrap 95% CIs ({reps} "
                 "resamples). Probability of improvement 0.5 = no difference."
-            ),  # fmt: skip
+            ),
             Table(iqm_rows),
             Table(p_rows) if p_rows else Para("(no X+BIRIS / X pair)"),
         ]
@@ -244,8 +270,9 @@ def _varied_keys(spec: dict) -> list[str]:
     grid = [k for k, v in spec.get("grid", {}).items() if len(v) > 1]
     variants, fixed = spec.get("variant", []), spec.get("fixed", {})
     keys = [k for v in variants for k in v if k not in grid]
-    differ = [k for k in dict.fromkeys(keys)
-              if len({repr(v.get(k, fixed.get(k))) for v in variants}) > 1]  # fmt: skip
+    differ = [
+        k for k in dict.fromkeys(keys) if len({repr(v.get(k, fixed.get(k))) for v in variants}) > 1
+    ]
     return grid + differ or ["label"]
 
 
@@ -258,9 +285,14 @@ def _base_index(r, results) -> int | None:
 
     if r.config.biris_alpha == 0:
         return None
-    return next((i for i, (b, _) in enumerate(results)
-                 if b.config.biris_alpha == 0 and setting(b.config) == setting(r.config)),
-                None)  # fmt: skip
+    return next(
+        (
+            i
+            for i, (b, _) in enumerate(results)
+            if b.config.biris_alpha == 0 and setting(b.config) == setting(r.config)
+        ),
+        None,
+    )
 
 
 def _ablation_value(config, key: str, label: str):
@@ -278,16 +310,21 @@ def ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
 
     def order(x):  # n/a (a run without BIRIS) first, numbers in numeric order, then text
         vals = [_ablation_value(x[0].config, k, x[1]) for k in varied]
-        return tuple((-1, 0, "") if v == "n/a" else (0, v, "") if isinstance(v, int | float)
-                     else (1, 0, str(v)) for v in vals)  # fmt: skip
+        return tuple(
+            (-1, 0, "")
+            if v == "n/a"
+            else (0, v, "")
+            if isinstance(v, int | float)
+            else (1, 0, str(v))
+            for v in vals
+        )
 
     results.sort(key=order)
     # rliable's P(row > the same run with BIRIS off), over each seed's best return
     base = [_base_index(r, results) for r, _ in results]
     best = [r.best()[:, None] for r, _ in results]
     pairs = {i: (best[i], best[b]) for i, b in enumerate(base) if b is not None}
-    p_vs_base = {i: (p, lo, hi) for i, p, lo, hi in rliable_pairs(pairs, reps, 2)
-                 } if pairs else {}  # fmt: skip
+    p_vs_base = {i: (p, lo, hi) for i, p, lo, hi in rliable_pairs(pairs, reps, 2)} if pairs else {}
     rows, labels, data = [], [], {}
     for i, (r, label) in enumerate(results):
         key = {k: _ablation_value(r.config, k, label) for k in varied}
@@ -315,29 +352,43 @@ def ablation_section(store, sweep, jobs, figs: Path, reps: int, spec: dict):
             p, b = p_vs_base.get(i), base[i]
             rows[-1]["P(> BIRIS off) [95% CI] (seeds)"] = (
                 f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] ({len(r.seeds)} vs "
-                f"{len(results[b][0].seeds)})" if p else "")  # fmt: skip
-        text = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
-                         for k, v in key.items())  # fmt: skip
+                f"{len(results[b][0].seeds)})"
+                if p
+                else ""
+            )
+        text = ", ".join(
+            f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in key.items()
+        )
         labels.append(text)
-        data[text] = {"key": key, "table2": r.table2_figure(), "best_per_seed": r.best_per_seed(),
-                      "smoothness": _smoothness(r),
-                      "final": [float(final.mean()), float(final.std())] if len(final)
-                               else None,
-                      "steps": r.config.steps, "seeds": len(r.seeds), "env": r.config.env,
-                      "diverged": _n_diverged(r),
-                      "diverged_early": _n_diverged(r, counted=False)}  # fmt: skip
+        data[text] = {
+            "key": key,
+            "table2": r.table2_figure(),
+            "best_per_seed": r.best_per_seed(),
+            "smoothness": _smoothness(r),
+            "final": [float(final.mean()), float(final.std())] if len(final) else None,
+            "steps": r.config.steps,
+            "seeds": len(r.seeds),
+            "env": r.config.env,
+            "diverged": _n_diverged(r),
+            "diverged_early": _n_diverged(r, counted=False),
+        }
         if i in p_vs_base:
             data[text]["p_vs_biris_off"] = {"p": p_vs_base[i][0], "ci": list(p_vs_base[i][1:])}
     path = figs / f"{file_slug(sweep)}_return_mean.png"
     plot_curves([r for r, _ in results], path, labels=labels)
-    blocks = [Para("Best return as in Table 2's sections: the maximum over the evaluations "
-                   "after the random warm-up of the across-seed mean test return (best per "
-                   "seed: each seed's own maximum); final return: the last evaluation."),
-              Table(rows, digits=2), Figure(path, f"Test return (mean ± std over seeds) by "
-                                                  f"{', '.join(varied)}.")]  # fmt: skip
+    blocks = [
+        Para(
+            "Best return as in Table 2's sections: the maximum over the evaluations "
+            "after the random warm-up of the across-seed mean test return (best per "
+            "seed: each seed's own maximum); final return: the last evaluation."
+        ),
+        Table(rows, digits=2),
+        Figure(path, f"Test return (mean ± std over seeds) by {', '.join(varied)}."),
+    ]
     if any(r.diverged for r, _ in results):
-        blocks.insert(0, Para(DIVERGED_RULE + " Its final return is of the seeds that ran "
-                              "to the end."))  # fmt: skip
+        blocks.insert(
+            0, Para(DIVERGED_RULE + " Its final return is of the seeds that ran to the end.")
+        )
     return blocks, {"ablation": data}
 
 
@@ -366,45 +417,59 @@ def curves_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
         key = f"{label}|{r.config.env}"
         final = np.asarray(r.curves["return_mean"])[:, -1]
         ended = ~np.isnan(final)
-        rows.append({
-            "variant": label, "env": r.config.env,
-            "steps x seeds": f"{r.config.steps} x {len(r.seeds)}" + _diverged_note(r),
-            "best return": _pm(r.table2_figure(), len(r.seeds)),
-            "best per seed [95% CI]": _mean_ci(r.best()),
-            "final return": _pm((final[ended].mean(), final[ended].std()), int(ended.sum()))
-            if ended.any() else "n/a",
-            "final reuse error": float(np.asarray(r.curves["reuse_error"])[ended, -1].mean())
-            if ended.any() else "n/a",
-        })  # fmt: skip
-        data[key] = {"table2": r.table2_figure(), "best_per_seed": r.best_per_seed(),
-                     "seeds": len(r.seeds), "steps": r.config.steps,
-                     "diverged": _n_diverged(r)}  # fmt: skip
+        rows.append(
+            {
+                "variant": label,
+                "env": r.config.env,
+                "steps x seeds": f"{r.config.steps} x {len(r.seeds)}" + _diverged_note(r),
+                "best return": _pm(r.table2_figure(), len(r.seeds)),
+                "best per seed [95% CI]": _mean_ci(r.best()),
+                "final return": _pm((final[ended].mean(), final[ended].std()), int(ended.sum()))
+                if ended.any()
+                else "n/a",
+                "final reuse error": float(np.asarray(r.curves["reuse_error"])[ended, -1].mean())
+                if ended.any()
+                else "n/a",
+            }
+        )
+        data[key] = {
+            "table2": r.table2_figure(),
+            "best_per_seed": r.best_per_seed(),
+            "seeds": len(r.seeds),
+            "steps": r.config.steps,
+            "diverged": _n_diverged(r),
+        }
     pairs = {}
     for i, (x, lx) in enumerate(results):
         for y, ly in results[i + 1 :]:
             if x.config.env == y.config.env:
                 pairs[f"{lx} vs {ly} ({x.config.env})"] = (x.best()[:, None], y.best()[:, None])
     blocks: list[Block] = [
-        Para("Best return: the maximum over the evaluations after the random warm-up of "
-             "the across-seed mean test return (std at that evaluation); best per seed: the "
-             "mean of each seed's best, with a 95% bootstrap CI over seeds."),
+        Para(
+            "Best return: the maximum over the evaluations after the random warm-up of "
+            "the across-seed mean test return (std at that evaluation); best per seed: the "
+            "mean of each seed's best, with a 95% bootstrap CI over seeds."
+        ),
         Table(rows, digits=2),
-    ]  # fmt: skip
+    ]
     if any(r.diverged for r, _ in results):
         blocks.insert(0, Para(DIVERGED_RULE))
     if pairs:
         p_rows = []
         for label, p, lo, hi in rliable_pairs(pairs, reps, 3):
-            p_rows.append({"comparison": label, "P(X > Y) [95% CI]": f"{p:.3f} [{lo:.3f}, "
-                           f"{hi:.3f}]"})  # fmt: skip
+            p_rows.append(
+                {"comparison": label, "P(X > Y) [95% CI]": f"{p:.3f} [{lo:.3f}, {hi:.3f}]"}
+            )
             data[f"P {label}"] = {"p": p, "ci": [lo, hi]}
         blocks += [
             Heading("rliable aggregates", 3),
-            Para("Probability of improvement (Agarwal et al. 2021) of each variant over "
-                 "another on the same task, over each seed's best return; stratified-"
-                 f"bootstrap 95% CIs ({reps} resamples). 0.5 = no difference."),
+            Para(
+                "Probability of improvement (Agarwal et al. 2021) of each variant over "
+                "another on the same task, over each seed's best return; stratified-"
+                f"bootstrap 95% CIs ({reps} resamples). 0.5 = no difference."
+            ),
             Table(p_rows),
-        ]  # fmt: skip
+        ]
     labels = [f"{label}" for _, label in results]
     for metric, caption in (
         ("return_mean", "Test return (mean ± std over seeds)."),
@@ -416,5 +481,5 @@ def curves_section(store, sweep, jobs, figs: Path, reps: int) -> tuple[list[Bloc
     ):
         path = figs / f"{file_slug(sweep)}_{metric}.png"
         plot_curves([r for r, _ in results], path, metric=metric, labels=labels)
-        blocks.append(Figure(path, caption))  # fmt: skip
+        blocks.append(Figure(path, caption))
     return blocks, {"curves": data}
