@@ -609,6 +609,13 @@ def _one_clean_line(err: str) -> str:
 
 @pytest.mark.parametrize(("argv", "match"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(argv, match, scene, capsys):
+    assert_refused(argv, match, scene, capsys)
+
+
+def assert_refused(argv, match: str, scene, capsys) -> None:
+    """Run the case ``argv`` (built in ``scene``) through ``biris.cli.main``: exit status
+    2, one line ``biris: error: ...`` that contains ``match``, no traceback, and the
+    scene's folder unchanged."""
     args = argv(scene)  # the scene's files are made here, before the listing
     before = listing(scene.tmp)
     assert main(args) == 2
