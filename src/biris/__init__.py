@@ -3,7 +3,7 @@
 Reference implementation of "On the Reuse Bias in Off-Policy Reinforcement Learning"
 (IJCAI 2023). Subpackages, loaded on first use (``import biris`` then ``biris.ope``):
 
-- ``biris.ope``: importance-sampling estimators (eq. 1) and the reuse-bias metrics
+- ``biris.ope``: importance-sampling estimators (eq. (2)) and the reuse-bias metrics
   (Definition 1).
 - ``biris.regularizers``: the BIRIS penalty terms (Sec. 4.2-4.3, Appendix F).
 - ``biris.diagnostics``: the actor-critic reuse error (Sec. 4.3) of any agent.

@@ -1,4 +1,4 @@
-"""Importance-sampling estimators of J(pi) from a replay buffer (paper Sec. 3, eq. 1).
+"""Importance-sampling estimators of J(pi) from a replay buffer (paper Sec. 3, eq. (2)).
 
 All estimators take per-step arrays of shape ``(n_trajectories, horizon)``:
 
@@ -52,7 +52,17 @@ class OffPolicyBatch(NamedTuple):
 
 
 def step_mask(shape: tuple[int, int], mask=None, lengths=None) -> jax.Array:
-    """Boolean validity mask of shape ``(n, T)`` from ``mask`` or ``lengths`` (not both)."""
+    """Boolean validity mask of shape ``(n, T)`` from ``mask`` or ``lengths`` (not both).
+
+    Args:
+      shape: ``(n, T)``, the shape of the per-step arrays.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+
+    Returns:
+      A boolean array of ``shape``: ``mask`` itself, ``t < lengths[i]``, or all True.
+    """
     n, horizon = shape
     if mask is not None and lengths is not None:
         raise InputError("give either mask or lengths, not both")
@@ -80,7 +90,23 @@ def step_mask(shape: tuple[int, int], mask=None, lengths=None) -> jax.Array:
 
 
 def prepare_log_ratio(target_logp, behavior_logp, mask=None, lengths=None):
-    """Check shapes and values; return ``(log_ratio, mask)`` with padded log-ratios set to 0."""
+    """Check shapes and values; return ``(log_ratio, mask)`` with padded log-ratios set to 0.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+
+    Returns:
+      ``(log_ratio, mask)``: ``log pi - log pi_hat`` of shape ``(n, T)`` with 0 at padded
+      steps, and the boolean validity mask.
+
+    Raises:
+      InputError: on mismatched shapes, NaN, or a +inf log-probability at a valid step.
+    """
     target_logp = jnp.asarray(target_logp)
     behavior_logp = jnp.asarray(behavior_logp)
     _check_pair(target_logp, behavior_logp)
@@ -136,7 +162,22 @@ def _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount) -> Of
 
 
 def trajectory_log_weights(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax.Array:
-    """``log w_i = sum_t log pi(a_t|s_t) - log pi_hat_i(a_t|s_t)``, shape ``(n,)``."""
+    """``log w_i = sum_t log pi(a_t|s_t) - log pi_hat_i(a_t|s_t)``, shape ``(n,)``.
+
+    The log of the trajectory ratio ``p^pi(tau_i) / p^pi_hat(tau_i)`` of eq. (3) of the
+    paper: the transition probabilities cancel, so only the policies' terms remain.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+
+    Returns:
+      The trajectory log-weights, shape ``(n,)``.
+    """
     log_ratio, _ = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
     return log_ratio.sum(axis=1)
 
@@ -192,9 +233,17 @@ def log_ordinary_is_from_weights(log_weights, returns, *, mask=None):
     """Trajectory-wise IS from log-weights ``log w_i`` and returns ``R_i``: ``(log |J_hat|, sign)``.
 
     For callers that hold sufficient statistics (e.g. visit counts) instead of per-step
-    arrays; ``log_ordinary_is`` is this applied to ``trajectory_log_weights``. ``mask``
-    (optional, shape (n,)) keeps only the trajectories where it is True: the mean is over
-    those (padded batches of different buffer sizes).
+    arrays; ``log_ordinary_is`` is this applied to ``trajectory_log_weights``.
+
+    Args:
+      log_weights: ``log w_i``, shape ``(n,)``.
+      returns: ``R_i``, shape ``(n,)``.
+      mask: optional boolean ``(n,)``: the mean is over the trajectories where it is True
+        (padded batches of different buffer sizes).
+
+    Returns:
+      ``(log |J_hat|, sign)`` of ``J_hat = (1/n) sum_i w_i R_i`` (eq. (2) of the paper);
+      ``log |J_hat|`` is -inf when ``J_hat`` is 0.
     """
     log_weights, returns, mask = _check_weights(log_weights, returns, mask)
     count = log_weights.shape[0] if mask is None else jnp.sum(mask)
@@ -202,12 +251,30 @@ def log_ordinary_is_from_weights(log_weights, returns, *, mask=None):
 
 
 def ordinary_is_from_weights(log_weights, returns, *, mask=None) -> jax.Array:
-    """``(1/n) sum_i w_i R_i`` from log-weights; +-inf (never NaN) beyond the float range."""
+    """``(1/n) sum_i w_i R_i`` from log-weights; +-inf (never NaN) beyond the float range.
+
+    Args:
+      log_weights: ``log w_i``, shape ``(n,)``.
+      returns: ``R_i``, shape ``(n,)``.
+      mask: optional boolean ``(n,)``: the mean is over the trajectories where it is True.
+
+    Returns:
+      The IS estimate of eq. (2), a scalar.
+    """
     return _signed_exp(*log_ordinary_is_from_weights(log_weights, returns, mask=mask))
 
 
 def weighted_is_from_weights(log_weights, returns, *, mask=None) -> jax.Array:
-    """``sum_i w_i R_i / sum_i w_i`` from log-weights; 0 when every weight is 0."""
+    """``sum_i w_i R_i / sum_i w_i`` from log-weights; 0 when every weight is 0.
+
+    Args:
+      log_weights: ``log w_i``, shape ``(n,)``.
+      returns: ``R_i``, shape ``(n,)``.
+      mask: optional boolean ``(n,)``: only the trajectories where it is True count.
+
+    Returns:
+      The weighted (self-normalised) IS estimate, a scalar.
+    """
     log_weights, returns, _ = _check_weights(log_weights, returns, mask)
     return _self_normalised(log_weights, returns, axis=0)
 
@@ -217,7 +284,22 @@ def log_ordinary_is(
 ):
     """Trajectory-wise IS in the log domain: ``(log |J_hat|, sign)``.
 
-    ``J_hat = (1/n) sum_i w_i R_i`` with ``R_i = sum_t gamma^t r_{i,t}`` (eq. 1).
+    ``J_hat = (1/n) sum_i w_i R_i`` with ``R_i = sum_t gamma^t r_{i,t}``: eq. (2) of the
+    paper, the IS estimate of ``J(pi)`` from a buffer collected by ``pi_hat_1..pi_hat_n``.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      rewards: ``r_{i,t}``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+      discount: ``gamma`` in [0, 1] of ``R_i = sum_t gamma^t r_{i,t}`` (1: the
+        undiscounted return of the paper's MiniGrid runs).
+
+    Returns:
+      ``(log |J_hat|, sign)``, two scalars; finite where ``J_hat`` itself overflows.
     """
     b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
     return log_ordinary_is_from_weights(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1))
@@ -226,10 +308,25 @@ def log_ordinary_is(
 def ordinary_is(
     target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
 ) -> jax.Array:
-    """Trajectory-wise importance sampling, eq. (1): ``(1/n) sum_i w_i R_i``.
+    """Trajectory-wise importance sampling, eq. (2) of the paper: ``(1/n) sum_i w_i R_i``.
 
-    Unbiased for a policy chosen independently of the buffer. Returns +-inf (never NaN)
-    when the value exceeds the float range; use ``log_ordinary_is`` there.
+    Unbiased for a policy chosen independently of the buffer; the reuse bias
+    (Definition 1) is what it becomes when the policy was trained on the same buffer.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      rewards: ``r_{i,t}``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+      discount: ``gamma`` in [0, 1] of ``R_i = sum_t gamma^t r_{i,t}`` (1: the
+        undiscounted return of the paper's MiniGrid runs).
+
+    Returns:
+      ``J_hat``, a scalar; +-inf (never NaN) when it exceeds the float range (use
+      ``log_ordinary_is`` there).
     """
     return _signed_exp(
         *log_ordinary_is(
@@ -243,8 +340,21 @@ def weighted_is(
 ) -> jax.Array:
     """Weighted (self-normalised) IS: ``sum_i w_i R_i / sum_i w_i``.
 
-    The gradient flows through the denominator, as in the paper's code. Returns 0 when
-    every weight is 0.
+    The gradient flows through the denominator, as in the paper's public MiniGrid script.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      rewards: ``r_{i,t}``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+      discount: ``gamma`` in [0, 1] of ``R_i = sum_t gamma^t r_{i,t}`` (1: the
+        undiscounted return of the paper's MiniGrid runs).
+
+    Returns:
+      ``J_hat``, a scalar; 0 when every weight is 0.
     """
     b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
     return weighted_is_from_weights(b.log_ratio.sum(axis=1), b.rewards.sum(axis=1))
@@ -256,7 +366,22 @@ def log_per_decision_is(
     """Per-decision IS in the log domain: ``(log |J_hat|, sign)``.
 
     ``J_hat = (1/n) sum_i sum_t gamma^t rho_{i,0:t} r_{i,t}`` with
-    ``rho_{i,0:t} = prod_{k<=t} pi/pi_hat`` (Precup et al., 2000).
+    ``rho_{i,0:t} = prod_{k<=t} pi/pi_hat`` (Precup et al., 2000): each reward is weighted
+    by the ratio of the steps before it only.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      rewards: ``r_{i,t}``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+      discount: ``gamma`` in [0, 1] of ``R_i = sum_t gamma^t r_{i,t}`` (1: the
+        undiscounted return of the paper's MiniGrid runs).
+
+    Returns:
+      ``(log |J_hat|, sign)``, two scalars.
     """
     b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
     cumulative = jnp.cumsum(b.log_ratio, axis=1)
@@ -266,7 +391,22 @@ def log_per_decision_is(
 def per_decision_is(
     target_logp, behavior_logp, rewards, *, mask=None, lengths=None, discount: float = 1.0
 ) -> jax.Array:
-    """Per-decision IS (see ``log_per_decision_is``); +-inf beyond the float range."""
+    """Per-decision IS (see ``log_per_decision_is``); +-inf beyond the float range.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      rewards: ``r_{i,t}``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+      discount: ``gamma`` in [0, 1] of ``R_i = sum_t gamma^t r_{i,t}`` (1: the
+        undiscounted return of the paper's MiniGrid runs).
+
+    Returns:
+      ``J_hat``, a scalar.
+    """
     return _signed_exp(
         *log_per_decision_is(
             target_logp, behavior_logp, rewards, mask=mask, lengths=lengths, discount=discount
@@ -282,6 +422,20 @@ def weighted_per_decision_is(
     A trajectory that has ended keeps its final cumulative weight in later normalisers
     (its padding acts as an absorbing state where pi = pi_hat and the reward is 0), so
     with all ratios 1 the estimate is the on-policy mean return.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
+      behavior_logp: ``log pi_hat_i(a_t|s_t)`` of the policy that collected trajectory
+        ``i``, shape ``(n, T)``.
+      rewards: ``r_{i,t}``, shape ``(n, T)``.
+      mask: optional boolean ``(n, T)``: the valid steps (padding ignored).
+      lengths: optional integer ``(n,)``: the number of valid steps of each trajectory
+        (give ``mask`` or ``lengths``, not both).
+      discount: ``gamma`` in [0, 1] of ``R_i = sum_t gamma^t r_{i,t}`` (1: the
+        undiscounted return of the paper's MiniGrid runs).
+
+    Returns:
+      ``J_hat``, a scalar.
     """
     b = _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount)
     cumulative = jnp.cumsum(b.log_ratio, axis=1)  # padded log-ratios are 0: carried forward
@@ -291,8 +445,11 @@ def weighted_per_decision_is(
 def effective_sample_size(log_weights) -> jax.Array:
     """Kish's effective sample size ``(sum w)^2 / sum w^2`` from log-weights, in log space.
 
-    Takes trajectory log-weights of shape ``(n,)`` (see ``trajectory_log_weights``).
-    Between 1 and n; 0 when every weight is 0.
+    Args:
+      log_weights: trajectory log-weights, shape ``(n,)`` (see ``trajectory_log_weights``).
+
+    Returns:
+      A scalar between 1 and n; 0 when every weight is 0.
     """
     log_weights, _ = _check_weights(log_weights)
     log_ess = 2.0 * logsumexp(log_weights) - logsumexp(2.0 * log_weights)

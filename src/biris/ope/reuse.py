@@ -24,7 +24,9 @@ from biris._checks import check_finite_array, check_int, check_real, check_same_
 from biris.errors import InputError
 
 RelativeForm = Literal["ratio_of_means", "mean_of_ratios"]
+"""How ``relative_reuse_bias`` relates the bias to J: a ratio of means or a mean of ratios."""
 RELATIVE_FORMS: tuple[str, ...] = ("ratio_of_means", "mean_of_ratios")
+"""The values of ``RelativeForm``; ``"ratio_of_means"`` is the figure of the paper's Table 1."""
 
 
 @dataclass(frozen=True)
@@ -52,7 +54,16 @@ def _runs(j_hat, j) -> tuple[np.ndarray, np.ndarray]:
 
 
 def reuse_error(j_hat, j) -> np.ndarray:
-    """Per-run reuse error ``J_hat(pi_k) - J(pi_k)`` (Definition 1)."""
+    """Per-run reuse error ``J_hat(pi_k) - J(pi_k)`` (Definition 1, eq. (4) of the paper).
+
+    Args:
+      j_hat: the estimate ``J_hat(pi_k)`` of each run ``k`` (e.g. IS on its own buffer),
+        shape ``(n_runs,)``.
+      j: the true return ``J(pi_k)`` of the same runs, shape ``(n_runs,)``.
+
+    Returns:
+      The reuse error of each run, shape ``(n_runs,)``.
+    """
     j_hat, j = _runs(j_hat, j)
     return j_hat - j
 
@@ -65,8 +76,20 @@ def bootstrap_ci(
     seed: int = 0,
     paired: bool = True,
 ) -> tuple[float, float]:
-    """Percentile bootstrap CI of ``statistic(*samples)``: paired over runs (a run's values
-    resampled together), or with ``paired=False`` each sample resampled on its own."""
+    """Percentile bootstrap CI of ``statistic(*samples)`` (scipy's ``bootstrap``).
+
+    Args:
+      statistic: a vectorised function of the samples taking ``axis=``, e.g. a mean.
+      *samples: one array per argument of ``statistic``, each of length ``n_runs`` >= 2.
+      confidence: level of the interval, in (0, 1).
+      n_resamples: bootstrap resamples.
+      seed: seed of the resampling generator.
+      paired: resample runs together (a run's values stay together, as for a ``J_hat`` and
+        the ``J`` of one run); False resamples each sample on its own.
+
+    Returns:
+      ``(low, high)``, the interval's bounds.
+    """
     check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
     check_int("n_resamples", n_resamples, minimum=1)
     n = len(samples[0])
@@ -112,7 +135,22 @@ def _mean_of_ratios(j_hat, j, axis=-1):
 def reuse_bias(
     j_hat, j, *, confidence: float | None = 0.95, n_resamples: int = 9999, seed: int = 0
 ) -> BiasEstimate:
-    """Reuse bias ``E_B[J_hat(O(B)) - J(O(B))]`` estimated over runs, with a bootstrap CI."""
+    """Reuse bias ``E_B[J_hat(O(B)) - J(O(B))]`` estimated over runs, with a bootstrap CI.
+
+    The reuse bias of Definition 1 (eq. (5) of the paper): the mean over runs of the reuse
+    error, each run an independent buffer ``B`` and the policy ``O(B)`` trained on it.
+
+    Args:
+      j_hat: the estimate ``J_hat(pi_k)`` of each run ``k`` (e.g. IS on its own buffer),
+        shape ``(n_runs,)``.
+      j: the true return ``J(pi_k)`` of the same runs, shape ``(n_runs,)``.
+      confidence: level of the bootstrap CI in (0, 1), or None for no CI (NaN bounds).
+      n_resamples: bootstrap resamples.
+      seed: seed of the bootstrap's generator.
+
+    Returns:
+      A ``BiasEstimate``: the mean reuse error and its paired bootstrap CI.
+    """
     j_hat, j = _runs(j_hat, j)
     return _estimate(_mean_error, (j_hat, j), confidence, n_resamples, seed)
 
@@ -126,7 +164,26 @@ def relative_reuse_bias(
     n_resamples: int = 9999,
     seed: int = 0,
 ) -> BiasEstimate:
-    """Relative reuse bias; ``form="ratio_of_means"`` is the paper's Table 1 figure."""
+    """Relative reuse bias; ``form="ratio_of_means"`` is the paper's Table 1 figure.
+
+    ``ratio_of_means``: ``(mean J_hat - mean J) / mean J``, the figure of Table 1 (and of
+    the public MiniGrid script); ``mean_of_ratios``: ``mean((J_hat - J) / J)``.
+
+    Args:
+      j_hat: the estimate ``J_hat(pi_k)`` of each run ``k`` (e.g. IS on its own buffer),
+        shape ``(n_runs,)``.
+      j: the true return ``J(pi_k)`` of the same runs, shape ``(n_runs,)``.
+      form: ``"ratio_of_means"`` or ``"mean_of_ratios"``.
+      confidence: level of the bootstrap CI in (0, 1), or None for no CI (NaN bounds).
+      n_resamples: bootstrap resamples.
+      seed: seed of the bootstrap's generator.
+
+    Returns:
+      A ``BiasEstimate``: the relative reuse bias and its paired bootstrap CI.
+
+    Raises:
+      InputError: when the mean of ``j`` (or, for ``mean_of_ratios``, a run's ``j``) is 0.
+    """
     j_hat, j = _runs(j_hat, j)
     if form == "ratio_of_means":
         if np.mean(j) == 0.0:

@@ -37,8 +37,18 @@ from biris.ope.estimators import prepare_log_ratio
 def biris_penalty(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax.Array:
     """``L(pi, B) = (1/m) sum_i |1 - prod_t pi(a_t|s_t) / pi_hat(a_t|s_t)|`` (Sec. 4.2).
 
-    Per-step log-probabilities of shape ``(m, horizon)`` with ``mask`` or ``lengths`` as
-    in ``biris.ope``. Zero exactly when pi == pi_hat on every stored step.
+    The term of eq. (17) of the paper; on the buffer that trained pi it is Theorem 4's
+    ``eps_2``. Zero exactly when pi == pi_hat on every stored step, with the subgradient 0
+    there.
+
+    Args:
+      target_logp: ``log pi(a_t|s_t)``, shape ``(m, horizon)``.
+      behavior_logp: ``log pi_hat(a_t|s_t)`` of the stored steps, shape ``(m, horizon)``.
+      mask: optional boolean ``(m, horizon)`` of the valid steps, as in ``biris.ope``.
+      lengths: optional integer ``(m,)``: valid steps per trajectory (not with ``mask``).
+
+    Returns:
+      ``L(pi, B)``, a scalar (+inf, not NaN, beyond the float range).
     """
     log_ratio, _ = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
     return _mean_abs_expm1(log_ratio.sum(axis=1))
@@ -47,7 +57,14 @@ def biris_penalty(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax
 def biris_penalty_from_weights(log_weights, *, mask=None) -> jax.Array:
     """``L(pi, B) = mean_i |1 - w_i|`` from trajectory log-weights ``log w_i``, shape (m,).
 
-    ``mask`` (optional, shape (m,)) averages over the trajectories where it is True.
+    The same term as ``biris_penalty`` (eq. (17)) for callers that hold the log-weights.
+
+    Args:
+      log_weights: ``log w_i``, shape ``(m,)`` with m >= 1.
+      mask: optional boolean ``(m,)``: the mean is over the trajectories where it is True.
+
+    Returns:
+      ``L(pi, B)``, a scalar, with the subgradient 0 at ``w_i = 1``.
     """
     log_weights = jnp.asarray(log_weights)
     if log_weights.ndim != 1 or log_weights.shape[0] == 0:
@@ -74,8 +91,16 @@ def _mean_abs_expm1(x):
 def state_biris_penalty(log_ratio, *, mask=None) -> jax.Array:
     """``L_BR = mean_{(s,a) in B} |pi(a|s)/pi_hat(a|s) - 1|`` from per-pair log-ratios (Sec. 4.3).
 
-    ``log_ratio`` has any shape (a batch of transitions); ``mask`` (same shape) selects
-    the pairs that count.
+    The state-level surrogate of eq. (20) of the paper, which the actor-critic variants add
+    to the actor loss. Its gradient at a ratio of exactly 1 is ``jax.numpy.abs``'s, 1.
+
+    Args:
+      log_ratio: ``log pi(a|s) - log pi_hat(a|s)`` of a batch of transitions, any shape
+        (``sac_log_ratio`` or ``gaussian_log_ratio`` give it).
+      mask: optional boolean of the same shape: the pairs that count.
+
+    Returns:
+      ``L_BR``, a scalar.
     """
     log_ratio = jnp.asarray(log_ratio)
     if log_ratio.size == 0:
@@ -103,7 +128,17 @@ def sac_log_ratio(log_pi, log_pi_hat, *, beta: float = -1.0, clip: bool = True) 
     """SAC+BIRIS log-ratio ``log pi(a|s) - clip(log pi_hat(a|s), beta, 0)`` (Appendix F).
 
     Both log-densities must be taken in the same action space (scaling Jacobians then
-    cancel). ``beta`` must be <= 0; ``clip=False`` returns ``log pi - log pi_hat``.
+    cancel). The clip's upper end is 0: where ``log pi_hat > 0`` the ratio is ``pi(a|s)``
+    itself, as the paper's formula has it.
+
+    Args:
+      log_pi: ``log pi(a|s)`` of the current actor at the stored actions.
+      log_pi_hat: ``log pi_hat(a|s)`` stored with them, same shape.
+      beta: the clip's lower end, <= 0 (the paper's default -1).
+      clip: False gives the plain ``log pi - log pi_hat``.
+
+    Returns:
+      The log-ratio, shaped as ``log_pi``.
     """
     beta = check_real("beta", beta, high=0.0)
     log_pi = jnp.asarray(log_pi)
@@ -122,6 +157,15 @@ def gaussian_log_ratio(action, mean, behavior_mean, *, sigma: float = 1.0) -> ja
     ``= (||a - mu_hat(s)||^2 - ||a - mu(s)||^2) / (2 sigma^2)``, summed over the last
     (action) axis. sigma = 1 is the paper's formula; the exploration noise's own sigma
     (e.g. 0.1) is the true behaviour density.
+
+    Args:
+      action: the stored actions, shape ``(..., act_dim)``.
+      mean: ``mu(s)`` of the current deterministic actor, same shape.
+      behavior_mean: ``mu_hat(s)`` of the actor that chose the stored action, same shape.
+      sigma: the Gaussian's standard deviation, > 0.
+
+    Returns:
+      The log-ratio, shape ``action.shape[:-1]``.
     """
     sigma = check_real("sigma", sigma, low=0.0, low_open=True)
     action = jnp.asarray(action)
@@ -140,7 +184,18 @@ def gaussian_log_ratio(action, mean, behavior_mean, *, sigma: float = 1.0) -> ja
 
 
 def biris_loss(nominal_loss, penalty, alpha: float) -> jax.Array:
-    """``L_BIRIS(pi, B) = L_RL(pi, B) + alpha * L(pi, B)`` with ``alpha >= 0`` (Sec. 4.2)."""
+    """``L_BIRIS(pi, B) = L_RL(pi, B) + alpha * L(pi, B)`` with ``alpha >= 0`` (Sec. 4.2).
+
+    The BIRIS objective of eq. (18) of the paper.
+
+    Args:
+      nominal_loss: ``L_RL``, the loss of the underlying off-policy algorithm.
+      penalty: ``L`` (``biris_penalty``) or its surrogate ``L_BR`` (``state_biris_penalty``).
+      alpha: the weight, >= 0 (0: the nominal loss alone).
+
+    Returns:
+      ``L_RL + alpha * L``.
+    """
     alpha = check_real("alpha", alpha, low=0.0)
     return nominal_loss + alpha * penalty
 

@@ -19,7 +19,15 @@ from biris.theory.enumeration import Bandit, check_policy, enumerate_buffers
 
 
 def simplex_grid(n_arms: int, resolution: int) -> np.ndarray:
-    """All policies whose probabilities are multiples of ``1/resolution``: a finite class H."""
+    """All policies whose probabilities are multiples of ``1/resolution``: a finite class H.
+
+    Args:
+      n_arms: K, the number of arms.
+      resolution: the grid's denominator (>= 1).
+
+    Returns:
+      The policies, shape ``(H, K)``, each row summing to 1.
+    """
     n_arms = check_int("n_arms", n_arms, minimum=2)
     resolution = check_int("resolution", resolution, minimum=1)
     rows = [
@@ -29,12 +37,33 @@ def simplex_grid(n_arms: int, resolution: int) -> np.ndarray:
 
 
 def is_estimates(rewarded_counts: np.ndarray, policies: np.ndarray, behavior: np.ndarray, m: int):
-    """J_hat_B(pi) = (1/m) sum_i pi(a_i)/pi_hat(a_i) r_i for every buffer x policy: (B, H)."""
+    """``J_hat_B(pi) = (1/m) sum_i pi(a_i)/pi_hat(a_i) r_i`` for every buffer x policy.
+
+    The IS estimate (eq. (2) of the paper) of a one-step bandit, from each buffer's counts
+    of rewarded draws per arm.
+
+    Args:
+      rewarded_counts: rewarded draws of each arm in each buffer, shape ``(B, K)``.
+      policies: the policies, shape ``(H, K)``.
+      behavior: ``pi_hat``, shape ``(K,)``, every entry > 0.
+      m: the buffer size.
+
+    Returns:
+      ``J_hat``, shape ``(B, H)``.
+    """
     return (rewarded_counts / behavior) @ policies.T / m
 
 
 @dataclass(frozen=True)
 class Theorem1Result:
+    """Theorem 1 measured exactly: ``E_B[J_hat_B(O*(B))]`` against ``E_B[J(O*(B))]``.
+
+    Fields: ``m``, the numbers of buffers and of policies enumerated, the two expectations,
+    ``best_j`` (the best true return in H) and ``max_is_bias_fixed_policy`` (the largest
+    ``|E_B[J_hat_B(pi)] - J(pi)|`` over fixed policies: 0 up to rounding, IS being unbiased
+    for a policy that does not depend on the buffer).
+    """
+
     m: int
     n_buffers: int
     n_hypotheses: int
@@ -45,9 +74,15 @@ class Theorem1Result:
 
     @property
     def reuse_bias(self) -> float:
+        """``E_B[J_hat(O*)] - E_B[J(O*)]``, >= 0 by Theorem 1."""
         return self.expected_j_hat - self.expected_j
 
     def rows(self) -> list[dict]:
+        """The result as table rows.
+
+        Returns:
+          One ``{"quantity": ..., "value": ...}`` dict per figure, for ``biris theory theorem1``.
+        """
         return [
             {"quantity": "buffers enumerated", "value": self.n_buffers},
             {"quantity": "|H| (policies)", "value": self.n_hypotheses},
@@ -67,8 +102,17 @@ def theorem1(
 ) -> Theorem1Result:
     """Theorem 1: the buffer-optimal policy O*(B) = argmax_{pi in H} J_hat_B(pi) is overestimated.
 
-    H is the finite class of policies on a simplex grid of the given resolution; the
-    behaviour policy is uniform unless given. Exact over all buffers of size m.
+    H is the finite class of policies on a simplex grid of the given resolution. Exact:
+    every buffer of size m is enumerated with its multinomial probability.
+
+    Args:
+      m: buffer size (>= 1).
+      arm_means: Bernoulli reward mean of each arm, each in [0, 1].
+      behavior: ``pi_hat``, a probability vector with every entry > 0 (None: uniform).
+      resolution: H = the policies whose probabilities are multiples of ``1/resolution``.
+
+    Returns:
+      A ``Theorem1Result``.
     """
     m = check_int("m", m, minimum=1)
     bandit = Bandit(np.asarray(arm_means, dtype=np.float64))
@@ -94,9 +138,16 @@ def theorem1(
 
 
 def is_gradient(theta: np.ndarray, weighted: np.ndarray) -> np.ndarray:
-    """grad_theta of J_hat_B(pi_theta) = weighted @ softmax(theta), per buffer row.
+    """``grad_theta`` of ``J_hat_B(pi_theta) = weighted @ softmax(theta)``, per buffer row.
 
     ``d pi_a / d theta = pi_a (e_a - pi)``, so the gradient is ``w * pi - (w . pi) pi``.
+
+    Args:
+      theta: softmax logits, shape ``(K,)``.
+      weighted: each buffer's ``(1/m) sum_i r_i e_{a_i} / pi_hat(a_i)``, shape ``(B, K)``.
+
+    Returns:
+      The gradients, shape ``(B, K)``.
     """
     pi = softmax(theta)
     return weighted * pi - (weighted @ pi)[:, None] * pi
@@ -104,6 +155,10 @@ def is_gradient(theta: np.ndarray, weighted: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Theorem2Row:
+    """Theorem 2 at one step size: ``E_B[J_hat_B(pi_theta')]``, ``E_B[J(pi_theta')]`` and the
+    first-order term ``eta * (E|g|^2 - |E g|^2)`` of the proof.
+    """
+
     step_size: float
     expected_j_hat: float  # E_B[J_hat_B(pi_theta')]
     expected_j: float  # E_B[J(pi_theta')]
@@ -111,6 +166,7 @@ class Theorem2Row:
 
     @property
     def reuse_bias(self) -> float:
+        """``E_B[J_hat(pi_theta')] - E_B[J(pi_theta')]``, > 0 for small eta > 0 by Theorem 2."""
         return self.expected_j_hat - self.expected_j
 
 
@@ -120,12 +176,21 @@ def theorem2(
     theta0=None,
     step_sizes=(0.0, 1e-3, 1e-2, 1e-1, 1.0),
 ) -> tuple[list[Theorem2Row], int]:
-    """Theorem 2: one step of off-policy PG, theta' = theta + eta grad J_hat_B(pi_theta).
+    """Theorem 2: one step of off-policy PG, ``theta' = theta + eta grad J_hat_B(pi_theta)``.
 
     Softmax policy pi_theta over the arms, behaviour pi_hat = pi_theta0 (independent of
-    the buffer). Exact over all buffers of size m. Returns one row per step size and the
-    number of buffers enumerated. The reuse bias is 0 at eta = 0 and, for small eta > 0,
-    positive and close to the first-order term eta * tr Cov_B(grad J_hat).
+    the buffer). Exact over all buffers of size m. The reuse bias is 0 at eta = 0 and, for
+    small eta > 0, positive and close to the first-order term ``eta * tr Cov_B(grad J_hat)``.
+
+    Args:
+      m: buffer size (>= 1).
+      arm_means: Bernoulli reward mean of each arm, each in [0, 1].
+      theta0: the initial logits, which are also the behaviour policy's (None: zeros).
+      step_sizes: the learning rates eta, each >= 0.
+
+    Returns:
+      ``(rows, n_buffers)``: one ``Theorem2Row`` per step size, and the number of buffers
+      enumerated.
     """
     m = check_int("m", m, minimum=1)
     bandit = Bandit(np.asarray(arm_means, dtype=np.float64))

@@ -12,9 +12,18 @@ def theorem4_bound(m: int, eps1: float, eps2: float, delta: float = 0.05) -> flo
 
     ``|eps_RE| <= sqrt((m eps1 + log(m^2 / delta)) / (m - 1)) + eps2``
 
-    where ``eps1 = KL[p^{O(B)} || p^{pi_hat}]`` (the trajectory KL of the trained policy)
-    and ``eps2 = mean_i |1 - p^{O(B)}(tau_i) / p^{pi_hat}(tau_i)|`` over the buffer
-    (``biris.regularizers.biris_penalty``). Needs returns in [0, 1].
+    (eq. (11) of the paper) where ``eps1 = KL[p^{O(B)} || p^{pi_hat}]`` (the trajectory KL of
+    the trained policy) and ``eps2 = mean_i |1 - p^{O(B)}(tau_i) / p^{pi_hat}(tau_i)|`` over
+    the buffer (``biris.regularizers.biris_penalty``). Needs returns in [0, 1].
+
+    Args:
+      m: buffer size (trajectories, >= 2).
+      eps1: the trajectory KL, >= 0.
+      eps2: the buffer term, >= 0.
+      delta: failure probability, in (0, 1).
+
+    Returns:
+      The bound on ``|eps_RE|``.
     """
     m = check_int("m", m, minimum=2)
     eps1 = check_real("eps1", eps1, low=0.0)
@@ -29,6 +38,15 @@ def finite_class_bound(m: int, max_ratio: float, n_hypotheses: int, delta: float
     ``|eps_RE| <= sqrt(max_ratio^2 / (2 m) * log(2 |H| / delta))``
 
     where ``max_ratio = max_{pi in H, tau} p^pi(tau) / p^{pi_hat}(tau)``.
+
+    Args:
+      m: buffer size (trajectories, >= 1).
+      max_ratio: the largest trajectory ratio over H and trajectories (> 0).
+      n_hypotheses: ``|H|`` (>= 1).
+      delta: failure probability, in (0, 1).
+
+    Returns:
+      The bound on ``|eps_RE|``.
     """
     m = check_int("m", m, minimum=1)
     max_ratio = check_real("max_ratio", max_ratio, low=0.0, low_open=True)

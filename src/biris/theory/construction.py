@@ -32,18 +32,22 @@ class Theorem3Environment:
 
     @property
     def m1(self) -> int:  # actions with reward 1
+        """M1 = (b - a) x, the actions with reward 1."""
         return (self.b - self.a) * self.x
 
     @property
     def m2(self) -> int:  # actions with reward 0
+        """M2 = a x, the actions with reward 0."""
         return self.a * self.x
 
     @property
     def n_actions(self) -> int:
+        """M1 + M2."""
         return self.m1 + self.m2
 
     @property
     def p(self) -> float:  # probability that a uniform action is unrewarded
+        """a / b, the probability that a uniform action is unrewarded."""
         return self.a / self.b
 
     def expected_j(self) -> float:
@@ -93,7 +97,18 @@ def _truncated_power(base: np.ndarray, exponent: int, degree: int) -> np.ndarray
 
 
 def theorem3_environment(n: int, M: float, eps: float) -> Theorem3Environment:
-    """Smallest integers of the proof: b = max(2, ceil(1/(1-r))), a = b-1, x minimal."""
+    """Theorem 3's environment with the smallest integers of its proof.
+
+    b = max(2, ceil(1/(1-r))) with r = (1-eps)^(1/(n+1)), a = b - 1, x minimal.
+
+    Args:
+      n: buffer size (>= 1).
+      M: the target for ``E[J_hat(O*)]`` (>= 1).
+      eps: the target for ``E[J(O*)]``, in (0, 1).
+
+    Returns:
+      The ``Theorem3Environment``.
+    """
     n = check_int("n", n, minimum=1)
     M = check_real("M", M, low=1.0)
     eps = check_real("eps", eps, low=0.0, high=1.0, low_open=True, high_open=True)
@@ -108,6 +123,10 @@ def theorem3_environment(n: int, M: float, eps: float) -> Theorem3Environment:
 
 @dataclass(frozen=True)
 class Theorem3Simulation:
+    """Monte-Carlo means of ``J(O*)`` and ``J_hat(O*)`` over ``n_buffers`` buffers, with their
+    standard errors.
+    """
+
     n_buffers: int
     mean_j: float
     se_j: float
@@ -121,6 +140,14 @@ def simulate_theorem3(env: Theorem3Environment, n_buffers: int = 20_000, seed: i
     O* maximises J_hat_B over all policies: with no rewarded action in B every policy has
     J_hat = 0 and O* keeps pi_0 (uniform); otherwise it puts all its mass on the rewarded
     action seen most often. J_hat is computed with ``biris.ope.ordinary_is``.
+
+    Args:
+      env: the environment (``theorem3_environment``).
+      n_buffers: buffers to sample (>= 2).
+      seed: seed of the sampling.
+
+    Returns:
+      A ``Theorem3Simulation``.
     """
     n_buffers = check_int("n_buffers", n_buffers, minimum=2)
     rng = np.random.default_rng(seed)
@@ -152,12 +179,15 @@ def simulate_theorem3(env: Theorem3Environment, n_buffers: int = 20_000, seed: i
 
 @dataclass(frozen=True)
 class ExampleRow:
+    """Appendix E at one buffer size m: ``J(O(B))``, ``J_hat(O(B))``."""
+
     m: int
     j: float
     j_hat: float
 
     @property
     def reuse_error(self) -> float:
+        """``J_hat - J``: -1 at every m."""
         return self.j_hat - self.j
 
 
@@ -167,6 +197,13 @@ def appendix_e_example(buffer_sizes=(1, 10, 100, 1000, 10000), seed: int = 0) ->
     pi_hat = N(0, 1) on the real line. The trained density differs from pi_hat only on
     a null set, so J = 1 (integrated numerically), yet every buffer ratio is 0 and
     J_hat = 0: |reuse error| = 1 for every buffer size.
+
+    Args:
+      buffer_sizes: the sizes m to try, each >= 1.
+      seed: seed of the buffer sampling.
+
+    Returns:
+      One ``ExampleRow`` per buffer size.
     """
     sizes = [check_int("buffer size", s, minimum=1) for s in buffer_sizes]
     rng = np.random.default_rng(seed)

@@ -19,6 +19,7 @@ from biris.errors import InputError
 
 # Above this many buffers, enumeration is refused (memory and time grow with it).
 MAX_BUFFERS = 5_000_000
+"""The most buffers ``enumerate_buffers`` enumerates; more are refused (memory and time)."""
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,7 @@ class Bandit:
 
     @property
     def n_arms(self) -> int:
+        """K, the number of arms."""
         return self.arm_means.size
 
     def outcome_probs(self, policy: np.ndarray) -> np.ndarray:
@@ -50,6 +52,19 @@ class Bandit:
 
 
 def check_policy(name: str, policy, n_arms: int) -> np.ndarray:
+    """Check that ``policy`` is a probability vector over ``n_arms`` arms.
+
+    Args:
+      name: the argument's name, for the error message.
+      policy: the candidate, array-like.
+      n_arms: K.
+
+    Returns:
+      The policy as a float64 array of shape ``(K,)``.
+
+    Raises:
+      InputError: on another shape, NaN, a negative entry or a sum other than 1.
+    """
     policy = np.asarray(policy, dtype=np.float64)
     if policy.shape != (n_arms,):
         raise InputError(f"{name} must have shape ({n_arms},), got {policy.shape}")
@@ -59,14 +74,31 @@ def check_policy(name: str, policy, n_arms: int) -> np.ndarray:
 
 
 def n_buffers(m: int, n_outcomes: int) -> int:
-    """Number of distinct count vectors of m draws over n_outcomes outcomes."""
+    """Number of distinct count vectors of m draws over n_outcomes outcomes.
+
+    Args:
+      m: draws (the buffer size).
+      n_outcomes: outcomes per draw.
+
+    Returns:
+      ``C(m + n_outcomes - 1, n_outcomes - 1)``.
+    """
     return math.comb(m + n_outcomes - 1, n_outcomes - 1)
 
 
 def enumerate_buffers(outcome_probs, m: int) -> tuple[np.ndarray, np.ndarray]:
     """All count vectors of m i.i.d. draws and their multinomial probabilities.
 
-    Returns ``counts`` of shape (B, k) and ``probs`` of shape (B,), summing to 1.
+    Args:
+      outcome_probs: the probability of each outcome of one draw, shape ``(k,)``.
+      m: draws (the buffer size).
+
+    Returns:
+      ``(counts, probs)``: ``counts`` of shape ``(B, k)`` and ``probs`` of shape ``(B,)``,
+      summing to 1.
+
+    Raises:
+      InputError: when there would be more than ``MAX_BUFFERS`` buffers.
     """
     from scipy.special import gammaln  # here: `biris --help` imports this module
 

@@ -52,8 +52,10 @@ from biris.theory.enumeration import Bandit, check_policy, enumerate_buffers
 
 # Bisection steps of the step truncation: lambda to within 2**-50.
 TRUNCATION_ITERS = 50
+"""Bisection steps of ``pg_step``'s truncation: its step fraction to within 2**-50."""
 # Above this many (arm-count vector, outcome sequence) pairs the exact computation is refused.
 MAX_SEQUENCES = 2_000_000
+"""The most (arm-count vector, outcome sequence) pairs computed exactly; more are refused."""
 
 
 def _softmax(theta: np.ndarray) -> np.ndarray:
@@ -65,7 +67,17 @@ def _softmax(theta: np.ndarray) -> np.ndarray:
 def biris_constraint(pi: np.ndarray, arm_counts: np.ndarray, behavior: np.ndarray, m: int):
     """``L(pi, B) = (1/m) sum_i |1 - pi(a_i)/pi_hat(a_i)|`` for policies (..., K).
 
-    ``arm_counts`` (..., K) counts each arm in B (rewarded or not); broadcasts with ``pi``.
+    The paper's ``L(pi, B)`` (eq. (13)) of a one-step bandit, where a trajectory is one draw.
+
+    Args:
+      pi: the policies, shape ``(..., K)``.
+      arm_counts: draws of each arm in B (rewarded or not), shape ``(..., K)``, broadcasting
+        with ``pi``.
+      behavior: ``pi_hat``, shape ``(K,)``.
+      m: the buffer size.
+
+    Returns:
+      ``L(pi, B)``, shape ``(...)``.
     """
     return np.sum(arm_counts * np.abs(pi / behavior - 1.0), axis=-1) / m
 
@@ -73,9 +85,22 @@ def biris_constraint(pi: np.ndarray, arm_counts: np.ndarray, behavior: np.ndarra
 def pg_step(theta, arm, alpha, arm_counts, behavior, m, M):
     """One step of Appendix A.7's off-policy PG, truncated to keep ``L(pi, B) <= M``.
 
-    ``theta`` (N, K); ``arm`` (N,) the rewarded arm drawn, or -1 for an unrewarded draw
-    (no update); ``arm_counts`` (K,) or (N, K) counts each arm in the buffer. Returns the
-    new theta (N, K).
+    The step is ``alpha * pi(a) (e_a - pi) / pi_hat(a)`` for a rewarded draw of arm ``a``;
+    where it would break the bound, the largest fraction of it that keeps ``L <= M`` is
+    taken (by bisection).
+
+    Args:
+      theta: logits of N runs, shape ``(N, K)``.
+      arm: the rewarded arm drawn by each run, or -1 for an unrewarded draw (no update),
+        shape ``(N,)``.
+      alpha: the step size, > 0.
+      arm_counts: draws of each arm in the buffer, shape ``(K,)`` or ``(N, K)``.
+      behavior: ``pi_hat``, shape ``(K,)``.
+      m: the buffer size.
+      M: the bound on ``L(pi, B)`` (inf: unconstrained).
+
+    Returns:
+      The new logits, shape ``(N, K)``.
     """
     theta = np.asarray(theta, dtype=np.float64)
     n, k = theta.shape
@@ -107,7 +132,15 @@ def pg_step(theta, arm, alpha, arm_counts, behavior, m, M):
 
 
 def check_step_sizes(step_sizes, steps: int) -> np.ndarray:
-    """alpha_0..alpha_{T-1}: one value (constant) or T values, each > 0."""
+    """alpha_0..alpha_{T-1}: one value (constant) or T values, each > 0.
+
+    Args:
+      step_sizes: one step size, or T of them.
+      steps: T (>= 1).
+
+    Returns:
+      The T step sizes, float64.
+    """
     steps = check_int("steps", steps, minimum=1)
     alphas = [
         check_real("step size", a, low=0.0, low_open=True, high_open=True) for a in step_sizes
@@ -123,7 +156,14 @@ def check_step_sizes(step_sizes, steps: int) -> np.ndarray:
 
 
 def check_bound(M) -> float:
-    """M >= 0: L(pi, B) >= 0 for every policy and L(pi_hat, B) = 0, so M < 0 is unreachable."""
+    """M >= 0: L(pi, B) >= 0 for every policy and L(pi_hat, B) = 0, so M < 0 is unreachable.
+
+    Args:
+      M: the candidate bound (inf allowed).
+
+    Returns:
+      M as a float.
+    """
     try:
         return check_real("M", M, low=0.0, finite=False)
     except ValueError as err:
@@ -159,6 +199,7 @@ class OffPolicySPG:
 
     @property
     def steps(self) -> int:
+        """T, the number of SPG steps."""
         return self.step_sizes.size
 
     def n_sequences(self) -> int:
@@ -271,6 +312,14 @@ def simulate_reuse_error(
 
     Each run samples a fresh buffer of m trajectories from pi_hat and fresh draws of the
     algorithm; the runs are i.i.d., so the s.e. is std / sqrt(n_runs).
+
+    Args:
+      algo: the algorithm O.
+      n_runs: independent runs (>= 2).
+      rng: the generator of the buffers and draws.
+
+    Returns:
+      ``(mean reuse error, its standard error)``.
     """
     n_runs = check_int("n_runs", n_runs, minimum=2)
     bandit, m = algo.bandit, algo.m
@@ -286,6 +335,13 @@ def neighbour_pairs(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (b, b') of buffers (count vectors) that differ in exactly one trajectory.
 
     B' = B - e_o + e_o' for an outcome o present in B and o' != o; ordered pairs, both ways.
+    These are the pairs of Definition 2 (uniform stability).
+
+    Args:
+      counts: the count vectors of every buffer of one size, shape ``(B, n_outcomes)``.
+
+    Returns:
+      ``(b, b_prime)``, two integer index arrays of equal length.
     """
     counts = np.asarray(counts, dtype=np.int64)
     index = {tuple(c): i for i, c in enumerate(counts.tolist())}
@@ -312,14 +368,33 @@ def neighbour_pairs(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def trajectory_probs(bandit: Bandit, policies: np.ndarray) -> np.ndarray:
-    """p^pi(tau) for tau = (a, r) in arm-major order, for policies (..., K): (..., 2K)."""
+    """``p^pi(tau)`` for tau = (a, r) in arm-major order, for policies (..., K).
+
+    Args:
+      bandit: the bandit.
+      policies: the policies, shape ``(..., K)``.
+
+    Returns:
+      The trajectory probabilities, shape ``(..., 2K)``.
+    """
     mu = bandit.arm_means
     return np.stack([policies * (1 - mu), policies * mu], axis=-1).reshape(*policies.shape[:-1], -1)
 
 
 def stability_constant(bandit: Bandit, counts: np.ndarray, mean_policies: np.ndarray) -> float:
-    """Empirical beta of Definition 2: max over neighbouring B, B' and over tau of
-    ``E_O[p^{O(B)}(tau)] - E_O[p^{O(B')}(tau)]``, from each buffer's mean policy E_O[pi]."""
+    """Empirical beta of Definition 2 (uniform stability).
+
+    The max over neighbouring B, B' and over tau of ``E_O[p^{O(B)}(tau)] - E_O[p^{O(B')}(tau)]``,
+    from each buffer's mean policy E_O[pi].
+
+    Args:
+      bandit: the bandit.
+      counts: every buffer of one size as count vectors, shape ``(B, 2K)``.
+      mean_policies: ``E_O[pi_{O(B)}]`` of each buffer, shape ``(B, K)``.
+
+    Returns:
+      beta_emp, >= 0.
+    """
     left, right = neighbour_pairs(counts)
     if left.size == 0:
         return 0.0
@@ -330,7 +405,18 @@ def stability_constant(bandit: Bandit, counts: np.ndarray, mean_policies: np.nda
 def reuse_bias_exact(
     bandit: Bandit, behavior: np.ndarray, counts: np.ndarray, probs: np.ndarray, mean_policies
 ) -> tuple[float, float]:
-    """``(E_B E_O[J_hat_B(O(B))], E_B E_O[J(O(B))])``; J_hat is trajectory IS on B itself."""
+    """``(E_B E_O[J_hat_B(O(B))], E_B E_O[J(O(B))])``; J_hat is trajectory IS on B itself.
+
+    Args:
+      bandit: the bandit.
+      behavior: ``pi_hat``, shape ``(K,)``.
+      counts: every buffer of one size as count vectors, shape ``(B, 2K)``.
+      probs: each buffer's probability under ``pi_hat``, shape ``(B,)``.
+      mean_policies: ``E_O[pi_{O(B)}]`` of each buffer, shape ``(B, K)``.
+
+    Returns:
+      The two expectations; their difference is the reuse bias (Definition 1).
+    """
     counts = np.asarray(counts, dtype=np.float64)
     m = counts[0].sum()
     mean_policies = np.asarray(mean_policies, dtype=np.float64)
@@ -347,13 +433,29 @@ def theorem6_constants(bandit: Bandit) -> tuple[float, float]:
     ``|e_a - pi|^2 = (1 - pi_a)^2 + sum_{b != a} pi_b^2 <= 2 (1 - pi_a)^2``, so
     L2 = max_{a, r} P(r|a) * max_p sqrt(2) p (1 - p) = max_{a, r} P(r|a) * sqrt(2) / 4.
     Both are approached (K > 2) or attained (K = 2), so neither can be lowered.
+
+    Args:
+      bandit: the bandit.
+
+    Returns:
+      ``(L1, L2)``.
     """
     mu = bandit.arm_means
     return math.sqrt(2.0), float(np.max(np.maximum(mu, 1 - mu))) * math.sqrt(2.0) / 4.0
 
 
 def theorem6_bound(step_sizes, M: float, l1: float, l2: float) -> float:
-    """Theorem 6 (Appendix A.7): beta = (sum_k alpha_k) (2 + 2M) L1 L2."""
+    """Theorem 6 (Appendix A.7): beta = (sum_k alpha_k) (2 + 2M) L1 L2.
+
+    Args:
+      step_sizes: alpha_0..alpha_{T-1}.
+      M: the bound on ``L(pi, B)`` (finite).
+      l1: L1 of ``theorem6_constants``.
+      l2: L2 of ``theorem6_constants``.
+
+    Returns:
+      The bound on the stability constant beta.
+    """
     return float(np.sum(step_sizes)) * (2.0 + 2.0 * M) * l1 * l2
 
 
@@ -365,7 +467,15 @@ def measure(
 ) -> tuple[float, float, float]:
     """``(beta_emp, E_B E_O[J_hat], E_B E_O[J])`` of any algorithm, exact over buffers of size m.
 
-    ``algorithm(counts)`` maps count vectors (B, 2K) to mean policies E_O[pi_{O(B)}] (B, K).
+    Args:
+      bandit: the bandit.
+      behavior: ``pi_hat``, shape ``(K,)``.
+      m: the buffer size.
+      algorithm: maps count vectors ``(B, 2K)`` to mean policies ``E_O[pi_{O(B)}]``,
+        shape ``(B, K)``.
+
+    Returns:
+      Definition 2's beta measured, and the two expectations of Theorem 5.
     """
     with np.errstate(invalid="ignore", divide="ignore"):  # arms with mean 0 or 1
         counts, probs = enumerate_buffers(bandit.outcome_probs(behavior), m)
@@ -377,6 +487,10 @@ def measure(
 
 @dataclass(frozen=True)
 class StabilityRow:
+    """``biris theory stability`` at one bound M: the largest ``L`` reached, beta_emp, the two
+    expectations, and Theorem 6's bound with ``M_eff = min(M, max_l)``.
+    """
+
     M: float  # the constraint L(pi_theta_k, B) <= M
     max_l: float  # the largest L(pi_theta_k, B) reached (k < T, any buffer, any draws)
     beta_emp: float  # Definition 2's beta, measured
@@ -386,15 +500,21 @@ class StabilityRow:
 
     @property
     def reuse_bias(self) -> float:
+        """``E_B E_O[J_hat] - E_B E_O[J]``."""
         return self.expected_j_hat - self.expected_j
 
 
 # Slack for comparing exact sums that should tie (e.g. 0 vs 1e-17 at M = 0).
 TOL = 1e-12
+"""Slack for comparing exact sums that should tie (e.g. 0 against 1e-17 at M = 0)."""
 
 
 @dataclass(frozen=True)
 class StabilityResult:
+    """Definition 2 and Theorems 5-6 measured for off-policy SPG: the set-up (bandit, behaviour,
+    m, step sizes), what was enumerated, L1 and L2, and one ``StabilityRow`` per M.
+    """
+
     bandit: Bandit
     behavior: np.ndarray
     m: int
@@ -429,6 +549,7 @@ class StabilityResult:
 
 
 DEFAULT_M_VALUES = (0.0, 0.1, 0.2, 0.4, 0.8, 1.6, math.inf)
+"""The bounds M of ``biris theory stability``: 0 (pi stays pi_hat on B) ... inf (no bound)."""
 
 
 def stability(
@@ -441,10 +562,20 @@ def stability(
 ) -> StabilityResult:
     """Definition 2, Theorem 5 and Theorem 6 measured for off-policy SPG, one row per M.
 
-    K-armed Bernoulli bandit, behaviour ``behavior`` (uniform if None) = the initial
-    softmax policy, T = ``steps`` SPG steps with step sizes alpha_k (one value for all
-    steps, or T values), ``L(pi_theta_k, B) <= M`` kept by step truncation (M = inf:
-    unconstrained). Exact over every buffer of size m and every sequence of the T draws.
+    K-armed Bernoulli bandit, behaviour = the initial softmax policy, T SPG steps,
+    ``L(pi_theta_k, B) <= M`` kept by step truncation (M = inf: unconstrained). Exact over
+    every buffer of size m and every sequence of the T draws.
+
+    Args:
+      m: buffer size (>= 1).
+      arm_means: Bernoulli reward mean of each arm, each in [0, 1].
+      behavior: ``pi_hat``, every entry > 0 (None: uniform).
+      step_sizes: alpha_k: one value for every step, or T values.
+      steps: T (>= 1).
+      M_values: the bounds M >= 0 (inf allowed).
+
+    Returns:
+      A ``StabilityResult``.
     """
     bandit = Bandit(np.asarray(arm_means, dtype=np.float64))
     k = bandit.n_arms
@@ -489,6 +620,13 @@ def plot_stability(result: StabilityResult, path) -> Path:
 
     Uses matplotlib's Agg canvas directly (no pyplot, no global backend change). The
     folder of ``path`` is created.
+
+    Args:
+      result: what ``stability`` returned.
+      path: the .png file to write.
+
+    Returns:
+      The path written.
     """
     path = check_png_path(path, create=True)
     rows = result.rows
@@ -524,8 +662,18 @@ def plot_stability(result: StabilityResult, path) -> Path:
 
 
 def check_png_path(path, create: bool = False) -> Path:
-    """A .png file path that can be written; with ``create``, its folder is made (parents
-    too) if missing."""
+    """A .png file path that can be written.
+
+    Args:
+      path: the candidate path.
+      create: make its folder (parents too) if missing.
+
+    Returns:
+      The path, as a ``Path``.
+
+    Raises:
+      InputError: when it does not end in .png, or cannot be written.
+    """
     path = _check_png_path(path, option="plot")
     if create:
         try:
