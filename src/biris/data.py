@@ -28,6 +28,7 @@ import numpy as np
 from biris.errors import InputError
 
 DEFAULT_KEY = "behavior_logp"
+"""The info key under which ``log pi_hat(a_t|s_t)`` is recorded and read: ``"behavior_logp"``."""
 
 _WAYS_OUT = (
     "Either log it at collection (wrap the env in biris.data.RecordBehaviorLogProb, which "
@@ -130,10 +131,16 @@ def _pad(rows: list[np.ndarray], horizon: int, dtype) -> np.ndarray:
 def from_episodes(episodes: Sequence, *, behavior_logp_key: str = DEFAULT_KEY) -> Episodes:
     """Padded arrays from a list of episodes of unequal length.
 
-    Each episode is a mapping (or an object with attributes) holding ``observations``
-    (``T`` or ``T + 1`` entries: a final next state is dropped), ``actions`` (``T``),
-    ``rewards`` (``T``) and ``behavior_logp_key`` (``T`` log-densities, or ``T + 1`` when
-    the first is a reset's placeholder, as in infos recorded at reset).
+    Args:
+      episodes: each a mapping (or an object with attributes) holding ``observations``
+        (``T`` or ``T + 1`` entries: a final next state is dropped), ``actions`` (``T``),
+        ``rewards`` (``T``) and ``behavior_logp_key`` (``T`` log-densities, or ``T + 1`` when
+        the first is a reset's placeholder, as in infos recorded at reset).
+      behavior_logp_key: the name of the behaviour log-densities in each episode.
+
+    Returns:
+      ``Episodes``: ``observations``, ``actions``, ``rewards``, ``behavior_logp`` padded to
+      the longest episode, and ``lengths``.
     """
     episodes = list(episodes)
     if not episodes:
@@ -202,6 +209,13 @@ def from_buffer(buffer, *, keep_partial: bool = False) -> Episodes:
     exact with continuous observations). Unless ``keep_partial``, the first episode of a
     full buffer (its start may have been overwritten) and the last one, unless it ended
     in a terminal state (it may be unfinished), are left out.
+
+    Args:
+      buffer: a ``ReplayBuffer`` or ``PrioritizedReplayBuffer`` of one seed.
+      keep_partial: keep those first and last episodes.
+
+    Returns:
+      ``Episodes``: padded arrays with ``lengths``, ready for ``biris.ope``.
     """
     size = len(buffer)
     if size == 0:
@@ -238,12 +252,19 @@ def from_buffer(buffer, *, keep_partial: bool = False) -> Episodes:
 
 
 def from_minari(dataset, *, behavior_logp_key: str = DEFAULT_KEY, episode_indices=None) -> Episodes:
-    """The episodes of a Minari dataset (a ``minari.MinariDataset`` or a local dataset id),
-    with ``log pi_hat(a_t|s_t)`` read from each step's info under ``behavior_logp_key``.
+    """The episodes of a Minari dataset, with ``log pi_hat(a_t|s_t)`` read from each step's info.
 
     Needs the ``minari`` extra. The dataset must have been collected with
     ``record_infos=True`` and the key in every step's info (``RecordBehaviorLogProb``
-    does that); ``episode_indices`` picks episodes (default: all).
+    does that).
+
+    Args:
+      dataset: a ``minari.MinariDataset`` or a local dataset id.
+      behavior_logp_key: the info key of the behaviour log-densities.
+      episode_indices: the episodes to read (default: all).
+
+    Returns:
+      ``Episodes``, as ``from_episodes`` gives them.
     """
     try:
         import minari
@@ -293,11 +314,27 @@ class RecordBehaviorLogProb(gym.Wrapper):
         self.log_prob, self.key, self._obs = log_prob, key, None
 
     def reset(self, **kwargs):
+        """Reset the env; its info gets NaN under ``key``.
+
+        Args:
+          **kwargs: passed to the env's ``reset`` (``seed=``, ``options=``).
+
+        Returns:
+          ``(obs, info)``.
+        """
         obs, info = self.env.reset(**kwargs)
         self._obs = obs
         return obs, {**info, self.key: np.float64(np.nan)}
 
     def step(self, action):
+        """Step the env; the info gets ``log_prob(obs, action)`` of the state before the step.
+
+        Args:
+          action: the action taken.
+
+        Returns:
+          ``(obs, reward, terminated, truncated, info)``, as gymnasium's ``step``.
+        """
         if self._obs is None:
             raise ValueError("call reset() before step()")
         logp = np.float64(self.log_prob(self._obs, action))

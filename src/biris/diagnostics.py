@@ -59,12 +59,24 @@ def rollout(
 ) -> Rollouts:
     """One episode in each of ``envs`` (Gymnasium API), all stepped together.
 
-    ``policy(obs) -> actions`` takes the observations of every env stacked, shape
-    ``(k, *obs_shape)`` in ``dtype``, and returns one action per env (finished envs' rows
-    are computed and ignored). ``to_env(action)`` maps a policy action to the env's (for
-    a policy acting in a normalised box); ``seeds`` are the reset seeds, one per env;
-    ``active`` (bool, ``(k,)``) leaves the envs where it is False reset but unstepped
-    (return 0). An episode ends at termination, truncation or after ``max_steps`` steps.
+    An episode ends at termination, truncation or after ``max_steps`` steps.
+
+    Args:
+      policy: ``policy(obs) -> actions`` on the observations of every env stacked, shape
+        ``(k, *obs_shape)`` in ``dtype``; one action per env (finished envs' rows are
+        computed and ignored).
+      envs: the k environments.
+      gamma: the discount of the returns.
+      seeds: the reset seeds, one per env.
+      to_env: maps a policy action to the env's (for a policy acting in a normalised box).
+      active: boolean ``(k,)``: the envs where it is False are reset but not stepped
+        (return 0).
+      dtype: the dtype of the observations given to ``policy``.
+      max_steps: caps an episode's length.
+
+    Returns:
+      A ``Rollouts``: each episode's discounted and undiscounted return, initial
+      observation and length.
     """
     gamma = check_real("gamma", gamma, low=0.0, high=1.0)
     k = len(envs)
@@ -107,19 +119,36 @@ def rollout(
 
 
 def mean_q(policy: Callable, q_fn: Callable, states):
-    """``mean_s Q(s, pi(s))`` over ``states`` (a batch); pure JAX, so usable under
-    ``jax.jit`` and ``jax.vmap`` with JAX callables."""
+    """``mean_s Q(s, pi(s))`` over ``states`` (a batch).
+
+    Pure JAX, so usable under ``jax.jit`` and ``jax.vmap`` with JAX callables.
+
+    Args:
+      policy: ``policy(obs) -> actions``.
+      q_fn: ``q_fn(obs, actions) -> (B,)``.
+      states: a batch of observations, shape ``(B, *obs_shape)``.
+
+    Returns:
+      The mean value, a scalar.
+    """
     import jax.numpy as jnp
 
     return jnp.mean(jnp.reshape(q_fn(states, policy(states)), (-1,)))
 
 
 def reuse_error_parts(q_buffer, q_init, discounted_returns) -> dict[str, np.ndarray]:
-    """The reuse error of Sec. 4.3 from its parts: ``q_buffer`` (mean Q(s, pi(s)) over buffer
-    states), ``q_init`` (the same over the test episodes' initial states) and the test
-    episodes' ``discounted_returns`` (episodes on the last axis; leading axes, e.g. seeds,
-    as in the Q values). Returns ``q_buffer``, ``q_init``, ``mc_return`` (their mean),
-    ``reuse_error = q_buffer - mc_return`` and ``reuse_error_init = q_init - mc_return``."""
+    """The reuse error of Sec. 4.3 from its parts.
+
+    Args:
+      q_buffer: mean Q(s, pi(s)) over buffer states (any leading axes, e.g. seeds).
+      q_init: the same over the test episodes' initial states.
+      discounted_returns: the test episodes' discounted returns, episodes on the last axis
+        and the leading axes of the Q values.
+
+    Returns:
+      ``q_buffer``, ``q_init``, ``mc_return`` (the mean of the returns),
+      ``reuse_error = q_buffer - mc_return`` and ``reuse_error_init = q_init - mc_return``.
+    """
     mc = np.mean(np.asarray(discounted_returns), axis=-1)
     return {
         "q_buffer": q_buffer,
@@ -131,8 +160,15 @@ def reuse_error_parts(q_buffer, q_init, discounted_returns) -> dict[str, np.ndar
 
 
 def evenly_spaced(size: int, count: int) -> np.ndarray:
-    """``min(count, size)`` distinct indices spread evenly over ``range(size)``, both ends
-    included: the buffer states the reuse error reads."""
+    """``min(count, size)`` distinct indices spread evenly over ``range(size)``, both ends included.
+
+    Args:
+      size: the number of stored states.
+      count: how many to read (>= 1).
+
+    Returns:
+      The indices, sorted, as an integer array: the buffer states the reuse error reads.
+    """
     check_int("size", size, minimum=1)
     check_int("count", count, minimum=1)
     return np.unique(np.linspace(0, size - 1, min(count, size)).astype(np.int64))
@@ -162,6 +198,11 @@ class ReuseErrorEstimate:
     confidence: float | None
 
     def as_dict(self) -> dict:
+        """The estimate as a plain dict (for JSON, a table row or a logger).
+
+        Returns:
+          ``{field: value}`` of every field.
+        """
         return dataclasses.asdict(self)
 
 
@@ -194,22 +235,33 @@ def actor_critic_reuse_error(
 ) -> ReuseErrorEstimate:
     """The actor-critic reuse error of Sec. 4.3 of any agent, with a bootstrap CI.
 
-    - ``policy(obs) -> actions``: the deterministic test-time policy on a batch of
-      observations (e.g. ``lambda o: model.predict(o, deterministic=True)[0]``).
-    - ``q_fn(obs, actions) -> (B,)``: the critic's value of those actions (for twin critics,
-      whichever value the agent reports: their mean or their minimum).
-    - ``states``: buffer states, shape ``(N, *obs_shape)``; ``max_states`` keeps that many
-      of them, evenly spaced (``evenly_spaced``), as the trainer's ``reuse_states`` does.
-    - ``env_fn()``: a fresh test env (Gymnasium API), or a task id for ``gymnasium.make``;
-      ``episodes`` envs are made and run together, each for one episode.
-    - ``reset_seeds``: one reset seed per episode (default ``seed, seed+1, ...``);
-      ``to_env(action)`` maps a policy action to the env's action (default: unchanged);
-      ``max_steps`` caps an episode's length.
-    - ``confidence``: the CI's level; a percentile bootstrap that resamples the states and
-      the episodes independently (``n_resamples`` times). None: no CI (NaN).
+    The reuse error of Definition 1 with the critic as the estimate: ``mean_s Q(s, pi(s))``
+    over buffer states, minus the discounted Monte-Carlo return of test episodes of the
+    same policy. Values are computed in float64 from whatever the callables return (numpy,
+    JAX or torch-to-numpy arrays).
 
-    Values are computed in float64 from whatever the callables return (numpy, JAX or
-    torch-to-numpy arrays).
+    Args:
+      policy: ``policy(obs) -> actions``, the deterministic test-time policy on a batch of
+        observations (e.g. ``lambda o: model.predict(o, deterministic=True)[0]``).
+      q_fn: ``q_fn(obs, actions) -> (B,)``, the critic's value of those actions (for twin
+        critics, whichever value the agent reports: their mean or their minimum).
+      states: buffer states, shape ``(N, *obs_shape)``.
+      env_fn: ``env_fn()`` makes a fresh test env (Gymnasium API), or a task id for
+        ``gymnasium.make``; ``episodes`` envs are made and run together, one episode each.
+      episodes: test episodes (>= 1; >= 2 for a CI).
+      gamma: the discount of the Monte-Carlo return, in [0, 1].
+      seed: the first reset seed (episodes use ``seed, seed+1, ...``).
+      reset_seeds: one reset seed per episode, instead of ``seed``.
+      to_env: maps a policy action to the env's action (default: unchanged).
+      max_states: keep that many of ``states``, evenly spaced (``evenly_spaced``), as the
+        trainer's ``reuse_states`` does (default: all).
+      max_steps: caps an episode's length.
+      confidence: the CI's level: a percentile bootstrap that resamples the states and the
+        episodes independently. None: no CI (NaN).
+      n_resamples: bootstrap resamples.
+
+    Returns:
+      A ``ReuseErrorEstimate``.
     """
     episodes = check_int("episodes", episodes, minimum=1)
     gamma = check_real("gamma", gamma, low=0.0, high=1.0)

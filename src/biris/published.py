@@ -30,6 +30,7 @@ PAPER_TABLE2_TASKS = (
 """Table 2's columns (gymnasium's v5 versions of the paper's tasks)."""
 
 PAPER_METHODS = ("PG+IS", "PG+WIS", "PG+IS+BIRIS", "PG+WIS+BIRIS")
+"""The four methods of Table 1, in its row order."""
 
 # The paper's Table 1 (relative reuse bias), columns in PAPER_TABLE1_TASKS order.
 _PAPER_ROWS = {
@@ -58,6 +59,7 @@ PAPER_TABLE1: dict[tuple[str, int, str], float] = {
     for i, method in enumerate(PAPER_METHODS)
     for j, task in enumerate(PAPER_TABLE1_TASKS)
 }
+"""The paper's Table 1: relative reuse bias by (task id, buffer size m, method)."""
 
 
 # The paper's Table 2 (best return, mean +- std over 10 seeds, 1M steps), by our config name.

@@ -27,7 +27,9 @@ import numpy as np
 from biris.errors import InputError
 
 CHECKPOINT_FILE = "checkpoint.npz"
+"""The file of a run's checkpoint inside its folder: ``checkpoint.npz``."""
 FORMAT = "biris-checkpoint"
+"""The format name written in every checkpoint; any other file is refused."""
 VERSION = 1
 """The format version: a checkpoint of another version is refused, not guessed at."""
 _META = "meta"
@@ -36,8 +38,19 @@ _ZIP_MAGIC = b"PK\x03\x04"
 
 
 def pack(state, arrays: dict[str, np.ndarray], prefix: str = "a"):
-    """The JSON-able form of ``state``: every numpy array moved into ``arrays`` (under a
-    key derived from its place) and replaced by ``{"__array__": key}``."""
+    """The JSON-able form of ``state``: every numpy array moved into ``arrays``.
+
+    Each array is stored under a key derived from its place and replaced by
+    ``{"__array__": key}``.
+
+    Args:
+      state: nested dicts, lists and scalars holding numpy arrays.
+      arrays: the dict the arrays are moved into (filled in place).
+      prefix: the key of ``state``'s place.
+
+    Returns:
+      ``state`` with every array replaced by its reference.
+    """
     if isinstance(state, np.ndarray):
         if state.dtype.hasobject:
             raise TypeError(f"{prefix}: object arrays cannot go into a checkpoint")
@@ -61,7 +74,18 @@ def pack(state, arrays: dict[str, np.ndarray], prefix: str = "a"):
 
 
 def unpack(state, arrays: dict[str, np.ndarray]):
-    """The inverse of ``pack`` (lists stay lists); a missing array raises ValueError."""
+    """The inverse of ``pack`` (lists stay lists).
+
+    Args:
+      state: what ``pack`` returned.
+      arrays: the arrays ``pack`` moved out.
+
+    Returns:
+      ``state`` with its arrays back.
+
+    Raises:
+      ValueError: when an array is missing.
+    """
     if isinstance(state, dict):
         if set(state) == {_ARRAY}:
             key = state[_ARRAY]
@@ -75,7 +99,12 @@ def unpack(state, arrays: dict[str, np.ndarray]):
 
 
 def write(f, state: dict) -> None:
-    """Write ``state`` (a dict for ``pack``) to the binary file object ``f``."""
+    """Write ``state`` (a dict for ``pack``) to the binary file object ``f`` as one npz.
+
+    Args:
+      f: a binary file object open for writing.
+      state: the state.
+    """
     arrays: dict[str, np.ndarray] = {}
     meta = {"format": FORMAT, "version": VERSION, "state": pack(state, arrays)}
     header = np.frombuffer(json.dumps(meta, allow_nan=True).encode(), np.uint8)
@@ -85,8 +114,18 @@ def write(f, state: dict) -> None:
 
 
 def read(f, where: str) -> dict:
-    """The state written by ``write``, from the binary file object ``f`` (``where`` names
-    it in errors). ValueError for anything but a checkpoint of this format and version."""
+    """The state written by ``write``, from the binary file object ``f``.
+
+    Args:
+      f: a binary file object open for reading.
+      where: names the file in errors.
+
+    Returns:
+      The state, arrays back in place.
+
+    Raises:
+      ValueError: for anything but a checkpoint of this format and version.
+    """
     head = f.read(len(_ZIP_MAGIC))
     if head != _ZIP_MAGIC:
         raise InputError(
@@ -115,12 +154,27 @@ def read(f, where: str) -> dict:
 
 
 def is_uri(where) -> bool:
-    """A ``scheme://...`` location (a filesystem of pyarrow or fsspec), not a local path."""
+    """Whether ``where`` is a ``scheme://...`` location (a filesystem of pyarrow or fsspec).
+
+    Args:
+      where: a path or a URI.
+
+    Returns:
+      True for a URI, False for a local path.
+    """
     return isinstance(where, str) and "://" in where
 
 
 def join(root: str | os.PathLike, name: str) -> str:
-    """``root/name`` for a local path or a URI (a URI's ``?query`` stays at the end)."""
+    """``root/name`` for a local path or a URI (a URI's ``?query`` stays at the end).
+
+    Args:
+      root: a folder or a URI.
+      name: the name to add.
+
+    Returns:
+      The joined location, as a string.
+    """
     if not is_uri(root):
         return str(Path(root) / name)
     base, sep, query = str(root).partition("?")
@@ -128,8 +182,20 @@ def join(root: str | os.PathLike, name: str) -> str:
 
 
 def filesystem(uri: str):
-    """``(pyarrow.fs.FileSystem, path)`` of a URI: pyarrow's own schemes (file, s3, gs,
-    hdfs, ...), else any fsspec scheme wrapped for pyarrow. ValueError if neither knows it."""
+    """``(pyarrow.fs.FileSystem, path)`` of a URI.
+
+    pyarrow's own schemes (file, s3, gs, hdfs, ...), else any fsspec scheme wrapped for
+    pyarrow.
+
+    Args:
+      uri: the location.
+
+    Returns:
+      The filesystem and the path inside it.
+
+    Raises:
+      ValueError: if neither pyarrow nor fsspec knows the scheme.
+    """
     try:
         import pyarrow
         import pyarrow.fs as pafs
@@ -185,6 +251,11 @@ class CheckpointDir:
         return self._fs
 
     def exists(self) -> bool:
+        """Whether the folder holds a checkpoint file.
+
+        Returns:
+          True when ``CHECKPOINT_FILE`` is there.
+        """
         if not self.uri:
             return self.file.is_file()
         import pyarrow.fs as pafs
@@ -222,6 +293,14 @@ class CheckpointDir:
             tmp.unlink(missing_ok=True)
 
     def load(self) -> dict:
+        """Read the checkpoint.
+
+        Returns:
+          The state written by ``write``.
+
+        Raises:
+          InputError: when there is no checkpoint, or it is not one of this format.
+        """
         if not self.exists():
             raise InputError(self._missing())
         if self.uri:
@@ -248,8 +327,19 @@ class CheckpointDir:
 
 
 def check_root(root: str | os.PathLike) -> str:
-    """A checkpoint root as jobs on any node receive it (a local path made absolute, since
-    a worker's folder is not the driver's); ValueError if it cannot hold checkpoints."""
+    """A checkpoint root as jobs on any node receive it.
+
+    A local path is made absolute, since a worker's folder is not the driver's.
+
+    Args:
+      root: a folder or a URI.
+
+    Returns:
+      The root, as a string.
+
+    Raises:
+      ValueError: if it cannot hold checkpoints.
+    """
     if is_uri(root):
         filesystem(str(root))  # an unknown scheme, or one whose library is missing
         return str(root)

@@ -47,13 +47,26 @@ class Agent(NamedTuple):
 
 
 def fast_compile() -> bool:
-    """``BIRIS_FAST_COMPILE=1``: compile at XLA optimisation level 0 (about 5x faster to
-    compile, slower to run at full size). Meant for tests and smoke runs."""
+    """Whether ``BIRIS_FAST_COMPILE=1`` is set: compile at XLA optimisation level 0.
+
+    About 5x faster to compile, slower to run at full size; meant for tests and smoke runs.
+
+    Returns:
+      True when the variable is 1.
+    """
     return os.environ.get("BIRIS_FAST_COMPILE", "") not in ("", "0")
 
 
 def jit(fn, **kwargs):
-    """``jax.jit`` with the compile options chosen by ``fast_compile()``."""
+    """``jax.jit`` with the compile options chosen by ``fast_compile()``.
+
+    Args:
+      fn: the function.
+      **kwargs: passed to ``jax.jit`` (``static_argnames=``, ``donate_argnums=``, ...).
+
+    Returns:
+      The compiled function.
+    """
     if fast_compile():
         kwargs["compiler_options"] = {"xla_backend_optimization_level": 0}
     return jax.jit(fn, **kwargs)

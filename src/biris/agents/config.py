@@ -24,9 +24,11 @@ from biris._checks import F32_MAX, MAX_LR, check_int, check_real
 from biris.errors import InputError
 
 DEFAULT_BIRIS_ALPHA = 0.05
+"""The alpha of ``table2_configs``: the paper found 0.01, 0.05 and 0.1 alike (TD3)."""
 BirisSpace = Literal["action", "pre-tanh"]
 """Where SAC+BIRIS clips its densities (``ExperimentConfig.biris_space``)."""
 BIRIS_SPACES = get_args(BirisSpace)
+"""The values of ``BirisSpace``: ``"action"`` (the paper's formula) and ``"pre-tanh"``."""
 PAPER_TASKS = (
     "Ant-v5",
     "HalfCheetah-v5",
@@ -65,9 +67,20 @@ _ALGO_DEFAULTS = {
 
 
 def default_warmup(algo: str, steps: int, batch_size: int) -> int:
-    """The warm-up when none is given: Tianshou's (10k random steps for SAC, 25k for TD3),
-    or 10% of the run if that is less, but at least one batch. A run of 1M steps keeps
-    Tianshou's; one of 20k steps learns after 2k."""
+    """The warm-up when none is given.
+
+    Tianshou's (10k random steps for SAC, 25k for TD3), or 10% of the run if that is less,
+    but at least one batch. A run of 1M steps keeps Tianshou's; one of 20k steps learns
+    after 2k.
+
+    Args:
+      algo: ``"sac"`` or ``"td3"``.
+      steps: environment steps per seed.
+      batch_size: transitions per gradient step.
+
+    Returns:
+      The number of uniform random steps before learning starts.
+    """
     tianshou = _ALGO_DEFAULTS[algo]["warmup"]
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         return tianshou  # validate() names the bad --steps
@@ -283,12 +296,30 @@ class ExperimentConfig:
 
 
 def make_config(algo: str, replay: str = "uniform", biris_alpha: float = 0.0, **fields):
-    """The config of one {sac, td3} x {uniform, per} x {BIRIS alpha or off} combination."""
+    """The config of one {sac, td3} x {uniform, per} x {BIRIS alpha or off} combination.
+
+    Args:
+      algo: ``"sac"`` or ``"td3"``.
+      replay: ``"uniform"`` or ``"per"``.
+      biris_alpha: the BIRIS weight (0: off).
+      **fields: any other ``ExperimentConfig`` field.
+
+    Returns:
+      The ``ExperimentConfig`` (``validate()`` checks its fields).
+    """
     return ExperimentConfig(algo=algo, replay=replay, biris_alpha=biris_alpha, **fields)
 
 
 def table2_configs(biris_alpha: float = DEFAULT_BIRIS_ALPHA, **fields) -> list[ExperimentConfig]:
-    """Table 2's six rows: SAC, SAC+PER, SAC+BIRIS, TD3, TD3+PER, TD3+BIRIS."""
+    """Table 2's six rows: SAC, SAC+PER, SAC+BIRIS, TD3, TD3+PER, TD3+BIRIS.
+
+    Args:
+      biris_alpha: the alpha of the +BIRIS rows.
+      **fields: any other ``ExperimentConfig`` field, for every row.
+
+    Returns:
+      The six configs, in Table 2's order.
+    """
     rows = []
     for algo in ("sac", "td3"):
         rows.append(make_config(algo, "uniform", 0.0, **fields))
@@ -298,7 +329,15 @@ def table2_configs(biris_alpha: float = DEFAULT_BIRIS_ALPHA, **fields) -> list[E
 
 
 def all_combinations(biris_alpha: float = DEFAULT_BIRIS_ALPHA, **fields):
-    """All eight {sac, td3} x {uniform, per} x {off, BIRIS} configs."""
+    """All eight {sac, td3} x {uniform, per} x {off, BIRIS} configs.
+
+    Args:
+      biris_alpha: the alpha of the BIRIS configs.
+      **fields: any other ``ExperimentConfig`` field, for every config.
+
+    Returns:
+      The eight configs.
+    """
     return [
         make_config(a, r, b, **fields)
         for a in ("sac", "td3")

@@ -23,9 +23,18 @@ from biris.agents.training import NonFiniteLossError, Trainer
 from biris.errors import InputError
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
+"""A progress callback: ``progress(fraction done, message)``."""
 
 
 def has_checkpoint(checkpoint_dir: str | os.PathLike | None) -> bool:
+    """Whether ``checkpoint_dir`` holds a checkpoint to resume from.
+
+    Args:
+      checkpoint_dir: a folder or URI, or None.
+
+    Returns:
+      False for None or a folder without one.
+    """
     return checkpoint_dir is not None and CheckpointDir(checkpoint_dir).exists()
 
 
@@ -38,10 +47,16 @@ def make_trainer(
 ) -> Trainer:
     """The trainer of ``cfg``, or the one saved in ``checkpoint_dir``.
 
-    ``resume``: True continues the run saved in ``checkpoint_dir`` (its config is used,
-    not ``cfg``); False starts afresh; None (the default) resumes where a checkpoint
-    exists. ``trainer_kwargs`` go to ``Trainer`` (``progress`` for its own progress line,
-    ``tensorboard_dir``).
+    Args:
+      cfg: the run's config.
+      checkpoint_dir: where checkpoints are written and read (a folder or a URI), or None.
+      resume: True continues the run saved in ``checkpoint_dir`` (its config is used, not
+        ``cfg``); False starts afresh; None resumes where a checkpoint exists.
+      **trainer_kwargs: passed to ``Trainer`` (``progress`` for its own progress line,
+        ``tensorboard_dir``).
+
+    Returns:
+      The ``Trainer``, at step 0 or at the checkpoint's step.
     """
     if resume and checkpoint_dir is None:
         raise InputError("resuming needs a checkpoint folder (--checkpoint-dir)")
@@ -51,8 +66,16 @@ def make_trainer(
 
 
 def train_to_end(trainer: Trainer, progress: Progress | None = None) -> RunResult:
-    """Train to the config's last step; ``progress(fraction, message)``, if given, is
-    called after each chunk of steps (1/200 of the run, at least 1000 steps)."""
+    """Train to the config's last step.
+
+    Args:
+      trainer: the trainer.
+      progress: called as ``progress(fraction, message)`` after each chunk of steps (1/200
+        of the run, at least 1000 steps).
+
+    Returns:
+      The ``RunResult``.
+    """
     cfg = trainer.cfg
     chunk = max(1000, cfg.steps // 200)
     start, start_step = time.perf_counter(), trainer.step
@@ -86,7 +109,19 @@ def run_training(
     progress: Progress | None = None,
     **trainer_kwargs,
 ) -> RunResult:
-    """``make_trainer`` then ``train_to_end``: a run of ``cfg`` from start (or its last
-    checkpoint) to end."""
+    """``make_trainer`` then ``train_to_end``: ``cfg`` from start (or its checkpoint) to end.
+
+    The one driver of a run: ``biris train`` and a sweep's mujoco jobs both go through it.
+
+    Args:
+      cfg: the run's config.
+      checkpoint_dir: as in ``make_trainer``.
+      resume: as in ``make_trainer``.
+      progress: as in ``train_to_end``.
+      **trainer_kwargs: passed to ``Trainer``.
+
+    Returns:
+      The ``RunResult``.
+    """
     trainer = make_trainer(cfg, checkpoint_dir=checkpoint_dir, resume=resume, **trainer_kwargs)
     return train_to_end(trainer, progress)

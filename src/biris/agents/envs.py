@@ -16,6 +16,8 @@ from biris.errors import InputError
 
 @dataclass(frozen=True)
 class TaskSpec:
+    """A task's id, observation and action dimensions, and action bounds."""
+
     env_id: str
     obs_dim: int
     act_dim: int
@@ -35,8 +37,14 @@ run: the training env and the test envs)."""
 
 
 def mujoco_warning(message: str) -> None:
-    """MuJoCo's warning handler while biris makes envs: every warning but the known ones
-    goes to stderr (and none to a log file in the working folder)."""
+    """MuJoCo's warning handler while biris makes envs.
+
+    Every warning but the known ones goes to stderr (and none to a log file in the working
+    folder).
+
+    Args:
+      message: MuJoCo's warning.
+    """
     if not message.startswith(KNOWN_MODEL_WARNINGS):
         print(f"WARNING (MuJoCo): {message}", file=sys.stderr)
 
@@ -50,6 +58,17 @@ def _install_mujoco_warning_handler() -> None:
 
 
 def make_env(env_id: str) -> gym.Env:
+    """``gymnasium.make(env_id)``, with MuJoCo's known warnings kept quiet.
+
+    Args:
+      env_id: a registered Gymnasium task id.
+
+    Returns:
+      The env.
+
+    Raises:
+      InputError: for an id Gymnasium does not know.
+    """
     _install_mujoco_warning_handler()
     try:
         return gym.make(env_id)
@@ -61,8 +80,16 @@ def make_env(env_id: str) -> gym.Env:
 
 
 def build_env(env_id: str, env_fn=None, wrappers=()) -> gym.Env:
-    """A training or test env: ``env_fn()`` (a factory of one's own) or the registered
-    ``env_id``, then each of ``wrappers`` (callables ``env -> env``, e.g. gymnasium's)."""
+    """A training or test env: ``env_fn()`` or the registered ``env_id``, then each wrapper.
+
+    Args:
+      env_id: a registered Gymnasium task id (used when ``env_fn`` is None).
+      env_fn: a factory of one's own env, or None.
+      wrappers: callables ``env -> env`` (e.g. gymnasium's), applied in order.
+
+    Returns:
+      The env.
+    """
     if env_fn is None:
         env = make_env(env_id)
     else:
@@ -79,7 +106,14 @@ def build_env(env_id: str, env_fn=None, wrappers=()) -> gym.Env:
 
 
 def task_spec(env_id: str) -> TaskSpec:
-    """Check the task exists and has Box observation and action spaces with finite bounds."""
+    """Check the task exists and has Box observation and action spaces with finite bounds.
+
+    Args:
+      env_id: a registered Gymnasium task id.
+
+    Returns:
+      Its ``TaskSpec``.
+    """
     env = make_env(env_id)
     try:
         return env_spec(env, env_id)
@@ -88,8 +122,15 @@ def task_spec(env_id: str) -> TaskSpec:
 
 
 def env_spec(env: gym.Env, env_id: str) -> TaskSpec:
-    """The dimensions and action bounds of ``env`` (named ``env_id`` in errors), which
-    must have a 1-D Box observation space and a bounded 1-D Box action space."""
+    """The dimensions and action bounds of ``env``.
+
+    Args:
+      env: an env with a 1-D Box observation space and a bounded 1-D Box action space.
+      env_id: names it in errors.
+
+    Returns:
+      Its ``TaskSpec``.
+    """
     obs_space, act_space = env.observation_space, env.action_space
     if not isinstance(act_space, gym.spaces.Box):
         raise InputError(
@@ -112,6 +153,14 @@ def _mujoco_data(env):
 
 
 def supports_snapshot(env) -> bool:
+    """Whether ``snapshot`` can save ``env``'s state (a MuJoCo task).
+
+    Args:
+      env: the env.
+
+    Returns:
+      True for an env with MuJoCo data.
+    """
     return _mujoco_data(env) is not None
 
 
@@ -145,11 +194,18 @@ def _array_fields(data) -> dict[str, np.ndarray]:
 
 
 def snapshot(env) -> dict:
-    """Everything a MuJoCo task needs to continue bit for bit, as arrays and scalars: every
-    MjData array whose size the model fixes (qpos, qvel, the warm start, and the kinematics
-    left by the last mj_step, which the tasks read: qpos/qvel alone are not enough), the
-    task's RNG state and the time limit's step count. The arena (contacts, constraint
-    rows) is left out: every mj_step rebuilds it.
+    """Everything a MuJoCo task needs to continue bit for bit, as arrays and scalars.
+
+    Every MjData array whose size the model fixes (qpos, qvel, the warm start, and the
+    kinematics left by the last mj_step, which the tasks read: qpos/qvel alone are not
+    enough), the task's RNG state and the time limit's step count. The arena (contacts,
+    constraint rows) is left out: every mj_step rebuilds it.
+
+    Args:
+      env: a MuJoCo env made by ``make_env``.
+
+    Returns:
+      The snapshot, a dict of arrays and scalars.
     """
     import mujoco
 
@@ -175,7 +231,13 @@ def snapshot(env) -> dict:
 def restore(env, snap: dict) -> None:
     """Put ``env`` (made by ``make_env`` and reset once) into the snapshot's state.
 
-    ValueError if the snapshot does not fit the task (another task, another MuJoCo)."""
+    Args:
+      env: the env.
+      snap: what ``snapshot`` returned.
+
+    Raises:
+      ValueError: if the snapshot does not fit the task (another task, another MuJoCo).
+    """
     import mujoco
 
     if snap.get("mujoco") != mujoco.__version__:

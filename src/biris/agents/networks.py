@@ -38,6 +38,8 @@ class TorchDense(nn.Module):
 
 
 class MLP(nn.Module):
+    """ReLU layers of the given widths, PyTorch's default initialisation (``TorchDense``)."""
+
     hidden: Sequence[int]
 
     @nn.compact
@@ -84,12 +86,31 @@ class Critic(nn.Module):
 
 
 def init_ensemble(module: nn.Module, key, n: int, *example):
-    """Parameters of ``n`` independent copies of ``module``, stacked on a leading axis."""
+    """Parameters of ``n`` independent copies of ``module``, stacked on a leading axis.
+
+    Args:
+      module: the flax module.
+      key: a JAX PRNG key.
+      n: the number of copies.
+      *example: example inputs for ``module.init``.
+
+    Returns:
+      The stacked parameters.
+    """
     return jax.vmap(lambda k: module.init(k, *example))(jax.random.split(key, n))
 
 
 def polyak(target, online, tau: float):
-    """``target <- (1 - tau) target + tau online``, leaf by leaf."""
+    """``target <- (1 - tau) target + tau online``, leaf by leaf.
+
+    Args:
+      target: the target parameters.
+      online: the online parameters, same structure.
+      tau: the Polyak rate, in (0, 1].
+
+    Returns:
+      The new target parameters.
+    """
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
 
 
@@ -110,6 +131,14 @@ def tanh_gaussian_sample(mean, log_std, key):
     """``a = tanh(u)``, ``u ~ N(mean, exp(log_std)^2)``, and ``log pi(a|s)`` in action space.
 
     ``log pi(a) = log N(u) - sum log(1 - tanh(u)^2)`` (change of variables).
+
+    Args:
+      mean: the Gaussian's mean, shape ``(..., d)``.
+      log_std: its log standard deviation, same shape.
+      key: a JAX PRNG key.
+
+    Returns:
+      ``(action, log_prob)``: shapes ``(..., d)`` and ``(...)``.
     """
     u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape, mean.dtype)
     logp = _normal_logp(u, mean, log_std) - jnp.sum(_log_one_minus_tanh_sq(u), axis=-1)
@@ -126,31 +155,73 @@ def tanh_gaussian_log_prob(mean, log_std, action):
 
     Inverts the tanh (``u = atanh(a)``, with ``|a|`` clipped to ``ACTION_CLIP``); the same
     action space as ``tanh_gaussian_sample``, so the two agree on an unsaturated action.
+
+    Args:
+      mean: the Gaussian's mean, shape ``(..., d)``.
+      log_std: its log standard deviation, same shape.
+      action: the stored action.
+
+    Returns:
+      The log-density on the box, shape ``(...)``.
     """
     u = _stored_u(action)
     return _normal_logp(u, mean, log_std) - jnp.sum(_log_one_minus_tanh_sq(u), axis=-1)
 
 
 def pre_tanh_log_prob(mean, log_std, action):
-    """``log N(u; mean, std^2)`` of ``u = atanh(a)``: ``tanh_gaussian_log_prob`` without the
-    tanh Jacobian, i.e. ``tanh_gaussian_log_prob(...) + tanh_log_det(action)``."""
+    """``log N(u; mean, std^2)`` of ``u = atanh(a)``: the tanh-Gaussian without its Jacobian.
+
+    That is ``tanh_gaussian_log_prob(...) + tanh_log_det(action)``.
+
+    Args:
+      mean: the Gaussian's mean, shape ``(..., d)``.
+      log_std: its log standard deviation, same shape.
+      action: the stored action in (-1, 1)^d.
+
+    Returns:
+      The log-density of ``u``, shape ``(...)``.
+    """
     u = _stored_u(action)
     return _normal_logp(u, mean, log_std)
 
 
 def tanh_log_det(action):
-    """``sum_i log(1 - a_i^2)``: the log-Jacobian ``log |da/du|`` of ``a = tanh(u)`` at a
-    stored action (``|a|`` clipped to ``ACTION_CLIP``). A density on the box plus this is the
-    density of ``u``."""
+    """``sum_i log(1 - a_i^2)``: ``log |da/du|`` of ``a = tanh(u)`` at a stored action.
+
+    ``|a|`` is clipped to ``ACTION_CLIP``. A density on the box plus this is the density of
+    ``u``.
+
+    Args:
+      action: the stored action, shape ``(..., d)``.
+
+    Returns:
+      The log-determinant, shape ``(...)``.
+    """
     u = _stored_u(action)
     return jnp.sum(_log_one_minus_tanh_sq(u), axis=-1)
 
 
 def gaussian_log_density(action, mean, sigma: float):
-    """``log N(a; mean, sigma^2 I)``, summed over the action axis (TD3's behaviour policy)."""
+    """``log N(a; mean, sigma^2 I)``, summed over the action axis (TD3's behaviour policy).
+
+    Args:
+      action: the actions, shape ``(..., d)``.
+      mean: the means, same shape.
+      sigma: the standard deviation, > 0.
+
+    Returns:
+      The log-density, shape ``(...)``.
+    """
     return _normal_logp(action, mean, jnp.full_like(mean, math.log(sigma)))
 
 
 def uniform_log_density(act_dim: int) -> float:
-    """``log`` of the uniform density on ``[-1, 1]^d``: the random warm-up's behaviour policy."""
+    """``log`` of the uniform density on ``[-1, 1]^d``: the random warm-up's behaviour policy.
+
+    Args:
+      act_dim: d.
+
+    Returns:
+      ``-d log 2``.
+    """
     return -act_dim * math.log(2.0)

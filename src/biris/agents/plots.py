@@ -16,8 +16,14 @@ def plot_curves(
     metric: str = "return_mean",
     labels: list[str] | None = None,
 ):
-    """Write a PNG with one panel per task and one line (+-1 std over seeds) per config
-    (labelled by ``labels``, default the config names)."""
+    """Write a PNG with one panel per task and one line (+-1 std over seeds) per config.
+
+    Args:
+      results: the runs.
+      path: the PNG file.
+      metric: the evaluation field plotted (``EVAL_FIELDS``).
+      labels: one label per run (default: the config names).
+    """
     if labels is None:
         labels = [r.config.name for r in results]
     envs = list(dict.fromkeys(r.config.env for r in results))

@@ -26,6 +26,7 @@ EVAL_FIELDS = (
     "reuse_error",
     "reuse_error_init",
 )
+"""The figures of every evaluation: returns, the Q values and MC return of the reuse error."""
 
 
 @dataclass
@@ -84,9 +85,18 @@ class RunResult:
 
 
 def diverged_records(info: dict, seeds) -> list[dict]:
-    """The seeds of a mujoco job that stopped on a NaN or infinite loss: one entry per
-    stop, its ``seeds`` those it stopped. Jobs recorded before seeds could stop singly hold
-    one entry (a dict, not a list), which stopped every seed of the job (``seeds``)."""
+    """The seeds of a mujoco job that stopped on a NaN or infinite loss.
+
+    One entry per stop, its ``seeds`` those it stopped. Jobs recorded before seeds could
+    stop singly hold one entry (a dict, not a list), which stopped every seed of the job.
+
+    Args:
+      info: the job's stored info.
+      seeds: the job's seeds.
+
+    Returns:
+      The entries, each with ``seeds``, ``step``, the loss and its value.
+    """
     d = info.get("diverged")
     if not d:
         return []
@@ -96,7 +106,14 @@ def diverged_records(info: dict, seeds) -> list[dict]:
 
 
 def diverged_text(d: dict) -> str:
-    """One line for a seed recorded as diverged (an entry of ``diverged_records``)."""
+    """One line for a seed recorded as diverged (an entry of ``diverged_records``).
+
+    Args:
+      d: the entry.
+
+    Returns:
+      The line, e.g. ``seed 3 at step 41000 (actor loss nan)``.
+    """
     kept = (
         f"evaluations to step {d['last_eval']} kept"
         if d.get("last_eval") is not None

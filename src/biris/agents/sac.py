@@ -40,6 +40,10 @@ from biris.regularizers import biris_loss, sac_log_ratio, state_biris_penalty
 
 @struct.dataclass
 class SACState:
+    """SAC's training state, one pytree: actor, twin critics and their targets, log of the
+    entropy coefficient, and the three optimiser states.
+    """
+
     actor: dict
     critic: dict  # twin critics, stacked on axis 0
     target_critic: dict
@@ -50,9 +54,21 @@ class SACState:
 
 
 def sac_biris_log_densities(mean, log_std, action, behavior_logp, space: str):
-    """``(log pi(a|s), log pi_hat(a|s))`` of stored actions in the space SAC+BIRIS clips in:
-    on the box (``"action"``), or both moved to ``u = atanh(a)`` by the same Jacobian
-    (``"pre-tanh"``)."""
+    """``(log pi(a|s), log pi_hat(a|s))`` of stored actions in the space SAC+BIRIS clips in.
+
+    On the box (``"action"``, the paper's formula), or both moved to ``u = atanh(a)`` by the
+    same Jacobian (``"pre-tanh"``).
+
+    Args:
+      mean: the actor's Gaussian mean at the stored states, shape ``(B, d)``.
+      log_std: its log standard deviation, same shape.
+      action: the stored actions.
+      behavior_logp: the stored ``log pi_hat(a|s)`` on the box, shape ``(B,)``.
+      space: ``"action"`` or ``"pre-tanh"``.
+
+    Returns:
+      ``(log pi, log pi_hat)``, each of shape ``(B,)``.
+    """
     if space == "action":
         return tanh_gaussian_log_prob(mean, log_std, action), behavior_logp
     return pre_tanh_log_prob(mean, log_std, action), behavior_logp + tanh_log_det(action)
@@ -68,9 +84,19 @@ def make_sac_losses(
 ):
     """The three pure SAC losses ``(critic_loss, actor_loss, alpha_loss)``.
 
-    ``actor_apply(params, obs) -> (mean, log_std)``; ``critic_apply(params, obs, action) -> (B,)``
-    for one critic (ensembles are vmapped here). Each loss returns ``(loss, aux)``. The
-    actor loss adds ``biris.alpha * L_BR`` when ``biris.alpha > 0`` (Sec. 4.3).
+    Each loss returns ``(loss, aux)``. The actor loss adds ``biris.alpha * L_BR`` (eq. (20)
+    of the paper) when ``biris.alpha > 0``, with the ratio of ``sac_log_ratio``.
+
+    Args:
+      actor_apply: ``actor_apply(params, obs) -> (mean, log_std)``.
+      critic_apply: ``critic_apply(params, obs, action) -> (B,)`` for one critic
+        (ensembles are vmapped here).
+      act_dim: the action dimension (the target entropy is ``-act_dim``).
+      gamma: the discount.
+      biris: the BIRIS settings (``NO_BIRIS``: off).
+
+    Returns:
+      ``(critic_loss, actor_loss, alpha_loss)``.
     """
     biris_alpha = biris.alpha
     target_entropy = -float(act_dim)
@@ -113,7 +139,16 @@ def make_sac_losses(
 
 
 def make_sac(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
-    """SAC as pure functions of one ``SACState`` (see ``biris.agents.common.Agent``)."""
+    """SAC as pure functions of one ``SACState`` (see ``biris.agents.common.Agent``).
+
+    Args:
+      cfg: the run's config (resolved here).
+      obs_dim: the observation dimension.
+      act_dim: the action dimension.
+
+    Returns:
+      The ``Agent``.
+    """
     cfg = cfg.resolve()
     actor_net = GaussianActor(cfg.hidden, act_dim)
     critic_net = Critic(cfg.hidden)

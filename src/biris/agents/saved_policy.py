@@ -22,11 +22,23 @@ from biris.agents.config import ExperimentConfig
 from biris.errors import InputError
 
 FORMAT = "biris-policy"
+"""The format name written in every saved policy; any other file is refused."""
 VERSION = 1
+"""The format version: a saved policy of another version is refused, not guessed at."""
 
 
 def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) -> Path:
-    """Write the actors (a pytree whose leaves have a leading seed axis) atomically."""
+    """Write the actors atomically (msgpack of arrays, with the config and seeds).
+
+    Args:
+      path: the file.
+      cfg: the run's config.
+      seeds: the seeds, one per actor.
+      actor: a pytree whose leaves have a leading seed axis.
+
+    Returns:
+      The path written.
+    """
     path = Path(path)
     header = {
         "format": FORMAT,
@@ -45,7 +57,14 @@ def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) ->
 
 
 def load_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], dict]:
-    """(config, seeds, actor parameters with a leading seed axis) of a saved policy."""
+    """Read a saved policy.
+
+    Args:
+      path: the file written by ``save_policy``.
+
+    Returns:
+      ``(config, seeds, actor parameters with a leading seed axis)``.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"no saved policy at {str(path)!r}")
@@ -69,9 +88,17 @@ def load_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], d
 def evaluate_policy(
     path: str | os.PathLike, episodes: int = 10, env: str | None = None, seed: int = 0
 ) -> np.ndarray:
-    """Test returns, (n_seeds, episodes): each saved actor's deterministic action on
-    ``episodes`` episodes of ``env`` (default: the task it was trained on), the episode
-    starts drawn from ``seed``."""
+    """Test returns of each saved actor's deterministic action.
+
+    Args:
+      path: the file written by ``save_policy``.
+      episodes: test episodes per seed.
+      env: the task (default: the one it was trained on).
+      seed: the seed of the episodes' starts.
+
+    Returns:
+      The returns, shape ``(n_seeds, episodes)``.
+    """
     from biris._checks import check_int
     from biris.agents.envs import make_env, task_spec
     from biris.agents.training import make_agent

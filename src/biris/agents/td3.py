@@ -32,6 +32,10 @@ from biris.regularizers import biris_loss, state_biris_penalty
 
 @struct.dataclass
 class TD3State:
+    """TD3's training state, one pytree: actor, twin critics, their targets and the two
+    optimiser states.
+    """
+
     actor: dict
     target_actor: dict
     critic: dict  # twin critics, stacked on axis 0
@@ -51,9 +55,20 @@ def make_td3_losses(
 ):
     """The two pure TD3 losses ``(critic_loss, actor_loss)``, each returning ``(loss, aux)``.
 
-    ``actor_apply(params, obs) -> action``; ``critic_apply(params, obs, action) -> (B,)``.
     The target action gets ``policy_noise`` clipped at ``noise_clip``; the actor loss adds
-    ``biris.alpha * L_BR`` with the Gaussian ratio of width ``biris.sigma`` (Sec. 4.3).
+    ``biris.alpha * L_BR`` (eq. (20) of the paper) with the Gaussian ratio of width
+    ``biris.sigma``.
+
+    Args:
+      actor_apply: ``actor_apply(params, obs) -> action``.
+      critic_apply: ``critic_apply(params, obs, action) -> (B,)``.
+      gamma: the discount.
+      policy_noise: the std of the target policy smoothing noise.
+      noise_clip: the smoothing noise is clipped to +-noise_clip.
+      biris: the BIRIS settings (``NO_BIRIS``: off).
+
+    Returns:
+      ``(critic_loss, actor_loss)``.
     """
     biris_alpha = biris.alpha
     ensemble = jax.vmap(critic_apply, (0, None, None))
@@ -88,7 +103,16 @@ def make_td3_losses(
 
 
 def make_td3(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
-    """TD3 as pure functions of one ``TD3State`` (see ``biris.agents.common.Agent``)."""
+    """TD3 as pure functions of one ``TD3State`` (see ``biris.agents.common.Agent``).
+
+    Args:
+      cfg: the run's config (resolved here).
+      obs_dim: the observation dimension.
+      act_dim: the action dimension.
+
+    Returns:
+      The ``Agent``.
+    """
     cfg = cfg.resolve()
     actor_net = DeterministicActor(cfg.hidden, act_dim)
     critic_net = Critic(cfg.hidden)

@@ -84,6 +84,16 @@ class NonFiniteLossError(FloatingPointError):
 
 
 def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
+    """The ``Agent`` of ``cfg``'s algorithm.
+
+    Args:
+      cfg: the run's config.
+      obs_dim: the observation dimension.
+      act_dim: the action dimension.
+
+    Returns:
+      ``make_sac`` or ``make_td3`` of it.
+    """
     return (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
 
 
@@ -723,6 +733,11 @@ class Trainer:
             self.progress(self.step)
 
     def result(self) -> RunResult:
+        """The run so far as plain data: config, seeds, evaluation curves, divergences, speed.
+
+        Returns:
+          The ``RunResult``.
+        """
         curves = {
             k: (np.stack(v, axis=1) if v else np.zeros((self.cfg.seeds, 0)))
             for k, v in self.curves.items()
@@ -740,5 +755,13 @@ class Trainer:
 
 
 def train(cfg: ExperimentConfig, **kwargs) -> RunResult:
-    """Train ``cfg`` to the end (``kwargs`` as for ``Trainer``)."""
+    """Train ``cfg`` to the end.
+
+    Args:
+      cfg: the run's config.
+      **kwargs: passed to ``Trainer``.
+
+    Returns:
+      The ``RunResult``.
+    """
     return Trainer(cfg, **kwargs).run()

@@ -31,10 +31,12 @@ class SumTree:
 
     @property
     def total(self) -> float:
+        """The sum of every leaf: the normaliser of ``P(i)``."""
         return float(self.sums[1])
 
     @property
     def min(self) -> float:
+        """The smallest leaf: the largest importance weight's denominator."""
         return float(self.mins[1])
 
     def __getitem__(self, indices) -> np.ndarray:
@@ -118,6 +120,19 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         self.max_priority = 1.0
 
     def add(self, obs, action, reward, next_obs, terminated, behavior_logp) -> int:
+        """Store one transition with the largest priority seen so far (so it is sampled soon).
+
+        Args:
+          obs: the observation the action was taken in.
+          action: the action.
+          reward: the reward.
+          next_obs: the next observation.
+          terminated: whether the episode ended in a terminal state (not a truncation).
+          behavior_logp: ``log pi_hat(a|s)`` of the action, when it was taken.
+
+        Returns:
+          The slot it went to.
+        """
         i = super().add(obs, action, reward, next_obs, terminated, behavior_logp)
         self.tree.update([i], [self.max_priority])
         return i
@@ -148,6 +163,11 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         }
 
     def load_state_dict(self, state: dict) -> None:
+        """Put back a state of ``state_dict``, priorities and exponents included.
+
+        Args:
+          state: what ``state_dict`` returned (checked before anything is changed).
+        """
         super().load_state_dict(state)  # checks the priorities and exponents too
         self.tree.set_leaves(state["priorities"])
         for name in ("alpha", "beta", "eps", "max_priority"):

@@ -58,6 +58,7 @@ class ReplayBuffer:
 
     @property
     def nbytes(self) -> int:
+        """Bytes held by the storage arrays (allocated for the full capacity)."""
         fields = (self.obs, self.next_obs, self.action, self.reward, self.terminated)
         return sum(a.nbytes for a in fields) + self.behavior_logp.nbytes
 
@@ -75,6 +76,14 @@ class ReplayBuffer:
         return i
 
     def gather(self, indices: np.ndarray) -> Transition:
+        """The transitions at ``indices``, as one batch.
+
+        Args:
+          indices: slots, an integer array.
+
+        Returns:
+          A ``Transition`` of arrays with a leading axis of ``len(indices)``.
+        """
         return Transition(
             self.obs[indices],
             self.action[indices],

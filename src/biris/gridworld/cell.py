@@ -21,11 +21,16 @@ from biris.gridworld.mdp import GridMDP, build_mdp
 from biris.theory.bounds import theorem4_bound
 
 Init = Literal["torch", "flax"]
+"""The CNN's initialisation: PyTorch's default (the paper's) or flax's."""
 INITS: tuple[str, ...] = ("torch", "flax")
+"""The values of ``Init``."""
 
 Estimator = Literal["is", "wis"]
+"""The estimator a method trains and is judged with: ``"is"`` or ``"wis"``."""
 ESTIMATORS: tuple[str, ...] = ("is", "wis")
+"""The values of ``Estimator``."""
 SAMPLERS: tuple[str, ...] = ("tables", "env")
+"""Where buffers are sampled from: the enumerated ``"tables"`` or the real gymnasium ``"env"``."""
 
 
 @dataclass(frozen=True)
@@ -47,7 +52,19 @@ class Method:
 
 
 def paper_methods(alpha: float = 0.1, lr: float = 1e-4, steps: int = 20) -> tuple[Method, ...]:
-    """PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS with the paper's code defaults."""
+    """PG+IS, PG+WIS, PG+IS+BIRIS, PG+WIS+BIRIS with the paper's code defaults.
+
+    The four rows of Table 1; the defaults (alpha 0.1, Adam lr 1e-4, 20 full-batch steps)
+    are those of the public MiniGrid script, ``MiniGrid/main.py`` of yingchengyang/BIRIS.
+
+    Args:
+      alpha: the BIRIS weight of the +BIRIS methods, >= 0.
+      lr: Adam's learning rate.
+      steps: full-batch gradient steps on the buffer.
+
+    Returns:
+      The four ``Method`` objects, in Table 1's order.
+    """
     check_real("alpha", alpha, low=0.0, high=F32_MAX)
     return (
         Method("PG+IS", "is", 0.0, lr, steps),
@@ -92,6 +109,7 @@ class CellResult:
 
     @property
     def reuse_error(self) -> np.ndarray:
+        """``j_hat - j``: the reuse error of every run (Definition 1), (n_methods, n_seeds)."""
         return self.j_hat - self.j
 
     @property
@@ -100,6 +118,17 @@ class CellResult:
         return self.j - self.j_behavior[None, :]
 
     def method_index(self, name: str) -> int:
+        """The row of method ``name`` in the cell's arrays.
+
+        Args:
+          name: a method's name, e.g. ``"PG+IS"``.
+
+        Returns:
+          Its index in ``methods``.
+
+        Raises:
+          KeyError: when the cell has no such method (the message lists them).
+        """
         names = [m.name for m in self.methods]
         if name not in names:
             raise KeyError(f"no method {name!r} in this cell; methods: {names}")
@@ -111,6 +140,13 @@ def task_mdp(task: str, layout_seed: int | None = None) -> GridMDP:
 
     A fixed layout makes tasks whose grid or start is random per reset (e.g. FourRooms)
     enumerable; a task with a fixed grid and start (e.g. DistShift1) needs none.
+
+    Args:
+      task: a MiniGrid task id.
+      layout_seed: the reset seed whose layout and start are used (None: the task's own).
+
+    Returns:
+      The ``GridMDP`` (built once, then cached).
     """
     if layout_seed is None:
         return build_mdp(task)
@@ -118,7 +154,19 @@ def task_mdp(task: str, layout_seed: int | None = None) -> GridMDP:
 
 
 def sweep_methods(estimators, alphas, step_counts, lrs, base_lr, base_steps) -> list[Method]:
-    """BIRIS over alpha, and the simpler remedies (fewer steps, smaller lr) without it."""
+    """BIRIS over alpha, and the simpler remedies (fewer steps, smaller lr) without it.
+
+    Args:
+      estimators: ``"is"`` and/or ``"wis"``.
+      alphas: BIRIS weights, each at ``base_lr`` and ``base_steps``.
+      step_counts: fewer gradient steps, at ``base_lr`` without BIRIS.
+      lrs: smaller learning rates, at ``base_steps`` without BIRIS.
+      base_lr: the base Adam learning rate.
+      base_steps: the base number of gradient steps.
+
+    Returns:
+      The methods, named ``"IS+BIRIS a=0.1"``, ``"IS steps=5"``, ``"IS lr=2e-05"``, ...
+    """
     methods = []
     for e in estimators:
         tag = e.upper()
@@ -132,7 +180,15 @@ def sweep_methods(estimators, alphas, step_counts, lrs, base_lr, base_steps) -> 
 
 
 def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
-    """Unknown or non-enumerable tasks fail here, before any training starts."""
+    """Unknown or non-enumerable tasks fail here, before any training starts.
+
+    Args:
+      tasks: MiniGrid task ids.
+      layout_seed: as in ``task_mdp``.
+
+    Returns:
+      The tasks, as a tuple.
+    """
     tasks = tuple(tasks)
     if not tasks:
         raise InputError("tasks must list at least one task")
@@ -144,6 +200,14 @@ def check_tasks(tasks, layout_seed: int | None = None) -> tuple[str, ...]:
 
 
 def check_seeds(seeds) -> tuple[int, ...]:
+    """Check a list of seeds: at least one, each an int in [0, 2**31).
+
+    Args:
+      seeds: the seeds.
+
+    Returns:
+      The seeds, as a tuple of ints.
+    """
     seeds = tuple(check_int("seed", s, minimum=0) for s in seeds)
     if not seeds:
         raise InputError("seeds must list at least one seed")
@@ -164,8 +228,22 @@ def check_cell(
     checkpoints: Sequence[int] | None = None,
     layout_seed: int | None = None,
 ) -> dict:
-    """Every argument of a cell checked (``task`` None: not checked, e.g. when a prepared
-    cell already holds it); returns them normalised (tuples, ints, floats)."""
+    """Every argument of a cell checked, before any work.
+
+    Args:
+      task: the task id (None: not checked, e.g. when a prepared cell already holds it).
+      m: the buffer size (>= 2).
+      seeds: the seeds.
+      methods: the ``Method`` objects (distinct names).
+      init: ``"torch"`` or ``"flax"``.
+      sampler: ``"tables"`` or ``"env"``.
+      delta: Theorem 4's failure probability, in (0, 1).
+      checkpoints: optional increasing step counts.
+      layout_seed: as in ``task_mdp``.
+
+    Returns:
+      The arguments normalised (tuples, ints, floats), by name.
+    """
     m = check_int("m", m, minimum=2)
     seeds = check_seeds(seeds)
     methods = tuple(methods)

@@ -53,7 +53,15 @@ def _xlogy_ratio(p, q):
 
 
 def state_kl(pi, pi_hat):
-    """Per-state ``KL(pi(.|s) || pi_hat(.|s))``, shape (S,). ``inf`` where pi_hat misses pi."""
+    """Per-state ``KL(pi(.|s) || pi_hat(.|s))``, shape (S,). ``inf`` where pi_hat misses pi.
+
+    Args:
+      pi: the policy, shape ``(..., S, A)``.
+      pi_hat: the behaviour policy, broadcasting against it.
+
+    Returns:
+      The KL of each state, shape ``(..., S)``.
+    """
     return jnp.sum(_xlogy_ratio(pi, pi_hat), axis=-1)
 
 
@@ -120,17 +128,25 @@ def exact_evaluation(
 ) -> ExactEvaluation:
     """J(pi), goal probability, trajectory KL to ``pi_hat`` and expected length.
 
-    One forward pass. ``pi`` has shape (S, A) or (..., S, A): a batch of policies
-    passed directly is about 3x faster than ``jax.vmap`` over single ones (which also
-    works). ``pi_hat`` broadcasts against it and may be
-    None. ``trajectory_kl`` is ``E_{tau~pi} sum_t KL(pi(.|s_t) || pi_hat(.|s_t))`` over
-    the steps actually taken (up to and including the step that enters the goal, at
-    most ``max_steps``), i.e. ``KL[p^pi || p^pi_hat]`` over trajectories; it is ``inf``
-    if pi_hat gives probability 0 to an action pi takes in a reachable state.
-    ``discount`` (optional) multiplies the reward of step ``t`` by ``discount ** t``;
-    the other fields are undiscounted. Results have the batch shape of ``pi``.
-    ``state_visits[s]`` is the expected number of steps taken in ``s`` (so the
-    expected visit counts are ``state_visits[:, None] * pi``).
+    One forward pass over t = 0..max_steps-1. ``trajectory_kl`` is
+    ``E_{tau~pi} sum_t KL(pi(.|s_t) || pi_hat(.|s_t))`` over the steps actually taken (up to
+    and including the step that enters the goal, at most ``max_steps``), i.e.
+    ``KL[p^pi || p^pi_hat]`` over trajectories, Theorem 4's ``eps_1``; it is ``inf`` if
+    pi_hat gives probability 0 to an action pi takes in a reachable state.
+    ``state_visits[s]`` is the expected number of steps taken in ``s`` (so the expected
+    visit counts are ``state_visits[:, None] * pi``).
+
+    Args:
+      mdp: the enumerated task.
+      pi: the policy, shape ``(S, A)`` or ``(..., S, A)``: a batch passed directly is about
+        3x faster than ``jax.vmap`` over single ones (which also works).
+      pi_hat: the behaviour policy, broadcasting against ``pi``, or None (no KL).
+      discount: multiplies the reward of step ``t`` by ``discount ** t`` (the other fields
+        are undiscounted); None: undiscounted.
+      unroll: ``lax.scan``'s unroll.
+
+    Returns:
+      An ``ExactEvaluation`` with the batch shape of ``pi``.
     """
     pi = jnp.asarray(pi)
     if not jnp.issubdtype(pi.dtype, jnp.floating):
@@ -166,15 +182,41 @@ def _check_shape(mdp: GridMDP, x, name: str) -> None:
 
 
 def exact_return(mdp: GridMDP, pi, *, discount: float | None = None):
-    """Exact expected (undiscounted unless ``discount``) return J(pi)."""
+    """Exact expected (undiscounted unless ``discount``) return J(pi), eq. (1) of the paper.
+
+    Args:
+      mdp: the enumerated task.
+      pi: the policy, shape ``(..., S, A)``.
+      discount: optional discount of the reward of step ``t``.
+
+    Returns:
+      ``J(pi)``, with the batch shape of ``pi``.
+    """
     return exact_evaluation(mdp, pi, discount=discount).expected_return
 
 
 def goal_probability(mdp: GridMDP, pi):
-    """Probability that pi reaches the goal within ``max_steps`` steps."""
+    """Probability that pi reaches the goal within ``max_steps`` steps.
+
+    Args:
+      mdp: the enumerated task.
+      pi: the policy, shape ``(..., S, A)``.
+
+    Returns:
+      The probability, with the batch shape of ``pi``.
+    """
     return exact_evaluation(mdp, pi).goal_probability
 
 
 def trajectory_kl(mdp: GridMDP, pi, pi_hat):
-    """Exact ``KL[p^pi || p^pi_hat]`` between the trajectory distributions."""
+    """Exact ``KL[p^pi || p^pi_hat]`` between the trajectory distributions (Theorem 4's ``eps_1``).
+
+    Args:
+      mdp: the enumerated task.
+      pi: the policy, shape ``(..., S, A)``.
+      pi_hat: the behaviour policy, broadcasting against it.
+
+    Returns:
+      The KL, with the batch shape of ``pi``.
+    """
     return exact_evaluation(mdp, pi, pi_hat).trajectory_kl

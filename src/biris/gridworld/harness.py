@@ -75,7 +75,15 @@ def _tables(mdp: GridMDP) -> _Tables:
 
 
 def buffer_keys(seeds: Sequence[int], chunk: int) -> jax.Array:
-    """Each seed's key for its chunk ``chunk`` of trajectories (network init uses numpy)."""
+    """Each seed's key for its chunk ``chunk`` of trajectories (network init uses numpy).
+
+    Args:
+      seeds: the seeds.
+      chunk: the chunk's index (0, 1, ...).
+
+    Returns:
+      ``fold_in(fold_in(key(seed), 1), chunk)`` of each seed, stacked.
+    """
     return _buffer_keys(jnp.asarray(seeds, jnp.uint32), chunk)
 
 
@@ -183,6 +191,7 @@ def _train_batch(
 
 
 SAMPLE_CHUNK = 50  # trajectories per sampling call: buffers are prefixes of one stream
+"""Trajectories per sampling call: a seed's buffers are prefixes of one stream of them."""
 
 
 @functools.lru_cache(maxsize=16)
@@ -225,6 +234,17 @@ def prepare_cell(
     trajectories of the seed's stream, so buffers of different sizes are nested and a
     cell alone or inside a grid trains on the same buffers (its numbers then agree to
     within float32 rounding: the grid's arrays have another shape).
+
+    Args:
+      task: the MiniGrid task id.
+      seeds: the seeds (each fixes a network and a buffer).
+      m: the trajectories needed per seed.
+      init: ``"torch"`` or ``"flax"``.
+      sampler: ``"tables"`` (fast) or ``"env"`` (the real gymnasium env).
+      layout_seed: as in ``biris.gridworld.cell.task_mdp``.
+
+    Returns:
+      A ``PreparedCell``.
     """
     seeds = tuple(seeds)
     m_stream = -(-m // SAMPLE_CHUNK) * SAMPLE_CHUNK
@@ -297,13 +317,26 @@ def run_cell(
 ) -> CellResult | list[CellResult]:
     """Run every method on every seed of one (task, m) cell.
 
-    ``prepared`` (from ``prepare_cell`` with at least m trajectories per seed) reuses
-    behaviour networks and buffers across cells of one task: the buffer of size m is the
-    first m trajectories of each seed's stream either way, so the results are the same.
+    The paired design: under one seed every method starts from the same behaviour network
+    and trains on the same buffer. Each trained policy gets its exact J, its J_hat on the
+    buffer it was trained on, and Theorem 4's terms.
 
-    ``checkpoints`` (optional, increasing step counts) returns one CellResult per
-    checkpoint instead, evaluating the same training runs after that many steps; the
-    methods' own ``steps`` are then ignored.
+    Args:
+      task: the MiniGrid task id.
+      m: the buffer size (trajectories, >= 2).
+      seeds: the seeds.
+      methods: the recipes (``paper_methods()`` for Table 1).
+      init: ``"torch"`` or ``"flax"``.
+      sampler: ``"tables"`` or ``"env"``.
+      delta: Theorem 4's failure probability, in (0, 1).
+      checkpoints: optional increasing step counts: the same training runs are evaluated
+        after that many steps (the methods' own ``steps`` are then ignored).
+      prepared: a ``prepare_cell`` result with at least m trajectories per seed, to reuse
+        networks and buffers across the cells of one task (the results are the same).
+      layout_seed: as in ``biris.gridworld.cell.task_mdp``.
+
+    Returns:
+      A ``CellResult``, or with ``checkpoints`` one per checkpoint.
     """
     args = check_cell(
         None if prepared is not None else task,

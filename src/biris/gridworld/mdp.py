@@ -31,6 +31,7 @@ __all__ = [
 ]
 
 SUPPORTED_TASKS: tuple[str, ...] = PAPER_TABLE1_TASKS
+"""The six Empty tasks of Table 1, checked transition by transition against the real env."""
 
 # Number of extra seeded resets compared with ``reset(seed=seed)``: the grid layout, and
 # (for env classes whose reset logic is not modelled) the start, must be the same in all
@@ -52,7 +53,14 @@ def goal_reward(t, max_steps: int):
     """Reward of entering the goal with the action taken at 0-based step index ``t``.
 
     MiniGrid pays ``1 - 0.9 * step_count / max_steps`` where ``step_count = t + 1`` is the
-    count after the move. Works on Python numbers, numpy and JAX arrays.
+    count after the move.
+
+    Args:
+      t: the step index: a Python number, a numpy or a JAX array.
+      max_steps: the task's step limit.
+
+    Returns:
+      The reward, shaped as ``t``.
     """
     return 1.0 - 0.9 * (t + 1) / max_steps
 
@@ -405,20 +413,22 @@ def build_mdp(
     """Build (and cache) the explicit MDP of a MiniGrid task by driving the real env.
 
     Args:
-        task_id: a gymnasium id; ``SUPPORTED_TASKS`` are checked against the env in the
-            test suite, other deterministic MiniGrid tasks with a fixed grid and a fixed
-            start (e.g. DistShift1) also work. The start of EmptyEnv's random-start tasks
-            is modelled (uniform); any other start that changes between resets is refused.
-        seed: the seed of the ``reset`` used to read the layout.
-        fixed_seed: build the MDP of the single layout and start state that
-            ``reset(seed=seed)`` generates (for tasks such as FourRooms whose layout or
-            start is random). Every episode of the real env must then be reset with this
-            seed.
-        max_states: refuse tasks with more reachable (cell, dir) states.
+      task_id: a gymnasium id; ``SUPPORTED_TASKS`` are checked against the env in the test
+        suite, other deterministic MiniGrid tasks with a fixed grid and a fixed start (e.g.
+        DistShift1) also work. The start of EmptyEnv's random-start tasks is modelled
+        (uniform); any other start that changes between resets is refused.
+      seed: the seed of the ``reset`` used to read the layout.
+      fixed_seed: build the MDP of the single layout and start state that
+        ``reset(seed=seed)`` generates (for tasks such as FourRooms whose layout or start is
+        random). Every episode of the real env must then be reset with this seed.
+      max_states: refuse tasks with more reachable (cell, dir) states.
+
+    Returns:
+      The ``GridMDP``: transition and reward tables, start distribution, state images.
 
     Raises:
-        ValueError: unknown task id (the message lists the supported ids), or a task that
-            cannot be enumerated (the message says why).
+      ValueError: unknown task id (the message lists the supported ids), or a task that
+        cannot be enumerated (the message says why).
     """
     if not isinstance(task_id, str):
         raise _unknown(str(task_id), "task id must be a string")

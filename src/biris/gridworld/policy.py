@@ -101,11 +101,17 @@ def _param_shapes(net: MiniGridCNN):
 def init_params(net: MiniGridCNN, seeds) -> dict:
     """Initial parameters of one network per seed, stacked on a leading axis.
 
-    Drawn with numpy from ``default_rng([seed, 0])``: no compilation (a vmapped
-    ``net.init`` took ~20 s to compile here) and the same network for a seed whether it
-    is initialised alone or in a batch. ``torch``: every weight and bias uniform in
-    +-1/sqrt(fan_in) (PyTorch's default); ``flax``: lecun-normal weights (truncated
-    normal, variance 1/fan_in) and zero biases (flax's default).
+    Drawn with numpy from ``default_rng([seed, 0])``: no compilation and the same network
+    for a seed whether it is initialised alone or in a batch. ``torch``: every weight and
+    bias uniform in +-1/sqrt(fan_in) (PyTorch's default, the public script's network);
+    ``flax``: lecun-normal weights (truncated normal, variance 1/fan_in) and zero biases.
+
+    Args:
+      net: the network (``make_policy``), whose ``initializer`` picks the scheme.
+      seeds: the seeds.
+
+    Returns:
+      The parameters, a pytree whose leaves have a leading axis of ``len(seeds)``.
     """
     shapes = _param_shapes(net)
     leaves, treedef = jax.tree_util.tree_flatten_with_path(shapes)
@@ -138,6 +144,18 @@ _TRUNC_STD = 0.87962566103423978
 
 
 def make_policy(init: Init = "torch", n_actions: int = 7) -> MiniGridCNN:
+    """The CNN policy of the public MiniGrid script, with the given initialisation.
+
+    Conv(16, 2x2)-ReLU-MaxPool(2)-Conv(32, 2x2)-ReLU-Conv(64, 2x2)-ReLU, then
+    Linear(64)-Tanh-Linear(n_actions), on the 7x7x3 image.
+
+    Args:
+      init: ``"torch"`` (PyTorch's default, the paper's) or ``"flax"``.
+      n_actions: the number of actions (MiniGrid: 7).
+
+    Returns:
+      The ``MiniGridCNN`` module.
+    """
     if init not in INITS:
         raise InputError(f"init must be one of {INITS}, got {init!r}")
     return MiniGridCNN(n_actions=n_actions, initializer=init)

@@ -53,11 +53,19 @@ def sample_visit_counts(mdp: GridMDP, pi_hat, m: int, key, *, unroll: int = 4) -
     Each episode starts from ``mdp.init_dist``, takes actions from ``pi_hat``, and ends on
     entering the goal (reward ``1 - 0.9 (t + 1) / max_steps`` for step index ``t``) or
     after ``max_steps`` steps. ``jax.vmap`` over keys and/or policies samples many
-    buffers at once. The same key gives the same sample.
+    buffers at once. The same key gives the same sample. One ``lax.scan`` over the steps
+    emits the flat (state, action) index of every trajectory (a sentinel once it has
+    ended); counts are built once at the end with a single scatter-add.
 
-    Implementation: one ``lax.scan`` over the steps emits the flat (state, action) index
-    of every trajectory (a sentinel once it has ended); counts are built once at the end
-    with a single scatter-add.
+    Args:
+      mdp: the enumerated task.
+      pi_hat: the behaviour policy, shape ``(S, A)``.
+      m: the number of episodes.
+      key: a JAX PRNG key.
+      unroll: ``lax.scan``'s unroll.
+
+    Returns:
+      ``VisitCounts``: per-episode visit counts ``N_i[s, a]``, returns and lengths.
     """
     pi_hat = jnp.asarray(pi_hat, jnp.float32)
     if pi_hat.shape != (mdp.n_states, mdp.n_actions):
@@ -109,14 +117,22 @@ def sample_visit_counts_env(
     *,
     mdp: GridMDP | None = None,
 ) -> VisitCounts:
-    """Sample ``m`` episodes from the REAL gymnasium env (slow path, numpy).
+    """Sample ``m`` episodes from the real gymnasium env (slow path, numpy).
 
-    ``pi_hat`` is either an (S, A) table indexed by the states of ``build_mdp(task_id)``
-    or a callable mapping the ``image`` observation (7, 7, 3) uint8 to the (A,) action
-    probabilities. Counts are indexed by the states of ``mdp`` (default
-    ``build_mdp(task_id)``; pass the MDP for a ``fixed_seed`` one). The env is reset
-    with ``seed`` once and then unseeded (every episode with ``mdp.seed`` if
-    ``mdp.fixed_seed``); actions are drawn from ``numpy.random.default_rng(seed)``.
+    The env is reset with ``seed`` once and then unseeded (every episode with ``mdp.seed``
+    if ``mdp.fixed_seed``); actions are drawn from ``numpy.random.default_rng(seed)``.
+
+    Args:
+      task_id: the MiniGrid task id.
+      pi_hat: an (S, A) table indexed by the states of ``mdp``, or a callable mapping the
+        ``image`` observation (7, 7, 3) uint8 to the (A,) action probabilities.
+      m: the number of episodes.
+      seed: the seed of the first reset and of the action draws.
+      mdp: the MDP whose states index the counts (default ``build_mdp(task_id)``; pass it
+        for a ``fixed_seed`` one).
+
+    Returns:
+      ``VisitCounts``, as ``sample_visit_counts`` gives them.
     """
     import gymnasium as gym
     import minigrid  # noqa: F401

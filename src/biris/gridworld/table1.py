@@ -28,6 +28,7 @@ TASK_LABELS = {
     "MiniGrid-Empty-8x8-v0": "8x8",
     "MiniGrid-Empty-16x16-v0": "16x16",
 }
+"""The column label of each Table 1 task (``"5x5"``, ``"5x5-random"``, ...)."""
 CSV_FIELDS = (
     "task",
     "m",
@@ -56,6 +57,7 @@ CSV_FIELDS = (
     "bound_coverage",
     "delta",
 )
+"""The fields of a ``summarise`` row, the columns of table1.csv."""
 
 
 def _mean_ci(x: np.ndarray, confidence: float, seed: int) -> tuple[float, float, float]:
@@ -65,7 +67,16 @@ def _mean_ci(x: np.ndarray, confidence: float, seed: int) -> tuple[float, float,
 
 
 def summarise(cell: CellResult, confidence: float | None = 0.95, seed: int = 0) -> list[dict]:
-    """One row per method of a cell (the CSV_FIELDS); ``confidence=None``: no CIs (NaN)."""
+    """One row per method of a cell: Table 1's figure with its CI, and Theorem 4's terms.
+
+    Args:
+      cell: the cell's result.
+      confidence: the level of the bootstrap CIs, or None for none (NaN).
+      seed: seed of the bootstrap.
+
+    Returns:
+      One dict of ``CSV_FIELDS`` per method.
+    """
     rows = []
     label = TASK_LABELS.get(cell.task, cell.task)
     for i, mt in enumerate(cell.methods):
@@ -119,11 +130,20 @@ def summarise(cell: CellResult, confidence: float | None = 0.95, seed: int = 0) 
 
 
 def seed_set_rows(cell: CellResult, sets: Sequence[Sequence[int]]) -> list[dict]:
-    """How the relative reuse bias of each method moves between disjoint seed sets of a
-    cell: one row per method with the figure on each set (``"seeds a-b"``), on all of
-    them, the spread (largest minus smallest set) and whether the paper's figure lies
-    within the sets' range; one more row, ``"J(pi_hat)"``, holds the behaviour policy's
-    mean exact return per set (the figure's denominator moves with it)."""
+    """How the relative reuse bias of each method moves between disjoint seed sets of a cell.
+
+    One row per method with the figure on each set (``"seeds a-b"``), on all of them, the
+    spread (largest minus smallest set) and whether the paper's figure lies within the
+    sets' range; one more row, ``"J(pi_hat)"``, holds the behaviour policy's mean exact
+    return per set (the figure's denominator moves with it).
+
+    Args:
+      cell: the cell's result.
+      sets: disjoint lists of the cell's seeds.
+
+    Returns:
+      The rows.
+    """
     pos = {s: k for k, s in enumerate(cell.seeds)}
     idx = [np.array([pos[s] for s in seeds]) for seeds in sets]
     names = [f"seeds {min(seeds)}-{max(seeds)}" for seeds in sets]
@@ -173,8 +193,15 @@ def _cell_text(row: dict) -> str:
 
 
 def paper_layout(rows: Sequence[dict]) -> tuple[list[dict], set[tuple[int, str]]]:
-    """Table 1 in the paper's layout: one row per (m, method), one column per task holding
-    "ours (paper)"; and the (row, column) cells with the lowest |bias| of their m."""
+    """Table 1 in the paper's layout.
+
+    Args:
+      rows: ``summarise`` rows of every cell.
+
+    Returns:
+      ``(table, best)``: one row per (m, method), one column per task holding
+      "ours (paper)"; and the (row, column) cells with the lowest |bias| of their m.
+    """
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     sizes = list(dict.fromkeys(r["m"] for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
@@ -204,6 +231,11 @@ def box_plots(cells: Sequence[CellResult], path: Path, methods: Sequence[str] | 
 
     Whiskers span min to max, the box the quartiles; orange dotted line: median;
     green plus: mean.
+
+    Args:
+      cells: the cells' results.
+      path: the PNG file to write.
+      methods: the methods shown (default: all).
     """
     from matplotlib.patches import Rectangle
 

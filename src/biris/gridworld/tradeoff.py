@@ -43,6 +43,7 @@ def _interp_columns(x: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray
 
 
 VERDICTS = ("BIRIS lower", "remedies lower", "no clear difference", "outside the remedies' range")
+"""The four verdicts of ``paired_verdicts``."""
 
 
 def _is_remedy(method) -> bool:
@@ -52,8 +53,8 @@ def _is_remedy(method) -> bool:
 def paired_verdicts(
     cells, *, reps: int = 2000, confidence: float = 0.95, seed: int = 0
 ) -> list[dict]:
-    """For each BIRIS point (alpha > 0): its |relative bias| against the remedies' at the
-    same true improvement, with a paired bootstrap over the seeds.
+    """For each BIRIS point (alpha > 0): its |relative bias| against the remedies' at the same
+    true improvement, with a paired bootstrap over the seeds.
 
     Every recipe of a task shares each seed's network and buffer, so one resample of the
     seeds serves them all: per resample, every recipe's relative bias (a ratio of means)
@@ -63,6 +64,15 @@ def paired_verdicts(
     ``(1 + confidence) / 2`` of the resamples (a resample where the point falls outside
     the remedies' range counts for neither side), else "no clear difference"; a point
     outside the remedies' range on the full sample is "outside the remedies' range".
+
+    Args:
+      cells: the ``CellResult`` of each task, with ``sweep_methods`` recipes.
+      reps: bootstrap resamples.
+      confidence: the level, in (0, 1).
+      seed: seed of the bootstrap.
+
+    Returns:
+      One dict per BIRIS point: task, estimator, alpha, its figures and the verdict.
     """
     rng = np.random.default_rng(seed)
     need = (1 + confidence) / 2
@@ -117,9 +127,17 @@ def paired_verdicts(
 
 
 def tradeoff_rows(cells) -> list[dict]:
-    """summarise() rows of the cells, each labelled with its family (base, BIRIS (alpha),
-    fewer steps, smaller lr): point figures only (their CIs are NaN; the verdicts' CIs
-    come from ``paired_verdicts``)."""
+    """``summarise`` rows of the cells, each labelled with its family.
+
+    The families are base, BIRIS (alpha), fewer steps and smaller lr; point figures only
+    (their CIs are NaN; the verdicts' CIs come from ``paired_verdicts``).
+
+    Args:
+      cells: the ``CellResult`` of each task.
+
+    Returns:
+      The rows, with a ``family`` field.
+    """
     rows = [r for c in cells for r in summarise(c, confidence=None)]
     for r in rows:
         base = "BIRIS" in r["method"] and r["alpha"] == 0.0  # the base recipe
@@ -128,6 +146,12 @@ def tradeoff_rows(cells) -> list[dict]:
 
 
 def tradeoff_plot(rows, path) -> None:
+    """Relative reuse bias against true improvement, one panel per task and estimator.
+
+    Args:
+      rows: ``tradeoff_rows``.
+      path: the PNG file to write.
+    """
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, axes = new_figure(2, len(tasks), figsize=(3.3 * len(tasks), 6.0))
     styles = {"BIRIS (alpha)": "o-", "fewer steps": "s--", "smaller lr": "^:"}
@@ -158,6 +182,14 @@ def tradeoff_plot(rows, path) -> None:
 
 
 def grad_steps_table(rows: list[dict]) -> list[dict]:
+    """The grad-steps rows as table rows (task, method, steps, bias, improvement, eps2).
+
+    Args:
+      rows: the grad-steps rows.
+
+    Returns:
+      The table rows.
+    """
     return [
         {
             "task": r["task"],
@@ -172,7 +204,12 @@ def grad_steps_table(rows: list[dict]) -> list[dict]:
 
 
 def grad_steps_plot(rows: list[dict], path) -> None:
-    """Relative bias (top) and true improvement (bottom) against steps, a panel per task."""
+    """Relative bias (top) and true improvement (bottom) against steps, a panel per task.
+
+    Args:
+      rows: the grad-steps rows.
+      path: the PNG file to write.
+    """
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     fig, axes = new_figure(2, len(tasks), figsize=(3.6 * len(tasks), 6.0))

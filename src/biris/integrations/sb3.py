@@ -86,6 +86,19 @@ class BehaviorLogProbReplayBuffer(ReplayBuffer):
         self.last_behavior_logp: th.Tensor | None = None
 
     def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
+        """Store a step of every env, with ``log pi_hat(a|s)`` of its actions.
+
+        The log-densities are the ones the agent set just before (``pending_behavior_logp``),
+        or else read from each info under ``info_key``.
+
+        Args:
+          obs: observations, as SB3's ``ReplayBuffer.add`` takes them.
+          next_obs: next observations.
+          action: actions.
+          reward: rewards.
+          done: episode ends.
+          infos: one info dict per env.
+        """
         logp = self.pending_behavior_logp
         if logp is None:
             if not all(self.info_key in info for info in infos):

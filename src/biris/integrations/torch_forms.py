@@ -48,7 +48,17 @@ def _same_shape(name: str, x: torch.Tensor, ref_name: str, ref: torch.Tensor) ->
 
 
 def state_biris_penalty(log_ratio, *, mask=None) -> torch.Tensor:
-    """``L_BR = mean_{(s,a) in B} |pi(a|s)/pi_hat(a|s) - 1|`` from per-pair log-ratios."""
+    """``L_BR = mean_{(s,a) in B} |pi(a|s)/pi_hat(a|s) - 1|`` from per-pair log-ratios.
+
+    The torch form of ``biris.regularizers.state_biris_penalty`` (eq. (20) of the paper).
+
+    Args:
+      log_ratio: ``log pi(a|s) - log pi_hat(a|s)``, any shape.
+      mask: optional boolean of the same shape: the pairs that count.
+
+    Returns:
+      ``L_BR``, a scalar tensor.
+    """
     log_ratio = torch.as_tensor(log_ratio)
     if log_ratio.numel() == 0:
         raise InputError("empty batch: log_ratio has no entries")
@@ -67,8 +77,19 @@ def state_biris_penalty(log_ratio, *, mask=None) -> torch.Tensor:
 
 
 def sac_log_ratio(log_pi, log_pi_hat, *, beta: float = -1.0, clip: bool = True) -> torch.Tensor:
-    """``log pi(a|s) - clip(log pi_hat(a|s), beta, 0)`` (``beta <= 0``); ``clip=False`` gives
-    ``log pi - log pi_hat``."""
+    """``log pi(a|s) - clip(log pi_hat(a|s), beta, 0)``, the SAC+BIRIS log-ratio (Appendix F).
+
+    The torch form of ``biris.regularizers.sac_log_ratio``.
+
+    Args:
+      log_pi: ``log pi(a|s)`` of the current actor at the stored actions.
+      log_pi_hat: the stored ``log pi_hat(a|s)``, same shape.
+      beta: the clip's lower end, <= 0.
+      clip: False gives ``log pi - log pi_hat``.
+
+    Returns:
+      The log-ratio, shaped as ``log_pi``.
+    """
     beta = check_real("beta", beta, high=0.0)
     log_pi = torch.as_tensor(log_pi)
     log_pi_hat = torch.as_tensor(log_pi_hat, dtype=log_pi.dtype, device=log_pi.device)
@@ -81,7 +102,20 @@ def sac_log_ratio(log_pi, log_pi_hat, *, beta: float = -1.0, clip: bool = True) 
 
 
 def gaussian_log_ratio(action, mean, behavior_mean, *, sigma: float = 1.0) -> torch.Tensor:
-    """``(||a - mu_hat(s)||^2 - ||a - mu(s)||^2) / (2 sigma^2)``, summed over the last axis."""
+    """``(||a - mu_hat(s)||^2 - ||a - mu(s)||^2) / (2 sigma^2)``, summed over the last axis.
+
+    The TD3+BIRIS log-ratio (Appendix F); the torch form of
+    ``biris.regularizers.gaussian_log_ratio``.
+
+    Args:
+      action: the stored actions, shape ``(..., act_dim)``.
+      mean: ``mu(s)`` of the current actor, same shape.
+      behavior_mean: ``mu_hat(s)`` of the actor that chose the action, same shape.
+      sigma: the Gaussian's standard deviation, > 0 (1: the paper's formula).
+
+    Returns:
+      The log-ratio, shape ``action.shape[:-1]``.
+    """
     sigma = check_real("sigma", sigma, low=0.0, low_open=True)
     mean = torch.as_tensor(mean)
     action = torch.as_tensor(action, dtype=mean.dtype, device=mean.device)
@@ -115,38 +149,93 @@ def _stored_u(action):
 
 
 def tanh_gaussian_log_prob(mean, log_std, action) -> torch.Tensor:
-    """``log pi(a|s)`` of a stored action ``a`` in (-1, 1)^d under ``tanh(N(mean, std^2))``."""
+    """``log pi(a|s)`` of a stored action ``a`` in (-1, 1)^d under ``tanh(N(mean, std^2))``.
+
+    Args:
+      mean: the Gaussian's mean, shape ``(..., d)``.
+      log_std: its log standard deviation, same shape.
+      action: the stored action (clipped just inside the box before ``atanh``).
+
+    Returns:
+      The log-density on the box (tanh Jacobian included), shape ``(...)``.
+    """
     u = _stored_u(torch.as_tensor(action, dtype=mean.dtype, device=mean.device))
     return _normal_logp(u, mean, log_std) - torch.sum(_log_one_minus_tanh_sq(u), dim=-1)
 
 
 def pre_tanh_log_prob(mean, log_std, action) -> torch.Tensor:
-    """``log N(u; mean, std^2)`` of ``u = atanh(a)`` (no tanh Jacobian)."""
+    """``log N(u; mean, std^2)`` of ``u = atanh(a)`` (no tanh Jacobian).
+
+    Args:
+      mean: the Gaussian's mean, shape ``(..., d)``.
+      log_std: its log standard deviation, same shape.
+      action: the stored action in (-1, 1)^d.
+
+    Returns:
+      The log-density of ``u``, shape ``(...)``.
+    """
     u = _stored_u(torch.as_tensor(action, dtype=mean.dtype, device=mean.device))
     return _normal_logp(u, mean, log_std)
 
 
 def tanh_log_det(action) -> torch.Tensor:
-    """``sum_i log(1 - a_i^2)``: ``log |da/du|`` of ``a = tanh(u)`` at a stored action."""
+    """``sum_i log(1 - a_i^2)``: ``log |da/du|`` of ``a = tanh(u)`` at a stored action.
+
+    Args:
+      action: the stored action in (-1, 1)^d, shape ``(..., d)``.
+
+    Returns:
+      The log-determinant, shape ``(...)``.
+    """
     u = _stored_u(torch.as_tensor(action))
     return torch.sum(_log_one_minus_tanh_sq(u), dim=-1)
 
 
 def gaussian_log_density(action, mean, sigma: float) -> torch.Tensor:
-    """``log N(a; mean, sigma^2 I)``, summed over the action axis."""
+    """``log N(a; mean, sigma^2 I)``, summed over the action axis.
+
+    Args:
+      action: the actions, shape ``(..., d)``.
+      mean: the means, same shape.
+      sigma: the standard deviation, > 0.
+
+    Returns:
+      The log-density, shape ``(...)``.
+    """
     sigma = check_real("sigma", sigma, low=0.0, low_open=True)
     action = torch.as_tensor(action, dtype=mean.dtype, device=mean.device)
     return _normal_logp(action, mean, torch.full_like(mean, math.log(sigma)))
 
 
 def uniform_log_density(act_dim: int) -> float:
-    """``log`` of the uniform density on ``[-1, 1]^d`` (a random warm-up's behaviour)."""
+    """``log`` of the uniform density on ``[-1, 1]^d`` (a random warm-up's behaviour).
+
+    Args:
+      act_dim: d.
+
+    Returns:
+      ``-d log 2``.
+    """
     return -act_dim * math.log(2.0)
 
 
 def sac_biris_log_densities(mean, log_std, action, behavior_logp, space: str):
-    """``(log pi(a|s), log pi_hat(a|s))`` of stored actions in the space SAC+BIRIS clips in:
-    on the box (``"action"``) or both moved to ``u = atanh(a)`` (``"pre-tanh"``)."""
+    """``(log pi(a|s), log pi_hat(a|s))`` of stored actions in the space SAC+BIRIS clips in.
+
+    On the box (``"action"``, the paper's formula) or both moved to ``u = atanh(a)``
+    (``"pre-tanh"``: the stored log-density gets ``log(1 - a^2)`` added, which removes the
+    tanh Jacobian from both before the clip).
+
+    Args:
+      mean: the current actor's Gaussian mean, shape ``(..., d)``.
+      log_std: its log standard deviation, same shape.
+      action: the stored actions in (-1, 1)^d.
+      behavior_logp: the stored ``log pi_hat(a|s)`` on the box, shape ``(...)``.
+      space: ``"action"`` or ``"pre-tanh"``.
+
+    Returns:
+      ``(log pi, log pi_hat)``, two tensors of shape ``(...)``.
+    """
     behavior_logp = torch.as_tensor(behavior_logp, dtype=mean.dtype, device=mean.device)
     if space == "action":
         return tanh_gaussian_log_prob(mean, log_std, action), behavior_logp
