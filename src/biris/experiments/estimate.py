@@ -19,11 +19,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 COMMITTED = Path(__file__).resolve().parents[3] / "docs" / "results" / "store"
+"""The committed results store (a CSV export), whose done jobs time the estimates too."""
 COMMITTED_NOTE = "docs/results/store (a 2-core CPU, no GPU, two jobs at a time)"
+"""Where the committed store's times were measured, as the dry run says it."""
 
 
 @dataclass(frozen=True)
 class Measured:
+    """A done job's kind, label, seed count, parameters and stored info (its wall time), and
+    the store it came from.
+    """
+
     kind: str
     label: str
     n_seeds: int
@@ -66,7 +72,15 @@ def _rows_of_store(path: Path):
 
 
 def measurements(store: Path | None = None, committed: Path | None = COMMITTED) -> list[Measured]:
-    """Done jobs of ``store`` (if it exists) and of the committed export (if present)."""
+    """Done jobs of ``store`` (if it exists) and of the committed export (if present).
+
+    Args:
+      store: a store file, or None.
+      committed: the committed CSV export, or None.
+
+    Returns:
+      One ``Measured`` per done job.
+    """
     out = []
     sources = []
     if store is not None and Path(store).is_file():
@@ -91,13 +105,26 @@ def _shape(params: dict) -> tuple:
 
 @dataclass(frozen=True)
 class Estimate:
+    """A job's estimated seconds (None when nothing measured fits) and what the figure rests on."""
+
     seconds: float | None
     basis: str  # what the figure rests on, in a few words (or why there is none)
     sources: tuple[str, ...] = ()
 
 
 def estimate(job, measured: list[Measured]) -> Estimate:
-    """One ``Job``'s time, and what it rests on."""
+    """One ``Job``'s time, and what it rests on.
+
+    The median wall time of done jobs of the same kind, label and seed-group size (for
+    mujoco jobs, also the widths and batch size, scaled by the steps).
+
+    Args:
+      job: the ``Job``.
+      measured: what ``measurements`` returned.
+
+    Returns:
+      The ``Estimate``.
+    """
     n = len(job.seeds)
     if job.kind == "mujoco":
         like = [
@@ -136,6 +163,14 @@ def estimate(job, measured: list[Measured]) -> Estimate:
 
 
 def hours(seconds: float | None) -> str:
+    """A duration as the dry run prints it.
+
+    Args:
+      seconds: the duration, or None.
+
+    Returns:
+      ``"?"``, minutes (``"4.5 min"``) below 6 minutes, else hours (``"1.25 h"``).
+    """
     if seconds is None:
         return "?"
     return f"{seconds / 3600:.2f} h" if seconds >= 360 else f"{seconds / 60:.1f} min"
@@ -149,7 +184,18 @@ def summary(
     cpus_per_job=None,
     gpus_per_job=None,
 ) -> str:
-    """The lines under the job table: the total, what it rests on, what it leaves out."""
+    """The lines under the job table: the total, what it rests on, what it leaves out.
+
+    Args:
+      jobs: the jobs to run.
+      estimates: their ``Estimate``.
+      jobs_at_once: jobs run at once (the total is divided among them), or None.
+      cpus_per_job: Ray's CPUs per job, or None.
+      gpus_per_job: Ray's GPUs per job, or None.
+
+    Returns:
+      The lines, joined.
+    """
     known = [e.seconds for e in estimates if e.seconds is not None]
     missing = len(estimates) - len(known)
     if not known:
@@ -200,8 +246,21 @@ def dry_run_text(
     cpus_per_job=None,
     gpus_per_job=None,
 ) -> str:
-    """``biris sweep --dry-run``: the jobs, their state in the store, their estimated
-    times and what those rest on, and the total."""
+    """``biris sweep --dry-run``: the jobs, their state in the store, their estimated times and
+    what those rest on, and the total.
+
+    Args:
+      sweep: the ``Sweep``.
+      status: ``{job id: status}`` of the store (empty for a new one).
+      store: the store's path.
+      backend: ``"local"`` or ``"ray"``.
+      workers: parallel jobs, or None (the backend's default).
+      cpus_per_job: Ray's CPUs per job, or None.
+      gpus_per_job: Ray's GPUs per job, or None.
+
+    Returns:
+      The text.
+    """
     from biris._format import markdown_table
     from biris.experiments.runner import default_workers
 

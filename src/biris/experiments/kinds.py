@@ -33,6 +33,7 @@ from biris.errors import InputError
 from biris.gridworld.cell import check_cell, paper_methods, sweep_methods
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
+"""A progress callback: ``progress(fraction done, message)``."""
 
 
 @dataclass
@@ -65,20 +66,60 @@ class Kind:
     exclude: tuple[str, ...] = ()
 
     def param_names(self) -> list[str]:
+        """The parameters a job of this kind holds: the fields of ``params``, less ``exclude``.
+
+        Returns:
+          Their names.
+        """
         return [f.name for f in dataclasses.fields(self.params) if f.name not in self.exclude]
 
     def normalise(self, params: dict) -> dict:
-        """Defaults filled in and every value checked (ValueError naming the field)."""
+        """Defaults filled in and every value checked (ValueError naming the field).
+
+        Called for every job of a sweep before any runs.
+
+        Args:
+          params: the job's parameters, as a sweep file gives them.
+
+        Returns:
+          The parameters with the defaults filled in, every value checked (JSON-able).
+        """
         raise NotImplementedError
 
     def label(self, params: dict) -> str:
+        """A job's label in the store, the progress line and the report (default: the kind's name).
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          The label.
+        """
         return self.name
 
     def check_seeds(self, seeds: Sequence[int]) -> None:
+        """Check a job's seed group (default: each an int >= 0).
+
+        Args:
+          seeds: the seed group.
+        """
         for s in seeds:
             check_int("seed", s, minimum=0)
 
     def run(self, params: dict, seeds: tuple[int, ...], context: JobContext) -> JobResult:
+        """Run one job: its metrics and curves.
+
+        ``context.report(fraction, message)`` shows progress; ``context.checkpoint_dir`` (or
+        None) is where it may keep a checkpoint.
+
+        Args:
+          params: the job's normalised parameters.
+          seeds: the job's seed group.
+          context: where it may keep a checkpoint, and its progress callback.
+
+        Returns:
+          The ``JobResult``.
+        """
         raise NotImplementedError
 
 
@@ -90,6 +131,12 @@ class JobContext:
     progress: Progress | None = None
 
     def report(self, fraction: float, message: str = "") -> None:
+        """Report progress, if a callback was given.
+
+        Args:
+          fraction: the share of the job done, in [0, 1].
+          message: a short status.
+        """
         if self.progress is not None:
             self.progress(fraction, message)
 
@@ -99,6 +146,12 @@ class JobContext:
 
 @dataclass(frozen=True)
 class Table1Params:
+    """The parameters of a ``table1`` job: one (task, m) MiniGrid cell.
+
+    ``recipe`` picks the methods: ``paper`` (the methods named in ``methods``, at ``alpha``,
+    ``lr``, ``steps``) or ``tradeoff`` (``biris.gridworld.cell.sweep_methods``).
+    """
+
     task: str = "MiniGrid-Empty-5x5-v0"
     m: int = 30
     recipe: str = "paper"
@@ -121,6 +174,7 @@ class Table1Params:
 
 
 RECIPES = ("paper", "tradeoff")
+"""The values of ``Table1Params.recipe``."""
 # parameters a recipe does not read: left out of its jobs (and so of their ids)
 _UNUSED = {"paper": ("alphas", "step_counts", "lrs"), "tradeoff": ("methods", "alpha")}
 
@@ -139,9 +193,17 @@ TABLE1_METRICS = (
     "j_behavior",
     "buffer_return",
 )
+"""The per-run metrics a ``table1`` job stores: J, J_hat (own estimator, IS, WIS), Theorem 4's
+terms, the behaviour policy's return, and more.
+"""
 
 
 class Table1Kind(Kind):
+    """The kind ``table1``: one (task, m) cell of the MiniGrid harness for a seed group.
+
+    Its variants are the methods (``PG+IS``, ..., or the trade-off's recipes).
+    """
+
     name = "table1"
     # 2: the BIRIS penalty acts on every log-weight (no snap of small ones to 0), with
     # the gradient 0 at w = 1
@@ -149,6 +211,14 @@ class Table1Kind(Kind):
     params = Table1Params
 
     def normalise(self, params: dict) -> dict:
+        """The ``Table1Params`` of a job, checked with ``check_cell``; unused fields left out.
+
+        Args:
+          params: the job's parameters, as a sweep file gives them.
+
+        Returns:
+          The parameters with the defaults filled in, every value checked (JSON-able).
+        """
         listed = ("methods", "alphas", "step_counts", "lrs", "checkpoints")
         tuples = {k: tuple(params[k]) for k in listed if params.get(k) is not None}
         p = Table1Params(**{**params, **tuples})
@@ -181,9 +251,25 @@ class Table1Kind(Kind):
         return d
 
     def label(self, params: dict) -> str:
+        """``"<task> m=<m>"``.
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          The label.
+        """
         return f"{params['task']} m={params['m']}"
 
     def methods(self, params: dict):
+        """The ``Method`` objects of a job's recipe.
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          The methods, in the order of their variants.
+        """
         if params.get("recipe", "paper") == "tradeoff":
             alphas = tuple(params["alphas"])
             alphas = alphas if 0.0 in alphas else (0.0, *alphas)  # the base recipe anchors both
@@ -201,6 +287,16 @@ class Table1Kind(Kind):
         return tuple(mt for mt in all_ if mt.name in params["methods"])
 
     def run(self, params, seeds, context) -> JobResult:
+        """Run the cell (``biris.gridworld.harness.run_cell``) and store each run's metrics.
+
+        Args:
+          params: the job's normalised parameters.
+          seeds: the job's seed group.
+          context: where it may keep a checkpoint, and its progress callback.
+
+        Returns:
+          The ``JobResult``.
+        """
         from biris.gridworld.harness import run_cell
 
         context.report(0.0, f"{self.label(params)}, seeds {seeds[0]}..{seeds[-1]}")
@@ -238,6 +334,8 @@ def _experiment_config_type():
 
 
 class MujocoKind(Kind):
+    """The kind ``mujoco``: one ``ExperimentConfig`` (SAC/TD3 x replay x BIRIS) for a seed group."""
+
     name = "mujoco"
     version = "1"
     exclude = ("seeds", "seed")
@@ -248,9 +346,19 @@ class MujocoKind(Kind):
 
     @property
     def params(self):  # the ExperimentConfig dataclass (imported lazily)
+        """``ExperimentConfig``, imported on first use."""
         return _experiment_config_type()
 
     def config(self, params: dict, seeds: Sequence[int] = (0,)):
+        """The ``ExperimentConfig`` of a job.
+
+        Args:
+          params: the job's parameters.
+          seeds: its seed group (consecutive).
+
+        Returns:
+          The config, training ``len(seeds)`` seeds from ``seeds[0]``.
+        """
         cls = _experiment_config_type()
         p = dict(params)
         if "hidden" in p:
@@ -258,6 +366,17 @@ class MujocoKind(Kind):
         return cls(**p, seed=seeds[0], seeds=len(seeds))
 
     def normalise(self, params: dict) -> dict:
+        """The config's fields, validated, with the task's spaces and the replay memory checked.
+
+        Fields added later at the default that computes what version 1 did are left out, so
+        that the ids of jobs finished before them stay the same.
+
+        Args:
+          params: the job's parameters, as a sweep file gives them.
+
+        Returns:
+          The parameters with the defaults filled in, every value checked (JSON-able).
+        """
         from biris.agents.envs import task_spec
 
         cfg = self.config(params).validate()
@@ -273,6 +392,14 @@ class MujocoKind(Kind):
         return d
 
     def label(self, params: dict) -> str:
+        """The config's name (``sac+biris``), with a note where SAC's ratio is not the paper's.
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          The label.
+        """
         cfg = self.config(params)
         if cfg.biris_alpha > 0 and cfg.algo == "sac":  # how SAC's ratio is clipped, if not
             notes = [cfg.biris_space] * (cfg.biris_space != "action")  # the paper's way
@@ -282,6 +409,11 @@ class MujocoKind(Kind):
         return cfg.name
 
     def check_seeds(self, seeds):
+        """A mujoco job trains consecutive seeds in one process.
+
+        Args:
+          seeds: the seed group.
+        """
         super().check_seeds(seeds)
         if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
             raise InputError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
@@ -294,6 +426,16 @@ class MujocoKind(Kind):
         return self.normalise(d)
 
     def run(self, params, seeds, context) -> JobResult:
+        """Train the config (``biris.agents.driver.run_training``), resuming from a checkpoint.
+
+        Args:
+          params: the job's normalised parameters.
+          seeds: the job's seed group.
+          context: where it may keep a checkpoint, and its progress callback.
+
+        Returns:
+          The ``JobResult``.
+        """
         from biris.agents.driver import has_checkpoint, make_trainer, train_to_end
         from biris.agents.envs import make_env, supports_snapshot
 
@@ -311,9 +453,17 @@ class MujocoKind(Kind):
 
 
 def mujoco_job_result(result) -> JobResult:
-    """What the store keeps of a training run (a ``RunResult``): its evaluation curves,
-    each seed's up to where it stopped, and in ``info`` the wall time, the speed and the
-    seeds that diverged."""
+    """What the store keeps of a training run.
+
+    Its evaluation curves, each seed's up to where it stopped, and in ``info`` the wall
+    time, the speed and the seeds that diverged.
+
+    Args:
+      result: the ``RunResult``.
+
+    Returns:
+      The ``JobResult``.
+    """
     out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
     if result.diverged:
         out.info["diverged"] = result.diverged
@@ -334,6 +484,8 @@ def mujoco_job_result(result) -> JobResult:
 
 @dataclass(frozen=True)
 class SyntheticParams:
+    """The parameters of a ``synthetic`` job."""
+
     mean: float = 0.0
     """Centre of the numbers drawn."""
     n_metrics: int = 3
@@ -345,11 +497,24 @@ class SyntheticParams:
 
 
 class SyntheticKind(Kind):
+    """The kind ``synthetic``: deterministic numbers with an optional sleep, no JAX.
+
+    It checks a backend or a cluster (and the store's kill safety) in seconds.
+    """
+
     name = "synthetic"
     version = "1"
     params = SyntheticParams
 
     def normalise(self, params: dict) -> dict:
+        """The ``SyntheticParams`` of a job, checked.
+
+        Args:
+          params: the job's parameters, as a sweep file gives them.
+
+        Returns:
+          The parameters with the defaults filled in, every value checked (JSON-able).
+        """
         p = SyntheticParams(**params)
         check_real("mean", p.mean)
         check_int("n_metrics", p.n_metrics, minimum=0)
@@ -360,9 +525,27 @@ class SyntheticKind(Kind):
         return dataclasses.asdict(p)
 
     def label(self, params: dict) -> str:
+        """``"synthetic mean=<mean>"``.
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          The label.
+        """
         return f"synthetic mean={params['mean']:g}"
 
     def run(self, params, seeds, context) -> JobResult:
+        """Sleep, then draw the numbers from the seeds.
+
+        Args:
+          params: the job's normalised parameters.
+          seeds: the job's seed group.
+          context: where it may keep a checkpoint, and its progress callback.
+
+        Returns:
+          The ``JobResult``.
+        """
         if params["fail"]:
             raise RuntimeError(f"synthetic failure (fail = true), seeds {list(seeds)}")
         out = JobResult()
@@ -381,12 +564,24 @@ class SyntheticKind(Kind):
 
 
 KINDS: dict[str, Any] = {"table1": Table1Kind, "mujoco": MujocoKind, "synthetic": SyntheticKind}
+"""The built-in kinds by name."""
 
 
 def get_kind(name: str) -> Kind:
-    """A built-in kind by name, or a user's own by its dotted path ``"module:Class"``: a
-    subclass of ``Kind`` in a module that this process (and every worker: installed, or on
-    ``PYTHONPATH``) can import. See ``examples/bandit_kind.py``."""
+    """A built-in kind by name, or a user's own by its dotted path ``"module:Class"``.
+
+    A user's kind is a subclass of ``Kind`` in a module that this process (and every
+    worker: installed, or on ``PYTHONPATH``) can import. See ``examples/bandit_kind.py``.
+
+    Args:
+      name: ``table1``, ``mujoco``, ``synthetic`` or ``"module:Class"``.
+
+    Returns:
+      An instance of the kind.
+
+    Raises:
+      InputError: for an unknown name (with the nearest one) or a path that does not import.
+    """
     if not isinstance(name, str) or not name:
         raise InputError(f"kind must be a name or 'module:Class', got {name!r}")
     if name in KINDS:
@@ -414,9 +609,17 @@ def get_kind(name: str) -> Kind:
 
 
 def execute(job: dict, checkpoint_dir: str | None = None, progress: Progress | None = None):
-    """Run one job (``Job.to_json()`` form) in this process; returns a ``JobResult``.
+    """Run one job in this process.
 
     A top-level function, so process pools and Ray can ship it to a worker.
+
+    Args:
+      job: the job in ``Job.to_json()`` form.
+      checkpoint_dir: where it may keep a checkpoint, or None.
+      progress: its progress callback, or None.
+
+    Returns:
+      The ``JobResult``.
     """
     kind = get_kind(job["kind"])
     start = time.perf_counter()

@@ -40,6 +40,7 @@ from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep, check_resource
 
 BACKENDS = ("local", "ray")
+"""Where ``run_sweep`` runs jobs: ``"local"`` (a process pool) or ``"ray"`` (a Ray task each)."""
 
 
 def _fmt_s(s: float) -> str:
@@ -75,9 +76,15 @@ class SweepProgress:
 
     @property
     def out(self):
+        """The stream the line is written to (stderr unless given)."""
         return self.stream or sys.stderr
 
     def eta(self) -> float:
+        """Seconds left, from this run's pace, shared with other processes on the same store.
+
+        Returns:
+          The estimate (inf before any progress).
+        """
         elapsed = time.perf_counter() - self.start
         progress = self.finished_here + sum(self.fraction_running.values())
         remaining = self.total - self.done - self.failed - sum(self.fraction_running.values())
@@ -92,6 +99,12 @@ class SweepProgress:
             self._polled = time.perf_counter()
 
     def show(self, force: bool = False, newline: bool = False) -> None:
+        """Redraw the line (on a terminal every ``every_s``, else every 30 s, unless ``force``).
+
+        Args:
+          force: draw now.
+          newline: end the line (at the end of the sweep).
+        """
         if not self.enabled:
             return
         now = time.perf_counter()
@@ -112,11 +125,25 @@ class SweepProgress:
             print(line, file=self.out, flush=True)
 
     def job_progress(self, job_id: str, fraction: float, message: str) -> None:
+        """A running job reports its progress.
+
+        Args:
+          job_id: the job.
+          fraction: its share done, in [0, 1].
+          message: its status.
+        """
         self.fraction_running[job_id] = min(max(fraction, 0.0), 1.0)
         self.message = message
         self.show()
 
     def job_finished(self, job_id: str, ok: bool, message: str = "") -> None:
+        """A job has finished, done or failed.
+
+        Args:
+          job_id: the job.
+          ok: True when done.
+          message: its last status.
+        """
         self.fraction_running.pop(job_id, None)
         self.finished_here += 1
         if ok:
@@ -130,6 +157,10 @@ class SweepProgress:
 
 @dataclass
 class SweepOutcome:
+    """What ``run_sweep`` did: jobs in the sweep, already done, run now, failed (label and
+    error), not started (``stop_after_s``), and the wall time.
+    """
+
     name: str
     total: int
     skipped: int  # already done before this run
@@ -140,6 +171,11 @@ class SweepOutcome:
     # neither done nor running in another process by the end
 
     def summary(self) -> str:
+        """The outcome in a few lines, as ``biris sweep`` prints it.
+
+        Returns:
+          The text.
+        """
         text = (
             f"sweep {self.name}: {self.total} jobs, {self.skipped} already done, "
             f"{self.ran} run now ({len(self.failed)} failed) in {self.wall_s:.1f} s"
@@ -211,7 +247,16 @@ _clock = time.perf_counter  # the sweep's clock (wall_s, --stop-after); tests re
 
 
 def default_workers(kind: str) -> int:
-    """table1 jobs use every core through XLA already; training jobs one core each."""
+    """The default number of jobs at once for a kind.
+
+    table1 jobs use every core through XLA already; training jobs one core each.
+
+    Args:
+      kind: the jobs' kind.
+
+    Returns:
+      1 for table1, else the number of cores.
+    """
     return 1 if kind == "table1" else max(1, os.cpu_count() or 1)
 
 
@@ -221,7 +266,17 @@ def check_run_options(
     address: str | None = None,
     stop_after_s: float | None = None,
 ) -> None:
-    """The options of ``run_sweep``, checked before any store is opened or job started."""
+    """The options of ``run_sweep``, checked before any store is opened or job started.
+
+    Args:
+      backend: ``"local"`` or ``"ray"``.
+      workers: jobs at once (>= 1), or None.
+      address: a Ray cluster's address (Ray only), or None.
+      stop_after_s: seconds after which no job starts (>= 0), or None.
+
+    Raises:
+      InputError: naming the option, what it got and what is allowed.
+    """
     if backend not in BACKENDS:
         raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
@@ -252,16 +307,30 @@ def run_sweep(
 ) -> SweepOutcome:
     """Run every job of ``sweep`` that the store does not hold as done.
 
-    ``checkpoint_root`` (else the sweep file's, else STORE.checkpoints): where each MuJoCo
-    job with checkpoint_every keeps its checkpoint, ROOT/<job_id>, and resumes from it
-    wherever it runs: a folder every node can reach, or a pyarrow/fsspec URI (s3://...).
-    ``cpus_per_job``/``gpus_per_job`` (else the sweep file's; Ray only, fractions allowed):
-    what each Ray task asks for (default 1 CPU, no GPU).
+    A job's result is written in one transaction when it ends; a killed sweep loses only
+    its running jobs, which the next run starts again.
 
-    ``stop_after_s``: start no job once this many seconds have passed since the call; the
-    jobs running then finish, the rest stay pending. For a machine or a cluster allocation
-    of known length, whose end would otherwise cut a job off (its checkpoints save the
-    work, but only where the next run can reach them)."""
+    Args:
+      sweep: the expanded ``Sweep``.
+      store: the open ``Store`` (the sweep is added to it).
+      backend: ``"local"`` or ``"ray"``.
+      workers: jobs at once (default: ``default_workers``; Ray: its CPUs).
+      address: a Ray cluster's address, or None for a local Ray instance.
+      retries: times a Ray task whose worker died is retried.
+      progress: show the progress line.
+      stream: where the progress line goes (default: stderr).
+      stop_after_s: start no job once this many seconds have passed since the call; the
+        jobs running then finish, the rest stay pending. For a machine or a cluster
+        allocation of known length, whose end would otherwise cut a job off.
+      checkpoint_root: where each MuJoCo job with checkpoint_every keeps its checkpoint,
+        ROOT/<job_id>, and resumes from it wherever it runs: a folder every node can reach,
+        or a pyarrow/fsspec URI (default: the sweep file's, else STORE.checkpoints).
+      cpus_per_job: CPUs each Ray task asks for (default: the sweep file's, else 1).
+      gpus_per_job: GPUs each Ray task asks for (default: the sweep file's, else none).
+
+    Returns:
+      The ``SweepOutcome``.
+    """
     check_run_options(backend, workers, address, stop_after_s)
     if backend != "ray" and (cpus_per_job is not None or gpus_per_job is not None):
         raise InputError("--cpus-per-job and --gpus-per-job are for --backend ray")

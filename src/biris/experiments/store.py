@@ -31,8 +31,11 @@ from biris.experiments.kinds import JobResult
 from biris.experiments.sweep import Job, Sweep, canonical_json, check_sweep_name, did_you_mean
 
 SCHEMA_VERSION = 1
+"""The store's schema version, kept in its ``meta`` table: a store of another is refused."""
 STATUSES = ("pending", "running", "done", "failed")
+"""The states of a job: pending, running, done, failed."""
 TABLES = ("jobs", "sweep_jobs", "sweeps", "metrics", "curves")
+"""The tables of a store, as ``export`` writes them."""
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -93,6 +96,7 @@ COLUMNS = {
     "metrics": ("job_id", "variant", "seed", "name", "value"),
     "curves": ("job_id", "variant", "seed", "name", "step", "value"),
 }
+"""The columns of each table, in the order ``rows`` and ``export`` give them."""
 
 
 def _real(v: float):
@@ -186,9 +190,15 @@ class Store:
     # ---- plumbing --------------------------------------------------------------------
 
     def transaction(self):
+        """A context manager: the statements inside commit together or not at all.
+
+        Returns:
+          The transaction (``with store.transaction(): ...``).
+        """
         return _Transaction(self.db)
 
     def close(self) -> None:
+        """Close the database connection."""
         self.db.close()
 
     def __enter__(self):
@@ -273,6 +283,12 @@ class Store:
             )
 
     def fail(self, job: Job, error: str) -> None:
+        """Record a job as failed, with its error (the next run retries it).
+
+        Args:
+          job: the ``Job``.
+          error: the error's text (its traceback).
+        """
         with self.transaction():
             self.db.execute(
                 "UPDATE jobs SET status = 'failed', error = ?, owner = NULL, finished = ? "
@@ -320,6 +336,14 @@ class Store:
     # ---- reading ---------------------------------------------------------------------
 
     def status(self, job_ids: Iterable[str] | None = None) -> dict[str, str]:
+        """Each job's state.
+
+        Args:
+          job_ids: the jobs to look up (default: every job in the store).
+
+        Returns:
+          ``{job id: status}`` of the jobs the store holds.
+        """
         rows = self.db.execute("SELECT job_id, status FROM jobs").fetchall()
         out = {r["job_id"]: r["status"] for r in rows}
         return out if job_ids is None else {j: out[j] for j in job_ids if j in out}
@@ -333,6 +357,14 @@ class Store:
         )
 
     def counts(self, sweep: str | None = None) -> dict[str, int]:
+        """How many jobs are in each state.
+
+        Args:
+          sweep: count the jobs of this sweep only (default: all).
+
+        Returns:
+          ``{status: count}`` for every state of ``STATUSES``.
+        """
         q = "SELECT status, COUNT(*) AS n FROM jobs"
         args: tuple = ()
         if sweep is not None:
@@ -342,10 +374,25 @@ class Store:
         return {s: got.get(s, 0) for s in STATUSES}
 
     def sweeps(self) -> list[dict]:
+        """Every sweep the store holds, by name.
+
+        Returns:
+          One dict per sweep: its columns, with ``spec`` parsed from JSON.
+        """
         rows = self.db.execute("SELECT * FROM sweeps ORDER BY sweep").fetchall()
         return [dict(r) | {"spec": json.loads(r["spec"])} for r in rows]
 
     def jobs(self, sweep: str | None = None, status: str | None = None) -> list[dict]:
+        """The jobs of a sweep (in its order) or of the store, with their JSON fields parsed.
+
+        Args:
+          sweep: the sweep's name (default: every job, by id).
+          status: only jobs in this state.
+
+        Returns:
+          One dict per job: ``job_id``, ``kind``, ``label``, ``params``, ``seeds``, ``status``,
+          ``info``, ``error``, ...
+        """
         q, args = "SELECT j.* FROM jobs j", []
         if sweep is not None:
             q += " JOIN sweep_jobs s ON s.job_id = j.job_id WHERE s.sweep = ?"
@@ -364,6 +411,14 @@ class Store:
         return out
 
     def metrics(self, job_id: str) -> list[sqlite3.Row]:
+        """The metrics of a job.
+
+        Args:
+          job_id: the job.
+
+        Returns:
+          Rows of ``(variant, seed, name, value)``, sorted.
+        """
         return self.db.execute(
             "SELECT variant, seed, name, value FROM metrics WHERE job_id = ? "
             "ORDER BY variant, seed, name",
@@ -371,6 +426,14 @@ class Store:
         ).fetchall()
 
     def curves(self, job_id: str) -> list[sqlite3.Row]:
+        """The curves of a job.
+
+        Args:
+          job_id: the job.
+
+        Returns:
+          Rows of ``(variant, seed, name, step, value)``, sorted.
+        """
         return self.db.execute(
             "SELECT variant, seed, name, step, value FROM curves WHERE job_id = ? "
             "ORDER BY variant, seed, name, step",
@@ -378,6 +441,15 @@ class Store:
         ).fetchall()
 
     def rows(self, table: str, columns: Sequence[str] | None = None) -> list[tuple]:
+        """Every row of a table, sorted by its columns.
+
+        Args:
+          table: one of ``COLUMNS``.
+          columns: the columns to read (default: all).
+
+        Returns:
+          The rows, as tuples.
+        """
         if table not in COLUMNS:
             raise InputError(f"table must be one of {tuple(COLUMNS)}, got {table!r}")
         cols = columns or COLUMNS[table]
@@ -575,6 +647,15 @@ def _csv_cell(v, digits: int | None = None):
 
 
 def check_export_options(fmt: str = "csv", digits: int | None = None) -> None:
+    """Check ``biris export``'s options before anything is written.
+
+    Args:
+      fmt: ``"csv"`` or ``"parquet"``.
+      digits: significant digits of CSV floats, in [1, 17], or None (exact).
+
+    Raises:
+      InputError: naming the option.
+    """
     if fmt not in ("csv", "parquet"):
         raise InputError(f"format must be 'csv' or 'parquet', got {fmt!r}")
     if digits is not None and (isinstance(digits, bool) or not 1 <= int(digits) <= 17):

@@ -42,6 +42,7 @@ from biris.errors import InputError
 from biris.experiments.kinds import Kind, get_kind
 
 LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "plain")
+"""The report layouts a sweep may ask for (``layout = ...``), one report section each."""
 RUN_KEYS = ("checkpoint_root", "cpus_per_job", "gpus_per_job")
 """Where and with what a sweep runs, not what its jobs compute (no part of a job's id);
 the command line's --checkpoint-root, --cpus-per-job and --gpus-per-job win over them."""
@@ -57,20 +58,39 @@ TOP_KEYS = (
     "variant",
     *RUN_KEYS,
 )
+"""The keys a sweep file may hold at its top level; any other is refused."""
 
 
 def did_you_mean(word: str, choices) -> str:
+    """A hint naming the choice nearest a mistyped word, for an error message.
+
+    Args:
+      word: what was given.
+      choices: what is allowed.
+
+    Returns:
+      ``" (did you mean 'x'?)"``, or ``""`` when no choice is near.
+    """
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 NAME_CHARS = "A-Za-z0-9._-"
+"""The characters of a sweep's name, as a regular-expression class: ``A-Za-z0-9._-``."""
 _NAME = re.compile(f"[{NAME_CHARS}]{{1,100}}")
 
 
 def check_sweep_name(name, source: str = "<sweep>") -> str:
     """A sweep's name: it names files (figures of the report), so it is 1-100 of the
-    characters ``A-Z a-z 0-9 . _ -``, not starting with a dot."""
+    characters ``A-Z a-z 0-9 . _ -``, not starting with a dot.
+
+    Args:
+      name: the candidate.
+      source: names the sweep file in errors.
+
+    Returns:
+      The name.
+    """
     if not isinstance(name, str) or not _NAME.fullmatch(name) or name.startswith("."):
         raise InputError(
             f"{source}: the sweep name must be 1 to 100 of the characters A-Z a-z 0-9 . _ - "
@@ -80,8 +100,17 @@ def check_sweep_name(name, source: str = "<sweep>") -> str:
 
 
 def file_slug(name: str) -> str:
-    """``name`` as a safe file-name stem: itself where it is a valid sweep name, else its
-    unsafe characters replaced and a hash of it appended (names stay apart)."""
+    """``name`` as a safe file-name stem.
+
+    Itself where it is a valid sweep name, else its unsafe characters replaced and a hash
+    of it appended (names stay apart).
+
+    Args:
+      name: a sweep's name.
+
+    Returns:
+      The stem.
+    """
     if isinstance(name, str) and _NAME.fullmatch(name) and not name.startswith("."):
         return name
     safe = re.sub(f"[^{NAME_CHARS}]", "_", str(name))[:60].lstrip(".") or "sweep"
@@ -112,6 +141,11 @@ class Job:
         )
 
     def to_json(self) -> dict:
+        """The job as the store and a worker take it (its id is derived from it).
+
+        Returns:
+          ``{"kind", "label", "params", "seeds", "version"}``.
+        """
         return {
             "kind": self.kind,
             "label": self.label,
@@ -122,16 +156,42 @@ class Job:
 
 
 def canonical_json(obj) -> str:
+    """JSON with sorted keys and no spaces: one text per value, whatever the dict order.
+
+    Args:
+      obj: a JSON-able value.
+
+    Returns:
+      The text.
+    """
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True)
 
 
 def job_hash(kind: str, params: dict, seeds, version: str) -> str:
+    """A job's id: the first 20 hex digits of the SHA-256 of its canonical JSON.
+
+    The same kind, parameters, seeds and version always give the same id, so a store
+    recognises a job it has already done.
+
+    Args:
+      kind: the kind's name.
+      params: the normalised parameters.
+      seeds: the seed group.
+      version: the kind's version.
+
+    Returns:
+      The id.
+    """
     text = canonical_json({"kind": kind, "params": params, "seeds": list(seeds), "v": version})
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
 @dataclass(frozen=True)
 class Sweep:
+    """An expanded sweep: its name, kind, report layout, description, jobs, the spec it was
+    expanded from (stored with it), and where and with what it runs.
+    """
+
     name: str
     kind: str
     layout: str
@@ -155,7 +215,14 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
     """``--set key=value``: a top-level key (seeds, seed_group, name) or a parameter.
 
     A parameter given in [grid] is replaced by the value (a list stays a grid axis, a
-    single value fixes it); otherwise it goes into [fixed].
+    single value fixes it); otherwise it goes into [fixed]. Values are TOML.
+
+    Args:
+      spec: the parsed sweep file.
+      overrides: ``key=value`` strings, applied in order (the last wins).
+
+    Returns:
+      A new spec (``spec`` is not changed).
     """
     spec = {k: (dict(v) if isinstance(v, dict) else v) for k, v in spec.items()}
     for item in overrides:
@@ -174,6 +241,17 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
 
 
 def load_spec(path: str | Path) -> dict:
+    """Read a sweep file's TOML.
+
+    Args:
+      path: the file.
+
+    Returns:
+      The parsed spec.
+
+    Raises:
+      InputError: when the file is missing or not TOML.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"sweep file {str(path)!r} does not exist")
@@ -208,7 +286,20 @@ def _seed_list(value) -> list[int]:
 
 
 def expand(spec: dict, source: str = "<sweep>") -> Sweep:
-    """Check a parsed sweep and expand it into jobs; raises ValueError naming the problem."""
+    """Check a parsed sweep and expand it into jobs.
+
+    Every job is normalised by its kind here, before any runs.
+
+    Args:
+      spec: the parsed sweep (after overrides).
+      source: names the sweep in errors.
+
+    Returns:
+      The ``Sweep``.
+
+    Raises:
+      InputError: naming the problem (a ``ValueError``).
+    """
     for key in spec:
         if key not in TOP_KEYS:
             raise _unknown(f"key in {source}:", key, TOP_KEYS)
@@ -279,8 +370,15 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
 
 
 def check_resource(name: str, value) -> float | None:
-    """A job's share of CPUs (> 0) or GPUs (>= 0) as Ray takes it: a fraction up to 1 or a
-    whole number."""
+    """A job's share of CPUs (> 0) or GPUs (>= 0) as Ray takes it.
+
+    Args:
+      name: ``"cpus_per_job"`` or ``"gpus_per_job"``.
+      value: a fraction up to 1 or a whole number, or None.
+
+    Returns:
+      The value as a float, or None.
+    """
     if value is None:
         return None
     gpus = name == "gpus_per_job"
@@ -305,8 +403,18 @@ def _run_settings(spec: dict, source: str) -> dict:
 
 
 def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
-    """A sweep file, with ``--set`` overrides; the stored spec lists them under ``"set"``,
-    so that a report can say the store holds the file as overridden (e.g. one task of two)."""
+    """A sweep file, with ``--set`` overrides.
+
+    The stored spec lists the overrides under ``"set"``, so that a report can say the
+    store holds the file as overridden (e.g. one task of two).
+
+    Args:
+      path: the TOML file.
+      overrides: ``key=value`` strings, or None.
+
+    Returns:
+      The expanded ``Sweep``.
+    """
     spec = apply_overrides(load_spec(path), overrides or [])
     sweep = expand(spec, source=str(path))
     if overrides:
