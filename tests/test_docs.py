@@ -1,5 +1,6 @@
 """The documentation matches the code: README's Python example runs, every `biris ...`
-command shown in README.md, docs/guide.md and docs/results.md parses, and docs/api.md is current."""
+command shown in README.md, docs/guide.md and docs/results.md parses, and the API reference
+builds with the documented pdoc command."""
 
 from __future__ import annotations
 
@@ -58,14 +59,29 @@ def test_readme_python_example_runs():
     assert all(float(ln.split()[1]) > 0 for ln in lines[:2])  # the reuse bias is optimistic
 
 
-def test_api_reference_is_current():
+# the one command of CONTRIBUTING.md that builds the API reference (the docs extra)
+API_COMMAND = ["-m", "pdoc", "biris", "-d", "google", "-o"]
+
+
+def test_api_reference_builds(tmp_path):
+    pytest.importorskip("pdoc", reason="pdoc is not installed: pip install -e '.[docs]'")
+    assert " ".join(["python", *API_COMMAND, "site"]) in (ROOT / "CONTRIBUTING.md").read_text()
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "api_reference.py"), "--check"],
+        [sys.executable, *API_COMMAND, str(tmp_path)],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=600,
+        cwd=ROOT,
     )
     assert proc.returncode == 0, proc.stderr
+    pages = {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.html")}
+    packages = ["agents", "buffers", "experiments", "gridworld", "ope", "regularizers", "theory"]
+    assert {"index.html", "biris.html"} | {f"biris/{p}.html" for p in packages} <= pages
+    ope = (tmp_path / "biris" / "ope.html").read_text()
+    assert 'id="weighted_is"' in ope
+    assert '<h6 id="arguments">Arguments:</h6>' in ope  # the Args sections, rendered
+    store = (tmp_path / "biris" / "experiments.html").read_text()
+    assert 'id="Store.status"' in store  # the methods of classes too
 
 
 def test_ci_runs_exactly_the_readme_test_command():
