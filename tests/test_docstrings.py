@@ -1,5 +1,6 @@
-"""Every public name of the library has a docstring, and every public function's says what
-it takes and returns (``Args:`` naming each parameter, ``Returns:``), as rlax's do.
+"""Every public name of the library has a docstring, and every public function's and
+method's says what it takes and returns (``Args:`` naming each parameter, ``Returns:``), as
+rlax's do.
 
 Public: every module of ``biris`` whose dotted path has no part starting with ``_``; in
 each, the names of its ``__all__``, else those it defines without a leading ``_``; in each
@@ -182,8 +183,8 @@ def test_every_public_function_says_what_it_takes_and_returns(package):
     problems = [
         problem
         for m in _in(package)
-        for qual, obj, doc, is_method in _public_objects(m)
-        if obj is not None and not inspect.isclass(obj) and not is_method
+        for qual, obj, doc, _ in _public_objects(m)
+        if obj is not None and not inspect.isclass(obj)
         for problem in _argument_problems(qual, obj, doc)
     ]
     assert not problems, f"{len(problems)} docstrings:\n" + "\n".join(problems)

@@ -66,9 +66,15 @@ class Episodes:
         return len(self.lengths)
 
     def log_prob(self, fn: Callable) -> np.ndarray:
-        """``log pi(a_t|s_t)`` of a target policy on every stored step, shape (n, T), 0 on
-        the padding: ``fn(observations, actions) -> log-densities`` takes the valid steps
-        flattened, ``(N, *obs_shape)`` and ``(N, *act_shape)``, and returns ``(N,)``."""
+        """``log pi(a_t|s_t)`` of a target policy on every stored step, 0 on the padding.
+
+        Args:
+          fn: ``fn(observations, actions) -> log-densities`` on the valid steps flattened,
+            ``(N, *obs_shape)`` and ``(N, *act_shape)``, returning ``(N,)``.
+
+        Returns:
+          The log-densities, shape ``(n, T)``: the ``target_logp`` of ``biris.ope``.
+        """
         mask = self.mask
         values = np.asarray(fn(self.observations[mask], self.actions[mask]), np.float32)
         if values.shape != (int(mask.sum()),):
@@ -81,8 +87,17 @@ class Episodes:
         return out
 
     def split(self, fraction: float = 0.5, *, seed: int = 0) -> tuple[Episodes, Episodes]:
-        """Two disjoint halves of the episodes (a ``fraction`` of them first), shuffled by
-        ``seed``: e.g. a buffer to train on and a held-out one to judge with."""
+        """Two disjoint parts of the episodes, shuffled by ``seed``.
+
+        For example a buffer to train on and a held-out one to judge with.
+
+        Args:
+          fraction: the share of the episodes in the first part.
+          seed: seed of the shuffle.
+
+        Returns:
+          ``(first, second)``.
+        """
         if not 0.0 < fraction < 1.0:
             raise InputError(f"fraction must be in (0, 1), got {fraction}")
         n = len(self)
@@ -93,7 +108,14 @@ class Episodes:
         return self.select(np.sort(order[:k])), self.select(np.sort(order[k:]))
 
     def select(self, indices) -> Episodes:
-        """The episodes at ``indices``, padded to their own longest."""
+        """The episodes at ``indices``, padded to their own longest.
+
+        Args:
+          indices: episode indices.
+
+        Returns:
+          The ``Episodes``.
+        """
         idx = np.asarray(indices, np.int64)
         horizon = int(self.lengths[idx].max()) if idx.size else 0
         return Episodes(

@@ -264,9 +264,15 @@ class CheckpointDir:
         return fs.get_file_info(f"{path}/{CHECKPOINT_FILE}").type == pafs.FileType.File
 
     def save(self, state: dict) -> None:
-        """Write the checkpoint atomically: a temporary file beside it, then a rename (on an
-        object store, pyarrow's move: a copy of the whole object, then a delete), so that a
-        reader sees the previous checkpoint or this one, never a part."""
+        """Write the checkpoint atomically.
+
+        A temporary file beside it, then a rename (on an object store, pyarrow's move: a copy
+        of the whole object, then a delete), so that a reader sees the previous checkpoint or
+        this one, never a part.
+
+        Args:
+          state: the state, a dict for ``pack``.
+        """
         tmp_name = f".{CHECKPOINT_FILE}.{uuid.uuid4().hex}.tmp"
         if self.uri:
             fs, path = self.fs

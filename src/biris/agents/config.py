@@ -175,7 +175,11 @@ class ExperimentConfig:
     the evaluations)."""
 
     def resolve(self) -> ExperimentConfig:
-        """The config with algorithm defaults filled in (the form saved with results)."""
+        """The config with algorithm defaults filled in (the form saved with results).
+
+        Returns:
+          A new ``ExperimentConfig`` with no field left ``None`` but ``checkpoint_every``.
+        """
         if self.algo not in _ALGO_DEFAULTS:
             raise InputError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
         fill = {k: v for k, v in _ALGO_DEFAULTS[self.algo].items() if getattr(self, k) is None}
@@ -197,8 +201,13 @@ class ExperimentConfig:
         return "+".join(parts + (["biris"] if self.biris_alpha > 0 else []))
 
     def agent_key(self) -> ExperimentConfig:
-        """The config with every field the agent's computation does not read reset to its
-        default: runs with equal keys share compiled programs."""
+        """The config with every field the agent's computation does not read reset to its default.
+
+        Runs with equal keys share compiled programs.
+
+        Returns:
+          The key, an ``ExperimentConfig``.
+        """
         c = self.resolve()
         loop_only = (
             "replay",
@@ -222,7 +231,11 @@ class ExperimentConfig:
         return dataclasses.replace(c, **defaults)
 
     def validate(self) -> ExperimentConfig:
-        """Check every field (raising ValueError naming it); returns the resolved config."""
+        """Check every field (raising ``InputError`` naming it).
+
+        Returns:
+          The resolved config.
+        """
         c = self.resolve()
         if c.replay not in ("uniform", "per"):
             raise InputError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
@@ -269,8 +282,18 @@ class ExperimentConfig:
         return c
 
     def replay_bytes(self, obs_dim: int, act_dim: int) -> int:
-        """Memory of the replay buffers of every seed: float32 obs, next obs, action,
-        reward, termination and behaviour log-density, with PER's sum and min trees."""
+        """Memory of the replay buffers of every seed.
+
+        float32 obs, next obs, action, reward, termination and behaviour log-density, with
+        PER's sum and min trees.
+
+        Args:
+          obs_dim: the observation dimension.
+          act_dim: the action dimension.
+
+        Returns:
+          The bytes.
+        """
         per_row = 4 * (2 * obs_dim + act_dim + 3)
         total = self.buffer_size * per_row
         if self.replay == "per":
@@ -278,8 +301,14 @@ class ExperimentConfig:
         return self.seeds * total
 
     def check_memory(self, obs_dim: int, act_dim: int) -> None:
-        """Refuse replay buffers larger than this machine's memory, before any work (they
-        are allocated in one piece at the start)."""
+        """Refuse replay buffers larger than the memory of the machine that runs the job.
+
+        They are allocated in one piece at the start, so this runs before any work.
+
+        Args:
+          obs_dim: the observation dimension.
+          act_dim: the action dimension.
+        """
         try:
             ram = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
         except (AttributeError, ValueError, OSError):  # no sysconf (Windows): not checked

@@ -25,7 +25,14 @@ class TaskSpec:
     high: np.ndarray
 
     def to_env(self, action: np.ndarray) -> np.ndarray:
-        """Map a normalised action in [-1, 1]^d to the task's bounds (Humanoid: +-0.4)."""
+        """Map a normalised action in [-1, 1]^d to the task's bounds (Humanoid: +-0.4).
+
+        Args:
+          action: the normalised action, shape ``(..., d)``.
+
+        Returns:
+          The action in the env's box, float64.
+        """
         return self.low + (np.asarray(action, np.float64) + 1.0) * 0.5 * (self.high - self.low)
 
 

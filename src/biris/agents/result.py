@@ -45,23 +45,35 @@ class RunResult:
     diverged: list[dict] = field(default_factory=list)
 
     def learned(self) -> np.ndarray:
-        """Which evaluations come after the random warm-up (step > warmup): those of an
-        actor that has learned. The ones before test the untrained actor, the same for
-        every variant of a seed, so the figures leave them out (docs/results.md, "Rules
-        declared after seeing results")."""
+        """Which evaluations come after the random warm-up (step > warmup).
+
+        Those of an actor that has learned. The ones before test the untrained actor, the same
+        for every variant of a seed, so the figures leave them out (docs/results.md, "Rules
+        declared after seeing results").
+
+        Returns:
+          A boolean mask over the evaluations.
+        """
         return np.asarray(self.eval_steps, dtype=np.int64) > self.config.resolve().warmup
 
     def complete(self) -> tuple[list[int], np.ndarray]:
-        """The evaluations after the warm-up that every seed reached: (steps,
-        return_mean[:, those])."""
+        """The evaluations after the warm-up that every seed reached.
+
+        Returns:
+          ``(steps, return_mean[:, those])``.
+        """
         r = np.asarray(self.curves["return_mean"])
         keep = ~np.isnan(r).any(axis=0) & self.learned()
         return [t for t, k in zip(self.eval_steps, keep) if k], r[:, keep]
 
     def table2_figure(self) -> tuple[float, float]:
-        """Tianshou's figure: max over evaluations of the across-seed mean return, with the
-        across-seed std at that evaluation (over the evaluations after the warm-up that
-        every seed reached)."""
+        """Tianshou's figure: the max over evaluations of the across-seed mean return.
+
+        Over the evaluations after the warm-up that every seed reached.
+
+        Returns:
+          ``(mean, std)``: that mean, and the across-seed std at that evaluation.
+        """
         _, r = self.complete()
         if not r.shape[1]:
             return math.nan, math.nan
@@ -70,14 +82,20 @@ class RunResult:
         return float(mean[k]), float(r[:, k].std())
 
     def best_per_seed(self) -> tuple[float, float]:
-        """Each seed's best evaluation (of those after the warm-up it reached), then mean
-        and std over seeds."""
+        """Each seed's best evaluation (of those after the warm-up it reached), over seeds.
+
+        Returns:
+          ``(mean, std)`` over seeds.
+        """
         best = self.best()
         return float(best.mean()), float(best.std())
 
     def best(self) -> np.ndarray:
-        """Each seed's best evaluation return, over the evaluations after the warm-up that
-        it reached."""
+        """Each seed's best evaluation return, over the evaluations after the warm-up it reached.
+
+        Returns:
+          One value per seed.
+        """
         r = np.asarray(self.curves["return_mean"])[:, self.learned()]
         return np.array(
             [row[~np.isnan(row)].max() if (~np.isnan(row)).any() else math.nan for row in r]

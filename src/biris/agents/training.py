@@ -70,8 +70,16 @@ class NonFiniteLossError(FloatingPointError):
         self.seed, self.loss, self.value, self.step, self.update = seed, loss, value, step, update
 
     def record(self, eval_steps: Sequence[int]) -> dict:
-        """What a seed that stopped here records (an entry of ``RunResult.diverged`` and
-        of a sweep job's ``info["diverged"]``), given the evaluations it made before."""
+        """What a seed that stopped here records.
+
+        An entry of ``RunResult.diverged`` and of a sweep job's ``info["diverged"]``.
+
+        Args:
+          eval_steps: the steps of the evaluations it made before.
+
+        Returns:
+          ``{"seed", "seeds", "loss", "value", "step", "update", "last_eval"}``.
+        """
         return {
             "seed": self.seed,
             "seeds": [self.seed],
@@ -424,12 +432,25 @@ class Trainer:
         progress: bool = False,
         tensorboard_dir: str | os.PathLike | None = None,
     ) -> Trainer:
-        """The trainer saved in ``checkpoint_dir``, ready to ``run()`` on (bit for bit on a
-        MuJoCo task; see the class for others). ``env_fn`` and ``wrappers``: those the run
-        was started with.
+        """The trainer saved in ``checkpoint_dir``, ready to ``run()`` on.
 
-        InputError if there is no checkpoint, or it is damaged, of another format version,
-        or not a checkpoint at all (a pickle is refused, never loaded)."""
+        Bit for bit on a MuJoCo task; see the class for others. A pickle is refused, never
+        loaded.
+
+        Args:
+          checkpoint_dir: the folder or URI of the checkpoint.
+          env_fn: the env factory the run was started with, if any.
+          wrappers: the wrappers the run was started with.
+          progress: show the progress line.
+          tensorboard_dir: write TensorBoard scalars here, or None.
+
+        Returns:
+          The ``Trainer``, at the checkpoint's step.
+
+        Raises:
+          InputError: if there is no checkpoint, or it is damaged, of another format version,
+            or not a checkpoint at all.
+        """
         where = CheckpointDir(checkpoint_dir)
         ck = where.load()
         try:
@@ -527,8 +548,11 @@ class Trainer:
         self.diverged = list(ck["diverged"])
 
     def save_checkpoint(self) -> Path | str:
-        """Write the checkpoint (atomically: a reader sees this one or the one before);
-        returns where it went."""
+        """Write the checkpoint (atomically: a reader sees this one or the one before).
+
+        Returns:
+          Where it went.
+        """
         if self.checkpoint_dir is None:
             raise ValueError("no checkpoint_dir was given")
         wall_s = self.wall_s
@@ -638,7 +662,11 @@ class Trainer:
             raise err
 
     def evaluate(self) -> dict[str, np.ndarray]:
-        """Deterministic test episodes and the reuse error, one value per seed."""
+        """Deterministic test episodes and the reuse error (Sec. 4.3), one value per seed.
+
+        Returns:
+          ``{field: one value per seed}`` for each of ``EVAL_FIELDS``.
+        """
         c = self.cfg
         n, e = c.seeds, c.eval_episodes
         if not hasattr(self, "_eval_envs"):
@@ -675,10 +703,18 @@ class Trainer:
         return out
 
     def run(self, until: int | None = None) -> RunResult:
-        """Train to ``cfg.steps`` (or stop after step ``until``, e.g. to test resuming).
+        """Train to ``cfg.steps``, or stop after step ``until``.
+
         A NaN or infinite loss stops its seed (``result().diverged``) and the others go on;
-        once every seed has stopped this raises ``NonFiniteLossError``, and ``result()``
-        holds the evaluations before."""
+        once every seed has stopped this raises ``NonFiniteLossError``, and ``result()`` holds
+        the evaluations before.
+
+        Args:
+          until: stop after this step (e.g. to test resuming), or None.
+
+        Returns:
+          ``result()``.
+        """
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
         start = self._run_start = _clock()

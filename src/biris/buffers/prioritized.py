@@ -43,7 +43,12 @@ class SumTree:
         return self.sums[self.n_leaves + np.asarray(indices)]
 
     def update(self, indices, values) -> None:
-        """Set leaves ``indices`` to ``values`` (each >= 0) and refresh their ancestors."""
+        """Set leaves ``indices`` to ``values`` (each >= 0) and refresh their ancestors.
+
+        Args:
+          indices: leaf indices.
+          values: their new values, each >= 0.
+        """
         node = self.n_leaves + np.asarray(indices, np.int64).reshape(-1)
         values = np.asarray(values, np.float64).reshape(-1)
         if node.size == 0:
@@ -58,14 +63,26 @@ class SumTree:
             self.mins[node] = np.minimum(self.mins[2 * node], self.mins[2 * node + 1])
 
     def leaves(self, n: int) -> np.ndarray:
-        """The first ``n`` leaves (the priorities of the stored transitions)."""
+        """The first ``n`` leaves (the priorities of the stored transitions).
+
+        Args:
+          n: how many.
+
+        Returns:
+          The leaves, shape ``(n,)``.
+        """
         return self.sums[self.n_leaves : self.n_leaves + n].copy()
 
     def set_leaves(self, values) -> None:
-        """Reset the tree to these first leaves (the rest unset) and rebuild every node
-        above them. The result equals, bit for bit, the tree that ``update`` left with those
-        leaves (each set at least once, as a buffer's stored transitions are): every node
-        holds the sum (min) of its two children, whatever the order of the updates."""
+        """Reset the tree to these first leaves (the rest unset) and rebuild every node above them.
+
+        The result equals, bit for bit, the tree that ``update`` left with those leaves (each
+        set at least once, as a buffer's stored transitions are): every node holds the sum
+        (min) of its two children, whatever the order of the updates.
+
+        Args:
+          values: the first leaves, each >= 0.
+        """
         values = np.asarray(values, np.float64).reshape(-1)
         if values.size > self.capacity:
             raise ValueError(f"at most {self.capacity} leaves, got {values.size}")
@@ -83,7 +100,14 @@ class SumTree:
             self.mins[node] = np.minimum(self.mins[2 * node], self.mins[2 * node + 1])
 
     def find(self, u) -> np.ndarray:
-        """Leaf index for each prefix-sum query ``u`` in ``[0, total)``."""
+        """Leaf index for each prefix-sum query ``u`` in ``[0, total)``.
+
+        Args:
+          u: the queries.
+
+        Returns:
+          The leaf of each, an integer array shaped as ``u``.
+        """
         u = np.array(u, np.float64).reshape(-1)
         node = np.ones(u.shape, np.int64)
         while node[0] < self.n_leaves:
@@ -138,12 +162,23 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         return i
 
     def probabilities(self) -> np.ndarray:
-        """``P(i)`` of every stored transition (for tests and diagnostics)."""
+        """``P(i)`` of every stored transition (for tests and diagnostics).
+
+        Returns:
+          The probabilities, shape ``(size,)``, summing to 1.
+        """
         p = self.tree[np.arange(self.size)]
         return p / p.sum()
 
     def sample(self, batch_size: int) -> tuple[Transition, np.ndarray, np.ndarray]:
-        """``(batch, indices, weights)`` with ``weights = (p_i / min_j p_j)^-beta``."""
+        """``(batch, indices, weights)`` with ``weights = (p_i / min_j p_j)^-beta``.
+
+        Args:
+          batch_size: transitions to draw (with replacement, proportionally to priority).
+
+        Returns:
+          The ``Transition`` batch, its slots and its importance weights (float32).
+        """
         batch_size = self._check_batch(batch_size)
         u = self.rng.random(batch_size) * self.tree.total
         idx = np.minimum(self.tree.find(u), self.size - 1)
@@ -151,8 +186,12 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         return self.gather(idx), idx, weights.astype(np.float32)
 
     def state_dict(self) -> dict:
-        """The uniform buffer's state, with the priorities of the stored transitions (the
-        sum tree's leaves), ``max_priority`` and the exponents."""
+        """The uniform buffer's state, with the priorities of the stored transitions (the sum
+        tree's leaves), ``max_priority`` and the exponents.
+
+        Returns:
+          The state, arrays and JSON-able scalars.
+        """
         return {
             **super().state_dict(),
             "priorities": self.tree.leaves(self.size),
@@ -197,7 +236,12 @@ class PrioritizedReplayBuffer(ReplayBuffer):
             check_real(f"{what}: {name}", state.get(name), **check)
 
     def update_priorities(self, indices, td_errors) -> None:
-        """``p_i = (|delta_i| + eps)^alpha`` for the sampled ``indices``."""
+        """``p_i = (|delta_i| + eps)^alpha`` for the sampled ``indices``.
+
+        Args:
+          indices: the slots ``sample`` returned.
+          td_errors: their TD errors ``delta_i``.
+        """
         td = np.abs(np.asarray(td_errors, np.float64)).reshape(-1)
         if not np.isfinite(td).all():
             raise ValueError("td_errors contain non-finite entries")

@@ -63,7 +63,19 @@ class ReplayBuffer:
         return sum(a.nbytes for a in fields) + self.behavior_logp.nbytes
 
     def add(self, obs, action, reward, next_obs, terminated, behavior_logp) -> int:
-        """Store one transition; returns the slot it went to."""
+        """Store one transition, over the oldest once the buffer is full.
+
+        Args:
+          obs: the observation the action was taken in.
+          action: the action.
+          reward: the reward.
+          next_obs: the next observation.
+          terminated: whether the episode ended in a terminal state (not a truncation).
+          behavior_logp: ``log pi_hat(a|s)`` of the action, when it was taken.
+
+        Returns:
+          The slot it went to.
+        """
         i = self.ptr
         self.obs[i] = obs
         self.action[i] = action
@@ -103,21 +115,37 @@ class ReplayBuffer:
         return batch_size
 
     def sample(self, batch_size: int) -> tuple[Transition, np.ndarray, np.ndarray]:
-        """``(batch, indices, weights)``: indices uniform with replacement, weights all 1."""
+        """``(batch, indices, weights)``: indices uniform with replacement, weights all 1.
+
+        Args:
+          batch_size: transitions to draw.
+
+        Returns:
+          The ``Transition`` batch, its slots and weights of 1 (float32).
+        """
         batch_size = self._check_batch(batch_size)
         idx = self.rng.integers(0, self.size, batch_size)
         return self.gather(idx), idx, np.ones(batch_size, np.float32)
 
     def update_priorities(self, indices, td_errors) -> None:
-        """Uniform replay ignores TD errors (kept so both buffers share one interface)."""
+        """Uniform replay ignores TD errors (kept so both buffers share one interface).
+
+        Args:
+          indices: the slots ``sample`` returned.
+          td_errors: their TD errors.
+        """
 
     # ---- checkpoints: plain arrays and scalars, no pickle ---------------------------------
 
     _ARRAYS = ("obs", "next_obs", "action", "reward", "terminated", "behavior_logp")
 
     def state_dict(self) -> dict:
-        """The buffer as arrays (the filled part of the storage) and JSON-able scalars
-        (the generator's state among them); ``load_state_dict`` puts it back exactly."""
+        """The buffer as arrays (the filled part of the storage) and JSON-able scalars (the
+        generator's state among them); ``load_state_dict`` puts it back exactly.
+
+        Returns:
+          The state.
+        """
         state = {
             "capacity": self.capacity,
             "obs_dim": self.obs_dim,
@@ -131,9 +159,14 @@ class ReplayBuffer:
         return state
 
     def load_state_dict(self, state: dict) -> None:
-        """Take the contents of a buffer of the same capacity and dimensions from
-        ``state_dict``'s form; ValueError naming the field if it does not fit (and the
-        buffer unchanged)."""
+        """Take the contents of a buffer of the same capacity and dimensions (``state_dict``'s).
+
+        Args:
+          state: what ``state_dict`` returned.
+
+        Raises:
+          ValueError: naming the field if it does not fit (and the buffer unchanged).
+        """
         self._check_state(state)
         set_rng_state(self.rng, state["rng"], "the replay buffer's state")
         size = state["size"]

@@ -419,7 +419,14 @@ class MujocoKind(Kind):
             raise InputError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
 
     def params_of(self, cfg) -> dict:
-        """A config's parameters as a job holds them (normalised; seeds apart)."""
+        """A config's parameters as a job holds them (normalised; seeds apart).
+
+        Args:
+          cfg: an ``ExperimentConfig``.
+
+        Returns:
+          The normalised parameters.
+        """
         d = dataclasses.asdict(cfg)
         d.pop("seed")
         d.pop("seeds")

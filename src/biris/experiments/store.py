@@ -178,8 +178,16 @@ class Store:
             raise self.damaged(err) from None
 
     def damaged(self, err: Exception) -> Exception:
-        """The one-line error for a store that SQLite (or its JSON) cannot read; other
-        database errors (a bug, a locked file) are returned as they are."""
+        """The one-line error for a store that SQLite (or its JSON) cannot read.
+
+        Other database errors (a bug, a locked file) are returned as they are.
+
+        Args:
+          err: the error raised while reading.
+
+        Returns:
+          An ``InputError`` naming the store, or ``err``.
+        """
         if type(err) is sqlite3.DatabaseError or isinstance(err, json.JSONDecodeError):
             return InputError(
                 f"store {self.path!r} is damaged ({err}); restore it from a copy or an "
@@ -213,7 +221,11 @@ class Store:
     # ---- writing ---------------------------------------------------------------------
 
     def add_sweep(self, sweep: Sweep) -> None:
-        """Register a sweep and its jobs; jobs already in the store keep their rows."""
+        """Register a sweep and its jobs; jobs already in the store keep their rows.
+
+        Args:
+          sweep: the expanded ``Sweep``.
+        """
         with self.transaction():
             self.db.execute(
                 "INSERT INTO sweeps VALUES (?, ?, ?, ?) ON CONFLICT(sweep) DO UPDATE SET "
@@ -239,8 +251,14 @@ class Store:
                 )
 
     def claim(self, job: Job) -> bool:
-        """Mark a job running (by this process) unless it is done or another live process
-        holds it; returns whether this process should run it."""
+        """Mark a job running (by this process) unless it is done or another live process holds it.
+
+        Args:
+          job: the ``Job``.
+
+        Returns:
+          Whether this process should run it.
+        """
         with self.transaction():
             row = self.db.execute(
                 "SELECT status, owner FROM jobs WHERE job_id = ?", (job.job_id,)
@@ -258,7 +276,13 @@ class Store:
             return True
 
     def record(self, job: Job, result: JobResult, git_revision: str | None = None) -> None:
-        """A finished job: its metrics, curves and status in one transaction."""
+        """A finished job: its metrics, curves and status in one transaction.
+
+        Args:
+          job: the ``Job``.
+          result: what its kind's ``run`` returned.
+          git_revision: the code's revision, stored with the job (None: unknown).
+        """
         with self.transaction():
             for table in ("metrics", "curves"):
                 self.db.execute(f"DELETE FROM {table} WHERE job_id = ?", (job.job_id,))
@@ -297,7 +321,11 @@ class Store:
             )
 
     def release(self, job: Job) -> None:
-        """Back to pending (a job this process claimed but did not run to the end)."""
+        """Back to pending (a job this process claimed but did not run to the end).
+
+        Args:
+          job: the ``Job``.
+        """
         with self.transaction():
             self.db.execute(  # only while this process holds it, not another's
                 "UPDATE jobs SET status = 'pending', owner = NULL WHERE job_id = ? AND "
@@ -306,8 +334,16 @@ class Store:
             )
 
     def forget(self, sweep: str) -> int:
-        """Drop a sweep (e.g. one a larger sweep supersedes); its jobs stay, also for the
-        other sweeps that hold them, until ``prune``. Returns how many jobs it held."""
+        """Drop a sweep (e.g. one a larger sweep supersedes).
+
+        Its jobs stay, also for the other sweeps that hold them, until ``prune``.
+
+        Args:
+          sweep: the sweep's name.
+
+        Returns:
+          How many jobs it held.
+        """
         names = [r["sweep"] for r in self.db.execute("SELECT sweep FROM sweeps")]
         if sweep not in names:
             raise InputError(
@@ -323,8 +359,12 @@ class Store:
         return n
 
     def prune(self) -> int:
-        """Delete the jobs no sweep holds any more (e.g. older code versions of a job) with
-        their metrics and curves; returns how many jobs went."""
+        """Delete the jobs no sweep holds any more (e.g. older code versions of a job), with their
+        metrics and curves.
+
+        Returns:
+          How many jobs went.
+        """
         orphan = "SELECT job_id FROM jobs WHERE job_id NOT IN (SELECT job_id FROM sweep_jobs)"
         with self.transaction():
             n = len(self.db.execute(orphan).fetchall())
@@ -349,7 +389,14 @@ class Store:
         return out if job_ids is None else {j: out[j] for j in job_ids if j in out}
 
     def running_elsewhere(self, job_ids: Iterable[str]) -> int:
-        """How many of these jobs another live process is running."""
+        """How many of these jobs another live process is running.
+
+        Args:
+          job_ids: the jobs.
+
+        Returns:
+          Their number.
+        """
         ids = set(job_ids)
         rows = self.db.execute("SELECT job_id, owner FROM jobs WHERE status = 'running'")
         return sum(
@@ -464,9 +511,16 @@ class Store:
         """Every table as ``<table>.csv`` (or ``.parquet``) in ``out_dir``, atomically.
 
         In CSV, ``metrics.csv`` is wide: one row per (job, variant, seed), one column per
-        metric name (empty: the run has no such metric; ``nan``: it is NaN), which makes
-        it several times smaller than one row per value. Floats are written exactly
-        (``repr``) unless ``digits`` asks for that many significant digits.
+        metric name (empty: the run has no such metric; ``nan``: it is NaN), which makes it
+        several times smaller than one row per value.
+
+        Args:
+          out_dir: the folder (created if missing).
+          fmt: ``"csv"`` or ``"parquet"``.
+          digits: CSV floats with this many significant digits (None: exactly, by ``repr``).
+
+        Returns:
+          The files written.
         """
         check_export_options(fmt, digits)
         out = Path(out_dir)
@@ -497,12 +551,20 @@ class Store:
 
     @classmethod
     def from_export(cls, src: str | os.PathLike, path: str | os.PathLike = ":memory:") -> Store:
-        """A store (in memory by default) holding the tables of a CSV export.
+        """A store holding the tables of a CSV export.
 
         Every row is checked before it goes in (its number of fields, numbers, JSON, job
-        status, sweep names, no duplicate): a hand-edited or truncated file is refused with
-        an ``InputError`` naming the file and the row. The caller removes a store file
-        that a refused export leaves (``biris import`` does)."""
+        status, sweep names, no duplicate): a hand-edited or truncated file is refused with an
+        ``InputError`` naming the file and the row. The caller removes a store file that a
+        refused export leaves (``biris import`` does).
+
+        Args:
+          src: the folder ``export`` wrote.
+          path: the new store's file (default: in memory).
+
+        Returns:
+          The open ``Store``.
+        """
         src = Path(src)
         missing = [t for t in TABLES if not (src / f"{t}.csv").is_file()]
         if missing:

@@ -98,7 +98,14 @@ class GridMDP:
         return self.n_states
 
     def goal_reward(self, t):
-        """Reward of entering the goal at 0-based step index ``t``."""
+        """Reward of entering the goal at 0-based step index ``t`` (``goal_reward`` of this task).
+
+        Args:
+          t: the step index (a number or an array).
+
+        Returns:
+          ``1 - 0.9 (t + 1) / max_steps``, shaped as ``t``.
+        """
         return goal_reward(t, self.max_steps)
 
     @functools.cached_property
@@ -141,7 +148,19 @@ class GridMDP:
         return src, members, mask
 
     def state_of(self, x: int, y: int, d: int) -> int:
-        """Index of the state with the agent at cell (x, y) facing ``d``."""
+        """Index of the state with the agent at cell (x, y) facing ``d``.
+
+        Args:
+          x: the column.
+          y: the row.
+          d: the direction (0 east, 1 south, 2 west, 3 north).
+
+        Returns:
+          The state's index.
+
+        Raises:
+          KeyError: when that is not a state of the task.
+        """
         try:
             return self.state_index[(int(x), int(y), int(d))]
         except KeyError:

@@ -218,8 +218,17 @@ class SACBIRIS(_BirisAgent, SAC):
         return tanh_gaussian_log_prob(mean, log_std, action)
 
     def biris_penalty(self, samples, behavior_logp) -> th.Tensor:
-        """``L_BR`` of a batch (``ReplayBufferSamples`` and its stored ``log pi_hat``) under
-        the current actor, differentiable in the actor's parameters."""
+        """``L_BR`` (eq. (20) of the paper) of a batch under the current actor.
+
+        Differentiable in the actor's parameters.
+
+        Args:
+          samples: SB3's ``ReplayBufferSamples``.
+          behavior_logp: their stored ``log pi_hat(a|s)``.
+
+        Returns:
+          The penalty, a scalar tensor.
+        """
         mean, log_std, _ = self.actor.get_action_dist_params(samples.observations)
         log_pi, log_pi_hat = sac_biris_log_densities(
             mean, log_std, samples.actions, behavior_logp, self.biris_space
@@ -252,7 +261,16 @@ class TD3BIRIS(_BirisAgent, TD3):
         return gaussian_log_density(action, self.actor(obs), self.biris_sigma)
 
     def biris_penalty(self, samples, behavior_logp) -> th.Tensor:
-        """``L_BR`` of a batch under the current actor (see the class)."""
+        """``L_BR`` (eq. (20) of the paper) of a batch under the current actor (see the class).
+
+        Args:
+          samples: SB3's ``ReplayBufferSamples``.
+          behavior_logp: their stored ``log pi_hat(a|s)``, the Gaussian density of the
+            exploration noise around the actor that chose them.
+
+        Returns:
+          The penalty, a scalar tensor.
+        """
         log_pi = gaussian_log_density(
             samples.actions, self.actor(samples.observations), self.biris_sigma
         )
@@ -333,7 +351,11 @@ class ReuseErrorCallback(BaseCallback):
         return self.model.policy.scale_action(actions)  # the critic's action space, [-1, 1]
 
     def evaluate(self) -> ReuseErrorEstimate:
-        """Compute, log and return the reuse error now."""
+        """Compute, log and return the reuse error now.
+
+        Returns:
+          The ``ReuseErrorEstimate``.
+        """
         k = len(self.history)
         est = actor_critic_reuse_error(
             self._policy,

@@ -51,19 +51,30 @@ class Theorem3Environment:
         return self.a / self.b
 
     def expected_j(self) -> float:
-        """E_B[J(O*(B))] = 1 - p^(n+1): J = 1 if the buffer holds a reward, else J(pi_0)."""
+        """``E_B[J(O*(B))] = 1 - p^(n+1)``: J = 1 if the buffer holds a reward, else J(pi_0).
+
+        Returns:
+          The expectation.
+        """
         return 1.0 - self.p ** (self.n + 1)
 
     def expected_j_hat_paper(self) -> float:
-        """The proof's closed form (1 - p^n)(M1 + M2)/n.
+        """The proof's closed form ``(1 - p^n)(M1 + M2)/n``.
 
-        It assumes the rewarded buffer entries are distinct actions; a repeated rewarded
-        action lets O* score higher, so this is a lower bound (tight as x grows).
+        It assumes the rewarded buffer entries are distinct actions; a repeated rewarded action
+        lets O* score higher, so this is a lower bound (tight as x grows).
+
+        Returns:
+          The lower bound on ``E_B[J_hat(O*(B))]``.
         """
         return (1.0 - self.p**self.n) * self.n_actions / self.n
 
     def expected_max_count(self) -> float:
-        """E[c_max]: the largest multiplicity of a rewarded action in the buffer (exact)."""
+        """``E[c_max]``: the largest multiplicity of a rewarded action in the buffer (exact).
+
+        Returns:
+          The expectation.
+        """
         n, m1, big_n = self.n, self.m1, self.n_actions
         q = m1 / big_n  # P(an action is rewarded)
         # P(j rewarded draws): binomial; given j, the draws are uniform over the M1 actions,
@@ -78,7 +89,11 @@ class Theorem3Environment:
         return expected
 
     def expected_j_hat(self) -> float:
-        """Exact E_B[J_hat(O*(B))] = (M1 + M2)/n * E[c_max]."""
+        """Exact ``E_B[J_hat(O*(B))] = (M1 + M2)/n * E[c_max]``.
+
+        Returns:
+          The expectation.
+        """
         return self.n_actions / self.n * self.expected_max_count()
 
 

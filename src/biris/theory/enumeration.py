@@ -42,12 +42,26 @@ class Bandit:
         return self.arm_means.size
 
     def outcome_probs(self, policy: np.ndarray) -> np.ndarray:
-        """P(arm, reward) under ``policy``: shape (2K,), entries (a, r=0), (a, r=1), ..."""
+        """P(arm, reward) under ``policy``, entries (a, r=0), (a, r=1), ...
+
+        Args:
+          policy: a probability vector over the arms, shape ``(K,)``.
+
+        Returns:
+          The outcome probabilities, shape ``(2K,)``.
+        """
         policy = check_policy("policy", policy, self.n_arms)
         return np.stack([policy * (1 - self.arm_means), policy * self.arm_means], -1).ravel()
 
     def true_return(self, policies: np.ndarray) -> np.ndarray:
-        """J(pi) = sum_a pi(a) mu_a, for one policy (K,) or a batch (..., K)."""
+        """``J(pi) = sum_a pi(a) mu_a``, for one policy or a batch.
+
+        Args:
+          policies: shape ``(K,)`` or ``(..., K)``.
+
+        Returns:
+          ``J``, shape ``()`` or ``(...)``.
+        """
         return np.asarray(policies) @ self.arm_means
 
 

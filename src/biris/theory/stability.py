@@ -203,23 +203,41 @@ class OffPolicySPG:
         return self.step_sizes.size
 
     def n_sequences(self) -> int:
-        """Distinct outcome sequences per buffer: (K + 1)^T (K rewarded arms, or no update)."""
+        """Distinct outcome sequences per buffer: (K + 1)^T (K rewarded arms, or no update).
+
+        Returns:
+          Their number.
+        """
         return (self.bandit.n_arms + 1) ** self.steps
 
     def mean_policies(self, counts: np.ndarray) -> np.ndarray:
-        """E_O[pi_{theta_T}] for each buffer (count vectors, (B, 2K)): (B, K), exact."""
+        """``E_O[pi_{theta_T}]`` for each buffer, exact.
+
+        Args:
+          counts: the buffers as count vectors, shape ``(B, 2K)``.
+
+        Returns:
+          The mean policies, shape ``(B, K)``.
+        """
         return self.run_exact(counts)[0]
 
     def run_exact(self, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(E_O[pi_{theta_T}] (B, K), max L(pi_{theta_k}, B) over k < T and draws (B,))``.
+        """The mean final policy of each buffer and the largest ``L`` reached, exact.
 
         Each step draws an unrewarded trajectory (no update) with probability
-        ``#unrewarded / m`` or a rewarded one of arm a with probability ``#(a, 1) / m``.
-        Buffers with the same arm counts share every theta of the recursion (the step
-        and the constraint depend on B only through them), so the tree of outcome
-        sequences is grown once per arm-count vector, carrying each buffer's probability
-        of every node; nodes with bit-identical theta (e.g. an unrewarded draw before or
-        after the same update under a constant step size) are merged.
+        ``#unrewarded / m`` or a rewarded one of arm a with probability ``#(a, 1) / m``. Buffers
+        with the same arm counts share every theta of the recursion (the step and the
+        constraint depend on B only through them), so the tree of outcome sequences is grown
+        once per arm-count vector, carrying each buffer's probability of every node; nodes with
+        bit-identical theta (e.g. an unrewarded draw before or after the same update under a
+        constant step size) are merged.
+
+        Args:
+          counts: the buffers as count vectors, shape ``(B, 2K)``.
+
+        Returns:
+          ``(E_O[pi_{theta_T}]`` of shape ``(B, K)``, ``max L(pi_{theta_k}, B)`` over k < T and
+          draws, shape ``(B,))``.
         """
         counts = np.asarray(counts, dtype=np.int64)
         k = self.bandit.n_arms
@@ -266,17 +284,30 @@ class OffPolicySPG:
         return mean_pi, max_l
 
     def sample_policies(self, buffer: Sequence[int], n_runs: int, rng: np.random.Generator):
-        """pi_{theta_T} of ``n_runs`` independent runs on one buffer, (n_runs, K).
+        """``pi_{theta_T}`` of ``n_runs`` independent runs on one buffer.
 
-        ``buffer`` lists the m trajectories as outcome indices o = 2a + r.
+        Args:
+          buffer: the m trajectories as outcome indices ``o = 2a + r``.
+          n_runs: the runs (>= 1).
+          rng: the generator of the draws.
+
+        Returns:
+          The final policies, shape ``(n_runs, K)``.
         """
         buffer = self._check_buffers(np.asarray(buffer, dtype=np.int64)[None, :])
         n_runs = check_int("n_runs", n_runs, minimum=1)
         return self.run_sampled(np.repeat(buffer, n_runs, axis=0), rng)
 
     def run_sampled(self, buffers: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One run per row of ``buffers`` (R, m) of outcome indices, each with its own
-        uniform draws: pi_{theta_T}, (R, K)."""
+        """One run per buffer, each with its own uniform draws.
+
+        Args:
+          buffers: outcome indices, shape ``(R, m)``.
+          rng: the generator of the draws.
+
+        Returns:
+          ``pi_{theta_T}`` of each run, shape ``(R, K)``.
+        """
         buffers = self._check_buffers(buffers)
         k = self.bandit.n_arms
         n = buffers.shape[0]
@@ -527,19 +558,35 @@ class StabilityResult:
     rows: list[StabilityRow]
 
     def theorem5_as_stated(self) -> list[bool]:
-        """|reuse bias| <= beta_emp, per row (the paper's statement of Theorem 5)."""
+        """``|reuse bias| <= beta_emp``, per row (the paper's statement of Theorem 5).
+
+        Returns:
+          One verdict per row.
+        """
         return [abs(r.reuse_bias) <= r.beta_emp + TOL for r in self.rows]
 
     def theorem5_as_proved(self) -> list[bool]:
-        """|reuse bias| <= beta_emp * sum_tau R(tau), per row (what Appendix A.6 proves)."""
+        """``|reuse bias| <= beta_emp * sum_tau R(tau)``, per row (what Appendix A.6 proves).
+
+        Returns:
+          One verdict per row.
+        """
         return [abs(r.reuse_bias) <= self.reward_mass * r.beta_emp + TOL for r in self.rows]
 
     def theorem6_holds(self) -> list[bool]:
-        """beta_emp <= (sum alpha)(2 + 2 M_eff) L1 L2, per row."""
+        """``beta_emp <= (sum alpha)(2 + 2 M_eff) L1 L2``, per row (Theorem 6).
+
+        Returns:
+          One verdict per row.
+        """
         return [r.beta_emp <= r.theorem6 + TOL for r in self.rows]
 
     def falls_with_M(self) -> bool:
-        """beta_emp and |reuse bias| never grow as M falls (rows taken in order of M)."""
+        """Whether beta_emp and |reuse bias| never grow as M falls (rows taken in order of M).
+
+        Returns:
+          True when neither grows.
+        """
         rows = sorted(self.rows, key=lambda r: r.M)
         beta = [r.beta_emp for r in rows]
         bias = [abs(r.reuse_bias) for r in rows]
