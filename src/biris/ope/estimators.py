@@ -164,8 +164,8 @@ def _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount) -> Of
 def trajectory_log_weights(target_logp, behavior_logp, *, mask=None, lengths=None) -> jax.Array:
     """``log w_i = sum_t log pi(a_t|s_t) - log pi_hat_i(a_t|s_t)``, shape ``(n,)``.
 
-    The log of the trajectory ratio ``p^pi(tau_i) / p^pi_hat(tau_i)`` of eq. (3) of the
-    paper: the transition probabilities cancel, so only the policies' terms remain.
+    The log of the trajectory ratio ``p^pi(tau_i) / p^pi_hat(tau_i)`` (eq. (3) of the paper
+    defines ``p^pi``): the transitions cancel, leaving ``prod_t pi / pi_hat``, eq. (16).
 
     Args:
       target_logp: ``log pi(a_t|s_t)`` of the evaluated policy, shape ``(n, T)``.
