@@ -111,6 +111,9 @@ class Table1Params:
     alphas: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
     step_counts: tuple[int, ...] = (1, 2, 5, 10)
     lrs: tuple[float, ...] = (1e-5, 2e-5, 5e-5)
+    remedies: tuple[str, ...] = ()
+    """tradeoff recipe only: further recipes as method specs ``"family[:coef]"`` of the
+    families registered in ``biris.gridworld.methods`` (e.g. ``"ppo-clip:0.2"``)."""
     init: str = "torch"
     sampler: str = "tables"
     delta: float = 0.05
@@ -122,7 +125,10 @@ class Table1Params:
 
 RECIPES = ("paper", "tradeoff")
 # parameters a recipe does not read: left out of its jobs (and so of their ids)
-_UNUSED = {"paper": ("alphas", "step_counts", "lrs"), "tradeoff": ("methods", "alpha")}
+_UNUSED = {
+    "paper": ("alphas", "step_counts", "lrs", "remedies"),
+    "tradeoff": ("methods", "alpha"),
+}
 
 
 TABLE1_METRICS = (
@@ -149,7 +155,7 @@ class Table1Kind(Kind):
     params = Table1Params
 
     def normalise(self, params: dict) -> dict:
-        listed = ("methods", "alphas", "step_counts", "lrs", "checkpoints")
+        listed = ("methods", "alphas", "step_counts", "lrs", "remedies", "checkpoints")
         tuples = {k: tuple(params[k]) for k in listed if params.get(k) is not None}
         p = Table1Params(**{**params, **tuples})
         if p.recipe not in RECIPES:
@@ -163,8 +169,9 @@ class Table1Kind(Kind):
             for c in p.checkpoints:
                 check_int("checkpoint", c, minimum=1)
         d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(p).items()}
-        for k in _UNUSED[p.recipe] + (("checkpoints",) if p.checkpoints is None else ()):
-            d.pop(k)
+        unused = _UNUSED[p.recipe] + (("checkpoints",) if p.checkpoints is None else ())
+        for k in unused + (("remedies",) if not p.remedies and "remedies" in d else ()):
+            d.pop(k, None)
         # the one check of a cell's arguments, as run_cell makes it (the methods check
         # their alpha, lr and steps)
         check_cell(
@@ -195,6 +202,7 @@ class Table1Kind(Kind):
                     params["lrs"],
                     params["lr"],
                     params["steps"],
+                    params.get("remedies", ()),
                 )
             )
         all_ = paper_methods(alpha=params["alpha"], lr=params["lr"], steps=params["steps"])

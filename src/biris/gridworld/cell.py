@@ -18,6 +18,7 @@ import numpy as np
 from biris._checks import F32_MAX, MAX_LR, check_int, check_real
 from biris.errors import InputError
 from biris.gridworld.mdp import GridMDP, build_mdp
+from biris.gridworld.methods import get_family
 from biris.theory.bounds import theorem4_bound
 
 Init = Literal["torch", "flax"]
@@ -30,20 +31,72 @@ SAMPLERS: tuple[str, ...] = ("tables", "env")
 
 @dataclass(frozen=True)
 class Method:
-    """One training recipe: estimator, BIRIS weight alpha (0 = off), Adam lr, steps."""
+    """One training recipe: a registered family (its objective and split), the estimator,
+    the family's coefficient, Adam's learning rate and the number of gradient steps.
+
+    Attributes:
+        name: the method's label in results (e.g. ``"PG+WIS+BIRIS"``).
+        estimator: ``"is"`` or ``"wis"``: the estimate it trains on and is judged by.
+        coef: the family's coefficient (BIRIS's alpha, PPO's eps, ...).
+        lr: Adam's learning rate.
+        steps: full-batch gradient steps.
+        family: a name registered in ``biris.gridworld.methods`` (default ``"biris"``).
+    """
 
     name: str
     estimator: Estimator = "is"
-    alpha: float = 0.0
+    coef: float = 0.0
     lr: float = 1e-4
     steps: int = 20
+    family: str = "biris"
 
     def __post_init__(self):
         if self.estimator not in ESTIMATORS:
             raise InputError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
-        check_real("alpha", self.alpha, low=0.0, high=F32_MAX)
+        object.__setattr__(self, "coef", get_family(self.family).check_coef(self.coef))
         check_real("lr", self.lr, low=0.0, high=MAX_LR)
         check_int("steps", self.steps, minimum=0)
+
+    @property
+    def alpha(self) -> float:
+        """The BIRIS weight: the coefficient of the ``biris`` family, else 0."""
+        return self.coef if self.family == "biris" else 0.0
+
+    @property
+    def split(self) -> str:
+        """Which data trains and which judges (see ``biris.gridworld.methods.Family``)."""
+        return get_family(self.family).split
+
+    @classmethod
+    def from_spec(cls, spec: str, estimator: str, lr: float, steps: int) -> Method:
+        """The method a spec names: ``"family"`` or ``"family:coef"``, e.g. ``"ppo-clip:0.2"``.
+
+        Args:
+            spec: a registered family's name, optionally with its coefficient after ``:``.
+            estimator: ``"is"`` or ``"wis"``.
+            lr: Adam's learning rate.
+            steps: full-batch gradient steps.
+
+        Returns:
+            The method, named by the family's label (e.g. ``"WIS+PPO-clip eps=0.2"``).
+
+        Raises:
+            InputError: an unknown family, a coefficient that is not a number or is out of
+                the family's range.
+        """
+        if not isinstance(spec, str):
+            raise InputError(f"a method spec must be a string 'family[:coef]', got {spec!r}")
+        name, _, text = spec.partition(":")
+        family = get_family(name)
+        try:
+            coef = float(text) if text else 0.0
+        except ValueError:
+            raise InputError(
+                f"method spec {spec!r}: the coefficient {text!r} is not a number"
+            ) from None
+        coef = family.check_coef(coef)
+        label = family.label.format(E=estimator.upper(), coef=coef)
+        return cls(label, estimator, coef, lr, steps, family=name)
 
 
 def paper_methods(alpha: float = 0.1, lr: float = 1e-4, steps: int = 20) -> tuple[Method, ...]:
@@ -117,17 +170,42 @@ def task_mdp(task: str, layout_seed: int | None = None) -> GridMDP:
     return build_mdp(task, check_int("layout_seed", layout_seed, minimum=0), fixed_seed=True)
 
 
-def sweep_methods(estimators, alphas, step_counts, lrs, base_lr, base_steps) -> list[Method]:
-    """BIRIS over alpha, and the simpler remedies (fewer steps, smaller lr) without it."""
+def sweep_methods(
+    estimators, alphas, step_counts, lrs, base_lr, base_steps, remedies=()
+) -> list[Method]:
+    """The trade-off's recipes: BIRIS over alpha, the simpler remedies without it (fewer
+    steps, a smaller lr), and any registered families named by ``remedies``.
+
+    Args:
+        estimators: ``"is"`` and/or ``"wis"``; every recipe is made for each.
+        alphas: BIRIS weights (0: plain PG at the base lr and steps).
+        step_counts: gradient-step counts of plain PG at the base lr.
+        lrs: learning rates of plain PG at the base steps.
+        base_lr: Adam's learning rate of every other recipe.
+        base_steps: the gradient steps of every other recipe.
+        remedies: method specs ``"family[:coef]"`` (see ``Method.from_spec``).
+
+    Returns:
+        The methods, per estimator in the order above.
+
+    Raises:
+        InputError: a bad spec or coefficient, or two recipes of one name.
+    """
     methods = []
     for e in estimators:
         tag = e.upper()
         for a in alphas:
-            methods.append(Method(f"{tag}+BIRIS a={a:g}", e, a, base_lr, base_steps))
+            methods.append(Method.from_spec(f"biris:{float(a)!r}", e, base_lr, base_steps))
         for n in step_counts:
             methods.append(Method(f"{tag} steps={n}", e, 0.0, base_lr, n))
         for lr in lrs:
             methods.append(Method(f"{tag} lr={lr:g}", e, 0.0, lr, base_steps))
+        for spec in remedies:
+            methods.append(Method.from_spec(spec, e, base_lr, base_steps))
+    names = [mt.name for mt in methods]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise InputError(f"two recipes are named {twice[0]!r}: give each setting once")
     return methods
 
 

@@ -33,7 +33,6 @@ import optax
 
 from biris.errors import InputError
 from biris.gridworld.cell import (
-    ESTIMATORS,
     CellResult,
     Method,
     check_cell,
@@ -41,6 +40,7 @@ from biris.gridworld.cell import (
 )
 from biris.gridworld.exact import exact_evaluation
 from biris.gridworld.mdp import GridMDP
+from biris.gridworld.methods import TrainInputs, get_family
 from biris.gridworld.policy import init_params, make_policy
 from biris.gridworld.sampling import sample_visit_counts, sample_visit_counts_env
 from biris.ope import ordinary_is_from_weights, weighted_is_from_weights
@@ -100,20 +100,32 @@ def _log_weights(counts_u, logp_u, logp_hat_u):
     return jnp.einsum("mua,ua->m", counts_u, logp_u - logp_hat_u)
 
 
-def _objective(estimator: str):
-    estimate = ordinary_is_from_weights if estimator == "is" else weighted_is_from_weights
+def _objective(family: str, estimator: str):
+    """The loss of a registered family on a buffer, as the training step calls it."""
+    loss_fn = get_family(family).loss
 
-    def loss(logp_u, buf: Buffer, logp_ref_u, alpha):
+    def loss(logp_u, buf: Buffer, logp_ref_u, coef):
         log_w = _log_weights(buf.counts_u, logp_u, logp_ref_u)
-        j_hat = estimate(log_w, buf.returns, mask=buf.mask)
-        penalty = biris_penalty_from_weights(log_w, mask=buf.mask)
-        return -j_hat + alpha * penalty
+        x = TrainInputs(log_w, buf.returns, buf.mask, buf.counts_u, logp_u, logp_ref_u)
+        return loss_fn(x, estimator, coef)
 
     return loss
 
 
 def _train(
-    net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images, alpha, lr, limit
+    net,
+    family,
+    estimator,
+    n_steps,
+    params,
+    opt_state,
+    logp_ref_u,
+    first,
+    buf,
+    images,
+    coef,
+    lr,
+    limit,
 ):
     """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller.
 
@@ -124,7 +136,7 @@ def _train(
     later segments carry it on. Steps from ``limit`` on leave the parameters unchanged
     (a method that takes fewer steps than others of its batch).
     """
-    loss_fn = _objective(estimator)
+    loss_fn = _objective(family, estimator)
     adam = optax.scale_by_adam()
 
     def step(carry, t):
@@ -133,7 +145,7 @@ def _train(
         def total(p):
             logp_u = jax.nn.log_softmax(net.apply(p, images))
             ref = jnp.where(first & (t == 0), jax.lax.stop_gradient(logp_u), logp_ref_u)
-            return loss_fn(logp_u, buf, ref, alpha), ref
+            return loss_fn(logp_u, buf, ref, coef), ref
 
         grads, logp_ref_u = jax.grad(total, has_aux=True)(params)
         updates, opt_state = adam.update(grads, opt_state, params)
@@ -163,20 +175,32 @@ def _adam_init(params):
     return jax.vmap(jax.vmap(optax.scale_by_adam().init))(params)
 
 
-@partial(jax.jit, static_argnames=("net", "estimator", "n_steps"))
+@partial(jax.jit, static_argnames=("net", "family", "estimator", "n_steps"))
 def _train_batch(
-    net, estimator, n_steps, params, opt_state, logp_ref_u, first, buf, images, alphas, lrs, limits
+    net,
+    family,
+    estimator,
+    n_steps,
+    params,
+    opt_state,
+    logp_ref_u,
+    first,
+    buf,
+    images,
+    coefs,
+    lrs,
+    limits,
 ):
     """Train (method, seed) pairs: params and references have leading axes (k methods, N seeds)."""
     train = jax.vmap(
         jax.vmap(
-            partial(_train, net, estimator, n_steps),
+            partial(_train, net, family, estimator, n_steps),
             in_axes=(0, 0, 0, None, 0, None, None, None, None),
         ),
         in_axes=(0, 0, 0, None, None, None, 0, 0, 0),
     )
     params, opt_state, logp_ref_u = train(
-        params, opt_state, logp_ref_u, first, buf, images, alphas, lrs, limits
+        params, opt_state, logp_ref_u, first, buf, images, coefs, lrs, limits
     )
     logp = jax.vmap(jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images))))(params)
     return params, opt_state, logp_ref_u, logp
@@ -276,10 +300,24 @@ def _aggregate(counts, state_to_image):
 
 @dataclass
 class _Group:
-    """Methods that share an estimator: trained together, vmapped over (method, seed)."""
+    """Runs of one family, estimator and training data: trained together, vmapped over
+    (run, seed). A run is one policy of a method: a method that cross-fits has two."""
 
+    family: str
     estimator: str
-    idx: list[int]
+    train: str  # the key of the trajectories it trains on (see ``_split_masks``)
+    runs: list[int]
+
+
+# per split, the (trained on, judged on) data of each of a method's runs
+_FOLDS = {"none": (("all", "all"),), "half": (("A", "B"),), "cross": (("A", "B"), ("B", "A"))}
+
+
+def _split_masks(m_stream: int, m: int) -> dict[str, jax.Array]:
+    """The buffer (``all``: its first m trajectories) and its halves ``A`` (the first
+    floor(m / 2)) and ``B`` (the rest), as masks over the stream."""
+    idx = jnp.arange(m_stream)
+    return {"all": idx < m, "A": idx < m // 2, "B": (idx >= m // 2) & (idx < m)}
 
 
 def run_cell(
@@ -329,64 +367,20 @@ def run_cell(
         raise InputError("prepared was built for another task, seeds, init or layout")
     elif prepared.m < m:
         raise InputError(f"prepared holds {prepared.m} trajectories per seed, fewer than m = {m}")
-    tables, net = prepared.tables, prepared.net
-    params0, logp_hat_u, pi_hat, base = (
-        prepared.params0,
-        prepared.logp_hat_u,
-        prepared.pi_hat,
-        prepared.base,
-    )
+    base = prepared.base
     # pad every buffer to the stream length, masked: one compile serves every m <= it
     mask = jnp.broadcast_to(jnp.arange(prepared.m) < m, prepared.returns.shape)
     buf = Buffer(prepared.counts_u, prepared.returns, mask)
 
-    groups = [
-        _Group(e, [i for i, mt in enumerate(methods) if mt.estimator == e]) for e in ESTIMATORS
-    ]
-    groups = [g for g in groups if g.idx]
-    n_stops = 1 if checkpoints is None else len(checkpoints)
-    # logp per (checkpoint, method, seed)
-    logp_all = np.zeros((n_stops, len(methods), len(seeds), *logp_hat_u.shape[1:]), np.float32)
-    for g in groups:
-        alphas = jnp.asarray([methods[i].alpha for i in g.idx], jnp.float32)
-        lrs = jnp.asarray([methods[i].lr for i in g.idx], jnp.float32)
-        k = len(g.idx)
-        # broadcast seeds' data over the methods of the group: leading axes (k, N)
-        params = jax.tree.map(lambda x, k=k: jnp.broadcast_to(x, (k, *x.shape)), params0)
-        opt_state = _adam_init(params)
-        logp_ref_u = jnp.broadcast_to(logp_hat_u, (k, *logp_hat_u.shape))  # set at step 0
-        if checkpoints is None:
-            limits = jnp.asarray([methods[i].steps for i in g.idx], jnp.int32)
-            group_stops = [max(methods[i].steps for i in g.idx)]
-        else:
-            limits = jnp.full(k, checkpoints[-1], jnp.int32)
-            group_stops = checkpoints
-        done = 0
-        for c, stop in enumerate(group_stops):
-            # step counter t restarts per segment: shift the limits by what is done
-            params, opt_state, logp_ref_u, logp = _train_batch(
-                net,
-                g.estimator,
-                stop - done,
-                params,
-                opt_state,
-                logp_ref_u,
-                done == 0,
-                buf,
-                tables.images,
-                alphas,
-                lrs,
-                limits - done,
-            )
-            done = stop
-            logp_all[c, g.idx] = np.asarray(logp)
+    masks = _split_masks(prepared.m, m)
+    runs = [(i, fold) for i, mt in enumerate(methods) for fold in _FOLDS[mt.split]]
+    logp_all = _train_runs(prepared, buf, masks, methods, runs, checkpoints)
     cells = []
     for lp in logp_all:
-        lp = jnp.asarray(lp)
-        ev = _exact(tables.mdp, tables.image_of_state, lp, pi_hat)
-        j_is, j_wis, eps2, ess = _buffer_metrics(lp, logp_hat_u, buf)
+        per_run = _evaluate_runs(prepared, buf, masks, jnp.asarray(lp), [f[1] for _, f in runs])
+        per_method = _per_method(per_run, [i for i, _ in runs], len(methods))
         is_wis = np.array([mt.estimator == "wis" for mt in methods])[:, None]
-        f64 = lambda x: np.asarray(x, np.float64)  # noqa: E731
+        j_is, j_wis = per_method["j_is"], per_method["j_wis"]
         cells.append(
             CellResult(
                 task=task,
@@ -394,19 +388,115 @@ def run_cell(
                 seeds=seeds,
                 methods=methods,
                 delta=delta,
-                j=f64(ev.expected_return),
-                j_hat=np.where(is_wis, f64(j_wis), f64(j_is)),
-                j_hat_is=f64(j_is),
-                j_hat_wis=f64(j_wis),
-                p_goal=f64(ev.goal_probability),
-                eps1=f64(ev.trajectory_kl),
-                eps2=f64(eps2),
-                ess=f64(ess),
-                j_behavior=f64(base.expected_return),
-                buffer_return=f64(prepared.returns[:, :m].mean(axis=-1)),
+                j=per_method["j"],
+                j_hat=np.where(is_wis, j_wis, j_is),
+                j_hat_is=j_is,
+                j_hat_wis=j_wis,
+                p_goal=per_method["p_goal"],
+                eps1=per_method["eps1"],
+                eps2=per_method["eps2"],
+                ess=per_method["ess"],
+                j_behavior=np.asarray(base.expected_return, np.float64),
+                buffer_return=np.asarray(prepared.returns[:, :m].mean(axis=-1), np.float64),
             )
         )
     return cells if checkpoints is not None else cells[0]
+
+
+def _groups(methods, runs) -> list[_Group]:
+    """The runs grouped by (family, estimator, training data), in order of appearance."""
+    groups: dict[tuple[str, str, str], _Group] = {}
+    for r, (i, (train, _)) in enumerate(runs):
+        key = (methods[i].family, methods[i].estimator, train)
+        groups.setdefault(key, _Group(*key, [])).runs.append(r)
+    return list(groups.values())
+
+
+def _train_runs(prepared, buf, masks, methods, runs, checkpoints) -> np.ndarray:
+    """Train every run on every seed; log pi per (checkpoint, run, seed, image, action)."""
+    n_stops = 1 if checkpoints is None else len(checkpoints)
+    shape = (n_stops, len(runs), len(prepared.seeds), *prepared.logp_hat_u.shape[1:])
+    logp_all = np.zeros(shape, np.float32)
+    for g in _groups(methods, runs):
+        mts = [methods[runs[r][0]] for r in g.runs]
+        coefs = jnp.asarray([mt.coef for mt in mts], jnp.float32)
+        lrs = jnp.asarray([mt.lr for mt in mts], jnp.float32)
+        k = len(mts)
+        # broadcast seeds' data over the runs of the group: leading axes (k, N)
+        params = jax.tree.map(lambda x, k=k: jnp.broadcast_to(x, (k, *x.shape)), prepared.params0)
+        opt_state = _adam_init(params)
+        logp_ref_u = jnp.broadcast_to(prepared.logp_hat_u, (k, *prepared.logp_hat_u.shape))
+        if checkpoints is None:
+            limits = jnp.asarray([mt.steps for mt in mts], jnp.int32)
+            group_stops = [max(mt.steps for mt in mts)]
+        else:
+            limits = jnp.full(k, checkpoints[-1], jnp.int32)
+            group_stops = checkpoints
+        train_buf = (
+            buf
+            if g.train == "all"
+            else buf._replace(mask=jnp.broadcast_to(masks[g.train], buf.mask.shape))
+        )
+        done = 0
+        for c, stop in enumerate(group_stops):
+            # step counter t restarts per segment: shift the limits by what is done
+            params, opt_state, logp_ref_u, logp = _train_batch(
+                prepared.net,
+                g.family,
+                g.estimator,
+                stop - done,
+                params,
+                opt_state,
+                logp_ref_u,
+                done == 0,
+                train_buf,
+                prepared.tables.images,
+                coefs,
+                lrs,
+                limits - done,
+            )
+            done = stop
+            logp_all[c, g.runs] = np.asarray(logp)
+    return logp_all
+
+
+def _evaluate_runs(prepared, buf, masks, logp, judged_on) -> dict[str, np.ndarray]:
+    """Exact figures of every run, and its estimates on the data that judges it."""
+    tables = prepared.tables
+    ev = _exact(tables.mdp, tables.image_of_state, logp, prepared.pi_hat)
+    out = {
+        "j": np.asarray(ev.expected_return, np.float64),
+        "p_goal": np.asarray(ev.goal_probability, np.float64),
+        "eps1": np.asarray(ev.trajectory_kl, np.float64),
+    }
+    keys = ("j_is", "j_wis", "eps2", "ess")
+    if set(judged_on) == {"all"}:  # every run judged on its own buffer: one batch
+        for name, v in zip(keys, _buffer_metrics(logp, prepared.logp_hat_u, buf)):
+            out[name] = np.asarray(v, np.float64)
+        return out
+    for name in keys:
+        out[name] = np.zeros(out["j"].shape)
+    for key in dict.fromkeys(judged_on):
+        idx = [r for r, k in enumerate(judged_on) if k == key]
+        judge = buf._replace(mask=jnp.broadcast_to(masks[key], buf.mask.shape))
+        for name, v in zip(
+            keys, _buffer_metrics(logp[np.asarray(idx)], prepared.logp_hat_u, judge)
+        ):
+            out[name][idx] = np.asarray(v, np.float64)
+    return out
+
+
+def _per_method(per_run: dict[str, np.ndarray], method_of_run, n_methods) -> dict:
+    """Each method's figures: its one run's, or the mean over its runs (cross-fitting)."""
+    method_of_run = np.asarray(method_of_run)
+    out = {}
+    for name, v in per_run.items():
+        rows = []
+        for i in range(n_methods):
+            mine = np.flatnonzero(method_of_run == i)
+            rows.append(v[mine[0]] if len(mine) == 1 else v[mine].mean(axis=0))
+        out[name] = np.stack(rows)
+    return out
 
 
 @partial(jax.jit, static_argnames="mdp")
