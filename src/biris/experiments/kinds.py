@@ -164,6 +164,9 @@ class Table1Params:
     alphas: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
     step_counts: tuple[int, ...] = (1, 2, 5, 10)
     lrs: tuple[float, ...] = (1e-5, 2e-5, 5e-5)
+    remedies: tuple[str, ...] = ()
+    """tradeoff recipe only: further recipes as method specs ``"family[:coef]"`` of the
+    families registered in ``biris.gridworld.methods`` (e.g. ``"ppo-clip:0.2"``)."""
     init: str = "torch"
     sampler: str = "tables"
     delta: float = 0.05
@@ -176,7 +179,10 @@ class Table1Params:
 RECIPES = ("paper", "tradeoff")
 """The values of ``Table1Params.recipe``."""
 # parameters a recipe does not read: left out of its jobs (and so of their ids)
-_UNUSED = {"paper": ("alphas", "step_counts", "lrs"), "tradeoff": ("methods", "alpha")}
+_UNUSED = {
+    "paper": ("alphas", "step_counts", "lrs", "remedies"),
+    "tradeoff": ("methods", "alpha"),
+}
 
 
 TABLE1_METRICS = (
@@ -219,7 +225,7 @@ class Table1Kind(Kind):
         Returns:
           The parameters with the defaults filled in, every value checked (JSON-able).
         """
-        listed = ("methods", "alphas", "step_counts", "lrs", "checkpoints")
+        listed = ("methods", "alphas", "step_counts", "lrs", "remedies", "checkpoints")
         tuples = {k: tuple(params[k]) for k in listed if params.get(k) is not None}
         p = Table1Params(**{**params, **tuples})
         if p.recipe not in RECIPES:
@@ -233,8 +239,9 @@ class Table1Kind(Kind):
             for c in p.checkpoints:
                 check_int("checkpoint", c, minimum=1)
         d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(p).items()}
-        for k in _UNUSED[p.recipe] + (("checkpoints",) if p.checkpoints is None else ()):
-            d.pop(k)
+        unused = _UNUSED[p.recipe] + (("checkpoints",) if p.checkpoints is None else ())
+        for k in unused + (("remedies",) if not p.remedies and "remedies" in d else ()):
+            d.pop(k, None)
         # the one check of a cell's arguments, as run_cell makes it (the methods check
         # their alpha, lr and steps)
         check_cell(
@@ -281,6 +288,7 @@ class Table1Kind(Kind):
                     params["lrs"],
                     params["lr"],
                     params["steps"],
+                    params.get("remedies", ()),
                 )
             )
         all_ = paper_methods(alpha=params["alpha"], lr=params["lr"], steps=params["steps"])
