@@ -37,3 +37,4 @@ FAMILY = register_family(
         description="PG on the buffer with the BIRIS penalty alpha * mean_i |1 - w_i|",
     )
 )
+"""The registered family (see ``biris.gridworld.methods.registry.Family``)."""

@@ -51,3 +51,4 @@ FAMILY = register_family(
         description="PG on the buffer with beta * KL(pi_hat || pi) over the visited states",
     )
 )
+"""The registered family (see ``biris.gridworld.methods.registry.Family``)."""

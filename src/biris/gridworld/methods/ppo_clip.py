@@ -59,3 +59,4 @@ FAMILY = register_family(
         description="PPO's clipped ratio, the trajectory's return as the advantage",
     )
 )
+"""The registered family (see ``biris.gridworld.methods.registry.Family``)."""

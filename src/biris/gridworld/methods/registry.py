@@ -23,7 +23,9 @@ from biris._checks import check_real
 from biris.errors import InputError
 
 Split = Literal["none", "half", "cross"]
+"""Which data trains a family's policies and which judges them (see ``Family.split``)."""
 SPLITS: tuple[str, ...] = ("none", "half", "cross")
+"""The values of ``Split``."""
 
 
 class TrainInputs(NamedTuple):

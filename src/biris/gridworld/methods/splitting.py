@@ -38,6 +38,7 @@ SPLIT = register_family(
         description="train on half of the buffer, judge on the other half",
     )
 )
+"""The registered family (see ``biris.gridworld.methods.registry.Family``)."""
 CROSS_FIT = register_family(
     Family(
         name="cross-fit",
@@ -47,3 +48,4 @@ CROSS_FIT = register_family(
         description="two policies, each trained on one half and judged on the other",
     )
 )
+"""The registered family (see ``biris.gridworld.methods.registry.Family``)."""

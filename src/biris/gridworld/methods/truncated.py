@@ -33,3 +33,4 @@ FAMILY = register_family(
         description="PG on the buffer with the weights truncated at c",
     )
 )
+"""The registered family (see ``biris.gridworld.methods.registry.Family``)."""
