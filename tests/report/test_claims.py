@@ -1,32 +1,46 @@
-"""The claim rules of biris.report.claims on hand-made summaries."""
+"""The claim rules of biris.report.claims on hand-made section data."""
 
-from biris.report.claims import _p_verdict, claims_by_budget, claims_table
+from biris.report.aggregates import Improvement
+from biris.report.claim import claims_by_budget, claims_table, judge_claims
+from biris.report.claims.mujoco import p_verdict
+from biris.report.layout import SweepInfo
+from biris.report.layouts.ablation import AblationData, AblationRow
+from biris.report.layouts.table1 import MethodCell, Table1Data
+from biris.report.layouts.table2 import Table2Cell, Table2Data
+
+
+def sweep(name, failed=0):
+    return SweepInfo(name, {}, {"done": 1, "failed": failed}, 10)
 
 
 def t1_row(task, m, method, rel, j_hat=2.0, j=1.0, lo=None, hi=None, paper=0.5, cov=1.0):
-    return {
-        "task": task,
-        "m": m,
-        "method": method,
-        "rel_bias": rel,
-        "mean_j_hat": j_hat,
-        "mean_j": j,
-        "rel_bias_lo": rel - 0.1 if lo is None else lo,
-        "rel_bias_hi": rel + 0.1 if hi is None else hi,
-        "paper_rel_bias": paper,
-        "improvement": 0.01,
-        "seeds": 50,
-        "delta": 0.05,
-        "bound_coverage": cov,
-    }
+    return MethodCell(
+        task=task,
+        m=m,
+        method=method,
+        seeds=50,
+        rel_bias=rel,
+        rel_bias_lo=rel - 0.1 if lo is None else lo,
+        rel_bias_hi=rel + 0.1 if hi is None else hi,
+        paper_rel_bias=paper,
+        mean_j=j,
+        mean_j_hat=j_hat,
+        improvement=0.01,
+        bound_coverage=cov,
+        delta=0.05,
+    )
 
 
-def table1_summary(rows):
-    return {"t": {"layout": "table1", "table1_rows": rows, "aggregates": {}}}
+def table1(rows, name="t"):
+    return Table1Data(sweep(name), results=tuple(rows))
 
 
-def verdicts(summary):
-    return {r["claim"].split()[0]: r["verdict"] for r in claims_table(summary)}
+def table(*sections):
+    return claims_table(judge_claims(sections))
+
+
+def verdicts(*sections):
+    return {r["claim"].split()[0]: r["verdict"] for r in table(*sections)}
 
 
 def test_table1_rules():
@@ -40,47 +54,48 @@ def test_table1_rules():
                 t1_row(task, m, "PG+IS+BIRIS", base / 4, paper=base / 4),
                 t1_row(task, m, "PG+WIS+BIRIS", base / 8, paper=base / 8),
             ]
-    v = verdicts(table1_summary(rows))
+    v = verdicts(table1(rows))
     assert v["C1"] == v["C2"] == v["C3"] == v["C4"] == v["C5"] == v["C6"] == "reproduced"
     assert v["C7"] == "not testable: not run" and v["C9"] == "not testable: not run"
     # one cell where IS underestimates, and coverage below 1 - delta
     rows[0] = t1_row("5x5", 30, "PG+IS", 2.0, j_hat=0.5, cov=0.9)
-    v = verdicts(table1_summary(rows))
+    v = verdicts(table1(rows))
     assert v["C1"] == "partly reproduced" and v["C6"] == "not reproduced"
     # BIRIS lowers the bias but the paper's figure lies outside our CIs: the direction only
-    rows = [r | {"paper_rel_bias": 99.0} for r in rows]
-    assert verdicts(table1_summary(rows))["C5"].startswith("partly reproduced")
+    rows = [r._replace(paper_rel_bias=99.0) for r in rows]
+    assert verdicts(table1(rows))["C5"].startswith("partly reproduced")
+
+
+def p(low, high, value=0.75):
+    return Improvement("X vs Y", value, low, high)
 
 
 def test_probability_verdicts():
-    assert _p_verdict({"ci": [0.6, 0.9]}, ">", False) == "reproduced"
-    assert _p_verdict({"ci": [0.1, 0.4]}, ">", False) == "not reproduced"
-    assert "spans 0.5" in _p_verdict({"ci": [0.3, 0.8]}, ">", False)
-    assert _p_verdict({"ci": [0.1, 0.4]}, "not >", False) == "reproduced"
-    assert _p_verdict({"ci": [0.6, 0.9]}, "not >", False) == "not reproduced"
-    assert "saturated" in _p_verdict({"ci": [0.6, 0.9]}, ">", True)
-    assert "saturated" in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False, tied=True)
+    assert p_verdict(p(0.6, 0.9), ">", False) == "reproduced"
+    assert p_verdict(p(0.1, 0.4), ">", False) == "not reproduced"
+    assert "spans 0.5" in p_verdict(p(0.3, 0.8), ">", False)
+    assert p_verdict(p(0.1, 0.4), "not >", False) == "reproduced"
+    assert p_verdict(p(0.6, 0.9), "not >", False) == "not reproduced"
+    assert "saturated" in p_verdict(p(0.6, 0.9), ">", True)
+    assert "saturated" in p_verdict(p(0.5, 0.5, 0.5), ">", False, tied=True)
     # a zero-width CI at 0.5 is not a tie by itself: it can be one task lost and another
     # won in every resample
-    assert "saturated" not in _p_verdict({"p": 0.5, "ci": [0.5, 0.5]}, ">", False)
-    assert "P = 0.50 points neither way" in _p_verdict(
-        {"p": 0.5, "ci": [0.5, 0.5]}, ">", False, seeds=1
-    )
+    assert "saturated" not in p_verdict(p(0.5, 0.5, 0.5), ">", False)
+    assert "P = 0.50 points neither way" in p_verdict(p(0.5, 0.5, 0.5), ">", False, seeds=1)
 
 
-def mujoco(figs, steps=20_000, agg=None, seeds=5, env="Walker2d-v5"):
-    data = {
-        f"{n}|{env}": {
-            "table2": f,
-            "best_per_seed": f,
-            "smoothness": f[1],
-            "steps": steps,
-            "seeds": seeds,
-            "paper": None,
-        }
+def mujoco(
+    figs, steps=20_000, agg=None, seeds=5, env="Walker2d-v5", name="t2", failed=0, diverged=None
+):
+    """A Table 2 section: ``figs`` {method: (mean, std)}, ``agg`` {pair: (p, lo, hi)},
+    ``diverged`` {method: (diverged, diverged before the first evaluation)}."""
+    diverged = diverged or {}
+    cells = tuple(
+        Table2Cell(n, env, f, f, f[1], steps, seeds, None, *diverged.get(n, (0, 0)), None)
         for n, f in figs.items()
-    }
-    return {"t2": {"layout": "table2", "table2": data, "aggregates": agg or {}}}
+    )
+    pairs = tuple(Improvement(k, *v) for k, v in (agg or {}).items())
+    return Table2Data(sweep(name, failed), cells=cells, pairs=pairs)
 
 
 def test_mujoco_rules():
@@ -89,10 +104,7 @@ def test_mujoco_rules():
     assert "saturated" in v["C7"] and "saturated" in v["C8"]
     assert v["C11"].startswith("not reproduced at this budget")  # equal spreads: not lower
     figs = {"sac": (900.0, 50.0), "sac+biris": (950.0, 20.0), "sac+per": (800.0, 60.0)}
-    agg = {
-        "SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
-        "SAC+PER vs SAC": {"p": 0.3, "ci": [0.1, 0.45]},
-    }
+    agg = {"SAC+BIRIS vs SAC": (0.8, 0.6, 0.95), "SAC+PER vs SAC": (0.3, 0.1, 0.45)}
     v = verdicts(mujoco(figs, agg=agg))
     # TD3 was not run: no TD3 verdict; below 1M steps a verdict is one of its budget
     assert v["C7"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
@@ -106,7 +118,7 @@ def test_mujoco_rules():
         "that stays low spreads less)"
     )
     tie = {"sac": (1000.0, 0.0), "sac+biris": (1000.0, 0.0), "sac+per": (800.0, 60.0)}
-    v = verdicts(mujoco(tie, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.5, 0.5]}}))
+    v = verdicts(mujoco(tie, agg={"SAC+BIRIS vs SAC": (0.5, 0.5, 0.5)}))
     assert (
         v["C7"] == "SAC+BIRIS: not testable at this budget: both score the same in every "
         "seed (saturated)"
@@ -120,48 +132,56 @@ def test_mujoco_rules():
         "not testable at this budget: too few seeds to measure a spread (2"
     )
 
-    rows = {r["claim"].split()[0]: r["evidence"] for r in claims_table(mujoco(figs, agg=agg))}
+    rows = {r["claim"].split()[0]: r["evidence"] for r in table(mujoco(figs, agg=agg))}
     assert "failed" not in rows["C7"]
-    broken = mujoco(figs, agg=agg, seeds=4)
-    broken["t2"]["counts"] = {"done": 11, "failed": 1}
-    rows = {r["claim"].split()[0]: r for r in claims_table(broken)}
+    rows = {r["claim"].split()[0]: r for r in table(mujoco(figs, agg=agg, seeds=4, failed=1))}
     assert rows["C7"]["evidence"].endswith(
         "; 1 job of the sweep failed and is not counted (the sweep's section gives the error)"
     )
     assert "too few seeds for a CI (4, at least 5" in rows["C7"]["verdict"]
     # a diverged run is not a failed job: it counts (5 seeds, a verdict) and is named
-    diverged = mujoco(figs, agg=agg)
-    diverged["t2"]["table2"]["sac+biris|Walker2d-v5"]["diverged"] = 2
-    rows = {r["claim"].split()[0]: r for r in claims_table(diverged)}
+    diverged = mujoco(figs, agg=agg, diverged={"sac+biris": (2, 0)})
+    rows = {r["claim"].split()[0]: r for r in table(diverged)}
     assert rows["C7"]["evidence"].endswith(
         "; 2 runs diverged (a NaN loss) and count with the evaluations before it"
     )
     assert rows["C7"]["verdict"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
     # one that diverged before its first evaluation has no seed in the figures: named apart
-    diverged["t2"]["table2"]["sac|Walker2d-v5"]["diverged_early"] = 1
-    rows = {r["claim"].split()[0]: r for r in claims_table(diverged)}
+    diverged = mujoco(figs, agg=agg, diverged={"sac+biris": (2, 0), "sac": (0, 1)})
+    rows = {r["claim"].split()[0]: r for r in table(diverged)}
     assert rows["C7"]["evidence"].endswith(
         "; 2 runs diverged (a NaN loss) and count with the evaluations before it; 1 run "
         "diverged before its first evaluation and is not counted"
     )
 
 
-def test_ablation_rules():
-    def abl(key, vals, steps, seeds=5):
-        data = {
-            f"{key} {k}": {
-                "key": {key: k},
-                "table2": f,
-                "best_per_seed": f,
-                "steps": steps,
-                "seeds": seeds,
-                "final": [0, 0],
-                "smoothness": 0.0,
-            }
-            for k, f in vals.items()
-        }
-        return {"a": {"layout": "ablation", "ablation": data}}
+def abl(key, vals, steps, seeds=5, name="a", env="Ant-v5", varied=None):
+    """An ablation section: ``vals`` {value of ``key``: (mean, std)}."""
+    rows = tuple(
+        AblationRow(
+            f"{key} {k}",
+            {key: k},
+            "sac",
+            env,
+            steps,
+            seeds,
+            f,
+            f,
+            0.0,
+            (0.0, 0.0),
+            seeds,
+            0.0,
+            0,
+            0,
+            None,
+            0,
+        )
+        for k, f in vals.items()
+    )
+    return AblationData(sweep(name), varied=varied or (key,), rows=rows)
 
+
+def test_ablation_rules():
     clip = {
         -0.5: (5000.0, 300.0),
         -1.0: (5200.0, 300.0),
@@ -169,9 +189,8 @@ def test_ablation_rules():
         -10.0: (1000.0, 100.0),
     }
     assert verdicts(abl("biris_beta", clip, 1_000_000))["C9"] == "reproduced"
-    mine = abl("biris_beta", clip, 1_000_000)  # the same ablation on a task of one's own
-    for row in mine["a"]["ablation"].values():
-        row["env"] = "Pendulum-v1"
+    # the same ablation on a task of one's own
+    mine = abl("biris_beta", clip, 1_000_000, env="Pendulum-v1")
     assert verdicts(mine)["C9"] == "not testable: not run"
     no_collapse = clip | {-10.0: (5000.0, 100.0)}
     assert verdicts(abl("biris_beta", no_collapse, 1_000_000))["C9"].startswith("not reproduced")
@@ -185,34 +204,18 @@ def test_ablation_rules():
     five = abl("biris_alpha", {0.01: (3000.0, 100.0), 0.1: (3100.0, 90.0)}, 100_000)
     assert verdicts(five)["C10"] == "reproduced at this budget (5 seeds)"
     # of two alpha sweeps the larger budget judges; a sweep varying other keys too does not
-    both = {
-        "b": abl("biris_alpha", {0.01: (1.0, 0.0), 0.1: (9.0, 0.0)}, 30_000)["a"],
-        "c": {
-            "layout": "ablation",
-            "ablation": {
-                "x": {
-                    "key": {"biris_alpha": 0.05, "biris_space": "action"},
-                    "table2": (1.0, 0.0),
-                    "best_per_seed": (1.0, 0.0),
-                    "steps": 10**6,
-                    "seeds": 5,
-                    "final": [0, 0],
-                    "smoothness": 0.0,
-                }
-            },
-        },
-    } | five
-    row = next(r for r in claims_table(both) if r["claim"].startswith("C10"))
+    smaller = abl("biris_alpha", {0.01: (1.0, 0.0), 0.1: (9.0, 0.0)}, 30_000, name="b")
+    other = abl("biris_alpha", {0.05: (1.0, 0.0)}, 10**6, name="c")
+    other = AblationData(other.sweep, ("biris_alpha", "biris_space"), other.rows)
+    row = next(r for r in table(smaller, other, five) if r["claim"].startswith("C10"))
     assert row["budget"] == "sweep a: 100000 steps, 5 seeds"
 
 
 def test_a_sweep_on_a_task_of_ones_own_is_not_judged_as_the_papers():
     figs = {"sac": (100.0, 1.0), "sac+biris": (200.0, 1.0)}
-    agg = {"SAC+BIRIS vs SAC": {"p": 1.0, "ci": [0.9, 1.0]}}
-    mine = mujoco(figs, agg=agg, env="Pendulum-v1")
-    assert verdicts(mine)["C7"] == "not testable: not run"
-    paper = mujoco(figs, agg=agg)
-    assert verdicts(paper)["C7"].startswith("SAC+BIRIS: reproduced")
+    agg = {"SAC+BIRIS vs SAC": (1.0, 0.9, 1.0)}
+    assert verdicts(mujoco(figs, agg=agg, env="Pendulum-v1"))["C7"] == "not testable: not run"
+    assert verdicts(mujoco(figs, agg=agg))["C7"].startswith("SAC+BIRIS: reproduced")
     # run, but without a CI: never "not run"
     v = verdicts(mujoco(figs))["C7"]
     assert "not run" not in v and "no CI" in v
@@ -225,14 +228,10 @@ def test_one_row_per_claim_judged_at_the_largest_budget():
         "td3": (800.0, 60.0),
         "td3+biris": (700.0, 90.0),
     }
-    agg = {
-        "SAC+BIRIS vs SAC": {"p": 0.8, "ci": [0.6, 0.95]},
-        "TD3+BIRIS vs TD3": {"p": 0.2, "ci": [0.05, 0.4]},
-    }
-    small = mujoco(figs, steps=20_000, agg=agg, seeds=10)["t2"]  # more seeds, fewer steps
-    large = mujoco(figs, steps=100_000, agg={"SAC+BIRIS vs SAC": {"p": 0.5, "ci": [0.2, 0.8]}})
-    summary = {"a-small": small, "b-large": large["t2"]}
-    rows = claims_table(summary)
+    agg = {"SAC+BIRIS vs SAC": (0.8, 0.6, 0.95), "TD3+BIRIS vs TD3": (0.2, 0.05, 0.4)}
+    small = mujoco(figs, steps=20_000, agg=agg, seeds=10, name="a-small")  # more seeds
+    large = mujoco(figs, steps=100_000, agg={"SAC+BIRIS vs SAC": (0.5, 0.2, 0.8)}, name="b-large")
+    rows = table(small, large)
     assert [r["claim"].split()[0] for r in rows] == ["C7", "C9", "C10", "C11"]  # C9-10 not run
     c7 = rows[0]
     assert list(c7) == ["claim", "verdict", "budget", "evidence", "smaller budgets", "sweep"]
@@ -240,7 +239,7 @@ def test_one_row_per_claim_judged_at_the_largest_budget():
     assert c7["verdict"].startswith("SAC+BIRIS: not testable at this budget: the CI")
     assert c7["smaller budgets"] == "a-small"
     # the smaller budget keeps its own verdicts, by the same rules
-    rest = claims_by_budget(summary)
+    rest = claims_by_budget(judge_claims([small, large]))
     assert [(r["claim"].split()[0], r["budget"].split(":")[0]) for r in rest] == [
         ("C7", "sweep a-small"),
         ("C11", "sweep a-small"),
@@ -249,11 +248,11 @@ def test_one_row_per_claim_judged_at_the_largest_budget():
         "SAC+BIRIS: reproduced at this budget (10 seeds); "
         "TD3+BIRIS: not reproduced at this budget (10 seeds)"
     )
-    alone = {r["claim"]: r["verdict"] for r in claims_table({"a-small": small})}
+    alone = {r["claim"]: r["verdict"] for r in table(small)}
     assert alone[rest[0]["claim"]] == rest[0]["verdict"]
     # of two sweeps of equal steps, the one with more seeds judges; then more tasks
-    more = mujoco(figs, steps=100_000, agg=agg, seeds=10)["t2"]
-    assert claims_table({"b-large": large["t2"], "c-more": more})[0]["sweep"] == "c-more"
+    more = mujoco(figs, steps=100_000, agg=agg, seeds=10, name="c-more")
+    assert table(large, more)[0]["sweep"] == "c-more"
 
 
 def test_the_table1_sweep_with_the_most_seeds_judges():
@@ -261,15 +260,15 @@ def test_the_table1_sweep_with_the_most_seeds_judges():
         out = []
         for k, task in enumerate(("5x5", "6x6", "8x8", "16x16")):
             out += [
-                t1_row(task, 30, "PG+IS", k + 1.0) | {"seeds": seeds},
-                t1_row(task, 30, "PG+WIS", wis_scale * (k + 1)) | {"seeds": seeds},
+                t1_row(task, 30, "PG+IS", k + 1.0)._replace(seeds=seeds),
+                t1_row(task, 30, "PG+WIS", wis_scale * (k + 1))._replace(seeds=seeds),
             ]
         return out
 
-    few = {"layout": "table1", "table1_rows": rows(50, 2.0), "aggregates": {}}  # WIS larger
-    many = {"layout": "table1", "table1_rows": rows(200, 0.5), "aggregates": {}}
-    table = {r["claim"].split()[0]: r for r in claims_table({"a": few, "b": many})}
-    assert table["C4"]["verdict"] == "reproduced" and table["C4"]["sweep"] == "b"
-    assert table["C4"]["smaller budgets"] == "a" and "200 seeds" in table["C4"]["budget"]
-    (c4,) = [r for r in claims_by_budget({"a": few, "b": many}) if r["claim"].startswith("C4")]
+    few = table1(rows(50, 2.0), "a")  # WIS larger
+    many = table1(rows(200, 0.5), "b")
+    by_claim = {r["claim"].split()[0]: r for r in table(few, many)}
+    assert by_claim["C4"]["verdict"] == "reproduced" and by_claim["C4"]["sweep"] == "b"
+    assert by_claim["C4"]["smaller budgets"] == "a" and "200 seeds" in by_claim["C4"]["budget"]
+    (c4,) = [r for r in claims_by_budget(judge_claims([few, many])) if r["claim"].startswith("C4")]
     assert c4["verdict"] == "not reproduced" and "50 seeds" in c4["budget"]

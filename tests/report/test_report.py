@@ -20,7 +20,7 @@ from biris.experiments import Store, expand, load_sweep, run_sweep
 from biris.report import build_report
 from biris.report.aggregates import probability_of_improvement
 from biris.report.document import anchor
-from biris.report.mujoco import _varied_keys
+from biris.report.layouts.ablation import varied_keys
 
 # its module fixtures are built once: every test of the file on one xdist worker
 pytestmark = pytest.mark.xdist_group("report")
@@ -245,25 +245,49 @@ def test_report_reads_top_down_with_a_table_of_contents(report):
 
 
 def test_sweeps_on_tasks_of_ones_own_come_after_the_papers():
-    from biris.report.build import _reading_order
+    from biris.report.layout import SweepInfo
+    from biris.report.layouts.ablation import AblationData, AblationRow
+    from biris.report.layouts.table1 import Table1Data
+    from biris.report.layouts.table2 import Table2Cell, Table2Data
 
-    def t2(env, steps):
-        return {"table2": {f"sac|{env}": {"steps": steps, "seeds": 5}}}
+    def info(name):
+        return SweepInfo(name, {}, {}, 10)
 
-    def clip(env):
-        return {
-            "ablation": {"b": {"key": {"biris_beta": -1.0}, "steps": 10, "seeds": 5, "env": env}}
-        }
+    def t2(name, env, steps):
+        cell = Table2Cell("sac", env, (1.0, 0.0), (1.0, 0.0), 0.0, steps, 5, None, 0, 0, None)
+        return Table2Data(info(name), cells=(cell,))
 
-    sweeps = {
-        "mine": ("table2", t2("Pendulum-v1", 10**6)),
-        "small": ("table2", t2("Walker2d-v5", 10)),
-        "large": ("table2", t2("Walker2d-v5", 1000)),
-        "my-clip": ("ablation", clip("Pendulum-v1")),
-        "clip": ("ablation", clip("Ant-v5")),
-        "t1": ("table1", {}),
-    }
-    keys = {n: _reading_order(i, lay, d) for i, (n, (lay, d)) in enumerate(sweeps.items())}
+    def clip(name, env):
+        fig = (1.0, 0.0)
+        row = AblationRow(
+            "b",
+            {"biris_beta": -1.0},
+            "sac",
+            env,
+            10,
+            5,
+            fig,
+            fig,
+            0.0,
+            None,
+            0,
+            None,
+            0,
+            0,
+            None,
+            0,
+        )
+        return AblationData(info(name), ("biris_beta",), (row,))
+
+    sections = [
+        t2("mine", "Pendulum-v1", 10**6),
+        t2("small", "Walker2d-v5", 10),
+        t2("large", "Walker2d-v5", 1000),
+        clip("my-clip", "Pendulum-v1"),
+        clip("clip", "Ant-v5"),
+        Table1Data(info("t1")),
+    ]
+    keys = {d.sweep.name: (*d.place(), i) for i, d in enumerate(sections)}
     assert sorted(keys, key=keys.get) == ["t1", "large", "small", "clip", "mine", "my-clip"]
 
 
@@ -395,7 +419,8 @@ def test_bootstrap_cis_repeat_and_leave_numpys_global_state_alone():
 def test_published_curve_rows_compare_at_equal_updates():
     from biris.agents import RunResult, make_config
     from biris.published import TIANSHOU_CURVES
-    from biris.report.mujoco import _published_rows
+    from biris.report.layout import SweepInfo
+    from biris.report.layouts.table2 import Table2Data, _cell, _published_blocks
 
     def run(algo, env, warmup, eval_steps, returns):
         cfg = make_config(algo, env=env, steps=eval_steps[-1], warmup=warmup, eval_every=5000)
@@ -419,17 +444,19 @@ def test_published_curve_rows_compare_at_equal_updates():
             "sac", "InvertedPendulum-v5", 5000, steps, [[0] * 6, [0] * 6]
         ),  # no published curve
     }
-    published = _published_rows(by)
-    rows = [row for row, _ in published]
+    cells = {k: _cell(r) for k, r in by.items()}
+    assert cells[("sac", "InvertedPendulum-v5")].published is None
+    data = Table2Data(SweepInfo("t", {}, {}, 10), cells=tuple(cells.values()))
+    rows = _published_blocks(data)[1].rows  # task by task
     assert [(r["method"], r["task"], r["updates"], r["steps (ours)"]) for r in rows] == [
         ("SAC", "HalfCheetah-v5", 25000, 30000),
         ("TD3", "Walker2d-v5", 10000, 12000),
     ]
-    (hc, hc_values), (_, w2d_values) = published
-    assert hc_values["ours"] == (800.0, 100.0)
-    assert hc_values["tianshou"] == TIANSHOU_CURVES[("sac", "HalfCheetah-v5")][25000]
-    assert hc["ours / Tianshou"] == f"{800.0 / 3365.0:.2f}"
-    assert w2d_values["ours"] == (40.0, 10.0)
+    hc, w2d = cells[("sac", "HalfCheetah-v5")].published, cells[("td3", "Walker2d-v5")].published
+    assert hc.ours == (800.0, 100.0)
+    assert hc.tianshou == TIANSHOU_CURVES[("sac", "HalfCheetah-v5")][25000]
+    assert rows[0]["ours / Tianshou"] == f"{800.0 / 3365.0:.2f}"
+    assert w2d.ours == (40.0, 10.0)
 
 
 def test_ablation_varied_keys_from_grid_and_variants():
@@ -442,9 +469,9 @@ def test_ablation_varied_keys_from_grid_and_variants():
             {"biris_space": "action", "biris_clip": False},
         ],
     }
-    assert _varied_keys(spec) == ["env", "biris_space", "biris_clip"]
-    assert _varied_keys({"grid": {"biris_beta": [-1.0, -2.0]}}) == ["biris_beta"]
-    assert _varied_keys({"variant": [{"algo": "sac"}, {"algo": "sac"}]}) == ["label"]
+    assert varied_keys(spec) == ["env", "biris_space", "biris_clip"]
+    assert varied_keys({"grid": {"biris_beta": [-1.0, -2.0]}}) == ["biris_beta"]
+    assert varied_keys({"variant": [{"algo": "sac"}, {"algo": "sac"}]}) == ["label"]
 
 
 def test_failed_jobs_are_listed_with_their_task_and_error(tmp_path):
@@ -567,7 +594,7 @@ def test_one_seed_of_a_job_diverges_and_its_other_seeds_finish(tmp_path, capsys)
 def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
     from biris.agents import make_config
     from biris.agents.result import RunResult
-    from biris.report.mujoco import _smoothness
+    from biris.report.mujoco import smoothness
 
     nan = np.nan
     r = RunResult(
@@ -580,7 +607,7 @@ def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
     assert r.complete() == ([10], pytest.approx(np.array([[1.0], [3.0]])))
     assert r.table2_figure() == (2.0, 1.0)  # only the evaluation both seeds reached
     assert r.best_per_seed() == (4.0, 1.0)  # each seed's own best: 5 and 3
-    assert _smoothness(r) == 1.0
+    assert smoothness(r) == 1.0
 
 
 def test_evaluations_before_the_warm_up_ends_do_not_count():
@@ -588,7 +615,7 @@ def test_evaluations_before_the_warm_up_ends_do_not_count():
     most runs there reach by 100k steps): the figures are of the evaluations after it."""
     from biris.agents import make_config
     from biris.agents.result import RunResult
-    from biris.report.mujoco import _smoothness
+    from biris.report.mujoco import smoothness
 
     r = RunResult(
         make_config("sac", warmup=10),
@@ -600,7 +627,7 @@ def test_evaluations_before_the_warm_up_ends_do_not_count():
     assert r.complete() == ([20, 30], pytest.approx(np.array([[300.0, 500.0], [100.0, 700.0]])))
     assert r.table2_figure() == (600.0, 100.0)
     assert r.best_per_seed() == (600.0, 100.0)
-    assert _smoothness(r) == 100.0
+    assert smoothness(r) == 100.0
 
 
 def test_a_run_that_diverged_before_its_first_evaluation_is_named_not_counted(tmp_path):

@@ -3,9 +3,53 @@ the IQM, over (runs x tasks) score matrices."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from biris.errors import InputError
+
+
+class Interval(NamedTuple):
+    """An estimate with its 95% CI.
+
+    Attributes:
+      value: the point estimate.
+      low: the CI's lower end.
+      high: the CI's upper end.
+    """
+
+    value: float
+    low: float
+    high: float
+
+
+class Improvement(NamedTuple):
+    """rliable's probability of improvement of one pair, P(X > Y), with its 95% CI.
+
+    Attributes:
+      label: the pair, "X vs Y".
+      p: P(X > Y) averaged over tasks (0.5: no difference).
+      low: the CI's lower end.
+      high: the CI's upper end.
+    """
+
+    label: str
+    p: float
+    low: float
+    high: float
+
+
+class IqmEstimate(NamedTuple):
+    """rliable's IQM and mean of one method's scores, each with its 95% CI.
+
+    Attributes:
+      iqm: the interquartile mean over all runs and tasks.
+      mean: the mean over all runs and tasks.
+    """
+
+    iqm: Interval
+    mean: Interval
 
 
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
@@ -13,7 +57,15 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> fl
     ``metrics.probability_of_improvement`` (the Mann-Whitney U over nx * ny per task),
     from the ranks of each task's pooled scores (ties get their average rank) instead of
     a scipy call per task, which makes its 2000-resample bootstrap over 18 cells of 200
-    runs take seconds rather than minutes."""
+    runs take seconds rather than minutes.
+
+    Args:
+      scores_x: X's scores, (runs, tasks).
+      scores_y: Y's scores, (runs, tasks); the run counts may differ from X's.
+
+    Returns:
+      P(X > Y), in [0, 1].
+    """
     from scipy.stats import rankdata
 
     x, y = np.asarray(scores_x, np.float64), np.asarray(scores_y, np.float64)
@@ -26,7 +78,17 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> fl
 
 
 def interval_estimates(scores: dict, func, reps: int, seed: int):
-    """rliable's stratified bootstrap (runs resampled within each task), 95% CIs."""
+    """rliable's stratified bootstrap (runs resampled within each task), 95% CIs.
+
+    Args:
+      scores: {name: score matrix} (or {name: (X's, Y's)} for a two-sample ``func``).
+      func: the aggregate, a function of one entry's scores.
+      reps: bootstrap resamples.
+      seed: the bootstrap's seed (NumPy's global state is left as it was).
+
+    Returns:
+      rliable's (estimates, CIs): {name: func's value}, {name: (lows, highs)}.
+    """
     import warnings
 
     from rliable import library as rly
@@ -46,16 +108,34 @@ def interval_estimates(scores: dict, func, reps: int, seed: int):
         np.random.set_state(saved)  # noqa: NPY002
 
 
-def rliable_pairs(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int, seed: int):
-    """{label: (scores_x, scores_y)} -> [(label, P(X > Y), lo, hi)], runs x tasks each."""
+def rliable_pairs(
+    pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int, seed: int
+) -> list[Improvement]:
+    """rliable's probability of improvement of each pair, with stratified-bootstrap CIs.
+
+    Args:
+      pairs: {label: (scores_x, scores_y)}, each (runs, tasks).
+      reps: bootstrap resamples.
+      seed: the bootstrap's seed.
+
+    Returns:
+      One ``Improvement`` per pair, in the order of ``pairs``.
+    """
     est, ci = interval_estimates(pairs, probability_of_improvement, reps, seed)
-    return [(k, float(est[k]), *map(float, np.ravel(ci[k]))) for k in pairs]
+    return [Improvement(k, float(est[k]), *map(float, np.ravel(ci[k]))) for k in pairs]
 
 
 def iqm(scores: np.ndarray) -> float:
     """The interquartile mean over all runs and tasks: rliable's ``aggregate_iqm``
     (scipy's ``trim_mean`` of 25 % on the raveled scores) by the same partition and mean,
-    without scipy's per-call wrapper, which took most of a 2000-resample bootstrap."""
+    without scipy's per-call wrapper, which took most of a 2000-resample bootstrap.
+
+    Args:
+      scores: any shape; every entry counts as one run of one task.
+
+    Returns:
+      The IQM, NaN for no scores or any NaN among them.
+    """
     a = np.asarray(scores, np.float64).ravel()
     if a.size == 0 or np.isnan(a).any():
         return np.nan
@@ -63,21 +143,50 @@ def iqm(scores: np.ndarray) -> float:
     return np.mean(np.partition(a, (low, a.size - low - 1))[low : a.size - low])
 
 
-def rliable_iqm(scores: dict[str, np.ndarray], reps: int, seed: int):
+def rliable_iqm(scores: dict[str, np.ndarray], reps: int, seed: int) -> dict[str, IqmEstimate]:
+    """rliable's IQM and mean of each method's scores, with stratified-bootstrap CIs.
+
+    Args:
+      scores: {method: scores}, each (runs, tasks).
+      reps: bootstrap resamples.
+      seed: the bootstrap's seed.
+
+    Returns:
+      {method: its ``IqmEstimate``}, in the order of ``scores``.
+    """
     from rliable import metrics
 
     def agg(x):
         return np.array([iqm(x), metrics.aggregate_mean(x)])
 
     est, ci = interval_estimates(scores, agg, reps, seed)
-    return {k: (est[k], ci[k]) for k in scores}
+    return {
+        k: IqmEstimate(*(Interval(est[k][i], ci[k][0][i], ci[k][1][i]) for i in range(2)))
+        for k in scores
+    }
 
 
 def stack_runs(columns: list[np.ndarray]) -> np.ndarray:
-    """Tasks' run vectors as a (runs, tasks) matrix, cut to the fewest runs of a task."""
+    """Tasks' run vectors as a (runs, tasks) matrix, cut to the fewest runs of a task.
+
+    Args:
+      columns: one vector of run scores per task.
+
+    Returns:
+      The (runs, tasks) float64 matrix.
+    """
     n = min(len(c) for c in columns)
     return np.stack([np.asarray(c[:n], np.float64) for c in columns], axis=1)
 
 
 def finite(x: np.ndarray, fill: float) -> np.ndarray:
+    """Scores made finite for rliable: NaN and -inf to ``fill``, +inf to ``-fill``.
+
+    Args:
+      x: scores.
+      fill: the value for a NaN (a very low score, for a score higher = better).
+
+    Returns:
+      ``x`` as float64 with no NaN or infinity.
+    """
     return np.nan_to_num(np.asarray(x, np.float64), nan=fill, posinf=-fill, neginf=fill)

@@ -4,7 +4,8 @@ The report opens with a table of contents and the paper's claims (one row per cl
 its largest budget, then the smaller budgets), then gives every sweep of the store a
 section in the paper's order: Table 1, the trade-off, gradient steps, Table 2 by budget
 (largest first), the clip and alpha ablations, then every other sweep. A section is laid
-out by the sweep's ``layout``:
+out by the layout its sweep names (``biris.report.layout``), registered by name; the
+built-in ones (``biris.report.layouts``):
 
 - ``table1``: Table 1 in the paper's layout (ours (paper), lowest |bias| in bold), the
   per-cell details with CIs, the box plots (Fig. 1(b) and the appendix) and rliable's
@@ -20,9 +21,11 @@ out by the sweep's ``layout``:
   curves with std bands, best return with CIs, rliable's P(X > Y) between its variants.
 - ``plain``: the mean of every metric.
 
-The sections live by concern: ``report.minigrid`` and ``report.mujoco`` (layouts),
-``report.aggregates`` (rliable), ``report.claims`` (the paper's claims), and
-``biris.published`` (the paper's and Tianshou's numbers); this module puts them together.
+The sections live by concern: ``report.layouts`` (one module per layout, computing its
+section as data then rendering it), ``report.minigrid`` and ``report.mujoco`` (what the
+layouts of each domain read), ``report.aggregates`` (rliable), ``report.claims`` (the
+paper's claims, rules of ``report.claim``), and ``biris.published`` (the paper's and
+Tianshou's numbers); this module puts them together and names no layout.
 
 The source is a store file or a CSV export of one (``biris export``), so the committed
 export in ``docs/results/store`` regenerates every figure of the claims, MiniGrid and
@@ -39,15 +42,15 @@ from pathlib import Path
 
 import numpy as np
 
+import biris.report.claims  # noqa: F401  (the built-in claims register themselves)
+import biris.report.layouts  # noqa: F401  (the built-in layouts register themselves)
 from biris import __version__
 from biris._format import count
 from biris._provenance import short_revision
 from biris.agents.result import diverged_records, diverged_text
 from biris.errors import InputError
 from biris.experiments.store import Store
-from biris.published import PAPER_TABLE2_TASKS
-from biris.report.claims import budget_size, claims_by_budget, claims_table
-from biris.report.common import value_of
+from biris.report.claim import claims_by_budget, claims_table, judge_claims
 from biris.report.document import (
     Block,
     Contents,
@@ -58,14 +61,21 @@ from biris.report.document import (
     to_html,
     to_markdown,
 )
-from biris.report.minigrid import grad_steps_section, table1_section, tradeoff_section
-from biris.report.mujoco import ablation_section, curves_section, table2_section
+from biris.report.layout import SectionData, SweepInfo, get_layout
 
 REPORT_FILES = ("report.md", "report.html")
+"""The files a report is read from (beside summary.json and figures/)."""
 
 
 def open_source(source: str | Path) -> Store:
-    """A store file, or a folder holding a CSV export of one (read into memory)."""
+    """A store file, or a folder holding a CSV export of one (read into memory).
+
+    Args:
+      source: the store file or the export folder.
+
+    Returns:
+      The store, read-only.
+    """
     p = Path(source)
     if p.is_dir():
         return Store.from_export(p)
@@ -74,55 +84,10 @@ def open_source(source: str | Path) -> Store:
     raise InputError(f"{str(p)!r} is neither a store file nor an export folder")
 
 
-def _plain_section(store, sweep, jobs) -> tuple[list[Block], dict]:
-    acc: dict[tuple, list[float]] = defaultdict(list)
-    for j in jobs:
-        if j["status"] != "done":
-            continue
-        for r in store.metrics(j["job_id"]):
-            acc[(j["label"], r["variant"], r["name"])].append(value_of(r["value"]))
-    rows = [
-        {"job": k[0], "variant": k[1], "metric": k[2], "runs": len(v), "mean": float(np.mean(v))}
-        for k, v in sorted(acc.items())
-    ]
-    return [Table(rows)], {}
-
-
-# ---- the report --------------------------------------------------------------------
-
-
 def _job_name(j: dict) -> str:
     """A job as the report names it: "sac on HalfCheetah-v5 seeds [3]"."""
     env = f" on {j['params']['env']}" if "env" in j["params"] else ""
     return f"{j['label']}{env} seeds {j['seeds']}"
-
-
-_PAPER_ABLATIONS = ("biris_beta", "biris_alpha")  # Appendix D: the clip (C9), alpha (C10)
-
-
-def _reading_order(index: int, layout: str, data: dict) -> tuple:
-    """Where a sweep's section goes: the paper's order (Table 1, the trade-off, gradient
-    steps, Table 2 by budget, largest first, then the ablations of the clip and of alpha,
-    largest first), then every other sweep in the store's order (``index``). Table 2 and
-    ablation sweeps count as the paper's as the claims do: on Table 2's tasks."""
-    if layout in ("table1", "tradeoff", "grad-steps"):
-        return (("table1", "tradeoff", "grad-steps").index(layout), (), index)
-    t2 = {
-        c: v for c, v in (data.get("table2") or {}).items() if c.split("|")[1] in PAPER_TABLE2_TASKS
-    }
-    if layout == "table2" and t2:
-        return (3, tuple(-x for x in budget_size(t2)), index)
-    abl = data.get("ablation") or {}
-    if (
-        layout == "ablation"
-        and abl
-        and all(r.get("env", PAPER_TABLE2_TASKS[0]) in PAPER_TABLE2_TASKS for r in abl.values())
-    ):
-        keys = set(next(iter(abl.values()))["key"])
-        for k, key in enumerate(_PAPER_ABLATIONS):
-            if keys == {key}:
-                return (4 + k, tuple(-x for x in budget_size(abl)), index)
-    return (4 + len(_PAPER_ABLATIONS), (), index)
 
 
 def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]) -> list[Block]:
@@ -170,16 +135,58 @@ def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]
     return blocks
 
 
-def build_blocks(
-    store: Store, figs: Path, reps: int = 2000, sweeps: list[str] | None = None
-) -> tuple[list[Block], dict]:
-    """The report's blocks and its summary, for every sweep of the store (or those named
-    in ``sweeps``: then only the claims judged from them are listed). The claims come
-    first, then the sweeps in the paper's order (``_reading_order``)."""
+def _sweep_para(spec: dict, jobs: list[dict], counts: dict) -> Para:
+    """The sweep's description, how it was registered, its jobs by status and its code."""
+    desc = spec.get("description", "")
+    sets = spec.get("set", [])
+    if sets:  # the store holds the file as overridden, which its description may not say
+        desc += (
+            (" " if desc else "")
+            + "Registered with "
+            + ", ".join(f"`--set {s}`" for s in sets)
+            + " over the sweep file."
+        )
+    n_div = sum(1 for j in jobs if j["status"] == "done" and j["info"].get("diverged"))
+    revs = sorted({short_revision(j["git_revision"]) for j in jobs if j.get("git_revision")})
+    return Para(
+        (desc + " " if desc else "")
+        + f"{count(len(jobs), 'job')}: {counts['done']} done"
+        + (f" ({n_div} diverged)" if n_div else "")
+        + f", {counts['failed']} failed, "
+        f"{counts['pending'] + counts['running']} not finished. Code: "
+        + (", ".join(f"`{r}`" for r in revs) if revs else "unknown revision")
+        + "."
+    )
+
+
+def _left_out_blocks(jobs: list[dict]) -> list[Block]:
+    """The runs that diverged and the jobs that failed, each named with why."""
     blocks: list[Block] = []
-    sections: list[tuple[tuple, list[Block]]] = []
-    titles: dict[str, str] = {}
-    summary: dict = {}
+    diverged = [j for j in jobs if j["status"] == "done" and j["info"].get("diverged")]
+    if diverged:
+        blocks.append(
+            Para(
+                "Diverged runs (counted with their evaluations before it): "
+                + "; ".join(
+                    f"{_job_name(j)}: {diverged_text(d)}"
+                    for j in diverged
+                    for d in diverged_records(j["info"], j["seeds"])
+                )
+            )
+        )
+    failed = [j for j in jobs if j["status"] == "failed"]
+    if failed:
+        blocks.append(
+            Para(
+                "Failed jobs: "
+                + "; ".join(f"{_job_name(j)}: {(j['error'] or '').splitlines()[0]}" for j in failed)
+            )
+        )
+    return blocks
+
+
+def _held_sweeps(store: Store, sweeps: list[str] | None) -> list[dict]:
+    """The store's sweeps, or those named in ``sweeps`` (each must be held)."""
     held = store.sweeps()
     if not held:
         raise InputError("the store holds no sweep; run `biris sweep FILE --store ...` first")
@@ -188,84 +195,68 @@ def build_blocks(
         if missing:
             raise InputError(f"the store holds no sweep {missing[0]!r}")
         held = [sw for sw in held if sw["sweep"] in sweeps]
-    for sw in held:
-        name, layout = sw["sweep"], sw["layout"]
-        jobs = store.jobs(name)
-        counts = defaultdict(int)
-        for j in jobs:
-            counts[j["status"]] += 1
-        diverged = [j for j in jobs if j["status"] == "done" and j["info"].get("diverged")]
-        n_div = len(diverged)
-        revs = sorted({short_revision(j["git_revision"]) for j in jobs if j.get("git_revision")})
-        titles[name] = f"Sweep `{name}` ({layout})"
-        sec: list[Block] = [Heading(titles[name])]
-        desc = sw["spec"].get("description", "")
-        sets = sw["spec"].get("set", [])
-        if sets:  # the store holds the file as overridden, which its description may not say
-            desc += (
-                (" " if desc else "")
-                + "Registered with "
-                + ", ".join(f"`--set {s}`" for s in sets)
-                + " over the sweep file."
-            )
-        sec.append(
-            Para(
-                (desc + " " if desc else "")
-                + f"{count(len(jobs), 'job')}: {counts['done']} done"
-                + (f" ({n_div} diverged)" if n_div else "")
-                + f", {counts['failed']} failed, "
-                f"{counts['pending'] + counts['running']} not finished. Code: "
-                + (", ".join(f"`{r}`" for r in revs) if revs else "unknown revision")
-                + "."
-            )
-        )
-        if layout == "table1":
-            b, data = table1_section(store, name, jobs, figs, reps)
-        elif layout == "grad-steps":
-            b, data = grad_steps_section(store, name, jobs, figs)
-        elif layout == "tradeoff":
-            b, data = tradeoff_section(store, name, jobs, figs, reps)
-        elif layout == "table2":
-            b, data = table2_section(store, name, jobs, figs, reps)
-        elif layout == "curves":
-            b, data = curves_section(store, name, jobs, figs, reps)
-        elif layout == "ablation":
-            b, data = ablation_section(store, name, jobs, figs, reps, sw["spec"])
-        else:
-            b, data = _plain_section(store, name, jobs)
-        if diverged:
-            b.append(
-                Para(
-                    "Diverged runs (counted with their evaluations before it): "
-                    + "; ".join(
-                        f"{_job_name(j)}: {diverged_text(d)}"
-                        for j in diverged
-                        for d in diverged_records(j["info"], j["seeds"])
-                    )
-                )
-            )
-        failed = [j for j in jobs if j["status"] == "failed"]
-        if failed:
-            b.append(
-                Para(
-                    "Failed jobs: "
-                    + "; ".join(
-                        f"{_job_name(j)}: {(j['error'] or '').splitlines()[0]}" for j in failed
-                    )
-                )
-            )
-        sections.append((_reading_order(len(sections), layout, data), sec + b))
-        summary[name] = {"layout": layout, "counts": dict(counts), **data}
-    rows, smaller = claims_table(summary), claims_by_budget(summary)
+    return held
+
+
+def _section(store: Store, sw: dict, figs: Path, reps: int) -> tuple[SectionData, list[Block]]:
+    """One sweep's section: its data, computed by its layout, and its blocks."""
+    name, layout = sw["sweep"], get_layout(sw["layout"])
+    jobs = store.jobs(name)
+    counts: dict[str, int] = defaultdict(int)
+    for j in jobs:
+        counts[j["status"]] += 1
+    for status in ("done", "failed", "pending", "running"):
+        counts.setdefault(status, 0)
+    data = layout.compute(store, jobs, SweepInfo(name, sw["spec"], dict(counts), reps))
+    head = [Heading(f"Sweep `{name}` ({sw['layout']})"), _sweep_para(sw["spec"], jobs, counts)]
+    return data, head + layout.render(data, figs) + _left_out_blocks(jobs)
+
+
+def build_blocks(
+    store: Store, figs: Path, reps: int = 2000, sweeps: list[str] | None = None
+) -> tuple[list[Block], dict]:
+    """The report's blocks and its summary.
+
+    The claims come first, then the sweeps in the order their sections place themselves
+    (``SectionData.place``: the paper's order), then the store's.
+
+    Args:
+      store: the results store.
+      figs: the folder for the figures.
+      reps: bootstrap resamples for every CI.
+      sweeps: only these sweeps of the store (and only the claims judged from them);
+        None: every sweep.
+
+    Returns:
+      The blocks, and the summary: per sweep its layout, job counts and section data,
+      then the claims (``claims``, ``claims_by_budget``) where any was judged.
+    """
+    sections: list[tuple[tuple, list[Block]]] = []
+    datas: list[SectionData] = []
+    titles: dict[str, str] = {}
+    summary: dict = {}
+    for sw in _held_sweeps(store, sweeps):
+        data, blocks = _section(store, sw, figs, reps)
+        sections.append(((*data.place(), len(sections)), blocks))
+        datas.append(data)
+        titles[sw["sweep"]] = blocks[0].text
+        summary[sw["sweep"]] = {
+            "layout": sw["layout"],
+            "counts": data.sweep.counts,
+            **data.summary(),
+        }
+    judged = judge_claims(datas)
+    rows, smaller = claims_table(judged), claims_by_budget(judged)
     if sweeps is not None:
         rows = [r for r in rows if "not run" not in r["verdict"]]
+    out: list[Block] = []
     if rows:
-        blocks += _claims_blocks(rows, smaller, titles)
+        out += _claims_blocks(rows, smaller, titles)
         summary["claims"] = rows
         summary["claims_by_budget"] = smaller
-    for _, sec in sorted(sections, key=lambda s: s[0]):
-        blocks += sec
-    return blocks, summary
+    for _, blocks in sorted(sections, key=lambda s: s[0]):
+        out += blocks
+    return out, summary
 
 
 def build_report(
@@ -279,11 +270,19 @@ def build_report(
 ) -> list[Path]:
     """Write report.md, report.html, summary.json and figures/*.png into ``out_dir``.
 
-    ``sweeps``: only these sweeps of the store (and the claims judged from them);
-    ``command``: the command that made the store, named in the head instead of the store.
-
     Everything is built in a temporary folder first, so a failure leaves the previous
     report untouched rather than half replaced, and no folder it made.
+
+    Args:
+      source: a store file, or a folder holding a CSV export of one.
+      out_dir: the report's folder (made if missing).
+      reps: bootstrap resamples for every CI (at least 10).
+      title: the report's title.
+      sweeps: only these sweeps of the store (and the claims judged from them).
+      command: the command that made the store, named in the head instead of the store.
+
+    Returns:
+      The files written.
     """
     if isinstance(reps, bool) or int(reps) < 10:
         raise InputError(f"reps must be an integer >= 10, got {reps}")
@@ -327,7 +326,7 @@ def build_report(
     return written
 
 
-def _json(o):
+def _json(o):  # NumPy scalars and arrays in a summary, as JSON
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):

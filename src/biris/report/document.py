@@ -14,18 +14,37 @@ from biris._format import format_value
 
 @dataclass
 class Heading:
+    """A heading.
+
+    Attributes:
+      text: its text (code spans and bold kept).
+      level: 1 for the title, 2 for a section, 3 for a subsection.
+    """
+
     text: str
     level: int = 2
 
 
 @dataclass
 class Para:
+    """A paragraph.
+
+    Attributes:
+      text: its text: `code`, **bold** and links to the report's headings, [text](#anchor).
+    """
+
     text: str
 
 
 @dataclass
 class Table:
-    """Rows of equal keys; ``bold`` holds (row index, key) pairs to set in bold."""
+    """A table.
+
+    Attributes:
+      rows: the rows, dicts of equal keys (the header); strings shown as they are.
+      bold: (row index, key) pairs to set in bold.
+      digits: the digits of a float (``biris._format.format_value``).
+    """
 
     rows: list[dict]
     bold: set = field(default_factory=set)
@@ -34,13 +53,25 @@ class Table:
 
 @dataclass
 class Figure:
-    path: Path  # a PNG file, referenced relative to the report folder in Markdown
+    """A figure.
+
+    Attributes:
+      path: a PNG file, referenced relative to the report folder in Markdown and embedded
+        in the HTML page.
+      caption: its caption.
+    """
+
+    path: Path
     caption: str
 
 
 @dataclass
 class Contents:
-    """A table of contents: a link to every heading of ``level`` in the report."""
+    """A table of contents: a link to every heading of ``level`` in the report.
+
+    Attributes:
+      level: the level of the headings listed.
+    """
 
     level: int = 2
 
@@ -50,7 +81,14 @@ Block = Heading | Para | Table | Figure | Contents
 
 def anchor(text: str) -> str:
     """The anchor of a heading as GitHub makes it (lower case, spaces to hyphens, other
-    punctuation dropped), so that ``#anchor`` links work on GitHub and in the HTML page."""
+    punctuation dropped), so that ``#anchor`` links work on GitHub and in the HTML page.
+
+    Args:
+      text: the heading's text.
+
+    Returns:
+      The anchor (without its "#").
+    """
     return re.sub(r"[^\w\- ]", "", text.strip().lower()).replace(" ", "-")
 
 
@@ -123,6 +161,15 @@ def _md(text: str, *, one_line: bool = False) -> str:
 
 
 def to_markdown(blocks: list[Block], root: Path) -> str:
+    """The report as Markdown (GitHub's flavour).
+
+    Args:
+      blocks: the report's blocks.
+      root: the report's folder: figures are linked relative to it.
+
+    Returns:
+      The Markdown text.
+    """
     out = []
     for b in blocks:
         if isinstance(b, Heading):
@@ -184,6 +231,15 @@ def _inline(text: str) -> str:
 
 
 def to_html(blocks: list[Block], title: str) -> str:
+    """The report as one self-contained HTML page (figures embedded, no network).
+
+    Args:
+      blocks: the report's blocks.
+      title: the page's title.
+
+    Returns:
+      The HTML text.
+    """
     body = []
     ids = _anchors(blocks)
     for b in blocks:

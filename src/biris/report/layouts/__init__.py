@@ -1,0 +1,20 @@
+"""The built-in layouts of a report, each registered on import (``biris.report.layout``).
+
+- ``table1``: Table 1 of the paper, its details, box plots and rliable's odds.
+- ``tradeoff``: BIRIS against the simpler remedies at equal true improvement.
+- ``grad-steps``: the bias over gradient steps.
+- ``table2``: Table 2, its curves, the published curves and rliable's aggregates.
+- ``ablation``: one row per value of the swept parameter, with curves.
+- ``curves``: any task's training runs (a user's own sweep, ``biris train --store``).
+- ``plain``: the mean of every metric; the layout of any name nobody registered.
+"""
+
+from biris.report.layouts import (  # noqa: F401
+    ablation,
+    curves,
+    grad_steps,
+    plain,
+    table1,
+    table2,
+    tradeoff,
+)
