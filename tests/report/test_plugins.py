@@ -48,7 +48,9 @@ def all_done(data, sections):
 
 @pytest.fixture
 def registries(monkeypatch):
-    """Registrations made by a test go when it ends."""
+    """Registrations made by a test go when it ends (the built-in ones made before)."""
+    import biris.report.build  # noqa: F401
+
     monkeypatch.setattr(layout_registry, "_LAYOUTS", dict(layout_registry._LAYOUTS))
     monkeypatch.setattr(claim_registry, "_CLAIMS", dict(claim_registry._CLAIMS))
 

@@ -12,6 +12,10 @@ from biris.report.layouts.tradeoff import TradeoffData
 SIZE_ORDER = (("5x5", "6x6", "8x8", "16x16"), ("5x5-random", "6x6-random"))
 """The grid sizes along which C2 expects the bias to grow."""
 _BASES = ("PG+IS", "PG+WIS")
+_C5_SIZE_NOT_REPRODUCED = (
+    "partly reproduced: the direction, not the size (the paper's BIRIS figure lies inside "
+    "our CI in few cells)"
+)
 
 
 def count_verdict(n: int, total: int, partly_at: float = 0.75) -> str:
@@ -156,15 +160,9 @@ def _c5_biris_reduces(t1: Table1Data, sections) -> Verdict | None:
     ]
     n = sum(abs(b.rel_bias) < abs(x.rel_bias) for b, x in pairs)
     inside = sum(b.rel_bias_lo <= b.paper_rel_bias <= b.rel_bias_hi for b, _ in pairs)
+    verdict = count_verdict(n, len(pairs))
     if pairs and n >= 0.9 * len(pairs):
-        verdict = (
-            "reproduced"
-            if inside >= len(pairs) / 2
-            else "partly reproduced: the direction, not the size (the paper's BIRIS figure "
-            "lies inside our CI in few cells)"
-        )
-    else:
-        verdict = count_verdict(n, len(pairs))
+        verdict = "reproduced" if inside >= len(pairs) / 2 else _C5_SIZE_NOT_REPRODUCED
     evidence = (
         f"|bias| lower in {n}/{len(pairs)} (cell, estimator) pairs; the paper's BIRIS figure "
         f"inside our 95% CI in {inside}/{len(pairs)}; " + _c5_costs(t1, sections)

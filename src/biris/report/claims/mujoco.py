@@ -8,7 +8,7 @@ from biris.report.aggregates import Improvement
 from biris.report.claim import Claim, Sections, Verdict, register_claim
 from biris.report.claims.minigrid import count_verdict
 from biris.report.layouts.ablation import AblationData
-from biris.report.layouts.table2 import Table2Data
+from biris.report.layouts.table2 import Table2Cell, Table2Data
 
 FULL_STEPS = 1_000_000
 """The paper's budget: a verdict at fewer steps is one of its own budget."""
@@ -219,35 +219,40 @@ def _c10_alpha_alike(a: AblationData, _sections) -> Verdict:
     return Verdict(_ablation_verdict(a, ok, v.verdict), v.evidence, v.budget, v.size)
 
 
+def _spread_pairs(t2: Table2Data) -> list[tuple[str, Table2Cell, Table2Cell]]:
+    """(algorithm, X+BIRIS's cell, X's cell) for each task where both ran."""
+    envs = sorted({c.env for c in t2.cells})
+    return [
+        (algo, a, b)
+        for algo in ("sac", "td3")
+        for e in envs
+        if (a := t2.cell(f"{algo}+biris", e)) and (b := t2.cell(algo, e))
+    ]
+
+
 def _c11_smoother(t2: Table2Data, _sections) -> Verdict | None:
-    """C11: X+BIRIS's curves spread less across seeds than X's, on every task."""
-    parts, n, total, seeds, low = [], 0, 0, [], 0
-    for algo in ("sac", "td3"):
-        for e in sorted({c.env for c in t2.cells}):
-            a, b = t2.cell(f"{algo}+biris", e), t2.cell(algo, e)
-            if a and b:
-                total += 1
-                seeds.append(min(a.seeds, b.seeds))
-                n += a.smoothness < b.smoothness
-                # a curve that stays low spreads less: say where smoother is also worse
-                low += a.smoothness < b.smoothness and a.figure[0] < b.figure[0]
-                parts.append(f"{algo.upper()} {e}: {a.smoothness:.1f} vs {b.smoothness:.1f}")
-    # the spread of the whole curve, not its best point: measurable on a saturated task
-    if not total:
+    """C11: X+BIRIS's whole curve (measurable on a saturated task) spreads less."""
+    pairs = _spread_pairs(t2)
+    if not pairs:
         return None
+    n, total = sum(a.smoothness < b.smoothness for _, a, b in pairs), len(pairs)
+    seeds = min(min(a.seeds, b.seeds) for _, a, b in pairs)
+    # a curve that stays low spreads less: say where smoother is also worse
+    low = sum(a.smoothness < b.smoothness and a.figure[0] < b.figure[0] for _, a, b in pairs)
     verdict = count_verdict(n, total, 1.0)
-    if min(seeds) < MIN_SEEDS:
+    if seeds < MIN_SEEDS:
         verdict = (
             f"not testable at this budget: too few seeds to measure a spread "
-            f"({min(seeds)}, at least {MIN_SEEDS}; lower in {n}/{total} pairs)"
+            f"({seeds}, at least {MIN_SEEDS}; lower in {n}/{total} pairs)"
         )
     elif max(c.steps for c in t2.cells) < FULL_STEPS:
-        verdict += f" at this budget ({n}/{total} pairs, {count(min(seeds), 'seed')})"
+        verdict += f" at this budget ({n}/{total} pairs, {count(seeds, 'seed')})"
     if low:
         verdict += (
             f"; in {low} of the {n} lower-spread pairs the +BIRIS best return is "
             "lower too (a curve that stays low spreads less)"
         )
+    parts = [f"{x.upper()} {a.env}: {a.smoothness:.1f} vs {b.smoothness:.1f}" for x, a, b in pairs]
     evidence = "mean across-seed std over the curve, +BIRIS vs base: " + "; ".join(parts)
     return Verdict(verdict, evidence, _budget(t2), t2.size() + (total,))
 
