@@ -139,6 +139,8 @@ def get_layout(name: str) -> Layout:
     Returns:
       The layout.
     """
+    if name not in _LAYOUTS and not _DEFAULT:
+        raise InputError(f"no layout {name!r} is registered, and no default one")
     return _LAYOUTS.get(name) or _DEFAULT[0]
 
 
