@@ -24,10 +24,6 @@ import pytest
 
 import biris
 
-UNDOCUMENTED_IN_REPORT = pytest.mark.xfail(
-    strict=True, reason="18 names of biris.report have no docstring, 52 functions no Args/Returns"
-)
-
 
 def _public_modules() -> list[str]:
     names = ["biris"]
@@ -106,12 +102,8 @@ def _methods(qual: str, cls):
             yield f"{qual}.{name}", member, _doc(member), True  # not a library's (flax's)
 
 
-def _marks(modname: str) -> list:
-    return [UNDOCUMENTED_IN_REPORT] if modname.startswith("biris.report") else []
-
-
 PACKAGES = sorted({".".join(m.split(".")[:2]) for m in _public_modules()})  # "biris" too
-CASES = [pytest.param(p, marks=_marks(p), id=p) for p in PACKAGES]
+CASES = [pytest.param(p, id=p) for p in PACKAGES]
 
 
 def _in(package: str) -> list[str]:
