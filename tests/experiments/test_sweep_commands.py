@@ -32,6 +32,7 @@ def test_sweep_status_export(tmp_path, capsys):
     assert sorted(p.name for p in (tmp_path / "e").iterdir()) == [
         "curves.csv",
         "jobs.csv",
+        "manifest.json",
         "metrics.csv",
         "sweep_jobs.csv",
         "sweeps.csv",

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from biris._checks import check_output_dir, check_output_file
 from biris.errors import InputError
-from biris.experiments.sweep import Sweep, expand, load_spec
+from biris.experiments.sweep import Sweep, did_you_mean, expand, load_spec
 
 
 class CommandFailed(Exception):
@@ -27,15 +27,40 @@ class CommandFailed(Exception):
     message says what, and the command exits with status 1."""
 
 
+def shipped_sweeps() -> dict[str, Path]:
+    """The sweeps shipped with biris: {name ("table1", "reduced/x"): its file}."""
+    root = Path(str(resources.files("biris") / "sweeps"))
+    return {p.relative_to(root).with_suffix("").as_posix(): p for p in sorted(root.rglob("*.toml"))}
+
+
 def shipped_sweep_path(name: str) -> Path:
-    """The file of a sweep shipped with biris (``name``: e.g. "table1", "reduced/x")."""
-    path = Path(str(resources.files("biris") / "sweeps" / f"{name}.toml"))
-    if not path.is_file():
-        raise InputError(f"no shipped sweep {name!r} (looked for {path})")
-    return path
+    """The file of a sweep shipped with biris: one of ``shipped_sweeps`` by its name, so
+    that no name reaches a file outside the shipped folder.
+
+    Args:
+      name: e.g. "table1", "reduced/table2_100k".
+
+    Returns:
+      the sweep's TOML file.
+    """
+    shipped = shipped_sweeps()
+    if name not in shipped:
+        raise InputError(
+            f"no shipped sweep {name!r}{did_you_mean(name, shipped)}; shipped: "
+            f"{', '.join(shipped)} (or give the path of a sweep file)"
+        )
+    return shipped[name]
 
 
 def shipped_spec(name: str) -> dict:
+    """The parsed TOML of a shipped sweep (``shipped_sweep_path``).
+
+    Args:
+      name: the shipped sweep's name.
+
+    Returns:
+      its spec, as ``load_spec`` reads it.
+    """
     return load_spec(shipped_sweep_path(name))
 
 

@@ -24,7 +24,9 @@ def _flat(values) -> list[str]:
 
 @dataclass
 class SweepCommand:
-    """Run a sweep file; finished jobs in the store are skipped, so a killed sweep resumes."""
+    """Run a sweep file; finished jobs in the store are skipped, so a killed sweep resumes.
+    A sweep file is configuration that can name code: a kind given as 'module:Class' is
+    imported to check the sweep, which runs that module's code, also under --dry-run."""
 
     file: tyro.conf.Positional[Path]
     """The sweep's TOML file, or the name of a shipped one (table1, table2, tradeoff,
@@ -87,9 +89,10 @@ class SweepCommand:
             status = {}
             if self.store.exists():
                 with Store(self.store, create=False, readonly=True) as st:
+                    st.check()
                     status = st.status()
             run = _run_settings(self, sweep)
-            return dry_run_text(
+            text = dry_run_text(
                 sweep,
                 status,
                 self.store,
@@ -98,6 +101,13 @@ class SweepCommand:
                 cpus_per_job=run["cpus_per_job"],
                 gpus_per_job=run["gpus_per_job"],
             )
+            if ":" in sweep.kind:  # a kind of one's own: its module ran to check the sweep
+                text += (
+                    f"\nnote: kind {sweep.kind!r} is code: checking this sweep imported "
+                    f"{sweep.kind.partition(':')[0]!r}, which ran that module (as every "
+                    "worker will)"
+                )
+            return text
         run = _run_settings(self, sweep)  # checked before the store is opened
         check_output_file("--store", self.store)  # the store opens (or is made) after the checks
         with Store(self.store) as st:
@@ -153,6 +163,7 @@ class StatusCommand:
         forget = _flat(self.forget)
         writes = bool(forget) or self.prune  # else only reads: a read-only store will do
         with Store(self.store, create=False, readonly=not writes) as st:
+            st.check()  # a damaged store is said to be, before it is read or changed
             for name in forget:
                 st.forget(name)
             pruned = st.prune() if self.prune else None
@@ -186,16 +197,21 @@ class StatusCommand:
 
 @dataclass
 class ExportCommand:
-    """Write every table of a store as CSV (or Parquet) files: jobs, sweeps, metrics, ..."""
+    """Write every table of a store as CSV (or Parquet) files: jobs, sweeps, metrics, ...,
+    and manifest.json (each file's rows and sha256), into a new folder that replaces
+    --out whole at the end: an interrupted export leaves the old one as it was."""
 
     store: tyro.conf.Positional[Path]
     out: Path = Path("out/export")
+    """The export's folder: new, empty, or an earlier export (a folder holding other
+    files is refused, as the export replaces it whole)."""
     format: Literal["csv", "parquet"] = "csv"
     digits: int | None = None
     """CSV: write floats with this many significant digits (default: exactly)."""
 
     def run(self) -> str:
-        from biris.experiments.store import Store, check_export_options
+        from biris.experiments.export import check_export_options
+        from biris.experiments.store import Store
 
         check_export_options(self.format, self.digits)
         check_output_dir("--out", self.out)
@@ -215,20 +231,19 @@ class ImportCommand:
     """The new store file (must not exist)."""
 
     def run(self) -> str:
+        from biris.experiments._interrupt import leftovers
         from biris.experiments.store import Store
 
         if self.store.exists():
             raise InputError(f"{self.store} exists; import into a new store file")
         check_output_file("--store", self.store)
-        try:
-            Store.from_export(self.source, self.store).close()
-        except BaseException:  # nothing half-written: no partial store stays behind
-            for suffix in ("", "-wal", "-shm"):
-                Path(str(self.store) + suffix).unlink(missing_ok=True)
-            raise
-        with Store(self.store, create=False) as st:
+        left = leftovers(self.store, "import")  # of an import killed before: removed now
+        # built beside the store and renamed into place when complete: nothing half-made
+        with Store.from_export(self.source, self.store) as st:
             n = len(st.rows("jobs"))
-        return f"imported {n} jobs into {self.store}"
+        left = [p for p in left if not p.name.endswith(("-wal", "-shm"))]
+        note = "".join(f"\nremoved {p}, left by an interrupted import" for p in left)
+        return f"imported {n} jobs into {self.store}{note}"
 
 
 @dataclass

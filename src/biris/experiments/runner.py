@@ -10,7 +10,8 @@ Backends
 
 Whatever the backend, only this process writes the store, one transaction per finished
 job, so a sweep killed at any moment and run again ends with exactly the rows of an
-uninterrupted run: finished jobs are skipped, the rest run again.
+uninterrupted run: finished jobs are skipped, the rest run again. A store that
+``Store.check`` calls damaged is refused before anything runs.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import importlib.util
 import math
 import multiprocessing as mp
 import os
-import signal
+import sqlite3
 import sys
 import threading
 import time
@@ -35,6 +36,7 @@ from biris.agents.checkpoint import CheckpointDir, check_root
 from biris.agents.checkpoint import join as join_location
 from biris.agents.result import diverged_records, diverged_text
 from biris.errors import InputError
+from biris.experiments._interrupt import sigterm_as_interrupt
 from biris.experiments.kinds import execute
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep, check_resource
@@ -188,24 +190,7 @@ def _clear_checkpoint(path: str | None) -> None:
         CheckpointDir(path).remove()
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM (``kill``, a scheduler stopping the sweep) unwinds it as Ctrl-C does, so
-    that the jobs it was running go back to pending rather than stay "running". Only the
-    main thread may set a handler; elsewhere SIGTERM keeps its old meaning."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    old = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
+_sigterm_as_interrupt = sigterm_as_interrupt  # SIGTERM unwinds a sweep as Ctrl-C does
 
 _clock = time.perf_counter  # the sweep's clock (wall_s, --stop-after); tests replace it
 
@@ -272,6 +257,7 @@ def run_sweep(
     root = _first(checkpoint_root, sweep.checkpoint_root)
     root = None if root is None else check_root(root)
     workers = default_workers(sweep.kind) if workers is None else int(workers)
+    store.check()  # never resume into a damaged store: "done" there may not be done
     store.add_sweep(sweep)
     status = store.status(j.job_id for j in sweep.jobs)
     todo = [j for j in sweep.jobs if status.get(j.job_id) != "done"]
@@ -410,7 +396,10 @@ class _Claims:
 
     def release_all(self) -> None:
         for job in self.jobs.values():
-            self.store.release(job)
+            try:
+                self.store.release(job)
+            except (sqlite3.Error, InputError):  # e.g. a full disk: the error that stopped
+                pass  # the sweep is the one to tell; a dead owner's job is pending anyway
 
 
 def _run_pool(todo, store, finish, workers, bar, may_start, root=None) -> list[Job]:

@@ -11,11 +11,14 @@ Tables
 Only the runner's process writes, and a finished job's metrics, curves and status go in
 one transaction: a run killed at any moment leaves either nothing of a job or all of it.
 Jobs left ``running`` by a dead process count as pending on the next run.
+
+``Store.check`` is the one integrity check that ``biris status``, ``sweep``, ``export``
+and ``report`` run first: SQLite's own, then biris's invariants (see ``invariants``).
+Export and import (CSV, Parquet, the manifest) live in ``biris.experiments.export``.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -27,72 +30,23 @@ from pathlib import Path
 
 from biris._checks import check_output_file
 from biris.errors import InputError
+from biris.experiments._interrupt import leftovers
 from biris.experiments.kinds import JobResult
-from biris.experiments.sweep import Job, Sweep, canonical_json, check_sweep_name, did_you_mean
+from biris.experiments.schema import (
+    COLUMNS,
+    RESULT_ROWS,
+    SCHEMA_SQL,
+    SCHEMA_VERSION,
+    STATUSES,
+    TABLES,
+    check_not_empty,
+    check_version,
+    invariants,
+)
+from biris.experiments.sweep import Job, Sweep, canonical_json, did_you_mean
 
-SCHEMA_VERSION = 1
-STATUSES = ("pending", "running", "done", "failed")
-TABLES = ("jobs", "sweep_jobs", "sweeps", "metrics", "curves")
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS jobs (
-  job_id TEXT PRIMARY KEY,
-  kind TEXT NOT NULL,
-  label TEXT NOT NULL,
-  params TEXT NOT NULL,
-  seeds TEXT NOT NULL,
-  version TEXT NOT NULL,
-  status TEXT NOT NULL CHECK (status IN ('pending', 'running', 'done', 'failed')),
-  error TEXT,
-  attempts INTEGER NOT NULL DEFAULT 0,
-  owner TEXT,
-  started REAL,
-  finished REAL,
-  wall_s REAL,
-  info TEXT,
-  git_revision TEXT
-);
-CREATE TABLE IF NOT EXISTS sweeps (
-  sweep TEXT PRIMARY KEY, kind TEXT NOT NULL, layout TEXT NOT NULL, spec TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS sweep_jobs (
-  sweep TEXT NOT NULL, job_id TEXT NOT NULL, position INTEGER NOT NULL,
-  PRIMARY KEY (sweep, job_id)
-);
-CREATE TABLE IF NOT EXISTS metrics (
-  job_id TEXT NOT NULL, variant TEXT NOT NULL, seed INTEGER NOT NULL, name TEXT NOT NULL,
-  value REAL, PRIMARY KEY (job_id, variant, seed, name)
-);
-CREATE TABLE IF NOT EXISTS curves (
-  job_id TEXT NOT NULL, variant TEXT NOT NULL, seed INTEGER NOT NULL, name TEXT NOT NULL,
-  step INTEGER NOT NULL, value REAL, PRIMARY KEY (job_id, variant, seed, name, step)
-);
-"""
-
-COLUMNS = {
-    "jobs": (
-        "job_id",
-        "kind",
-        "label",
-        "params",
-        "seeds",
-        "version",
-        "status",
-        "error",
-        "attempts",
-        "owner",
-        "started",
-        "finished",
-        "wall_s",
-        "info",
-        "git_revision",
-    ),
-    "sweeps": ("sweep", "kind", "layout", "spec"),
-    "sweep_jobs": ("sweep", "job_id", "position"),
-    "metrics": ("job_id", "variant", "seed", "name", "value"),
-    "curves": ("job_id", "variant", "seed", "name", "step", "value"),
-}
+# the tables, their columns and the checks of a store live in biris.experiments.schema
+__all__ = ["COLUMNS", "RESULT_ROWS", "SCHEMA_VERSION", "STATUSES", "TABLES", "Store"]
 
 
 def _real(v: float):
@@ -131,13 +85,19 @@ class Store:
         self.path = str(path)
         self.readonly = False  # True: opened read-only, as the file cannot be written
         target = self.path
+        made = False  # this call makes the file: removed again if the store cannot be made
         if self.path != ":memory:":
             p = Path(self.path)
             if not p.exists() and not create:
-                raise InputError(f"store {self.path!r} does not exist")
+                left = leftovers(p, "import")
+                raise InputError(
+                    f"store {self.path!r} does not exist"
+                    + (" (an import into it was cut short: run biris import again)" if left else "")
+                )
             if p.exists():
                 if not p.is_file():
                     raise InputError(f"store {self.path!r} is a folder, not a store file")
+                check_not_empty(p)
                 writable = _writable(p)
                 if not writable and not readonly:
                     raise InputError(
@@ -148,10 +108,11 @@ class Store:
                 self.readonly = not writable
                 if self.readonly:  # no -shm/-wal files can be made beside it: read as is
                     target = p.resolve().as_uri() + "?mode=ro&immutable=1"
-                _check_version(p, target if self.readonly else None)
+                check_version(p, target if self.readonly else None)
             else:
                 check_output_file("store", p)
                 p.parent.mkdir(parents=True, exist_ok=True)
+                made = True
         self.db = sqlite3.connect(target, timeout=60, isolation_level=None, uri=self.readonly)
         self.db.row_factory = sqlite3.Row
         try:
@@ -162,31 +123,47 @@ class Store:
             self.db.execute("PRAGMA synchronous=NORMAL")
             self.db.execute("PRAGMA foreign_keys=ON")
             with self.transaction():
-                for stmt in _SCHEMA.strip().split(";\n"):
+                for stmt in SCHEMA_SQL.strip().split(";\n"):
                     if stmt.strip():
                         self.db.execute(stmt)
                 self.db.execute(
                     "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
                     (str(SCHEMA_VERSION),),
                 )
-        except sqlite3.DatabaseError as err:
+        except (sqlite3.DatabaseError, InputError) as err:
             self.db.close()
+            if made:  # e.g. a full disk: no half-made store stays behind
+                for suffix in ("", "-wal", "-shm"):
+                    Path(self.path + suffix).unlink(missing_ok=True)
             raise self.damaged(err) from None
 
     def damaged(self, err: Exception) -> Exception:
-        """The one-line error for a store that SQLite (or its JSON) cannot read; other
-        database errors (a bug, a locked file) are returned as they are."""
+        """The one-line error for a store that SQLite (or its JSON) cannot read, or whose
+        disk is full; other database errors (a bug, a locked file) are returned as they
+        are.
+
+        Args:
+          err: the exception a read or a write of the store raised.
+
+        Returns:
+          an ``InputError`` that says what is wrong, or ``err`` itself.
+        """
         if type(err) is sqlite3.DatabaseError or isinstance(err, json.JSONDecodeError):
             return InputError(
                 f"store {self.path!r} is damaged ({err}); restore it from a copy or an "
                 "export (biris import)"
+            )
+        if _disk_full(err):
+            return InputError(
+                f"store {self.path!r}: the disk is full (SQLite: {err}); the store is intact, "
+                "without the change that did not fit: free some space and run the command again"
             )
         return err
 
     # ---- plumbing --------------------------------------------------------------------
 
     def transaction(self):
-        return _Transaction(self.db)
+        return _Transaction(self)
 
     def close(self) -> None:
         self.db.close()
@@ -248,7 +225,14 @@ class Store:
             return True
 
     def record(self, job: Job, result: JobResult, git_revision: str | None = None) -> None:
-        """A finished job: its metrics, curves and status in one transaction."""
+        """A finished job: its metrics, curves and status in one transaction; its info
+        keeps how many of each it has (``RESULT_ROWS``), for ``check``.
+
+        Args:
+          job: the job, claimed by this process.
+          result: what it gave back.
+          git_revision: the revision of the code that ran it.
+        """
         with self.transaction():
             for table in ("metrics", "curves"):
                 self.db.execute(f"DELETE FROM {table} WHERE job_id = ?", (job.job_id,))
@@ -266,7 +250,9 @@ class Store:
                 (
                     time.time(),
                     _real(result.info.get("wall_s")),
-                    canonical_json(result.info),
+                    canonical_json(
+                        result.info | {RESULT_ROWS: [len(result.metrics), len(result.curves)]}
+                    ),
                     git_revision,
                     job.job_id,
                 ),
@@ -384,201 +370,69 @@ class Store:
         key = ", ".join(c for c in COLUMNS[table] if c in cols)
         return [tuple(r) for r in self.db.execute(f"SELECT {key} FROM {table} ORDER BY {key}")]
 
-    # ---- export / import -------------------------------------------------------------
+    # ---- integrity -------------------------------------------------------------------
+
+    def check(self, name: str | None = None, advice: str | None = None) -> None:
+        """Refuse a damaged store before anything reads or writes its results: SQLite's
+        integrity check, then biris's own invariants (``invariants``). ``biris status``,
+        ``sweep``, ``export``, ``report`` and ``import`` all run it.
+
+        Args:
+          name: what the message calls the store (default: ``store '<path>'``).
+          advice: what the message says to do (default: restore it).
+
+        Raises:
+          InputError: naming the store and what is wrong (the first few problems).
+        """
+        name = name or f"store {self.path!r}"
+        try:
+            memory = self.path == ":memory:"  # an export read: no pages on disk to damage
+            sqlite_says = [] if memory else self.db.execute("PRAGMA integrity_check(3)")
+            problems = [f"SQLite's integrity check: {r[0]}" for r in sqlite_says if r[0] != "ok"]
+            problems = problems or invariants(self.db)
+        except sqlite3.DatabaseError as err:
+            raise self.damaged(err) from None
+        if problems:
+            more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
+            advice = advice or "restore it from a copy or an earlier export (biris import)"
+            raise InputError(f"{name} is damaged: {'; '.join(problems[:3])}{more}; {advice}")
+
+    # ---- export / import (biris.experiments.export) ----------------------------------
 
     def export(
         self, out_dir: str | os.PathLike, fmt: str = "csv", digits: int | None = None
     ) -> list[Path]:
-        """Every table as ``<table>.csv`` (or ``.parquet``) in ``out_dir``, atomically.
+        """Every table as ``<table>.csv`` (or ``.parquet``) and a ``manifest.json``, in a
+        new folder that replaces ``out_dir`` whole at the end (see
+        ``biris.experiments.export.export_store``).
 
-        In CSV, ``metrics.csv`` is wide: one row per (job, variant, seed), one column per
-        metric name (empty: the run has no such metric; ``nan``: it is NaN), which makes
-        it several times smaller than one row per value. Floats are written exactly
-        (``repr``) unless ``digits`` asks for that many significant digits.
+        Args:
+          out_dir: the export's folder: new, empty, or an earlier export.
+          fmt: "csv" or "parquet".
+          digits: CSV: significant digits of floats (default: exact).
+
+        Returns:
+          the files written.
         """
-        check_export_options(fmt, digits)
-        out = Path(out_dir)
-        tables = {table: self.rows(table) for table in TABLES}  # all read before any write
-        out.mkdir(parents=True, exist_ok=True)
-        written = []
-        for table, rows in tables.items():
-            path = out / f"{table}.{fmt}"
-            tmp = path.with_name(path.name + ".tmp")
-            if fmt == "csv":
-                header, body = COLUMNS[table], rows
-                if table == "metrics":
-                    header, body = _wide(rows)
-                with tmp.open("w", newline="") as f:
-                    w = csv.writer(f)
-                    w.writerow(header)
-                    w.writerows([_csv_cell(v, digits) for v in r] for r in body)
-            else:
-                import pyarrow as pa
-                import pyarrow.parquet as pq
+        from biris.experiments.export import export_store
 
-                cols = list(zip(*rows)) if rows else [[] for _ in COLUMNS[table]]
-                arrays = {c: list(v) for c, v in zip(COLUMNS[table], cols)}
-                pq.write_table(pa.table(arrays), tmp)
-            tmp.replace(path)
-            written.append(path)
-        return written
+        return export_store(self, out_dir, fmt, digits)
 
     @classmethod
     def from_export(cls, src: str | os.PathLike, path: str | os.PathLike = ":memory:") -> Store:
-        """A store (in memory by default) holding the tables of a CSV export.
+        """A store (in memory by default) holding the tables of a CSV export, every row,
+        the manifest and the store checked (see ``biris.experiments.importing``).
 
-        Every row is checked before it goes in (its number of fields, numbers, JSON, job
-        status, sweep names, no duplicate): a hand-edited or truncated file is refused with
-        an ``InputError`` naming the file and the row. The caller removes a store file
-        that a refused export leaves (``biris import`` does)."""
-        src = Path(src)
-        missing = [t for t in TABLES if not (src / f"{t}.csv").is_file()]
-        if missing:
-            raise InputError(
-                f"{src} is not a store export: missing {', '.join(m + '.csv' for m in missing)}"
-            )
-        if str(path) != ":memory:" and Path(path).exists():
-            raise InputError(f"{path} exists; import into a new file")
-        store = cls(path)
-        try:
-            with store.transaction():
-                for table in TABLES:
-                    _import_table(store.db, src / f"{table}.csv", table)
-                # an export is a snapshot: no process of it runs in the new store
-                store.db.execute(
-                    "UPDATE jobs SET status = 'pending', owner = NULL WHERE status = 'running'"
-                )
-        except BaseException:
-            store.close()
-            raise
-        return store
+        Args:
+          src: the export's folder.
+          path: the new store file (must not exist), made whole or not at all.
 
+        Returns:
+          the store, open.
+        """
+        from biris.experiments.importing import import_export
 
-def _import_table(db: sqlite3.Connection, file: Path, table: str) -> None:
-    """One CSV file of an export into ``table``, each row checked (``_ExportRows``)."""
-    with file.open("rb") as f:  # a file cut short ends without its line end
-        f.seek(max(file.stat().st_size - 1, 0))
-        text_end = f.read(1)
-    with file.open(newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            raise InputError(f"{file}: empty file (an export has a header row)")
-        want = COLUMNS[table] if table != "metrics" else _WIDE_KEYS
-        got = tuple(header) if table != "metrics" else tuple(header[:3])
-        if got != want:
-            raise InputError(
-                f"{file}: columns {header} are not those of this version's store export "
-                f"(starting {list(want)})"
-            )
-        if text_end not in (b"\n", b"\r"):
-            raise InputError(f"{file}: truncated (its last row has no line end); re-export it")
-        rows = _ExportRows(file, table, header, reader)
-        marks = ", ".join("?" * len(COLUMNS[table]))
-        try:
-            db.executemany(f"INSERT INTO {table} VALUES ({marks})", rows)
-        except sqlite3.IntegrityError as err:  # the row the insert was at when it failed
-            what = "a duplicate row" if "UNIQUE" in str(err) else str(err)
-            raise InputError(f"{file}, row {rows.line}: {what} ({err})") from None
-
-
-class _ExportRows:
-    """The checked rows of one exported table, as the store's columns (``line``: the CSV
-    line of the row last given, which names the row an insert refuses)."""
-
-    def __init__(self, file: Path, table: str, header: list[str], reader):
-        self.file, self.table, self.header, self.reader = file, table, header, reader
-        self.line = 1
-
-    def _error(self, what: str) -> InputError:
-        return InputError(f"{self.file}, row {self.line}: {what}")
-
-    def __iter__(self):
-        for r in self.reader:
-            self.line = self.reader.line_num
-            if len(r) != len(self.header):
-                raise self._error(
-                    f"{len(r)} fields, the header has {len(self.header)} (a short, long or cut row)"
-                )
-            if self.table == "metrics":
-                yield from self._long(r)
-            else:
-                yield [self._cell(c, v) for c, v in zip(self.header, r)]
-
-    def _number(self, column: str, text: str, kind):
-        try:
-            return kind(text)
-        except ValueError:
-            noun = "an integer" if kind is int else "a number"
-            raise self._error(f"{column} must be {noun}, got {text!r}") from None
-
-    def _cell(self, column: str, text: str):
-        if text == "":
-            return None
-        if column in _NUMERIC:
-            return self._number(column, text, int)
-        if column in _FLOATS:
-            return self._number(column, text, float)
-        if column == "status" and text not in STATUSES:
-            raise self._error(f"status must be one of {', '.join(STATUSES)}, got {text!r}")
-        if column == "sweep":
-            check_sweep_name(text, f"{self.file}, row {self.line}")
-        if column in _JSON:
-            try:
-                value = json.loads(text)
-            except json.JSONDecodeError as err:
-                raise self._error(f"{column} is not valid JSON ({err})") from None
-            if not isinstance(value, _JSON[column]):
-                raise self._error(
-                    f"{column} must be a JSON {_JSON[column].__name__}, got {text[:40]!r}"
-                )
-        return text
-
-    def _long(self, r):
-        job, variant = r[0], r[1]
-        seed = self._number("seed", r[2], int)
-        for name, text in zip(self.header[3:], r[3:]):
-            if text != "":
-                v = self._number(name, text, float)
-                yield (job, variant, seed, name, None if math.isnan(v) else v)
-
-
-_JSON = {"params": dict, "seeds": list, "info": dict, "spec": dict}
-
-
-_WIDE_KEYS = ("job_id", "variant", "seed")
-
-
-def _wide(rows):
-    """Long metric rows (job, variant, seed, name, value) as a wide table."""
-    names = sorted({r[3] for r in rows})
-    col = {n: 3 + i for i, n in enumerate(names)}
-    out: dict[tuple, list] = {}
-    for job, variant, seed, name, value in rows:
-        row = out.setdefault((job, variant, seed), [job, variant, seed] + [""] * len(names))
-        row[col[name]] = math.nan if value is None else value
-    return (*_WIDE_KEYS, *names), [out[k] for k in sorted(out)]
-
-
-_NUMERIC = {"seed", "step", "position", "attempts"}
-_FLOATS = {"value", "started", "finished", "wall_s"}
-
-
-def _csv_cell(v, digits: int | None = None):
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        if digits is not None and math.isfinite(v):
-            return f"{v:.{digits}g}"
-        return repr(v)  # round-trips exactly
-    return v
-
-
-def check_export_options(fmt: str = "csv", digits: int | None = None) -> None:
-    if fmt not in ("csv", "parquet"):
-        raise InputError(f"format must be 'csv' or 'parquet', got {fmt!r}")
-    if digits is not None and (isinstance(digits, bool) or not 1 <= int(digits) <= 17):
-        raise InputError(f"digits must be an integer in [1, 17], got {digits}")
+        return import_export(cls, src, path)
 
 
 def _writable(path: Path) -> bool:
@@ -588,48 +442,39 @@ def _writable(path: Path) -> bool:
     return not read_only_fs and os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK)
 
 
-def _check_version(path: Path, uri: str | None = None) -> None:
-    """Refuse a file that is not a store of this schema, before anything writes to it (a
-    plain connection that only reads, whose -wal and -shm files go when it closes)."""
-    try:
-        db = sqlite3.connect(uri or path, uri=uri is not None)
-        try:
-            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master")}
-            row = None
-            if "meta" in tables:
-                row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-        finally:
-            db.close()
-    except sqlite3.DatabaseError as err:
-        with open(path, "rb") as f:
-            if f.read(16) != b"SQLite format 3\x00":
-                raise InputError(f"{path} is not a biris store ({err})") from None
-        raise InputError(
-            f"store {str(path)!r} is damaged ({err}); restore it from a copy or an export "
-            "(biris import)"
-        ) from None
-    if row is None or row[0] != str(SCHEMA_VERSION):
-        got = "none" if row is None else row[0]
-        raise InputError(
-            f"{path} was written by an incompatible version of biris (store schema {got}, "
-            f"this version reads schema {SCHEMA_VERSION}); use a new store file"
-        )
-    missing = [t for t in TABLES if t not in tables]
-    if missing:
-        raise InputError(
-            f"store {str(path)!r} is damaged (no table {', '.join(missing)}); restore it from "
-            "a copy or an export (biris import)"
-        )
+def _disk_full(err: BaseException) -> bool:
+    return isinstance(err, sqlite3.OperationalError) and (
+        getattr(err, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL
+        or "database or disk is full" in str(err)
+    )
 
 
 class _Transaction:
-    def __init__(self, db: sqlite3.Connection):
-        self.db = db
+    """``BEGIN IMMEDIATE`` ... ``COMMIT``, or ``ROLLBACK`` on an exception. SQLite rolls
+    some failed statements back itself (a full disk): then the rollback is skipped, and
+    the error that caused it is the one raised (as the store's ``damaged`` words it)."""
+
+    def __init__(self, store: Store):
+        self.store, self.db = store, store.db
 
     def __enter__(self):
         self.db.execute("BEGIN IMMEDIATE")
         return self.db
 
     def __exit__(self, exc_type, exc, tb):
-        self.db.execute("COMMIT" if exc_type is None else "ROLLBACK")
+        if exc_type is None:
+            try:
+                self.db.execute("COMMIT")
+                return False
+            except sqlite3.OperationalError as err:
+                exc = err
+        if self.db.in_transaction:
+            try:
+                self.db.execute("ROLLBACK")
+            except sqlite3.OperationalError:
+                pass  # the error that made the rollback is the one to tell
+        if exc is not None and _disk_full(exc):
+            raise self.store.damaged(exc) from None
+        if exc_type is None:
+            raise exc
         return False

@@ -174,10 +174,29 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
 
 
 def load_spec(path: str | Path) -> dict:
+    """A sweep file's TOML, parsed; refused (``InputError``) where it is not a file of
+    UTF-8 TOML, naming the file (and the line).
+
+    Args:
+      path: the sweep file.
+
+    Returns:
+      the parsed table.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"sweep file {str(path)!r} is a folder, not a sweep file (TOML)")
     if not path.is_file():
         raise InputError(f"sweep file {str(path)!r} does not exist")
-    text = path.read_text()
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        raise InputError(
+            f"sweep file {str(path)!r} is not UTF-8 text (byte 0x{data[err.start]:02x} on line "
+            f"{line}); a sweep file is TOML, which is UTF-8"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

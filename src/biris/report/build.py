@@ -67,11 +67,17 @@ REPORT_FILES = ("report.md", "report.html")
 def open_source(source: str | Path) -> Store:
     """A store file, or a folder holding a CSV export of one (read into memory)."""
     p = Path(source)
-    if p.is_dir():
+    if p.is_dir():  # every row, the manifest and the store checked
         return Store.from_export(p)
-    if p.is_file():
-        return Store(p, create=False, readonly=True)
-    raise InputError(f"{str(p)!r} is neither a store file nor an export folder")
+    if not p.is_file():
+        raise InputError(f"{str(p)!r} is neither a store file nor an export folder")
+    store = Store(p, create=False, readonly=True)
+    try:
+        store.check()
+    except BaseException:
+        store.close()
+        raise
+    return store
 
 
 def _plain_section(store, sweep, jobs) -> tuple[list[Block], dict]:
