@@ -888,3 +888,402 @@ def test_figure_names_come_from_a_safe_slug():
     assert len(slugs) == 6  # distinct names keep distinct files
     for slug in slugs:
         assert slug and not slug.startswith(".") and all(c.isalnum() or c in "._-" for c in slug)
+
+
+# ---- atomic import and export, store integrity, text files ----------------------------
+
+
+def _drop_last(rows):
+    return rows[:-1]
+
+
+def _manifest(s, fn) -> str:
+    """The export with ``fn(manifest)`` applied to its manifest.json (a dict)."""
+    import json
+
+    path = s.export / "manifest.json"
+    path.write_text(json.dumps(fn(json.loads(path.read_text()))))
+    return str(s.export)
+
+
+def _without(s, name: str) -> str:
+    (s.export / name).unlink()
+    return str(s.export)
+
+
+def _replace_bytes(s, name: str, old: bytes, new: bytes) -> str:
+    path = s.export / name
+    data = path.read_bytes()
+    assert old in data
+    path.write_bytes(data.replace(old, new, 1))
+    return str(s.export)
+
+
+def _broken(s, *sql: str) -> str:
+    """A copy of the store with ``sql`` applied (its CHECK constraints off): what a store
+    damaged, or edited outside biris, holds."""
+    path = s.tmp / "broken.db"
+    shutil.copy(s.store, path)
+    db = sqlite3.connect(path)
+    db.execute("PRAGMA ignore_check_constraints = 1")
+    for statement in sql:
+        db.execute(statement)
+    db.commit()
+    db.close()
+    return str(path)
+
+
+def _zero(s) -> str:
+    path = s.tmp / "zero.db"
+    path.write_bytes(b"")
+    return str(path)
+
+
+def _legacy_dangling(s) -> str:
+    """An export of an earlier biris (no manifest) whose jobs.csv lost a row."""
+    _without(s, "manifest.json")
+    return _edit(s, "jobs", _drop_last)
+
+
+STRING_METRIC = "UPDATE metrics SET value = 'abc' WHERE rowid = 1"
+DANGLING_METRICS = "DELETE FROM jobs WHERE job_id = (SELECT MIN(job_id) FROM jobs)"
+LOST_METRIC = "DELETE FROM metrics WHERE rowid = 1"
+UNKNOWN_STATUS = "UPDATE jobs SET status = 'finished' WHERE rowid = 1"
+BAD_PARAMS = "UPDATE jobs SET params = '{oops' WHERE rowid = 2"
+DANGLING_SWEEP_JOB = "INSERT INTO sweep_jobs VALUES ('smoke', 'no-such-job', 99)"
+NOT_A_NUMBER = "metric rows whose value is not a number (or seed not an integer): 1"
+MANIFEST_DIFFERS = "not the file manifest.json lists (its sha256 differs)"
+PARTIAL = "rows where manifest.json lists"
+
+
+def _rows_of(table: str, n: int) -> str:
+    return f"{table}.csv: {n - 1} rows where manifest.json lists {n}"
+
+
+# (id, argv built in the scene s, what the one line must say)
+STORE_IO_CASES = [
+    # an export whose files are not those its manifest lists: each file named
+    *(
+        (
+            f"import-partial-{table}",
+            lambda s, t=table: ["import", _edit(s, t, _drop_last), "--store", _new(s)],
+            _rows_of(table, n),
+        )
+        for table, n in (
+            ("jobs", 6),
+            ("sweep_jobs", 6),
+            ("sweeps", 1),
+            ("metrics", 12),
+            ("curves", 240),
+        )
+    ),
+    *(
+        (
+            f"import-mixed-{table}",
+            lambda s, t=table, c=column, v=value: [
+                "import",
+                _edit(s, t, _set(1, c, v)),
+                "--store",
+                _new(s),
+            ],
+            f"{table}.csv: {MANIFEST_DIFFERS}",
+        )
+        for table, column, value in (
+            ("jobs", "label", "relabelled"),
+            ("sweep_jobs", "position", "99"),
+            ("sweeps", "kind", "synthetic2"),
+            ("metrics", "m0", "0.125"),
+            ("curves", "value", "0.125"),
+        )
+    ),
+    (
+        "report-partial-metrics",
+        lambda s: ["report", _edit(s, "metrics", _drop_last), "--out", str(s.tmp / "r")],
+        _rows_of("metrics", 12),
+    ),
+    (
+        "report-mixed-curves",
+        lambda s: [
+            "report",
+            _edit(s, "curves", _set(2, "value", "7.5")),
+            "--out",
+            str(s.tmp / "r"),
+        ],
+        f"curves.csv: {MANIFEST_DIFFERS}",
+    ),
+    (
+        "import-refused-into-a-new-folder",
+        lambda s: [
+            "import",
+            _edit(s, "jobs", _set(1, "params", "{oops")),
+            "--store",
+            str(s.tmp / "x" / "y" / "n.db"),
+        ],
+        "jobs.csv, row 2: params is not valid JSON",
+    ),
+    (
+        "import-export-missing-a-file",
+        lambda s: ["import", _without(s, "curves.csv"), "--store", _new(s)],
+        "is not a store export: missing curves.csv",
+    ),
+    (
+        "import-legacy-export-dangling-rows",
+        lambda s: ["import", _legacy_dangling(s), "--store", _new(s)],
+        "is damaged: metric rows of no job: 6",
+    ),
+    # the manifest itself
+    (
+        "import-manifest-not-json",
+        lambda s: [
+            "import",
+            _replace_bytes(s, "manifest.json", b"{", b"{{"),
+            "--store",
+            _new(s),
+        ],
+        "manifest.json: not valid JSON",
+    ),
+    (
+        "import-manifest-newer",
+        lambda s: ["import", _manifest(s, lambda m: m | {"biris_export": 9}), "--store", _new(s)],
+        "written by a newer biris (export format 9, this version reads 1)",
+    ),
+    (
+        "import-manifest-lacks-a-file",
+        lambda s: [
+            "import",
+            _manifest(
+                s, lambda m: m | {"files": {k: v for k, v in m["files"].items() if k != "jobs.csv"}}
+            ),
+            "--store",
+            _new(s),
+        ],
+        "not the files of a CSV export",
+    ),
+    (
+        "import-manifest-bad-entry",
+        lambda s: [
+            "import",
+            _manifest(s, lambda m: m | {"files": m["files"] | {"sweeps.csv": {"rows": -1}}}),
+            "--store",
+            _new(s),
+        ],
+        "the entry of sweeps.csv must hold rows (an integer >= 0) and sha256",
+    ),
+    (
+        "report-manifest-of-parquet",
+        lambda s: [
+            "report",
+            _manifest(s, lambda m: m | {"format": "parquet"}),
+            "--out",
+            str(s.tmp / "r"),
+        ],
+        "is a Parquet export; import and report read CSV exports",
+    ),
+    # text that is not UTF-8
+    (
+        "import-export-not-utf8",
+        lambda s: [
+            "import",
+            _replace_bytes(s, "jobs.csv", b"synthetic", b"synth\xfftic"),
+            "--store",
+            _new(s),
+        ],
+        "jobs.csv: not UTF-8 text (byte 0xff on line 2)",
+    ),
+    (
+        "report-export-not-utf8",
+        lambda s: [
+            "report",
+            _replace_bytes(s, "sweeps.csv", b"smoke", b"sm\xe9ke"),
+            "--out",
+            str(s.tmp / "r"),
+        ],
+        "sweeps.csv: not UTF-8 text",
+    ),
+    (
+        "sweep-file-not-utf8",
+        lambda s: ["sweep", str(_latin1(s)), "--store", _new(s)],
+        "is not UTF-8 text (byte 0xe9 on line 2); a sweep file is TOML, which is UTF-8",
+    ),
+    # files that are not what they should be
+    (
+        "sweep-file-is-a-folder",
+        lambda s: ["sweep", str(s.folder_png)],
+        "is a folder, not a sweep file",
+    ),
+    ("status-zero-byte-store", lambda s: ["status", _zero(s)], "is an empty file (0 bytes)"),
+    (
+        "sweep-zero-byte-store",
+        lambda s: ["sweep", str(SMOKE), "--store", _zero(s)],
+        "is an empty file (0 bytes), not a biris store",
+    ),
+    (
+        "report-zero-byte-store",
+        lambda s: ["report", _zero(s), "--out", str(s.tmp / "r")],
+        "is an empty file (0 bytes)",
+    ),
+    (
+        "export-zero-byte-store",
+        lambda s: ["export", _zero(s), "--out", str(s.tmp / "e")],
+        "is an empty file (0 bytes)",
+    ),
+    (
+        "sweep-unknown-shipped-name",
+        lambda s: ["sweep", "tabel2", "--store", _new(s)],
+        "no shipped sweep 'tabel2' (did you mean 'table2'?); shipped: ablate_alpha,",
+    ),
+    (
+        "sweep-shipped-name-escapes",
+        lambda s: ["sweep", "reduced/../../x", "--store", _new(s)],
+        "no shipped sweep 'reduced/../../x'; shipped: ",
+    ),
+    (
+        "export-into-a-folder-of-other-files",
+        lambda s: ["export", str(s.store), "--out", str(s.tmp)],
+        "holds files that are not an export's (a-file.txt, d.png, export, s.db)",
+    ),
+    # a store that the one integrity check calls damaged: refused by every command
+    ("status-string-metric", lambda s: ["status", _broken(s, STRING_METRIC)], NOT_A_NUMBER),
+    (
+        "report-string-metric",
+        lambda s: ["report", _broken(s, STRING_METRIC), "--out", str(s.tmp / "r")],
+        NOT_A_NUMBER,
+    ),
+    (
+        "export-string-metric",
+        lambda s: ["export", _broken(s, STRING_METRIC), "--out", str(s.tmp / "e")],
+        NOT_A_NUMBER,
+    ),
+    (
+        "sweep-string-metric",
+        lambda s: ["sweep", str(SMOKE), "--store", _broken(s, STRING_METRIC)],
+        NOT_A_NUMBER,
+    ),
+    (
+        "sweep-dry-run-string-metric",
+        lambda s: ["sweep", str(SMOKE), "--dry-run", "--store", _broken(s, STRING_METRIC)],
+        NOT_A_NUMBER,
+    ),
+    (
+        "status-dangling-rows",
+        lambda s: ["status", _broken(s, DANGLING_METRICS)],
+        "is damaged: metric rows of no job: 6",
+    ),
+    (
+        "sweep-dangling-rows",
+        lambda s: ["sweep", str(SMOKE), "--store", _broken(s, DANGLING_METRICS)],
+        "curve rows of no job: 40",
+    ),
+    (
+        "sweep-done-job-lost-a-metric",
+        lambda s: ["sweep", str(SMOKE), "--store", _broken(s, LOST_METRIC)],
+        "done jobs without all their results: 1",
+    ),
+    (
+        "report-done-job-lost-a-metric",
+        lambda s: ["report", _broken(s, LOST_METRIC), "--out", str(s.tmp / "r")],
+        "metric rows, 40 of 40 curve rows",
+    ),
+    (
+        "status-unknown-status",
+        lambda s: ["status", _broken(s, UNKNOWN_STATUS)],
+        "SQLite's integrity check: CHECK constraint failed in jobs",
+    ),
+    (
+        "export-bad-json",
+        lambda s: ["export", _broken(s, BAD_PARAMS), "--out", str(s.tmp / "e")],
+        "JSON cells that do not parse as they should: 1",
+    ),
+    (
+        "sweep-dangling-sweep-job",
+        lambda s: ["sweep", str(SMOKE), "--store", _broken(s, DANGLING_SWEEP_JOB)],
+        "sweep_jobs rows of no job or no sweep: 1 (first: smoke no-such-job)",
+    ),
+    (
+        "sweep-damaged-pages",
+        lambda s: ["sweep", str(SMOKE), "--store", _damaged(s)],
+        "is damaged",
+    ),
+]
+
+
+def _latin1(s) -> Path:
+    path = s.tmp / "latin1.toml"
+    path.write_bytes('name = "x"\nkind = "synthetic"  # café\n'.encode("latin-1"))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"), [c[1:] for c in STORE_IO_CASES], ids=[c[0] for c in STORE_IO_CASES]
+)
+def test_store_io_bad_input_is_refused(argv, match, scene, capsys):
+    assert_refused(argv, match, scene, capsys)
+
+
+def test_enough_store_io_cases_are_tried():
+    ids = [c[0] for c in STORE_IO_CASES]
+    assert len(ids) >= 30 and len(set(ids)) == len(ids)
+    assert not set(ids) & {c[0] for c in CASES}
+
+
+@pytest.fixture
+def full_disk(monkeypatch):
+    """Every new SQLite connection held at its file's size (``max_page_count``): a write
+    that grows the file fails with SQLITE_FULL, "database or disk is full", as on a full
+    disk."""
+    real = sqlite3.connect
+
+    def connect(*args, **kwargs):
+        db = real(*args, **kwargs)
+        db.execute("PRAGMA max_page_count = 1")  # never below the file's size: its size
+        return db
+
+    monkeypatch.setattr(sqlite3, "connect", connect)
+    return monkeypatch
+
+
+def _enospc(*args, **kwargs):
+    raise OSError(28, "No space left on device")
+
+
+FULL_DISK_CASES = [
+    (
+        "import-disk-full",
+        lambda s: ["import", str(s.export), "--store", _new(s)],
+        "cannot import into",
+    ),
+    (
+        "sweep-new-store-disk-full",
+        lambda s: ["sweep", str(SMOKE), "--store", str(s.tmp / "new" / "n.db")],
+        "cannot make the store",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"), [c[1:] for c in FULL_DISK_CASES], ids=[c[0] for c in FULL_DISK_CASES]
+)
+def test_a_full_disk_is_said_and_nothing_is_left(argv, match, scene, full_disk, capsys):
+    assert_refused(argv, match + f" {argv(scene)[-1]!r}: the disk is full", scene, capsys)
+
+
+def test_an_export_on_a_full_disk_leaves_nothing(scene, monkeypatch, capsys):
+    monkeypatch.setattr("biris.experiments.export._write_table", _enospc)
+    out = str(scene.tmp / "a" / "e")
+    argv = ["export", str(scene.store), "--out", out]
+    assert_refused(
+        lambda s: argv, f"cannot write the export {out!r}: the disk is full", scene, capsys
+    )
+
+
+def test_a_sweep_on_a_full_disk_says_so_and_the_store_stays_whole(scene, full_disk, capsys):
+    """Not "cannot rollback - no transaction is active": the disk is full, and the store
+    keeps every finished job."""
+    args = ["sweep", str(SMOKE), "--store", str(scene.store), "--workers", "1", "--no-progress"]
+    assert main([*args, "--set", "name=more", "n_metrics=50", "sleep_s=0"]) == 2
+    line = _one_clean_line(capsys.readouterr().err)
+    assert "the disk is full (SQLite: database or disk is full); the store is intact" in line
+    full_disk.undo()
+    with Store(scene.store, create=False) as st:
+        st.check()
+        assert st.counts("smoke") == {"pending": 0, "running": 0, "done": 6, "failed": 0}

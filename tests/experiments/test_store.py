@@ -157,3 +157,46 @@ def test_forget_drops_a_sweep_not_the_jobs_another_holds(tmp_path):
             st.forget("bg")
         st.forget("big")
         assert st.prune() == 4 and st.rows("jobs") == []
+
+
+def test_check_finds_what_biris_never_writes(tmp_path):
+    sw = sweep()
+    with Store(tmp_path / "c.db") as st:
+        st.add_sweep(sw)
+        job = sw.jobs[0]
+        st.claim(job)
+        st.record(job, result(job))
+        assert st.jobs("s", status="done")[0]["info"]["result_rows"] == [3, 3]
+        st.check()
+        st.db.execute("DELETE FROM curves WHERE step = 2")
+        with pytest.raises(ValueError, match=r"3 of 3 metric rows, 2 of 3 curve rows"):
+            st.check()
+        st.db.execute("INSERT INTO curves VALUES ('gone', 'x', 0, 'y', 0, 1.0)")
+        with pytest.raises(ValueError, match=r"curve rows of no job: 1 \(first: gone\)"):
+            st.check()
+
+
+def test_a_full_disk_fails_the_write_not_the_store(tmp_path):
+    """SQLite rolls a write that did not fit back itself; the error says the disk is
+    full (not "cannot rollback - no transaction is active") and the store is as before."""
+    from biris.experiments.schema import DiskFull
+
+    sw = sweep()
+    with Store(tmp_path / "f.db") as st:
+        st.add_sweep(sw)
+        job = sw.jobs[0]
+        st.claim(job)
+        st.db.execute("PRAGMA max_page_count = 1")  # the file's size: no page more
+        big = JobResult(metrics=[("x", 0, f"m{i}", 1.0) for i in range(5000)])
+        with pytest.raises(DiskFull, match="the disk is full .*the store is intact"):
+            st.record(job, big)
+        assert st.metrics(job.job_id) == [] and st.status()[job.job_id] == "running"
+        st.check()
+
+
+def test_an_empty_file_is_not_a_store(tmp_path):
+    empty = tmp_path / "e.db"
+    empty.write_bytes(b"")
+    with pytest.raises(ValueError, match=r"is an empty file \(0 bytes\)"):
+        Store(empty)
+    assert empty.read_bytes() == b""

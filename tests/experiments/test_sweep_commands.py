@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import pytest
+
 from biris.cli import main
 from biris.experiments.store import Store
 
@@ -119,3 +121,22 @@ def test_repeated_set_adds_up_and_the_store_holds_them_all(tmp_path, capsys):
         assert {j["params"]["n_metrics"] for j in st.jobs()} == {1}
     assert main(["status", str(store), "--forget", "smoke-two", "--forget", "smoke-two"]) == 2
     assert "no sweep 'smoke-two'" in capsys.readouterr().err  # both forgets ran: the second
+
+
+def test_a_kind_named_as_code_is_said_to_run_that_code(tmp_path, capsys):
+    """A 'module:Class' kind imports its module (running its code) to check the sweep,
+    also under --dry-run: by design, and said in the help and the dry run's output."""
+    file = tmp_path / "own.toml"
+    file.write_text('name = "own"\nkind = "biris.experiments.kinds:SyntheticKind"\n')
+    assert main(["sweep", str(file), "--store", str(tmp_path / "s.db"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "note: kind 'biris.experiments.kinds:SyntheticKind' is code: checking this sweep " in out
+    assert "imported 'biris.experiments.kinds', which ran that module" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["own.toml"]
+    assert main(["sweep", str(ROOT / "sweeps" / "smoke.toml"), "--dry-run"]) == 0
+    assert "note: kind" not in capsys.readouterr().out  # a built-in kind runs no such code
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    assert "runs that module's code, also under --dry-run" in " ".join(
+        capsys.readouterr().out.split()
+    )

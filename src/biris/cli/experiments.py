@@ -210,11 +210,12 @@ class ExportCommand:
     """CSV: write floats with this many significant digits (default: exactly)."""
 
     def run(self) -> str:
-        from biris.experiments.export import check_export_options
+        from biris.experiments.export import check_export_options, check_export_target
         from biris.experiments.store import Store
 
         check_export_options(self.format, self.digits)
         check_output_dir("--out", self.out)
+        check_export_target(self.out)  # before the store is opened (its -wal, -shm beside)
         with Store(self.store, create=False, readonly=True) as st:
             paths = st.export(self.out, self.format, self.digits)
         return "wrote " + ", ".join(str(p) for p in paths)

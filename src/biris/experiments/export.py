@@ -35,7 +35,7 @@ from biris.experiments._interrupt import (
     sigterm_as_interrupt,
     temporary_beside,
 )
-from biris.experiments.schema import COLUMNS, SCHEMA_VERSION, TABLES
+from biris.experiments.schema import COLUMNS, SCHEMA_VERSION, TABLES, DiskFull
 
 MANIFEST = "manifest.json"
 EXPORT_VERSION = 1
@@ -80,7 +80,7 @@ def export_store(
       the files written, the manifest last.
     """
     check_export_options(fmt, digits)
-    target = _export_target(Path(out_dir))
+    target = check_export_target(out_dir)
     store.check()
     tables = {table: store.rows(table) for table in TABLES}  # all read before any write
     for old in leftovers(target, "export") + leftovers(target, "export-old"):
@@ -112,7 +112,7 @@ def export_store(
         if made:
             shutil.rmtree(made[-1], ignore_errors=True)
         if isinstance(err, OSError) and err.errno == errno.ENOSPC:
-            raise InputError(
+            raise DiskFull(
                 f"cannot write the export {str(out_dir)!r}: the disk is full; nothing was "
                 "replaced: free some space and export again"
             ) from None
@@ -127,9 +127,17 @@ def export_names() -> set[str]:
     return names | {n + ".tmp" for n in names} | {MANIFEST}
 
 
-def _export_target(out: Path) -> Path:
-    """The folder the export replaces (a link's target, not the link), refused where the
-    swap would remove other files or cannot be done."""
+def check_export_target(out_dir: str | os.PathLike) -> Path:
+    """The folder an export replaces (a link's target, not the link), refused where the
+    swap would remove other files or cannot be done; checked before any work.
+
+    Args:
+      out_dir: the export's folder, as given.
+
+    Returns:
+      the folder the export will replace, absolute.
+    """
+    out = Path(out_dir)
     if out.is_symlink():
         out = out.resolve()
     out = out.absolute()

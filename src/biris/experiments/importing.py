@@ -13,7 +13,9 @@ SIGKILL left.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import hashlib
 import io
 import json
@@ -30,7 +32,7 @@ from biris.experiments._interrupt import (
     temporary_beside,
 )
 from biris.experiments.export import EXPORT_VERSION, MANIFEST, WIDE_KEYS, fsync_dir
-from biris.experiments.schema import COLUMNS, STATUSES, TABLES
+from biris.experiments.schema import COLUMNS, STATUSES, TABLES, DiskFull
 from biris.experiments.sweep import check_sweep_name
 
 
@@ -70,6 +72,7 @@ def import_export(store_class, src: str | os.PathLike, path: str | os.PathLike =
     for old in leftovers(target, "import"):
         old.unlink(missing_ok=True)
     tmp = temporary_beside(target, "import")
+    made = [d for d in target.parents if not d.exists()]  # removed again on a failure
     try:
         with sigterm_as_interrupt():
             store = store_class(tmp)
@@ -80,9 +83,17 @@ def import_export(store_class, src: str | os.PathLike, path: str | os.PathLike =
                 store.close()  # the last connection: SQLite removes the -wal and -shm
             pause_point("import-rename")
             _link_into_place(tmp, target)
-    except BaseException:
+    except BaseException as err:
         for suffix in ("", "-wal", "-shm"):
             Path(f"{tmp}{suffix}").unlink(missing_ok=True)
+        for folder in made:
+            with contextlib.suppress(OSError):  # only while empty
+                folder.rmdir()
+        if isinstance(err, DiskFull) or (isinstance(err, OSError) and err.errno == errno.ENOSPC):
+            raise DiskFull(
+                f"cannot import into {str(target)!r}: the disk is full; nothing was written: "
+                "free some space and import again"
+            ) from None
         raise
     return store_class(target, create=False)
 
@@ -216,12 +227,21 @@ def _import_table(db: sqlite3.Connection, file: Path, table: str) -> tuple[int, 
             except sqlite3.IntegrityError as err:  # the row the insert was at when it failed
                 what = "a duplicate row" if "UNIQUE" in str(err) else str(err)
                 raise InputError(f"{file}, row {rows.line}: {what} ({err})") from None
-        except UnicodeDecodeError as err:
-            raise InputError(
-                f"{file}: not UTF-8 text (near row {reader.line_num + 1}: byte "
-                f"0x{err.object[err.start]:02x}); biris writes exports in UTF-8"
-            ) from None
+        except UnicodeDecodeError:
+            raise _not_utf8(file) from None
     return rows.count, hashing.sha.hexdigest()
+
+
+def _not_utf8(file: Path) -> InputError:
+    data = file.read_bytes()
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        where = f"byte 0x{data[err.start]:02x} on line {line}"
+    else:  # the file changed while it was read
+        where = "it changed while read"
+    return InputError(f"{file}: not UTF-8 text ({where}); biris writes exports in UTF-8")
 
 
 def _checked_rows(file: Path, table: str, reader, text_end: bytes) -> _ExportRows:

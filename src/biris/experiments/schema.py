@@ -15,6 +15,27 @@ from pathlib import Path
 
 from biris.errors import InputError
 
+
+class DiskFull(InputError):
+    """The disk holding a store (or an export) is full: said as such, not as SQLite's
+    follow-on error ("cannot rollback - no transaction is active")."""
+
+
+def is_disk_full(err: BaseException) -> bool:
+    """Whether ``err`` is SQLite's "database or disk is full" (SQLITE_FULL).
+
+    Args:
+      err: an exception from a statement.
+
+    Returns:
+      True for a full disk (or a database at its ``max_page_count``).
+    """
+    return isinstance(err, sqlite3.OperationalError) and (
+        getattr(err, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL
+        or "database or disk is full" in str(err)
+    )
+
+
 SCHEMA_VERSION = 1
 STATUSES = ("pending", "running", "done", "failed")
 TABLES = ("jobs", "sweep_jobs", "sweeps", "metrics", "curves")
@@ -85,7 +106,7 @@ COLUMNS = {
 def _count_first(db, what: str, query: str) -> list[str]:
     """``query`` gives (count, an example); a problem line where the count is not 0."""
     n, first = db.execute(query).fetchone()
-    return [f"{n} {what} (first: {first})"] if n else []
+    return [f"{what}: {n} (first: {first})"] if n else []
 
 
 def invariants(db: sqlite3.Connection) -> list[str]:
@@ -150,7 +171,9 @@ def _json_problems(db: sqlite3.Connection) -> list[str]:
             if not isinstance(value, want.get(column, dict)):
                 bad.append(f"{who}: {column}")
     return (
-        [f"{len(bad)} JSON cells that do not parse as they should (first: {bad[0]})"] if bad else []
+        [f"JSON cells that do not parse as they should: {len(bad)} (first: {bad[0]})"]
+        if bad
+        else []
     )
 
 
@@ -172,7 +195,7 @@ def _missing_results(db: sqlite3.Connection) -> list[str]:
             bad.append(
                 f"job {job_id}: {got[0]} of {want[0]} metric rows, {got[1]} of {want[1]} curve rows"
             )
-    return [f"{len(bad)} done jobs without all their results (first: {bad[0]})"] if bad else []
+    return [f"done jobs without all their results: {len(bad)} (first: {bad[0]})"] if bad else []
 
 
 def check_version(path: Path, uri: str | None = None) -> None:

@@ -39,9 +39,11 @@ from biris.experiments.schema import (
     SCHEMA_VERSION,
     STATUSES,
     TABLES,
+    DiskFull,
     check_not_empty,
     check_version,
     invariants,
+    is_disk_full,
 )
 from biris.experiments.sweep import Job, Sweep, canonical_json, did_you_mean
 
@@ -85,7 +87,7 @@ class Store:
         self.path = str(path)
         self.readonly = False  # True: opened read-only, as the file cannot be written
         target = self.path
-        made = False  # this call makes the file: removed again if the store cannot be made
+        made: list[Path] = []  # the file and folders this call makes: removed on a failure
         if self.path != ":memory:":
             p = Path(self.path)
             if not p.exists() and not create:
@@ -111,8 +113,8 @@ class Store:
                 check_version(p, target if self.readonly else None)
             else:
                 check_output_file("store", p)
+                made = [p, *(d for d in p.parents if not d.exists())]
                 p.parent.mkdir(parents=True, exist_ok=True)
-                made = True
         self.db = sqlite3.connect(target, timeout=60, isolation_level=None, uri=self.readonly)
         self.db.row_factory = sqlite3.Row
         try:
@@ -133,8 +135,12 @@ class Store:
         except (sqlite3.DatabaseError, InputError) as err:
             self.db.close()
             if made:  # e.g. a full disk: no half-made store stays behind
-                for suffix in ("", "-wal", "-shm"):
-                    Path(self.path + suffix).unlink(missing_ok=True)
+                _remove_made(made)
+                if isinstance(err, DiskFull) or is_disk_full(err):
+                    raise DiskFull(
+                        f"cannot make the store {self.path!r}: the disk is full; nothing was "
+                        "written: free some space and run the command again"
+                    ) from None
             raise self.damaged(err) from None
 
     def damaged(self, err: Exception) -> Exception:
@@ -153,8 +159,8 @@ class Store:
                 f"store {self.path!r} is damaged ({err}); restore it from a copy or an "
                 "export (biris import)"
             )
-        if _disk_full(err):
-            return InputError(
+        if is_disk_full(err):
+            return DiskFull(
                 f"store {self.path!r}: the disk is full (SQLite: {err}); the store is intact, "
                 "without the change that did not fit: free some space and run the command again"
             )
@@ -386,10 +392,18 @@ class Store:
         """
         name = name or f"store {self.path!r}"
         try:
-            memory = self.path == ":memory:"  # an export read: no pages on disk to damage
-            sqlite_says = [] if memory else self.db.execute("PRAGMA integrity_check(3)")
-            problems = [f"SQLite's integrity check: {r[0]}" for r in sqlite_says if r[0] != "ok"]
-            problems = problems or invariants(self.db)
+            # one read transaction: one snapshot, whatever other sweeps commit meanwhile
+            self.db.execute("BEGIN")
+            try:
+                memory = self.path == ":memory:"  # an export read: no pages on disk to damage
+                sqlite_says = [] if memory else self.db.execute("PRAGMA integrity_check(3)")
+                problems = [
+                    f"SQLite's integrity check: {r[0]}" for r in sqlite_says if r[0] != "ok"
+                ]
+                problems = problems or invariants(self.db)
+            finally:
+                if self.db.in_transaction:
+                    self.db.execute("ROLLBACK")
         except sqlite3.DatabaseError as err:
             raise self.damaged(err) from None
         if problems:
@@ -435,18 +449,23 @@ class Store:
         return import_export(cls, src, path)
 
 
+def _remove_made(made: list[Path]) -> None:
+    """A store file this process made (with its -wal and -shm), then the folders made for
+    it, as long as they are empty."""
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{made[0]}{suffix}").unlink(missing_ok=True)
+    for folder in made[1:]:
+        try:
+            folder.rmdir()
+        except OSError:
+            break
+
+
 def _writable(path: Path) -> bool:
     """A store file this process may write, with its folder (for the -wal and -shm files)."""
     read_only_fs = hasattr(os, "statvfs") and os.statvfs(path).f_flag & os.ST_RDONLY
     folder = path.resolve().parent
     return not read_only_fs and os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK)
-
-
-def _disk_full(err: BaseException) -> bool:
-    return isinstance(err, sqlite3.OperationalError) and (
-        getattr(err, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL
-        or "database or disk is full" in str(err)
-    )
 
 
 class _Transaction:
@@ -473,7 +492,7 @@ class _Transaction:
                 self.db.execute("ROLLBACK")
             except sqlite3.OperationalError:
                 pass  # the error that made the rollback is the one to tell
-        if exc is not None and _disk_full(exc):
+        if exc is not None and is_disk_full(exc):
             raise self.store.damaged(exc) from None
         if exc_type is None:
             raise exc
