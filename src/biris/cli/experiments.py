@@ -224,7 +224,9 @@ class ExportCommand:
 @dataclass
 class ImportCommand:
     """Read a CSV export back into a new store file, e.g. to resume committed sweeps on a
-    new machine: finished jobs are skipped by the next ``biris sweep``."""
+    new machine: finished jobs are skipped by the next ``biris sweep``. Every row and
+    file is checked against the export's manifest.json; the store is built beside its
+    path and renamed into place when complete, so an interrupted import leaves none."""
 
     source: tyro.conf.Positional[Path]
     """A folder written by ``biris export`` (CSV)."""
