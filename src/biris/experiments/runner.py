@@ -190,8 +190,6 @@ def _clear_checkpoint(path: str | None) -> None:
         CheckpointDir(path).remove()
 
 
-_sigterm_as_interrupt = sigterm_as_interrupt  # SIGTERM unwinds a sweep as Ctrl-C does
-
 _clock = time.perf_counter  # the sweep's clock (wall_s, --stop-after); tests replace it
 
 
@@ -303,7 +301,7 @@ def run_sweep(
             job.job_id, err is None, f"{what}: {job.label} seeds {job.seeds[0]}..{job.seeds[-1]}"
         )
 
-    with _sigterm_as_interrupt():
+    with sigterm_as_interrupt():  # SIGTERM unwinds the sweep as Ctrl-C does
         if todo and backend == "ray":
             left = _run_ray(
                 todo, store, finish, workers, address, retries, bar, root, resources, may_start
