@@ -118,8 +118,8 @@ def rewrite_meta(path, edit):
 
 
 def test_a_checkpoint_of_another_version_is_refused(copy):
-    rewrite_meta(copy / CHECKPOINT_FILE, lambda m: m.update(version=99))
-    with pytest.raises(ValueError, match="format version 99; this biris reads version 1"):
+    rewrite_meta(copy / CHECKPOINT_FILE, lambda m: m.update(version=0))
+    with pytest.raises(ValueError, match="format version 0; this biris reads version 1"):
         Trainer.resume(copy)
     rewrite_meta(copy / CHECKPOINT_FILE, lambda m: m.update(format="other", version=1))
     with pytest.raises(ValueError, match="not a biris checkpoint"):
@@ -142,6 +142,45 @@ def test_a_checkpoint_missing_an_array_is_refused(copy):
     with open(path, "wb") as f:
         np.savez(f, **arrays)
     with pytest.raises(ValueError, match="damaged checkpoint .*'a.obs' is missing"):
+        Trainer.resume(copy)
+
+
+def test_a_huge_declared_shape_is_refused_before_any_allocation(copy, monkeypatch):
+    """A member whose .npy header declares 4 PiB is refused from its header: numpy is never
+    asked for the array, and reading the file allocates little beyond its own size."""
+    import tracemalloc
+    import zipfile
+
+    path = copy / CHECKPOINT_FILE
+    with zipfile.ZipFile(path) as z:
+        members = {info.filename: z.read(info) for info in z.infolist()}
+    head = io.BytesIO()
+    header = {"descr": "<f4", "fortran_order": False, "shape": (1 << 40, 1024)}
+    np.lib.format.write_array_header_1_0(head, header)
+    members["a.obs.npy"] = head.getvalue() + b"\0" * 64
+    with zipfile.ZipFile(path, "w") as z:
+        for name, blob in members.items():
+            z.writestr(name, blob)
+
+    def no_allocation(*args, **kwargs):
+        raise AssertionError("numpy was asked for an array of a declared shape")
+
+    monkeypatch.setattr(np, "empty", no_allocation)
+    monkeypatch.setattr(np.lib.format, "read_array", no_allocation)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match=r"declares a float32 array of shape \[1099511627776"):
+            with open(path, "rb") as f:
+                ckpt.read(f, str(path))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 * path.stat().st_size + 2**20
+
+
+def test_a_checkpoint_from_a_newer_biris_says_so(copy):
+    rewrite_meta(copy / CHECKPOINT_FILE, lambda m: m.update(version=ckpt.VERSION + 1))
+    with pytest.raises(ValueError, match=f"written by a newer biris .*version {ckpt.VERSION + 1}"):
         Trainer.resume(copy)
 
 

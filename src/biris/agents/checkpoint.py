@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import uuid
@@ -86,32 +87,105 @@ def write(f, state: dict) -> None:
 
 def read(f, where: str) -> dict:
     """The state written by ``write``, from the binary file object ``f`` (``where`` names
-    it in errors). ValueError for anything but a checkpoint of this format and version."""
+    it in errors).
+
+    Every array member's ``.npy`` header is read and checked against the bytes the member
+    holds before any array is allocated, so a header that declares a huge shape is refused,
+    not allocated; object arrays (pickles) are never read. InputError for anything but a
+    checkpoint of this format and version; one of a newer version says so."""
     head = f.read(len(_ZIP_MAGIC))
+    if not head:
+        raise InputError(f"{where} is empty (0 bytes), not a biris checkpoint")
     if head != _ZIP_MAGIC:
         raise InputError(
             f"{where} is not a biris checkpoint (not an .npz archive; pickle files are never "
             "read, as loading one can run code)"
         )
-    f.seek(0)
     try:
-        with np.load(f, allow_pickle=False) as z:
-            arrays = {name: z[name] for name in z.files}
-        meta = json.loads(bytes(arrays.pop(_META)).decode())
-    except (zipfile.BadZipFile, OSError, EOFError, KeyError, ValueError, UnicodeError) as err:
+        arrays = _read_arrays(f, where)
+        header = arrays.pop(_META)
+        if header.dtype != np.uint8 or header.ndim != 1:
+            raise InputError(f"{where} is a damaged checkpoint: its header is not JSON bytes")
+        meta = json.loads(header.tobytes().decode())
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, RuntimeError) as err:
+        raise InputError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})") from None
+    except (OSError, EOFError, KeyError, ValueError, UnicodeError) as err:
+        if isinstance(err, InputError):
+            raise
         raise InputError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(f"{where} is not a biris checkpoint (no {FORMAT!r} header)")
-    if meta.get("version") != VERSION:
+    version = meta.get("version")
+    if type(version) is int and version > VERSION:
         raise InputError(
-            f"{where} is a checkpoint of format version {meta.get('version')!r}; this biris "
-            f"reads version {VERSION} only (start the run again, or resume it with the biris "
-            "that wrote it)"
+            f"{where} was written by a newer biris (checkpoint format version {version}); this "
+            f"biris reads version {VERSION} only: resume it with the biris that wrote it"
         )
+    if version != VERSION:
+        raise InputError(
+            f"{where} is a checkpoint of format version {version!r}; this biris reads version "
+            f"{VERSION} only (start the run again, or resume it with the biris that wrote it)"
+        )
+    if "state" not in meta:
+        raise InputError(f"{where} is a damaged checkpoint: its header has no 'state'")
     try:
         return unpack(meta["state"], arrays)
-    except (KeyError, ValueError) as err:
+    except (KeyError, ValueError, RecursionError) as err:
         raise InputError(f"{where} is a damaged checkpoint ({err})") from None
+
+
+def _read_arrays(f, where: str) -> dict[str, np.ndarray]:
+    """The arrays of the archive ``f``, each checked before it is allocated: a stored (not
+    compressed) ``.npy`` member whose header's shape and dtype account for exactly the
+    bytes the member holds, inside the file."""
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    f.seek(0)
+    arrays = {}
+    with zipfile.ZipFile(f) as z:
+        infos = z.infolist()
+        names = [info.filename for info in infos]
+        if len(set(names)) != len(names):
+            raise InputError(f"{where} is a damaged checkpoint: a member appears twice")
+        if sum(info.compress_size for info in infos) > size:
+            raise InputError(
+                f"{where} is a damaged checkpoint: its members declare more bytes than the "
+                f"file's {size}"
+            )
+        for info in infos:
+            name = info.filename.removesuffix(".npy")
+            what = f"{where} is a damaged checkpoint: member {info.filename!r}"
+            if not info.filename.endswith(".npy") or info.compress_type != zipfile.ZIP_STORED:
+                raise InputError(f"{what} is not a stored .npy array")
+            if info.file_size != info.compress_size:
+                raise InputError(
+                    f"{what} declares {info.file_size} bytes, stores {info.compress_size}"
+                )
+            with z.open(info) as m:
+                version = np.lib.format.read_magic(m)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(m)
+                elif version == (2, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(m)
+                else:
+                    raise InputError(f"{what} has .npy format version {version}")
+                if dtype.hasobject:
+                    raise InputError(
+                        f"{what} holds Python objects (never read: loading them can run code)"
+                    )
+                nbytes = math.prod(shape) * dtype.itemsize
+                held = info.file_size - m.tell()
+                if nbytes != held:
+                    raise InputError(
+                        f"{what} declares a {dtype} array of shape {list(shape)} ({nbytes} "
+                        f"bytes), and holds {held} bytes"
+                    )
+                data = bytearray(nbytes)
+                if m.readinto(data) != nbytes:
+                    raise InputError(f"{what} is cut short")
+            arr = np.frombuffer(data, dtype)
+            arrays[name] = arr.reshape(shape, order="F" if fortran else "C")
+    return arrays
 
 
 def is_uri(where) -> bool:
@@ -165,6 +239,11 @@ class CheckpointDir:
     a URI of any filesystem pyarrow or fsspec knows (``s3://bucket/ckpt/job``)."""
 
     def __init__(self, where: str | os.PathLike):
+        if not isinstance(where, str | os.PathLike):
+            raise InputError(
+                f"checkpoint_dir must be a folder path or a URI (str or os.PathLike), got "
+                f"{type(where).__name__}"
+            )
         self.where = where
         self.uri = is_uri(where)
         if self.uri:
@@ -222,14 +301,23 @@ class CheckpointDir:
             tmp.unlink(missing_ok=True)
 
     def load(self) -> dict:
+        """The state of the checkpoint (see ``read``); InputError if there is none, it
+        cannot be read, or it is not a checkpoint of this format and version."""
+        if not self.uri and self.path.exists() and not self.path.is_dir():
+            raise InputError(f"the checkpoint folder {str(self.path)!r} is a file, not a folder")
+        if not self.uri and self.file.is_dir():
+            raise InputError(f"{self.file} is a folder, not a checkpoint file")
         if not self.exists():
             raise InputError(self._missing())
-        if self.uri:
-            fs, path = self.fs
-            with fs.open_input_file(f"{path}/{CHECKPOINT_FILE}") as f:
+        try:
+            if self.uri:
+                fs, path = self.fs
+                with fs.open_input_file(f"{path}/{CHECKPOINT_FILE}") as f:
+                    return read(f, str(self.file))
+            with open(self.file, "rb") as f:
                 return read(f, str(self.file))
-        with open(self.file, "rb") as f:
-            return read(f, str(self.file))
+        except OSError as err:
+            raise InputError(f"cannot read the checkpoint {self.file}: {err}") from None
 
     def _missing(self) -> str:
         text = f"no checkpoint to resume: {self.file} does not exist"

@@ -16,7 +16,10 @@ BIRIS is on when ``biris_alpha > 0``. ``DEFAULT_BIRIS_ALPHA = 0.05`` is what
 from __future__ import annotations
 
 import dataclasses
+import numbers
 import os
+import types
+import typing
 from dataclasses import dataclass
 from typing import Literal, get_args
 
@@ -36,6 +39,20 @@ PAPER_TASKS = (
     "Hopper-v5",
 )
 """Gymnasium MuJoCo v5 tasks (Table 2 has the first five; Hopper is extra)."""
+MAX_HIDDEN = 1 << 16
+"""The widest hidden layer taken: a 65536 x 65536 float32 kernel is already 16 GiB, and a
+width beyond int32 is refused by XLA itself (an MLIR error, not a message)."""
+
+
+def check_hidden(hidden) -> tuple[int, ...]:
+    """``hidden``: one or more layer widths, integers in [1, MAX_HIDDEN]."""
+    allowed = f"one or more integer widths in [1, {MAX_HIDDEN}]"
+    if isinstance(hidden, str | bytes) or not isinstance(hidden, tuple | list) or not hidden:
+        raise InputError(f"hidden must be {allowed}, got {hidden!r}")
+    for h in hidden:
+        if isinstance(h, bool) or not isinstance(h, numbers.Integral) or not 1 <= h <= MAX_HIDDEN:
+            raise InputError(f"hidden must be {allowed}, got {tuple(hidden)!r}")
+    return tuple(int(h) for h in hidden)
 
 
 @dataclass(frozen=True)
@@ -72,6 +89,40 @@ def default_warmup(algo: str, steps: int, batch_size: int) -> int:
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         return tianshou  # validate() names the bad --steps
     return min(tianshou, max(steps // 10, batch_size if isinstance(batch_size, int) else 0))
+
+
+def _json_field(where: str, value, hint):
+    """``value`` (parsed JSON) as the type ``hint`` of a config field, or InputError."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        (hint,) = [a for a in args if a is not type(None)]
+    if typing.get_origin(hint) is Literal:
+        allowed = typing.get_args(hint)
+        if value not in allowed or not isinstance(value, str):
+            raise InputError(
+                f"{where} must be one of {', '.join(map(repr, allowed))}, got {value!r}"
+            )
+        return value
+    if hint is bool:
+        ok, what = isinstance(value, bool), "true or false"
+    elif hint is int:
+        ok, what = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    elif hint is float:
+        ok, what = isinstance(value, int | float) and not isinstance(value, bool), "a number"
+        try:
+            value = float(value) if ok else value
+        except OverflowError:  # an integer beyond the float range
+            ok = False
+    elif hint is str:
+        ok, what = isinstance(value, str), "a string"
+    else:  # hidden: tuple[int, ...], a list in JSON
+        ok, what = isinstance(value, list), "a list of integer widths"
+        value = tuple(value) if ok else value
+    if not ok:
+        raise InputError(f"{where} must be {what}, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -161,6 +212,43 @@ class ExperimentConfig:
     """Write a checkpoint every this many steps (None: only with a checkpoint directory, at
     the evaluations)."""
 
+    @classmethod
+    def from_dict(cls, fields, where: str = "config") -> ExperimentConfig:
+        """The config a file holds, as a JSON object of every field (``hidden`` a list),
+        checked field by field, then by ``validate`` (whose resolved config it returns).
+
+        Args:
+          fields: the parsed JSON object (``dataclasses.asdict`` of a config, as saved).
+          where: what holds it, for the messages (``"policy.msgpack: its config"``).
+
+        Returns:
+          The validated config. InputError, naming ``where`` and the field, for a value that
+          is not an object, a missing or unknown field (the allowed ones listed), a value of
+          the wrong type or out of range.
+        """
+        names = [f.name for f in dataclasses.fields(cls)]
+        if not isinstance(fields, dict):
+            raise InputError(
+                f"{where} must be a JSON object of the config's fields, got {type(fields).__name__}"
+            )
+        unknown = sorted(map(str, set(fields) - set(names)))
+        if unknown:
+            raise InputError(
+                f"{where} has unknown field(s) {', '.join(map(repr, unknown))}; the allowed "
+                f"fields are {', '.join(names)}"
+            )
+        missing = [n for n in names if n not in fields]
+        if missing:
+            raise InputError(f"{where} lacks the field(s) {', '.join(map(repr, missing))}")
+        hints = typing.get_type_hints(cls)
+        values = {}
+        for name in names:
+            values[name] = _json_field(f"{where}: {name}", fields[name], hints[name])
+        try:
+            return cls(**values).validate()
+        except InputError as err:
+            raise InputError(f"{where}: {err}") from None
+
     def resolve(self) -> ExperimentConfig:
         """The config with algorithm defaults filled in (the form saved with results)."""
         if self.algo not in _ALGO_DEFAULTS:
@@ -211,6 +299,8 @@ class ExperimentConfig:
     def validate(self) -> ExperimentConfig:
         """Check every field (raising ValueError naming it); returns the resolved config."""
         c = self.resolve()
+        if not isinstance(c.env, str) or not c.env:
+            raise InputError(f"env must be a Gymnasium task id (a non-empty str), got {c.env!r}")
         if c.replay not in ("uniform", "per"):
             raise InputError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
         if c.biris_space not in BIRIS_SPACES:
@@ -224,8 +314,7 @@ class ExperimentConfig:
         check_int("steps", c.steps, minimum=1)
         check_int("seeds", c.seeds, minimum=1)
         check_int("seed", c.seed, minimum=0)
-        if not c.hidden or any(isinstance(h, bool) or int(h) < 1 for h in c.hidden):
-            raise InputError(f"hidden must be one or more widths >= 1, got {c.hidden}")
+        check_hidden(c.hidden)
         check_int("batch_size", c.batch_size, minimum=1)
         check_int("buffer_size", c.buffer_size, minimum=1)
         check_int("warmup", c.warmup, minimum=0)
@@ -283,7 +372,33 @@ class ExperimentConfig:
 
 
 def make_config(algo: str, replay: str = "uniform", biris_alpha: float = 0.0, **fields):
-    """The config of one {sac, td3} x {uniform, per} x {BIRIS alpha or off} combination."""
+    """The config of one {sac, td3} x {uniform, per} x {BIRIS alpha or off} combination.
+
+    Args:
+      algo: ``"sac"`` or ``"td3"``.
+      replay: ``"uniform"`` or ``"per"``.
+      biris_alpha: the BIRIS weight (0: off).
+      **fields: any other ``ExperimentConfig`` field.
+
+    Returns:
+      The ``ExperimentConfig`` (checked in full by ``validate``, which ``Trainer`` calls).
+      InputError for an unknown field (the allowed ones listed) or algorithm.
+    """
+    names = [f.name for f in dataclasses.fields(ExperimentConfig)]
+    unknown = sorted(set(fields) - set(names))
+    if unknown:
+        raise InputError(
+            f"unknown config field(s) {', '.join(map(repr, unknown))}; the allowed fields are "
+            f"{', '.join(names)}"
+        )
+    for name, value, allowed in (
+        ("algo", algo, ("sac", "td3")),
+        ("replay", replay, ("uniform", "per")),
+    ):
+        if value not in allowed:
+            raise InputError(
+                f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}"
+            )
     return ExperimentConfig(algo=algo, replay=replay, biris_alpha=biris_alpha, **fields)
 
 

@@ -41,7 +41,7 @@ from biris._provenance import git_revision
 from biris._rng_state import rng_state, set_rng_state
 from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
 from biris.agents.common import Batch, fast_compile, jit
-from biris.agents.config import ExperimentConfig
+from biris.agents.config import ExperimentConfig, check_hidden
 from biris.agents.envs import (
     TaskSpec,
     build_env,
@@ -84,24 +84,73 @@ class NonFiniteLossError(FloatingPointError):
 
 
 def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
+    """The agent (``biris.agents.common.Agent``) of ``cfg.algo`` for a task of these sizes.
+
+    Args:
+      cfg: the run's config (its algorithm, network sizes and losses' settings).
+      obs_dim: the size of an observation, an integer >= 1.
+      act_dim: the size of an action, an integer >= 1.
+
+    Returns:
+      ``make_sac(...)`` or ``make_td3(...)``: the agent as pure functions.
+    """
+    check_config("cfg", cfg)
+    check_int("obs_dim", obs_dim, minimum=1)
+    check_int("act_dim", act_dim, minimum=1)
+    check_hidden(cfg.hidden)
     return (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
+
+
+def check_config(name: str, cfg) -> None:
+    """``cfg`` must be an ``ExperimentConfig`` (InputError naming ``name`` otherwise)."""
+    if not isinstance(cfg, ExperimentConfig):
+        raise InputError(
+            f"{name} must be a biris.agents.ExperimentConfig (e.g. make_config('sac', ...)), "
+            f"got {type(cfg).__name__}"
+        )
 
 
 def _config_to_json(cfg: ExperimentConfig) -> dict:
     return {**dataclasses.asdict(cfg), "hidden": list(cfg.hidden)}
 
 
-def _config_from_json(d) -> ExperimentConfig:
-    """The config a checkpoint holds; TypeError or KeyError if it is not one."""
-    if not isinstance(d, dict):
-        raise TypeError("not a table of fields")
-    names = {f.name for f in dataclasses.fields(ExperimentConfig)}
-    unknown = sorted(set(d) - names)
+_CHECKPOINT_KEYS = {
+    "config": dict,
+    "state": list,
+    "keys": np.ndarray,
+    "envs": list,
+    "buffers": list,
+    "warmup_rngs": list,
+    "pending": list | None,
+    "obs": np.ndarray,
+    "episode_return": np.ndarray,
+    "stopped": np.ndarray,
+    "step": int,
+    "updates": int,
+    "wall_s": int | float,
+    "train_returns": list,
+    "eval_steps": list,
+    "curves": dict,
+    "diverged": list,
+}
+"""What a checkpoint holds (``save_checkpoint``), each entry's type."""
+
+
+def _check_checkpoint(ck, where) -> None:
+    """Every entry of ``_CHECKPOINT_KEYS`` there, of its type, and no other."""
+    if not isinstance(ck, dict):
+        raise InputError(f"{where} is a damaged checkpoint: its state is not a table")
+    missing = [k for k in _CHECKPOINT_KEYS if k not in ck]
+    if missing:
+        raise InputError(f"{where} is a damaged checkpoint: it lacks {', '.join(missing)}")
+    unknown = sorted(set(ck) - set(_CHECKPOINT_KEYS))
     if unknown:
-        raise KeyError(f"unknown fields {unknown}")
-    if not isinstance(d.get("hidden"), list):
-        raise TypeError("hidden must be a list of widths")
-    return ExperimentConfig(**{**d, "hidden": tuple(d["hidden"])})
+        raise InputError(f"{where} is a damaged checkpoint: unknown entries {', '.join(unknown)}")
+    for key, kind in _CHECKPOINT_KEYS.items():
+        if not isinstance(ck[key], kind) or isinstance(ck[key], bool):  # no entry is a bool
+            raise InputError(
+                f"{where} is a damaged checkpoint: {key} is a {type(ck[key]).__name__}"
+            )
 
 
 def _check_array(name: str, x, shape, dtype) -> None:
@@ -344,6 +393,18 @@ class Trainer:
         tensorboard_dir: str | os.PathLike | None = None,
         log_every: int = 1000,
     ):
+        check_config("cfg", cfg)
+        if checkpoint_dir is not None and not isinstance(checkpoint_dir, str | os.PathLike):
+            raise InputError(
+                "checkpoint_dir must be a folder path or a URI (str or os.PathLike), got "
+                f"{type(checkpoint_dir).__name__}"
+            )
+        if not isinstance(progress, bool):
+            raise InputError(f"progress must be True or False, got {progress!r}")
+        if callable(wrappers) or not isinstance(wrappers, Sequence):
+            raise InputError(
+                f"wrappers must be a sequence of callables env -> env, got {wrappers!r}"
+            )
         self.cfg = cfg = cfg.validate()
         self.log_every = check_int("log_every", log_every, minimum=1)
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
@@ -422,10 +483,16 @@ class Trainer:
         or not a checkpoint at all (a pickle is refused, never loaded)."""
         where = CheckpointDir(checkpoint_dir)
         ck = where.load()
-        try:
-            cfg = _config_from_json(ck["config"])
-        except (KeyError, TypeError) as err:
-            raise InputError(f"{where} is a damaged checkpoint (its config: {err})") from None
+        _check_checkpoint(ck, where)
+        cfg = ExperimentConfig.from_dict(ck["config"], f"{where}: its config")
+        for name in ("keys", "obs", "episode_return", "stopped", "envs", "buffers"):
+            x = ck[name]
+            held = len(x) if isinstance(x, list) else (x.shape[:1] or (0,))[0]
+            if held != cfg.seeds:  # before the trainer of cfg.seeds seeds is built
+                raise InputError(
+                    f"{where}: its config trains {cfg.seeds} seed(s), and its {name} holds "
+                    f"{held}; it must hold one per seed"
+                )
         self = cls(
             cfg,
             env_fn=env_fn,
