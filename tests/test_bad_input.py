@@ -888,3 +888,802 @@ def test_figure_names_come_from_a_safe_slug():
     assert len(slugs) == 6  # distinct names keep distinct files
     for slug in slugs:
         assert slug and not slug.startswith(".") and all(c.isalnum() or c in "._-" for c in slug)
+
+
+# ---- saved files read against a schema; the library's InputError ----
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """The policy file and the checkpoint of one tiny run (one seed), to damage."""
+    d = tmp_path_factory.mktemp("trained")
+    policy, checkpoint = d / "p.msgpack", d / "ck"
+    args = ["train", *TINY_TRAIN, "--save-policy", str(policy), "--checkpoint-dir", str(checkpoint)]
+    assert main(args) == 0
+    return SimpleNamespace(policy=policy, checkpoint=checkpoint / "checkpoint.npz")
+
+
+@pytest.fixture
+def saved_scene(scene, trained):
+    scene.trained = trained
+    return scene
+
+
+def _policy(s, header=None, data=None, raw: bytes | None = None) -> str:
+    """The trained policy file with ``header(dict)`` and ``data(dict)`` applied to its
+    parsed header and its entries (or ``raw`` bytes instead), written into the scene."""
+    import json
+
+    from flax import serialization
+
+    path = s.tmp / "p.msgpack"
+    if raw is None:
+        entries = serialization.msgpack_restore(s.trained.policy.read_bytes())
+        head = json.loads(entries["header"])
+        if header is not None:
+            header(head)
+        entries["header"] = json.dumps(head)
+        if data is not None:
+            data(entries)
+        raw = serialization.msgpack_serialize(entries)
+    path.write_bytes(raw)
+    return str(path)
+
+
+def _layer(name: str, fn):
+    """An edit of the entries: the out layer's array ``name`` replaced by ``fn(array)``."""
+
+    def edit(entries):
+        layer = entries["actor"]["params"]["TorchDense_0"]
+        layer[name] = fn(layer[name])
+
+    return edit
+
+
+def _members(s) -> dict[str, bytes]:
+    import zipfile
+
+    with zipfile.ZipFile(s.trained.checkpoint) as z:
+        return {info.filename: z.read(info) for info in z.infolist()}
+
+
+def _checkpoint(s, members=None, meta=None, compression=None) -> str:
+    """A checkpoint folder in the scene: the trained checkpoint's members with
+    ``members(dict)`` applied and ``meta(dict)`` to its parsed JSON header."""
+    import io
+    import json
+    import zipfile
+
+    import numpy as np
+
+    ms = _members(s)
+    if meta is not None:
+        head = json.loads(np.load(io.BytesIO(ms["meta.npy"])).tobytes().decode())
+        meta(head)
+        buf = io.BytesIO()
+        np.save(buf, np.frombuffer(json.dumps(head).encode(), np.uint8))
+        ms["meta.npy"] = buf.getvalue()
+    if members is not None:
+        members(ms)
+    folder = s.tmp / "ck"
+    folder.mkdir(exist_ok=True)
+    with zipfile.ZipFile(folder / "checkpoint.npz", "w", compression or zipfile.ZIP_STORED) as z:
+        for name, blob in ms.items():
+            z.writestr(name, blob)
+    return str(folder)
+
+
+def _npy(shape, descr: str = "<f4", payload: bytes = b"\0" * 64) -> bytes:
+    """A .npy member whose header declares ``shape`` and that holds ``payload``."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    header = {"descr": descr, "fortran_order": False, "shape": tuple(shape)}
+    np.lib.format.write_array_header_1_0(buf, header)
+    return buf.getvalue() + payload
+
+
+def _object_npy() -> bytes:
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.save(buf, np.array([{}], object), allow_pickle=True)
+    return buf.getvalue()
+
+
+def _cfg(**fields):
+    return lambda h: h["config"].update(fields)
+
+
+def _state(edit):
+    return lambda m: edit(m["state"])
+
+
+def _resume(folder: str) -> list[str]:
+    return ["train", "--resume", "--checkpoint-dir", folder, "--no-progress"]
+
+
+def _folder_as_file(s) -> str:
+    (s.tmp / "ck" / "checkpoint.npz").mkdir(parents=True)
+    return str(s.tmp / "ck")
+
+
+def _empty_checkpoint(s) -> str:
+    (s.tmp / "ck").mkdir()
+    (s.tmp / "ck" / "checkpoint.npz").write_bytes(b"")
+    return str(s.tmp / "ck")
+
+
+def _nan(x):
+    import numpy as np
+
+    return np.full_like(x, np.nan)
+
+
+def _f64(x):
+    import numpy as np
+
+    return x.astype(np.float64)
+
+
+# (id, argv built in the scene s, what the one line must say)
+SAVED_FILE_CASES = [
+    # saved policies: `biris evaluate FILE` refuses each before any episode
+    (
+        "policy-header-lacks-config",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.pop("config"))],
+        "p.msgpack: its header has no 'config'",
+    ),
+    (
+        "policy-file-lacks-actor",
+        lambda s: ["evaluate", _policy(s, data=lambda d: d.pop("actor"))],
+        "p.msgpack is not a complete biris policy file: it has no 'actor'",
+    ),
+    (
+        "policy-config-unknown-key",
+        lambda s: ["evaluate", _policy(s, header=_cfg(colour="red"))],
+        "its config has unknown field(s) 'colour'; the allowed fields are algo, replay,",
+    ),
+    (
+        "policy-config-missing-field",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h["config"].pop("gamma"))],
+        "its config lacks the field(s) 'gamma'",
+    ),
+    (
+        "policy-config-not-an-object",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.update(config=[1, 2]))],
+        "its config must be a JSON object of the config's fields, got list",
+    ),
+    (
+        "policy-hidden-zero",
+        lambda s: ["evaluate", _policy(s, header=_cfg(hidden=[0]))],
+        "its config: hidden must be one or more integer widths in [1, 65536], got (0,)",
+    ),
+    (
+        "policy-hidden-huge",
+        lambda s: ["evaluate", _policy(s, header=_cfg(hidden=[2**40]))],
+        "hidden must be one or more integer widths in [1, 65536], got (1099511627776,)",
+    ),
+    (
+        "policy-hidden-not-a-list",
+        lambda s: ["evaluate", _policy(s, header=_cfg(hidden="8"))],
+        "its config: hidden must be a list of integer widths, got '8'",
+    ),
+    (
+        "policy-steps-a-string",
+        lambda s: ["evaluate", _policy(s, header=_cfg(steps="100"))],
+        "its config: steps must be an integer, got '100'",
+    ),
+    (
+        "policy-gamma-nan",
+        lambda s: ["evaluate", _policy(s, header=_cfg(gamma=float("nan")))],
+        "its config: gamma must be in [0, 1], got nan",
+    ),
+    (
+        "policy-five-seeds-one-actor",
+        lambda s: [
+            "evaluate",
+            _policy(s, header=lambda h: (h.update(seeds=[0, 1, 2, 3, 4]), _cfg(seeds=5)(h))),
+        ],
+        "it holds 1 actor(s) and lists 5 seed(s); it must hold one actor per seed",
+    ),
+    (
+        "policy-seeds-not-the-config's",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.update(seeds=[0, 1, 2, 3, 4]))],
+        "the seeds of its header must list one seed per seed of the config (1), got 5",
+    ),
+    (
+        "policy-seeds-not-integers",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.update(seeds=["0"]))],
+        "the seeds of its header must be a list of integers >= 0, got ['0']",
+    ),
+    (
+        "policy-newer-version",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.update(version=2))],
+        "was written by a newer biris (policy format version 2); this biris reads version 1",
+    ),
+    (
+        "policy-version-a-string",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.update(version="1"))],
+        "is a policy file of version '1'; this biris reads version 1",
+    ),
+    (
+        "policy-other-format",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.update(format="other"))],
+        "is not a biris policy file (no 'biris-policy' header)",
+    ),
+    (
+        "policy-header-not-an-object",
+        lambda s: ["evaluate", _policy(s, data=lambda d: d.update(header="[1, 2]"))],
+        "is not a biris policy file (its header is not a JSON object)",
+    ),
+    (
+        "policy-header-not-json",
+        lambda s: ["evaluate", _policy(s, data=lambda d: d.update(header="{oops"))],
+        "is not a biris policy file (its header is not a JSON object)",
+    ),
+    (
+        "policy-unknown-header-key",
+        lambda s: ["evaluate", _policy(s, header=lambda h: h.update(extra=1))],
+        "its header has unknown keys ['extra']; allowed: format, version, config, seeds",
+    ),
+    (
+        "policy-unknown-entry",
+        lambda s: ["evaluate", _policy(s, data=lambda d: d.update(code="x"))],
+        "has unknown entries ['code']; a policy file holds header, actor",
+    ),
+    (
+        "policy-truncated",
+        lambda s: ["evaluate", _policy(s, raw=s.trained.policy.read_bytes()[:500])],
+        "p.msgpack is not a biris policy file",
+    ),
+    (
+        "policy-empty-file",
+        lambda s: ["evaluate", _policy(s, raw=b"")],
+        "p.msgpack is empty (0 bytes), not a biris policy file",
+    ),
+    (
+        "policy-a-checkpoint-instead",
+        lambda s: ["evaluate", _policy(s, raw=s.trained.checkpoint.read_bytes())],
+        "p.msgpack is not a biris policy file",
+    ),
+    (
+        "policy-a-folder",
+        lambda s: ["evaluate", str(s.tmp)],
+        "is a folder, not a saved policy file",
+    ),
+    (
+        "policy-float64-weights",
+        lambda s: ["evaluate", _policy(s, data=_layer("bias", _f64))],
+        "params/TorchDense_0/bias is float64[1, 1], it must be float32[1, 1]",
+    ),
+    (
+        "policy-layer-of-another-width",
+        lambda s: ["evaluate", _policy(s, header=_cfg(hidden=[16]))],
+        "the actor is not 1 sac actor(s) with hidden [16]: params/MLP_0/TorchDense_0/bias is "
+        "float32[1, 8], it must be float32[1, 16]",
+    ),
+    (
+        "policy-actor-of-another-algorithm",
+        lambda s: ["evaluate", _policy(s, header=_cfg(algo="td3"))],
+        "the actor is not 1 td3 actor(s) with hidden [8]: it holds the arrays",
+    ),
+    (
+        "policy-nan-weights",
+        lambda s: ["evaluate", _policy(s, data=_layer("kernel", _nan))],
+        "every saved actor holds NaN or infinite weights",
+    ),
+    (
+        "policy-on-another-task",
+        lambda s: ["evaluate", _policy(s), "--env", "Hopper-v5"],
+        "the saved actor does not fit 'Hopper-v5': it takes observations of size 4",
+    ),
+    # checkpoints: `biris train --resume` refuses each before it trains
+    (
+        "checkpoint-huge-declared-shape",
+        lambda s: _resume(
+            _checkpoint(s, members=lambda m: m.update({"a.obs.npy": _npy((1 << 40, 1024))}))
+        ),
+        "member 'a.obs.npy' declares a float32 array of shape [1099511627776, 1024]",
+    ),
+    (
+        "checkpoint-shape-beyond-its-bytes",
+        lambda s: _resume(_checkpoint(s, members=lambda m: m.update({"a.obs.npy": _npy((100,))}))),
+        "declares a float32 array of shape [100] (400 bytes), and holds 64 bytes",
+    ),
+    (
+        "checkpoint-object-array",
+        lambda s: _resume(_checkpoint(s, members=lambda m: m.update({"a.obs.npy": _object_npy()}))),
+        "member 'a.obs.npy' holds Python objects (never read",
+    ),
+    (
+        "checkpoint-compressed-members",
+        lambda s: _resume(_checkpoint(s, compression=__import__("zipfile").ZIP_DEFLATED)),
+        "is not a stored .npy array",
+    ),
+    (
+        "checkpoint-header-not-bytes",
+        lambda s: _resume(_checkpoint(s, members=lambda m: m.update({"meta.npy": _npy((16,))}))),
+        "its header is not JSON bytes",
+    ),
+    (
+        "checkpoint-newer-version",
+        lambda s: _resume(_checkpoint(s, meta=lambda m: m.update(version=2))),
+        "was written by a newer biris (checkpoint format version 2); this biris reads version 1",
+    ),
+    (
+        "checkpoint-header-lacks-state",
+        lambda s: _resume(_checkpoint(s, meta=lambda m: m.pop("state"))),
+        "is a damaged checkpoint: its header has no 'state'",
+    ),
+    (
+        "checkpoint-lacks-config",
+        lambda s: _resume(_checkpoint(s, meta=_state(lambda st: st.pop("config")))),
+        "is a damaged checkpoint: it lacks config",
+    ),
+    (
+        "checkpoint-config-unknown-key",
+        lambda s: _resume(_checkpoint(s, meta=_state(lambda st: st["config"].update(colour=1)))),
+        "its config has unknown field(s) 'colour'; the allowed fields are algo,",
+    ),
+    (
+        "checkpoint-hidden-invalid",
+        lambda s: _resume(_checkpoint(s, meta=_state(lambda st: st["config"].update(hidden=[-3])))),
+        "its config: hidden must be one or more integer widths in [1, 65536], got (-3,)",
+    ),
+    (
+        "checkpoint-seeds-beyond-its-state",
+        lambda s: _resume(_checkpoint(s, meta=_state(lambda st: st["config"].update(seeds=5)))),
+        "its config trains 5 seed(s), and its keys holds 1; it must hold one per seed",
+    ),
+    (
+        "checkpoint-step-a-string",
+        lambda s: _resume(_checkpoint(s, meta=_state(lambda st: st.update(step="5")))),
+        "is a damaged checkpoint: step is a str",
+    ),
+    (
+        "checkpoint-empty-file",
+        lambda s: _resume(_empty_checkpoint(s)),
+        "checkpoint.npz is empty (0 bytes), not a biris checkpoint",
+    ),
+    (
+        "checkpoint-file-is-a-folder",
+        lambda s: _resume(_folder_as_file(s)),
+        "checkpoint.npz is a folder, not a checkpoint file",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"), [c[1:] for c in SAVED_FILE_CASES], ids=[c[0] for c in SAVED_FILE_CASES]
+)
+def test_saved_files_are_read_against_a_schema(argv, match, saved_scene, capsys):
+    assert_refused(argv, match, saved_scene, capsys)
+
+
+def test_the_trained_files_themselves_load(trained):
+    from biris.agents import Trainer, load_policy
+
+    cfg, seeds, _ = load_policy(trained.policy)
+    assert (cfg.env, cfg.hidden, seeds) == ("InvertedPendulum-v5", (8,), [0])
+    assert Trainer.resume(trained.checkpoint.parent).step == cfg.steps
+
+
+def _ope():
+    from biris import ope
+
+    return ope
+
+
+def _agents():
+    import biris.agents
+
+    return biris.agents
+
+
+def _data():
+    from biris import data
+
+    return data
+
+
+def _diagnostics():
+    from biris import diagnostics
+
+    return diagnostics
+
+
+def _make_env(env_id):
+    from biris.agents.envs import make_env
+
+    return make_env(env_id)
+
+
+def _episodes(n: int = 2, **fields):
+    from biris import data
+
+    ep = {"observations": [[0.0], [1.0]], "actions": [0, 1], "rewards": [1.0, 0.0]}
+    return data.from_episodes([{**ep, "behavior_logp": [-0.7, -0.7], **fields}] * n)
+
+
+def _acre(**kwargs):
+    from biris import diagnostics
+
+    args = {
+        "policy": lambda o: [[0.0]] * len(o),
+        "q_fn": lambda o, a: [0.0] * len(o),
+        "states": [[0.0] * 4] * 3,
+        "env_fn": "InvertedPendulum-v5",
+        "episodes": 2,
+    }
+    args.update(kwargs)
+    return diagnostics.actor_critic_reuse_error(**args)
+
+
+def _rollout(**kwargs):
+    from biris import diagnostics
+
+    args = {"policy": lambda o: o, "envs": [_make_env("InvertedPendulum-v5")]}
+    args.update(kwargs)
+    return diagnostics.rollout(gamma=0.9, **args)
+
+
+def _tiny_config(**fields):
+    agents = _agents()
+    tiny = dict(env="InvertedPendulum-v5", steps=100, warmup=50, batch_size=16, buffer_size=200)
+    return agents.make_config("sac", **{**tiny, "hidden": (8,), **fields})
+
+
+RAGGED = [[0.0, 0.0], [0.0]]
+GRID = [[0.0, 0.0], [0.0, 0.0]]
+
+# (id, a call of a public function with one bad argument, what the InputError must say:
+# always the argument's name and what is allowed)
+API_CASES = [
+    # biris.ope
+    (
+        "ordinary_is-ragged-list",
+        lambda: _ope().ordinary_is(RAGGED, RAGGED, RAGGED),
+        "target_logp must be an array of real numbers, got a ragged nested list",
+    ),
+    (
+        "weighted_is-a-string",
+        lambda: _ope().weighted_is("abc", GRID, GRID),
+        "target_logp must be an array of real numbers, got 'abc'",
+    ),
+    (
+        "ordinary_is-none",
+        lambda: _ope().ordinary_is(GRID, None, GRID),
+        "behavior_logp must be an array of real numbers, got None",
+    ),
+    (
+        "per_decision_is-string-rewards",
+        lambda: _ope().per_decision_is(GRID, GRID, [["a", "b"], ["c", "d"]]),
+        "rewards must be an array of real numbers, got strings",
+    ),
+    (
+        "ordinary_is-complex",
+        lambda: _ope().ordinary_is([[1j, 0.0], [0.0, 0.0]], GRID, GRID),
+        "target_logp must be an array of real numbers, got complex numbers",
+    ),
+    (
+        "weighted_per_decision_is-float-lengths",
+        lambda: _ope().weighted_per_decision_is(GRID, GRID, GRID, lengths=[1.5, 2.0]),
+        "lengths must be an array of integers, got real numbers",
+    ),
+    (
+        "log_ordinary_is-string-mask",
+        lambda: _ope().log_ordinary_is(GRID, GRID, GRID, mask="ab"),
+        "mask must be an array of booleans, got 'ab'",
+    ),
+    (
+        "trajectory_log_weights-scalar",
+        lambda: _ope().trajectory_log_weights(3, 3),
+        "target_logp must have shape (n_trajectories, horizon), got shape ()",
+    ),
+    (
+        "effective_sample_size-ragged",
+        lambda: _ope().effective_sample_size([[1.0], [1.0, 2.0]]),
+        "log_weights must be an array of real numbers, got a ragged nested list",
+    ),
+    (
+        "weighted_is_from_weights-string-returns",
+        lambda: _ope().weighted_is_from_weights([0.0, 1.0], "ab"),
+        "returns must be an array of real numbers, got 'ab'",
+    ),
+    (
+        "step_mask-shape-an-int",
+        lambda: _ope().step_mask(5),
+        "shape must be a pair (n, horizon) of integers >= 0, got 5",
+    ),
+    (
+        "reuse_error-strings",
+        lambda: _ope().reuse_error(["a", "b"], [1.0, 2.0]),
+        "j_hat must be an array of real numbers, got strings",
+    ),
+    (
+        "reuse_bias-negative-seed",
+        lambda: _ope().reuse_bias([1.0, 2.0], [1.0, 2.0], seed=-1),
+        "seed must be an integer >= 0, got -1",
+    ),
+    (
+        "relative_reuse_bias-no-resamples",
+        lambda: _ope().relative_reuse_bias([1.0, 2.0], [1.0, 2.0], n_resamples=0),
+        "n_resamples must be an integer >= 1, got 0",
+    ),
+    (
+        "bootstrap_ci-statistic-a-string",
+        lambda: _ope().bootstrap_ci("mean", [1.0, 2.0]),
+        "statistic must be a callable (*samples, axis) -> statistic, got 'mean'",
+    ),
+    (
+        "bootstrap_ci-unpaired-lengths",
+        lambda: _ope().bootstrap_ci(lambda x, y, axis: x.mean(axis), [1.0, 2.0], [1.0]),
+        "samples[1] must hold one value per run of samples[0] (2) when paired, got 1",
+    ),
+    # biris.data
+    (
+        "from_episodes-an-int",
+        lambda: _data().from_episodes(5),
+        "episodes must be a list of episodes, each a mapping or an object",
+    ),
+    (
+        "from_episodes-a-string",
+        lambda: _data().from_episodes("abc"),
+        "episodes must be a list of episodes",
+    ),
+    (
+        "from_episodes-ints-as-episodes",
+        lambda: _data().from_episodes([1, 2]),
+        "episodes[0] must be a mapping or an object, got 1",
+    ),
+    (
+        "from_episodes-ragged-observations",
+        lambda: _episodes(observations=[[0.0], [1.0, 2.0]]),
+        "episode 0: observations must be an array of numbers, one entry per step, got a ragged",
+    ),
+    (
+        "from_episodes-string-rewards",
+        lambda: _episodes(rewards="ab"),
+        "episode 0: rewards must be an array of numbers, one entry per step, got 'ab'",
+    ),
+    (
+        "from_episodes-scalar-actions",
+        lambda: _episodes(actions=1),
+        "episode 0: actions must be an array of numbers, one entry per step, got a scalar",
+    ),
+    (
+        "from_episodes-key-not-a-string",
+        lambda: _data().from_episodes([{}], behavior_logp_key=3),
+        "behavior_logp_key must be a str, got 3",
+    ),
+    (
+        "from_buffer-a-string",
+        lambda: _data().from_buffer("abc"),
+        "buffer must be a biris.buffers ReplayBuffer or PrioritizedReplayBuffer, got str",
+    ),
+    (
+        "from_minari-an-int",
+        lambda: _data().from_minari(5),
+        "minari",
+    ),
+    (
+        "Episodes.split-fraction-a-string",
+        lambda: _episodes(4).split("half"),
+        "fraction must be a real number, got 'half'",
+    ),
+    (
+        "Episodes.select-out-of-range",
+        lambda: _episodes(2).select([9]),
+        "indices must be a 1-D list of episode indices in [0, 2), got [9]",
+    ),
+    (
+        "Episodes.log_prob-not-callable",
+        lambda: _episodes(2).log_prob(3),
+        "fn must be a callable (observations, actions) -> log-densities, got 3",
+    ),
+    (
+        "RecordBehaviorLogProb-not-an-env",
+        lambda: _data().RecordBehaviorLogProb("env", lambda o, a: 0.0),
+        "env must be a gymnasium.Env, got str",
+    ),
+    # biris.diagnostics
+    (
+        "actor_critic_reuse_error-unknown-env-id",
+        lambda: _acre(env_fn="Nope-v9"),
+        "env_fn 'Nope-v9' is not a registered Gymnasium task id",
+    ),
+    (
+        "actor_critic_reuse_error-env_fn-an-int",
+        lambda: _acre(env_fn=5),
+        "env_fn must be a callable returning a test env, or a Gymnasium task id (a str), got 5",
+    ),
+    (
+        "actor_critic_reuse_error-policy-not-callable",
+        lambda: _acre(policy=3),
+        "policy must be a callable obs -> actions, got 3",
+    ),
+    (
+        "actor_critic_reuse_error-q_fn-none",
+        lambda: _acre(q_fn=None),
+        "q_fn must be a callable (obs, actions) -> values, got None",
+    ),
+    (
+        "actor_critic_reuse_error-ragged-states",
+        lambda: _acre(states=[[1.0], [1.0, 2.0]]),
+        "states must be an array of real numbers, got a ragged nested list",
+    ),
+    (
+        "actor_critic_reuse_error-reset_seeds-an-int",
+        lambda: _acre(reset_seeds=5),
+        "reset_seeds must be a list of one seed per episode (2), got 5",
+    ),
+    (
+        "rollout-envs-an-int",
+        lambda: _rollout(envs=5),
+        "envs must be a list of environments (Gymnasium API), got int",
+    ),
+    (
+        "rollout-negative-seed",
+        lambda: _rollout(seeds=[-1]),
+        "each of seeds must be an integer >= 0, got -1",
+    ),
+    (
+        "reuse_error_parts-strings",
+        lambda: _diagnostics().reuse_error_parts("a", 1.0, [1.0]),
+        "q_buffer must be an array of real numbers, got 'a'",
+    ),
+    (
+        "mean_q-policy-not-callable",
+        lambda: _diagnostics().mean_q(3, lambda s, a: s, [[0.0]]),
+        "policy must be a callable states -> actions, got 3",
+    ),
+    # the agents' entry points
+    (
+        "make_env-an-int",
+        lambda: _make_env(5),
+        "env must be a registered Gymnasium task id (a str) such as Ant-v5",
+    ),
+    (
+        "make_env-unknown-id",
+        lambda: _make_env("Nope-v0"),
+        "env must be a registered Gymnasium task id such as Ant-v5",
+    ),
+    (
+        "make_agent-config-a-string",
+        lambda: _agents().make_agent("sac", 3, 1),
+        "cfg must be a biris.agents.ExperimentConfig",
+    ),
+    (
+        "make_agent-obs_dim-0",
+        lambda: _agents().make_agent(_tiny_config(), 0, 1),
+        "obs_dim must be an integer >= 1, got 0",
+    ),
+    (
+        "make_agent-hidden-0",
+        lambda: _agents().make_agent(_tiny_config(hidden=(0,)), 3, 1),
+        "hidden must be one or more integer widths in [1, 65536], got (0,)",
+    ),
+    (
+        "make_config-unknown-field",
+        lambda: _agents().make_config("sac", colour="red"),
+        "unknown config field(s) 'colour'; the allowed fields are algo, replay,",
+    ),
+    (
+        "make_config-unknown-algo",
+        lambda: _agents().make_config("ppo"),
+        "algo must be one of 'sac', 'td3', got 'ppo'",
+    ),
+    (
+        "Trainer-config-a-dict",
+        lambda: _agents().Trainer({"algo": "sac"}),
+        "cfg must be a biris.agents.ExperimentConfig",
+    ),
+    (
+        "Trainer-hidden-huge",
+        lambda: _agents().Trainer(_tiny_config(hidden=(10**12,))),
+        "hidden must be one or more integer widths in [1, 65536], got (1000000000000,)",
+    ),
+    (
+        "Trainer-hidden-strings",
+        lambda: _agents().Trainer(_tiny_config(hidden=("8",))),
+        "hidden must be one or more integer widths in [1, 65536], got ('8',)",
+    ),
+    (
+        "Trainer-env-an-int",
+        lambda: _agents().Trainer(_tiny_config(env=5)),
+        "env must be a Gymnasium task id (a non-empty str), got 5",
+    ),
+    (
+        "Trainer-checkpoint_dir-an-int",
+        lambda: _agents().Trainer(_tiny_config(), checkpoint_dir=5),
+        "checkpoint_dir must be a folder path or a URI (str or os.PathLike), got int",
+    ),
+    (
+        "Trainer-wrappers-an-int",
+        lambda: _agents().Trainer(_tiny_config(), wrappers=5),
+        "wrappers must be a sequence of callables env -> env, got 5",
+    ),
+    (
+        "Trainer.resume-an-int",
+        lambda: _agents().Trainer.resume(5),
+        "checkpoint_dir must be a folder path or a URI (str or os.PathLike), got int",
+    ),
+    (
+        "run_training-config-a-string",
+        lambda: _agents().run_training("sac"),
+        "cfg must be a biris.agents.ExperimentConfig",
+    ),
+    (
+        "run_training-resume-a-string",
+        lambda: _agents().run_training(_tiny_config(), resume="yes"),
+        "resume must be True, False or None, got 'yes'",
+    ),
+    (
+        "run_training-progress-an-int",
+        lambda: _agents().run_training(_tiny_config(), progress=5),
+        "progress must be a callable (fraction, message) or None, got 5",
+    ),
+    (
+        "evaluate_policy-path-none",
+        lambda: _agents().evaluate_policy(None),
+        "path must be a file path (str or os.PathLike), got None",
+    ),
+    (
+        "evaluate_policy-episodes-0",
+        lambda: _agents().evaluate_policy("p.msgpack", episodes=0),
+        "episodes must be an integer >= 1, got 0",
+    ),
+    (
+        "evaluate_policy-env-an-int",
+        lambda: _agents().evaluate_policy("p.msgpack", env=5),
+        "env must be a Gymnasium task id (a str) or None, got 5",
+    ),
+    (
+        "load_policy-path-an-int",
+        lambda: _agents().load_policy(5),
+        "path must be a file path (str or os.PathLike), got 5",
+    ),
+    (
+        "save_policy-path-a-folder",
+        lambda: _agents().save_policy(".", _tiny_config(), [0], {}),
+        "path must be a file path, '.' is a folder",
+    ),
+    (
+        "save_policy-config-a-string",
+        lambda: _agents().save_policy("p.msgpack", "sac", [0], {}),
+        "cfg must be a biris.agents.ExperimentConfig",
+    ),
+    (
+        "save_policy-seeds-an-int",
+        lambda: _agents().save_policy("p.msgpack", _tiny_config(), 5, {}),
+        "seeds must be a list of integers >= 0, got 5",
+    ),
+    (
+        "save_policy-actor-not-the-config's",
+        lambda: _agents().save_policy("p.msgpack", _tiny_config(), [0], {"w": [1.0]}),
+        "actor: the actor is not 1 sac actor(s) with hidden [8] (its layers are not there)",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("call", "match"), [c[1:] for c in API_CASES], ids=[c[0] for c in API_CASES]
+)
+def test_the_library_raises_input_error_naming_the_argument(call, match, tmp_path, monkeypatch):
+    from biris.errors import InputError
+
+    monkeypatch.chdir(tmp_path)  # a relative path a case names is here; nothing is written
+    with pytest.raises(InputError) as info:
+        call()
+    assert match in str(info.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_enough_saved_file_and_api_cases_are_tried():
+    ids = [c[0] for c in SAVED_FILE_CASES + API_CASES]
+    assert len(SAVED_FILE_CASES) >= 12 and len(API_CASES) >= 25 and len(set(ids)) == len(ids)

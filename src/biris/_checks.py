@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +93,56 @@ def check_finite_array(name: str, x, where=None) -> None:
         arr = arr[np.broadcast_to(np.asarray(where, dtype=bool), arr.shape)]
     if np.isinf(arr).any():
         raise InputError(f"{name} contains -inf entries; it must be finite")
+
+
+_KIND_NAMES = {
+    "b": "booleans",
+    "i": "integers",
+    "u": "integers",
+    "f": "real numbers",
+    "c": "complex numbers",
+    "U": "strings",
+    "S": "bytes",
+    "O": "Python objects",
+    "M": "dates",
+    "m": "time spans",
+    "V": "raw records",
+}
+
+
+def check_array(name: str, x, *, kinds: str = "iuf", what: str = "an array of real numbers"):
+    """``x`` as an array whose dtype kind is one of ``kinds`` (numpy's letters: b bool, i/u
+    integers, f floats), or InputError naming ``name``: for None, a string, a ragged
+    nested list (rows of unequal length), complex numbers or Python objects. A JAX array
+    (a tracer under jit/grad/vmap too) passes as it is: only its dtype is looked at.
+
+    Returns ``x`` unchanged when it is a JAX array, else ``numpy.asarray(x)``."""
+    jax = sys.modules.get("jax")
+    if jax is not None and isinstance(x, jax.Array):
+        arr = x
+    elif x is None or isinstance(x, str | bytes):
+        raise InputError(f"{name} must be {what}, got {x!r}")
+    else:
+        try:
+            arr = np.asarray(x)
+        except (ValueError, TypeError) as err:
+            ragged = "inhomogeneous" in str(err) or "sequence" in str(err)
+            got = "a ragged nested list (rows of unequal length)" if ragged else repr(x)[:80]
+            raise InputError(f"{name} must be {what}, got {got}") from None
+    if arr.dtype.kind not in kinds:
+        got = _KIND_NAMES.get(arr.dtype.kind, str(arr.dtype))
+        if arr.dtype.kind == "O" and arr.ndim == 0:
+            got = f"a {type(x).__name__}"
+        elif arr.dtype.kind == "O":
+            got = "Python objects (a ragged nested list, or entries that are not numbers)"
+        raise InputError(f"{name} must be {what}, got {got} (dtype {arr.dtype})")
+    return arr
+
+
+def check_callable(name: str, fn, signature: str) -> None:
+    """``fn`` must be callable; ``signature`` says what it takes and returns."""
+    if not callable(fn):
+        raise InputError(f"{name} must be a callable {signature}, got {fn!r}")
 
 
 def check_same_shape(name: str, x, ref_name: str, ref) -> None:

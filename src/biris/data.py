@@ -19,15 +19,28 @@ the data's (s, a) pairs (behaviour cloning) and compute it; biris does not build
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+import numbers
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
+from biris._checks import check_array, check_callable, check_int, check_real
 from biris.errors import InputError
 
 DEFAULT_KEY = "behavior_logp"
+_BUFFER_FIELDS = (
+    "capacity",
+    "ptr",
+    "obs",
+    "next_obs",
+    "action",
+    "reward",
+    "terminated",
+    "behavior_logp",
+    "__len__",
+)
 
 _WAYS_OUT = (
     "Either log it at collection (wrap the env in biris.data.RecordBehaviorLogProb, which "
@@ -68,8 +81,10 @@ class Episodes:
         """``log pi(a_t|s_t)`` of a target policy on every stored step, shape (n, T), 0 on
         the padding: ``fn(observations, actions) -> log-densities`` takes the valid steps
         flattened, ``(N, *obs_shape)`` and ``(N, *act_shape)``, and returns ``(N,)``."""
+        check_callable("fn", fn, "(observations, actions) -> log-densities")
         mask = self.mask
-        values = np.asarray(fn(self.observations[mask], self.actions[mask]), np.float32)
+        values = check_array("fn's result", fn(self.observations[mask], self.actions[mask]))
+        values = values.astype(np.float32)
         if values.shape != (int(mask.sum()),):
             raise InputError(
                 f"fn must return one log-density per stored step ({int(mask.sum())}), got "
@@ -82,8 +97,8 @@ class Episodes:
     def split(self, fraction: float = 0.5, *, seed: int = 0) -> tuple[Episodes, Episodes]:
         """Two disjoint halves of the episodes (a ``fraction`` of them first), shuffled by
         ``seed``: e.g. a buffer to train on and a held-out one to judge with."""
-        if not 0.0 < fraction < 1.0:
-            raise InputError(f"fraction must be in (0, 1), got {fraction}")
+        check_real("fraction", fraction, low=0.0, high=1.0, low_open=True, high_open=True)
+        check_int("seed", seed, minimum=0)
         n = len(self)
         k = int(round(fraction * n))
         if not 0 < k < n:
@@ -93,7 +108,14 @@ class Episodes:
 
     def select(self, indices) -> Episodes:
         """The episodes at ``indices``, padded to their own longest."""
-        idx = np.asarray(indices, np.int64)
+        idx = check_array("indices", indices, kinds="iu", what="a list of episode indices")
+        n = len(self)
+        if idx.ndim != 1 or (idx.size and not (0 <= idx.min() and idx.max() < n)):
+            raise InputError(
+                f"indices must be a 1-D list of episode indices in [0, {n}), got "
+                f"{idx.tolist() if idx.size <= 10 else f'shape {idx.shape}'}"
+            )
+        idx = idx.astype(np.int64)
         horizon = int(self.lengths[idx].max()) if idx.size else 0
         return Episodes(
             self.observations[idx, :horizon],
@@ -112,9 +134,9 @@ def _field(episode, name: str):
     return getattr(episode, name, None)
 
 
-def _missing_key(where: str, key: str, present) -> ValueError:
-    have = ", ".join(map(repr, sorted(present))) or "none"
-    return ValueError(
+def _missing_key(where: str, key: str, present) -> InputError:
+    have = ", ".join(map(repr, sorted(map(str, present)))) or "none"
+    return InputError(
         f"{where} has no behaviour log-density under {key!r} (it holds: {have}). BIRIS and "
         f"importance sampling need log pi_hat(a|s) of every stored action. {_WAYS_OUT}"
     )
@@ -135,11 +157,21 @@ def from_episodes(episodes: Sequence, *, behavior_logp_key: str = DEFAULT_KEY) -
     ``rewards`` (``T``) and ``behavior_logp_key`` (``T`` log-densities, or ``T + 1`` when
     the first is a reset's placeholder, as in infos recorded at reset).
     """
+    allowed = (
+        "a list of episodes, each a mapping or an object with observations, actions, rewards "
+        "and the behaviour log-density"
+    )
+    if isinstance(episodes, str | bytes | Mapping) or not isinstance(episodes, Iterable):
+        raise InputError(f"episodes must be {allowed}, got {type(episodes).__name__}")
+    if not isinstance(behavior_logp_key, str):
+        raise InputError(f"behavior_logp_key must be a str, got {behavior_logp_key!r}")
     episodes = list(episodes)
     if not episodes:
         raise InputError("episodes must hold at least one episode")
     obs_rows, act_rows, rew_rows, logp_rows = [], [], [], []
     for i, ep in enumerate(episodes):
+        if isinstance(ep, str | bytes | numbers.Number) or ep is None:
+            raise InputError(f"episodes[{i}] must be a mapping or an object, got {ep!r}")
         got = {n: _field(ep, n) for n in ("observations", "actions", "rewards")}
         for name, value in got.items():
             if value is None:
@@ -148,10 +180,17 @@ def from_episodes(episodes: Sequence, *, behavior_logp_key: str = DEFAULT_KEY) -
         if logp is None:
             present = ep.keys() if isinstance(ep, Mapping) else getattr(ep, "__dict__", {}).keys()
             raise _missing_key(f"episode {i}", behavior_logp_key, present)
-        actions = np.asarray(got["actions"])
-        rewards = np.asarray(got["rewards"], np.float32).reshape(-1)
-        obs = np.asarray(got["observations"])
-        logp = np.asarray(logp, np.float32).reshape(-1)
+        numbers_of = "an array of numbers, one entry per step"
+        arrays = {
+            name: check_array(f"episode {i}: {name}", value, kinds="biuf", what=numbers_of)
+            for name, value in {**got, behavior_logp_key: logp}.items()
+        }
+        for name, value in arrays.items():
+            if value.ndim == 0:
+                raise InputError(f"episode {i}: {name} must be {numbers_of}, got a scalar")
+        actions, obs = arrays["actions"], arrays["observations"]
+        rewards = arrays["rewards"].astype(np.float32).reshape(-1)
+        logp = arrays[behavior_logp_key].astype(np.float32).reshape(-1)
         horizon = len(actions)
         if horizon == 0:
             raise InputError(f"episode {i} has no steps")
@@ -203,6 +242,13 @@ def from_buffer(buffer, *, keep_partial: bool = False) -> Episodes:
     full buffer (its start may have been overwritten) and the last one, unless it ended
     in a terminal state (it may be unfinished), are left out.
     """
+    if not all(hasattr(buffer, a) for a in _BUFFER_FIELDS):
+        raise InputError(
+            "buffer must be a biris.buffers ReplayBuffer or PrioritizedReplayBuffer, got "
+            f"{type(buffer).__name__}"
+        )
+    if not isinstance(keep_partial, bool):
+        raise InputError(f"keep_partial must be True or False, got {keep_partial!r}")
     size = len(buffer)
     if size == 0:
         raise InputError("the buffer is empty")
@@ -251,8 +297,15 @@ def from_minari(dataset, *, behavior_logp_key: str = DEFAULT_KEY, episode_indice
         raise InputError(
             "reading Minari datasets needs minari: python -m pip install -e '.[minari]'"
         ) from None
+    if not isinstance(behavior_logp_key, str):
+        raise InputError(f"behavior_logp_key must be a str, got {behavior_logp_key!r}")
     if isinstance(dataset, str):
         dataset = minari.load_dataset(dataset)
+    elif not hasattr(dataset, "iterate_episodes"):
+        raise InputError(
+            f"dataset must be a minari.MinariDataset or a local dataset id (a str), got "
+            f"{type(dataset).__name__}"
+        )
     name = getattr(getattr(dataset, "spec", None), "dataset_id", None) or "the dataset"
     episodes = list(dataset.iterate_episodes(episode_indices))
     if not episodes:
@@ -285,11 +338,12 @@ class RecordBehaviorLogProb(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, log_prob: Callable, *, key: str = DEFAULT_KEY):
+        if not isinstance(env, gym.Env):
+            raise InputError(f"env must be a gymnasium.Env, got {type(env).__name__}")
+        check_callable("log_prob", log_prob, "(obs, action) -> float")
+        if not isinstance(key, str):
+            raise InputError(f"key must be a str (the info key), got {key!r}")
         super().__init__(env)
-        if not callable(log_prob):
-            raise InputError(
-                f"log_prob must be a callable (obs, action) -> float, got {log_prob!r}"
-            )
         self.log_prob, self.key, self._obs = log_prob, key, None
 
     def reset(self, **kwargs):

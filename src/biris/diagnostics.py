@@ -28,8 +28,59 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from biris._checks import check_int, check_real
+from biris._checks import check_array, check_callable, check_int, check_real
 from biris.errors import InputError
+
+
+def _check_envs(envs) -> list:
+    """``envs``: a non-empty sequence of environments (objects with reset and step)."""
+    if isinstance(envs, str | bytes) or not isinstance(envs, Sequence):
+        raise InputError(
+            f"envs must be a list of environments (Gymnasium API), got {type(envs).__name__}"
+        )
+    if len(envs) == 0:
+        raise InputError("envs must hold at least one environment")
+    for j, env in enumerate(envs):
+        if not (callable(getattr(env, "reset", None)) and callable(getattr(env, "step", None))):
+            raise InputError(
+                f"envs[{j}] must be an environment with reset() and step(), got "
+                f"{type(env).__name__}"
+            )
+    return list(envs)
+
+
+def _check_seeds(name: str, seeds, k: int, per: str) -> list[int]:
+    """``seeds``: one reset seed (an integer >= 0) per ``per`` (``k`` of them)."""
+    if isinstance(seeds, str | bytes) or not isinstance(seeds, Sequence | np.ndarray):
+        raise InputError(f"{name} must be a list of one seed per {per} ({k}), got {seeds!r}")
+    if len(seeds) != k:
+        raise InputError(f"{name} must hold one seed per {per} ({k}), got {len(seeds)}")
+    for s in seeds:
+        check_int(f"each of {name}", s, minimum=0)
+    return [int(s) for s in seeds]
+
+
+def _env_factory(env_fn):
+    """A callable making the test env: ``env_fn`` itself, or ``gymnasium.make`` of a task
+    id, checked to be registered (InputError listing the way to see the ids otherwise)."""
+    if callable(env_fn):
+        return env_fn
+    if not isinstance(env_fn, str):
+        raise InputError(
+            f"env_fn must be a callable returning a test env, or a Gymnasium task id (a str), "
+            f"got {env_fn!r}"
+        )
+    import gymnasium as gym
+
+    try:
+        if ":" not in env_fn:  # "module:Id" registers on import, in gymnasium.make
+            gym.spec(env_fn)
+    except gym.error.Error as err:
+        raise InputError(
+            f"env_fn {env_fn!r} is not a registered Gymnasium task id ({err}); "
+            "gymnasium.pprint_registry() lists them"
+        ) from None
+    return lambda: gym.make(env_fn)
 
 
 @dataclass(frozen=True)
@@ -66,12 +117,14 @@ def rollout(
     ``active`` (bool, ``(k,)``) leaves the envs where it is False reset but unstepped
     (return 0). An episode ends at termination, truncation or after ``max_steps`` steps.
     """
+    check_callable("policy", policy, "obs -> actions")
     gamma = check_real("gamma", gamma, low=0.0, high=1.0)
+    envs = _check_envs(envs)
     k = len(envs)
-    if k == 0:
-        raise InputError("envs must hold at least one environment")
-    if seeds is not None and len(seeds) != k:
-        raise InputError(f"seeds must hold one reset seed per env ({k}), got {len(seeds)}")
+    if seeds is not None:
+        seeds = _check_seeds("seeds", seeds, k, "env")
+    if to_env is not None:
+        check_callable("to_env", to_env, "action -> env action")
     if max_steps is not None:
         check_int("max_steps", max_steps, minimum=1)
     alive = np.ones(k, bool) if active is None else np.array(active, bool).reshape(-1)
@@ -111,6 +164,10 @@ def mean_q(policy: Callable, q_fn: Callable, states):
     ``jax.jit`` and ``jax.vmap`` with JAX callables."""
     import jax.numpy as jnp
 
+    check_callable("policy", policy, "states -> actions")
+    check_callable("q_fn", q_fn, "(states, actions) -> values")
+    states = check_array("states", states)
+
     return jnp.mean(jnp.reshape(q_fn(states, policy(states)), (-1,)))
 
 
@@ -120,6 +177,14 @@ def reuse_error_parts(q_buffer, q_init, discounted_returns) -> dict[str, np.ndar
     episodes' ``discounted_returns`` (episodes on the last axis; leading axes, e.g. seeds,
     as in the Q values). Returns ``q_buffer``, ``q_init``, ``mc_return`` (their mean),
     ``reuse_error = q_buffer - mc_return`` and ``reuse_error_init = q_init - mc_return``."""
+    q_buffer = check_array("q_buffer", q_buffer)
+    q_init = check_array("q_init", q_init)
+    discounted_returns = check_array("discounted_returns", discounted_returns)
+    if discounted_returns.ndim == 0 or discounted_returns.shape[-1] == 0:
+        raise InputError(
+            "discounted_returns must hold one or more episodes on its last axis, got shape "
+            f"{tuple(discounted_returns.shape)}"
+        )
     mc = np.mean(np.asarray(discounted_returns), axis=-1)
     return {
         "q_buffer": q_buffer,
@@ -211,9 +276,16 @@ def actor_critic_reuse_error(
     Values are computed in float64 from whatever the callables return (numpy, JAX or
     torch-to-numpy arrays).
     """
+    check_callable("policy", policy, "obs -> actions")
+    check_callable("q_fn", q_fn, "(obs, actions) -> values")
     episodes = check_int("episodes", episodes, minimum=1)
     gamma = check_real("gamma", gamma, low=0.0, high=1.0)
     check_int("seed", seed, minimum=0)
+    if to_env is not None:
+        check_callable("to_env", to_env, "action -> env action")
+    if max_steps is not None:
+        check_int("max_steps", max_steps, minimum=1)
+    env_fn = _env_factory(env_fn)
     check_int("n_resamples", n_resamples, minimum=1)
     if confidence is not None:
         check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
@@ -222,22 +294,15 @@ def actor_critic_reuse_error(
                 f"a CI needs at least 2 test episodes, got episodes={episodes}; "
                 "pass confidence=None for the figure alone"
             )
-    states = np.asarray(states)
+    states = check_array("states", states, kinds="biuf")
     if states.ndim < 1 or len(states) == 0:
         raise InputError(f"states must be a non-empty batch (N, *obs_shape), got {states.shape}")
     if max_states is not None:
         states = states[evenly_spaced(len(states), check_int("max_states", max_states, minimum=1))]
     if reset_seeds is None:
         reset_seeds = [seed + j for j in range(episodes)]
-    elif len(reset_seeds) != episodes:
-        raise InputError(
-            f"reset_seeds must hold one seed per episode ({episodes}), got {len(reset_seeds)}"
-        )
-    if isinstance(env_fn, str):
-        import gymnasium as gym
-
-        env_id = env_fn
-        env_fn = lambda: gym.make(env_id)  # noqa: E731
+    else:
+        reset_seeds = _check_seeds("reset_seeds", reset_seeds, episodes, "episode")
     q_buf = _q_values(policy, q_fn, states, "buffer states")
     envs = [env_fn() for _ in range(episodes)]
     try:

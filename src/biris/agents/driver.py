@@ -19,7 +19,7 @@ import numpy as np
 from biris.agents.checkpoint import CheckpointDir
 from biris.agents.config import ExperimentConfig
 from biris.agents.result import RunResult
-from biris.agents.training import NonFiniteLossError, Trainer
+from biris.agents.training import NonFiniteLossError, Trainer, check_config
 from biris.errors import InputError
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
@@ -43,6 +43,9 @@ def make_trainer(
     exists. ``trainer_kwargs`` go to ``Trainer`` (``progress`` for its own progress line,
     ``tensorboard_dir``).
     """
+    check_config("cfg", cfg)
+    if resume is not None and not isinstance(resume, bool):
+        raise InputError(f"resume must be True, False or None, got {resume!r}")
     if resume and checkpoint_dir is None:
         raise InputError("resuming needs a checkpoint folder (--checkpoint-dir)")
     if resume or (resume is None and has_checkpoint(checkpoint_dir)):
@@ -88,5 +91,9 @@ def run_training(
 ) -> RunResult:
     """``make_trainer`` then ``train_to_end``: a run of ``cfg`` from start (or its last
     checkpoint) to end."""
+    if progress is not None and not callable(progress):
+        raise InputError(
+            f"progress must be a callable (fraction, message) or None, got {progress!r}"
+        )
     trainer = make_trainer(cfg, checkpoint_dir=checkpoint_dir, resume=resume, **trainer_kwargs)
     return train_to_end(trainer, progress)

@@ -50,6 +50,13 @@ def _install_mujoco_warning_handler() -> None:
 
 
 def make_env(env_id: str) -> gym.Env:
+    """``gymnasium.make(env_id)``; InputError naming ``env`` for an id that is not a
+    registered task."""
+    if not isinstance(env_id, str) or not env_id:
+        raise InputError(
+            f"env must be a registered Gymnasium task id (a str) such as "
+            f"{', '.join(PAPER_TASKS)}; got {env_id!r}"
+        )
     _install_mujoco_warning_handler()
     try:
         return gym.make(env_id)

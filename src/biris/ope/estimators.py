@@ -34,6 +34,7 @@ import numpy as np
 from jax.scipy.special import logsumexp
 
 from biris._checks import (
+    check_array,
     check_finite_array,
     check_no_nan,
     check_real,
@@ -53,18 +54,27 @@ class OffPolicyBatch(NamedTuple):
 
 def step_mask(shape: tuple[int, int], mask=None, lengths=None) -> jax.Array:
     """Boolean validity mask of shape ``(n, T)`` from ``mask`` or ``lengths`` (not both)."""
-    n, horizon = shape
+    if (
+        not isinstance(shape, tuple | list)
+        or len(shape) != 2
+        or not all(isinstance(d, int | np.integer) and not isinstance(d, bool) for d in shape)
+        or min(shape) < 0
+    ):
+        raise InputError(f"shape must be a pair (n, horizon) of integers >= 0, got {shape!r}")
+    n, horizon = (int(d) for d in shape)
     if mask is not None and lengths is not None:
         raise InputError("give either mask or lengths, not both")
     # numpy for concrete inputs (no device dispatch), jnp for tracers
     xp = np
     if mask is not None:
+        mask = check_array("mask", mask, kinds="biuf", what="an array of booleans")
         xp = np if is_concrete(mask) else jnp
         mask = xp.asarray(mask)
         if mask.shape != (n, horizon):
             raise InputError(f"mask must have shape {(n, horizon)}, got {tuple(mask.shape)}")
         return mask.astype(bool)
     if lengths is not None:
+        lengths = check_array("lengths", lengths, kinds="iu", what="an array of integers")
         xp = np if is_concrete(lengths) else jnp
         lengths = xp.asarray(lengths)
         if lengths.shape != (n,):
@@ -81,8 +91,8 @@ def step_mask(shape: tuple[int, int], mask=None, lengths=None) -> jax.Array:
 
 def prepare_log_ratio(target_logp, behavior_logp, mask=None, lengths=None):
     """Check shapes and values; return ``(log_ratio, mask)`` with padded log-ratios set to 0."""
-    target_logp = jnp.asarray(target_logp)
-    behavior_logp = jnp.asarray(behavior_logp)
+    target_logp = jnp.asarray(check_array("target_logp", target_logp))
+    behavior_logp = jnp.asarray(check_array("behavior_logp", behavior_logp))
     _check_pair(target_logp, behavior_logp)
     valid = step_mask(target_logp.shape, mask, lengths)
     _check_logp(target_logp, behavior_logp, valid)
@@ -128,7 +138,7 @@ def _discounted_rewards(rewards, valid, discount):
 
 def _prepare(target_logp, behavior_logp, rewards, mask, lengths, discount) -> OffPolicyBatch:
     log_ratio, valid = prepare_log_ratio(target_logp, behavior_logp, mask, lengths)
-    rewards = jnp.asarray(rewards)
+    rewards = jnp.asarray(check_array("rewards", rewards))
     check_same_shape("rewards", rewards, "target_logp", log_ratio)
     check_finite_array("rewards", rewards, valid)
     discount = check_real("discount", discount, low=0.0, high=1.0, low_open=True)
@@ -165,13 +175,13 @@ def _self_normalised(log_w: jax.Array, values: jax.Array, axis: int) -> jax.Arra
 
 
 def _check_weights(log_weights, returns=None, mask=None):
-    log_weights = jnp.asarray(log_weights)
+    log_weights = jnp.asarray(check_array("log_weights", log_weights))
     if log_weights.ndim != 1:
         raise InputError(f"log_weights must have shape (n,), got {tuple(log_weights.shape)}")
     if log_weights.shape[0] == 0:
         raise InputError("empty batch: log_weights has no entries")
     if mask is not None:
-        mask = jnp.asarray(mask)
+        mask = jnp.asarray(check_array("mask", mask, kinds="biuf", what="an array of booleans"))
         check_same_shape("mask", mask, "log_weights", log_weights)
         mask = mask.astype(bool)
         if is_concrete(mask) and not bool(np.any(np.asarray(mask))):
@@ -179,7 +189,7 @@ def _check_weights(log_weights, returns=None, mask=None):
     check_no_nan("log_weights", log_weights, mask)
     if returns is None:
         return log_weights, mask
-    returns = jnp.asarray(returns)
+    returns = jnp.asarray(check_array("returns", returns))
     check_same_shape("returns", returns, "log_weights", log_weights)
     check_finite_array("returns", returns, mask)
     if mask is None:

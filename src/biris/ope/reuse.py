@@ -20,7 +20,14 @@ from typing import Literal
 import numpy as np
 from scipy import stats
 
-from biris._checks import check_finite_array, check_int, check_real, check_same_shape
+from biris._checks import (
+    check_array,
+    check_callable,
+    check_finite_array,
+    check_int,
+    check_real,
+    check_same_shape,
+)
 from biris.errors import InputError
 
 RelativeForm = Literal["ratio_of_means", "mean_of_ratios"]
@@ -39,8 +46,8 @@ class BiasEstimate:
 
 
 def _runs(j_hat, j) -> tuple[np.ndarray, np.ndarray]:
-    j_hat = np.asarray(j_hat, dtype=np.float64)
-    j = np.asarray(j, dtype=np.float64)
+    j_hat = np.asarray(check_array("j_hat", j_hat), dtype=np.float64)
+    j = np.asarray(check_array("j", j), dtype=np.float64)
     if j_hat.ndim != 1:
         raise InputError(f"j_hat must be a 1-D array of runs, got shape {j_hat.shape}")
     check_same_shape("j", j, "j_hat", j_hat)
@@ -67,9 +74,24 @@ def bootstrap_ci(
 ) -> tuple[float, float]:
     """Percentile bootstrap CI of ``statistic(*samples)``: paired over runs (a run's values
     resampled together), or with ``paired=False`` each sample resampled on its own."""
+    check_callable("statistic", statistic, "(*samples, axis) -> statistic")
     check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
     check_int("n_resamples", n_resamples, minimum=1)
-    n = len(samples[0])
+    check_int("seed", seed, minimum=0)
+    if not isinstance(paired, bool):
+        raise InputError(f"paired must be True or False, got {paired!r}")
+    if not samples:
+        raise InputError("samples: give at least one sample (a 1-D array of runs)")
+    samples = tuple(check_array(f"samples[{i}]", x) for i, x in enumerate(samples))
+    for i, x in enumerate(samples):
+        if x.ndim != 1:
+            raise InputError(f"samples[{i}] must be a 1-D array of runs, got shape {x.shape}")
+        if paired and len(x) != len(samples[0]):
+            raise InputError(
+                f"samples[{i}] must hold one value per run of samples[0] ({len(samples[0])}) "
+                f"when paired, got {len(x)}"
+            )
+    n = min(len(x) for x in samples)
     if n < 2:
         raise InputError(f"a bootstrap CI needs at least 2 runs, got {n}")
     res = stats.bootstrap(
@@ -86,6 +108,10 @@ def bootstrap_ci(
 
 
 def _estimate(statistic, samples, confidence, n_resamples, seed) -> BiasEstimate:
+    check_int("seed", seed, minimum=0)
+    if confidence is not None:
+        check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
+        check_int("n_resamples", n_resamples, minimum=1)
     value = float(statistic(*samples, axis=-1))
     if confidence is None:
         lo = hi = float("nan")
