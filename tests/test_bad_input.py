@@ -1273,6 +1273,29 @@ def test_the_trained_files_themselves_load(trained):
     assert Trainer.resume(trained.checkpoint.parent).step == cfg.steps
 
 
+def test_a_diverged_actor_is_left_out_of_the_evaluation(saved_scene, capsys):
+    """A seed whose weights are NaN (it diverged in training) gets NaN, not episodes; the
+    others are tested."""
+    import numpy as np
+
+    def two_seeds(entries):
+        import jax
+
+        entries["actor"] = jax.tree.map(
+            lambda x: np.concatenate([x, np.full_like(x, np.nan)]), entries["actor"]
+        )
+
+    path = _policy(
+        saved_scene,
+        header=lambda h: (h.update(seeds=[0, 1]), _cfg(seeds=2)(h)),
+        data=two_seeds,
+    )
+    assert main(["evaluate", path, "--episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "over all 1 episodes (the 1 seed(s) with NaN weights are not tested)" in out
+    assert "| 1    | nan" in out
+
+
 def _ope():
     from biris import ope
 

@@ -40,8 +40,7 @@ PAPER_TASKS = (
 )
 """Gymnasium MuJoCo v5 tasks (Table 2 has the first five; Hopper is extra)."""
 MAX_HIDDEN = 1 << 16
-"""The widest hidden layer taken: a 65536 x 65536 float32 kernel is already 16 GiB, and a
-width beyond int32 is refused by XLA itself (an MLIR error, not a message)."""
+"""The widest hidden layer taken: a 65536 x 65536 float32 kernel alone is 16 GiB."""
 
 
 def check_hidden(hidden) -> tuple[int, ...]:

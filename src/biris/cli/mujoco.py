@@ -194,10 +194,13 @@ class Evaluate:
             for s, r in zip(seeds, returns)
         ]
         env = self.env or cfg.env
+        tested = returns[np.isfinite(returns).all(axis=1)]  # a diverged actor's row is NaN
+        skipped = len(returns) - len(tested)
+        note = f" (the {skipped} seed(s) with NaN weights are not tested)" if skipped else ""
         return (
             f"{cfg.name} on {env}, {self.episodes} episodes per seed: return "
-            f"{_pm((float(returns.mean()), float(returns.std())))} over all "
-            f"{returns.size} episodes\n\n{markdown_table(rows, digits=2)}"
+            f"{_pm((float(tested.mean()), float(tested.std())))} over all "
+            f"{tested.size} episodes{note}\n\n{markdown_table(rows, digits=2)}"
         )
 
 
