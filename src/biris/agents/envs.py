@@ -76,6 +76,11 @@ def make_env(env_id: str) -> gym.Env:
     Raises:
       InputError: for an id Gymnasium does not know.
     """
+    if not isinstance(env_id, str) or not env_id:
+        raise InputError(
+            f"env must be a registered Gymnasium task id (a str) such as "
+            f"{', '.join(PAPER_TASKS)}; got {env_id!r}"
+        )
     _install_mujoco_warning_handler()
     try:
         return gym.make(env_id)
