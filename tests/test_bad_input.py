@@ -888,3 +888,351 @@ def test_figure_names_come_from_a_safe_slug():
     assert len(slugs) == 6  # distinct names keep distinct files
     for slug in slugs:
         assert slug and not slug.startswith(".") and all(c.isalnum() or c in "._-" for c in slug)
+
+
+# ---- outputs checked before any work, bounds, parse errors ----------------------------
+
+PROC = "/proc/nope"  # a folder no process can make: refused by the preflight's probe
+NO_FOLDER = "no folder can be made in '/proc'"
+HUGE = "100000000000"  # a count no machine has the memory for
+TINY_BUDGET = ["--envs", "InvertedPendulum-v5", *TINY_TRAIN[2:]]
+ABLATE_BUDGET = ["--env", "InvertedPendulum-v5", *TINY_TRAIN[2:]]
+ROOT_SWEEP = 'name = "r"\nkind = "synthetic"\ncheckpoint_root = "file:///proc/x"\n'
+GRID_SWEEP = (  # 10^12 grid points: refused before the grid is walked
+    'name = "g"\nkind = "synthetic"\n[grid]\n'
+    + "".join(f"{k} = {list(range(1000))}\n" for k in ("mean", "n_metrics", "curve_points"))
+    + f"sleep_s = {[i / 10 for i in range(1000)]}\n"
+)
+EPISODES_SWEEP = (
+    'name = "e"\nkind = "mujoco"\n[fixed]\nenv = "InvertedPendulum-v5"\n'
+    "eval_episodes = 1_000_000_000\n"
+)
+
+
+def _table1(s, *extra):
+    return ["table1", "--quick", *extra, "--out", str(s.tmp / "o")]
+
+
+def _sweep(s, *extra):
+    return ["sweep", str(SMOKE), "--store", _new(s), *extra]
+
+
+# (id, argv built in the scene s, what the one line must say)
+PREFLIGHT_CASES = [
+    # train: each output, before any training
+    (
+        "train-policy-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--save-policy", f"{PROC}/x.msgpack"],
+        f"--save-policy: cannot write '{PROC}/x.msgpack': {NO_FOLDER}",
+    ),
+    (
+        "train-store-text-file",
+        lambda s: ["train", *TINY_TRAIN, "--store", str(s.file)],
+        "is not a biris store",
+    ),
+    (
+        "train-store-damaged",
+        lambda s: ["train", *TINY_TRAIN, "--store", _damaged(s)],
+        "is damaged",
+    ),
+    (
+        "train-store-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--store", f"{PROC}/s.db"],
+        f"--store: cannot write '{PROC}/s.db': {NO_FOLDER}",
+    ),
+    (
+        "train-store-under-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--store", str(s.file / "s.db")],
+        "is a file, not a folder",
+    ),
+    (
+        "train-checkpoint-dir-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--checkpoint-dir", f"{PROC}/ck"],
+        f"--checkpoint-dir: cannot write '{PROC}/ck': {NO_FOLDER}",
+    ),
+    (
+        "train-checkpoint-dir-under-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--checkpoint-dir", str(s.file / "ck")],
+        "is a file, not a folder",
+    ),
+    (
+        "train-tensorboard-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--tensorboard", f"{PROC}/tb"],
+        f"--tensorboard: cannot write '{PROC}/tb': {NO_FOLDER}",
+    ),
+    (
+        "train-tensorboard-under-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--tensorboard", str(s.file / "tb")],
+        "is a file, not a folder",
+    ),
+    # the MiniGrid commands: --store and --out
+    (
+        "table1-store-text-file",
+        lambda s: _table1(s, "--store", str(s.file)),
+        "is not a biris store",
+    ),
+    ("table1-store-damaged", lambda s: _table1(s, "--store", _damaged(s)), "is damaged"),
+    (
+        "table1-out-in-proc",
+        lambda s: ["table1", "--quick", "--out", f"{PROC}/o"],
+        f"--out: cannot write '{PROC}/o': {NO_FOLDER}",
+    ),
+    (
+        "tradeoff-store-text-file",
+        lambda s: ["tradeoff", "--store", str(s.file), "--out", str(s.tmp / "o")],
+        "is not a biris store",
+    ),
+    ("tradeoff-out-in-proc", lambda s: ["tradeoff", "--out", f"{PROC}/o"], NO_FOLDER),
+    (
+        "grad-steps-store-damaged",
+        lambda s: ["grad-steps", "--store", _damaged(s), "--out", str(s.tmp / "o")],
+        "is damaged",
+    ),
+    (
+        "grad-steps-store-is-a-folder",
+        lambda s: ["grad-steps", "--store", str(s.tmp), "--out", str(s.tmp / "o")],
+        "--store must be a file path",
+    ),
+    ("grad-steps-store-in-proc", lambda s: ["grad-steps", "--store", f"{PROC}/s.db"], NO_FOLDER),
+    # table2 and the ablations
+    (
+        "table2-store-text-file",
+        lambda s: ["table2", *TINY_BUDGET, "--store", str(s.file), "--out", str(s.tmp / "t")],
+        "is not a biris store",
+    ),
+    ("table2-out-in-proc", lambda s: ["table2", *TINY_BUDGET, "--out", f"{PROC}/t"], NO_FOLDER),
+    (
+        "ablate-clip-store-damaged",
+        lambda s: ["ablate", "clip", *ABLATE_BUDGET, "--store", _damaged(s)],
+        "is damaged",
+    ),
+    (
+        "ablate-alpha-out-in-proc",
+        lambda s: ["ablate", "alpha", *ABLATE_BUDGET, "--out", f"{PROC}/a"],
+        NO_FOLDER,
+    ),
+    # theory stability --plot
+    (
+        "stability-plot-in-proc",
+        lambda s: ["theory", "stability", "--plot", f"{PROC}/s.png"],
+        NO_FOLDER,
+    ),
+    (
+        "stability-plot-not-png",
+        lambda s: ["theory", "stability", "--plot", str(s.tmp / "s.jpg")],
+        "--plot must be a path ending in .png",
+    ),
+    # sweep: --store and the checkpoint root (option or sweep file)
+    (
+        "sweep-checkpoint-root-uri-in-proc",
+        lambda s: _sweep(s, "--checkpoint-root", "file:///proc/x"),
+        "--checkpoint-root 'file:///proc/x' cannot be written",
+    ),
+    (
+        "sweep-checkpoint-root-empty",
+        lambda s: _sweep(s, "--checkpoint-root", ""),
+        "--checkpoint-root must be a folder or a URI (s3://..., file:///...), got ''",
+    ),
+    (
+        "sweep-checkpoint-root-blank",
+        lambda s: _sweep(s, "--checkpoint-root", "  "),
+        "--checkpoint-root must be a folder or a URI",
+    ),
+    (
+        "sweep-checkpoint-root-is-a-file",
+        lambda s: _sweep(s, "--checkpoint-root", str(s.file)),
+        "exists and is not a folder",
+    ),
+    (
+        "sweep-checkpoint-root-in-proc",
+        lambda s: _sweep(s, "--checkpoint-root", f"{PROC}/ck"),
+        f"--checkpoint-root: cannot write '{PROC}/ck': {NO_FOLDER}",
+    ),
+    (
+        "sweep-checkpoint-root-unknown-scheme",
+        lambda s: _sweep(s, "--checkpoint-root", "nosuch://x/y"),
+        "checkpoint location 'nosuch://x/y'",
+    ),
+    (
+        "sweep-file-checkpoint-root-in-proc",
+        lambda s: ["sweep", _toml(s, ROOT_SWEEP), "--store", _new(s)],
+        "checkpoint_root 'file:///proc/x' cannot be written",
+    ),
+    ("sweep-store-in-proc", lambda s: ["sweep", str(SMOKE), "--store", f"{PROC}/s.db"], NO_FOLDER),
+    ("sweep-store-damaged", lambda s: ["sweep", str(SMOKE), "--store", _damaged(s)], "is damaged"),
+    # the other commands' outputs get the same probe
+    ("report-out-in-proc", lambda s: ["report", str(s.store), "--out", f"{PROC}/r"], NO_FOLDER),
+    ("export-out-in-proc", lambda s: ["export", str(s.store), "--out", f"{PROC}/e"], NO_FOLDER),
+    (
+        "import-store-in-proc",
+        lambda s: ["import", str(s.export), "--store", f"{PROC}/n.db"],
+        NO_FOLDER,
+    ),
+    # counts that size memory: refused before anything is allocated
+    ("sweep-seeds-huge", lambda s: _sweep(s, "--set", f"seeds={HUGE}"), f"seeds {HUGE} needs"),
+    (
+        "sweep-curve-points-huge",
+        lambda s: _sweep(s, "--set", "curve_points=99999999999999999999"),
+        "curve_points 99999999999999999999 needs",
+    ),
+    ("sweep-n-metrics-huge", lambda s: _sweep(s, "--set", f"n_metrics={HUGE}"), "n_metrics"),
+    (
+        "sweep-grid-too-large",
+        lambda s: ["sweep", _toml(s, GRID_SWEEP), "--store", _new(s)],
+        "the number of jobs 1000000000000 needs",
+    ),
+    (
+        "sweep-eval-episodes-huge",
+        lambda s: ["sweep", _toml(s, EPISODES_SWEEP), "--store", _new(s)],
+        "for the simulated tasks",
+    ),
+    ("table1-seeds-huge", lambda s: ["table1", "--seeds", HUGE], f"seeds {HUGE} needs"),
+    ("table1-size-huge", lambda s: ["table1", "--sizes", HUGE], f"m {HUGE} needs"),
+    ("tradeoff-seeds-huge", lambda s: ["tradeoff", "--seeds", HUGE], f"seeds {HUGE} needs"),
+    ("grad-steps-seeds-huge", lambda s: ["grad-steps", "--seeds", HUGE], f"seeds {HUGE} needs"),
+    (
+        "table2-seeds-huge",
+        lambda s: ["table2", *TINY_BUDGET, "--seeds", HUGE],
+        f"seeds {HUGE} needs",
+    ),
+    (
+        "table2-eval-episodes-huge",
+        lambda s: ["table2", *TINY_BUDGET, "--eval-episodes", HUGE],
+        "for the simulated tasks",
+    ),
+    (
+        "train-seeds-huge",
+        lambda s: ["train", *TINY_TRAIN, "--seeds", HUGE],
+        "for the simulated tasks",
+    ),
+    (
+        "train-evaluations-huge",
+        lambda s: ["train", *TINY_TRAIN, "--steps", HUGE, "--eval-every", "1"],
+        "for the evaluation curves",
+    ),
+    (
+        "train-hidden-huge",
+        lambda s: ["train", *TINY_TRAIN[:8], *TINY_TRAIN[10:], "--hidden", HUGE, HUGE],
+        "for the networks",
+    ),
+    (
+        "theorem3-buffers-huge",
+        lambda s: ["theory", "theorem3", "--buffers", HUGE],
+        f"buffers {HUGE} needs",
+    ),
+    (
+        "example-buffer-size-huge",
+        lambda s: ["theory", "example", "--buffer-sizes", "10", HUGE],
+        f"buffer size {HUGE} needs",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [c[1:] for c in PREFLIGHT_CASES],
+    ids=[c[0] for c in PREFLIGHT_CASES],
+)
+def test_outputs_and_counts_are_refused_before_any_work(argv, match, scene, capsys):
+    assert_refused(argv, match, scene, capsys)
+
+
+def test_enough_preflight_bound_and_parse_cases():
+    ids = [c[0] for c in PREFLIGHT_CASES]
+    assert len(ids) >= 35 and len(set(ids)) == len(ids)
+    assert not set(ids) & {c[0] for c in CASES}
+
+
+@pytest.mark.parametrize(
+    "case_id",
+    ["train-policy-in-proc", "sweep-checkpoint-root-uri-in-proc", "sweep-seeds-huge"],
+)
+def test_preflight_through_a_real_process(case_id, scene):
+    argv, match = next((c[1], c[2]) for c in PREFLIGHT_CASES if c[0] == case_id)
+    args = argv(scene)
+    before = listing(scene.tmp)
+    proc = _cli(args, scene.tmp)
+    assert proc.returncode == 2, proc.stderr
+    assert match in _one_clean_line(proc.stderr) and proc.stdout == ""
+    assert listing(scene.tmp) == before
+
+
+def test_help_is_still_the_full_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "usage: biris train" in out and "--save-policy" in out
+
+
+def test_a_bad_save_policy_is_refused_before_the_trainer_is_made(scene, capsys, monkeypatch):
+    import biris.agents.driver as driver
+
+    def never(*args, **kwargs):
+        raise AssertionError("the trainer was made: the output was checked after the work")
+
+    monkeypatch.setattr(driver, "make_trainer", never)
+    monkeypatch.setattr(driver, "train_to_end", never)
+    argv = ["train", "--env", "InvertedPendulum-v5", "--save-policy", f"{PROC}/x.msgpack"]
+    assert_refused(lambda s: argv, "--save-policy: cannot write", scene, capsys)
+    argv = ["train", "--env", "InvertedPendulum-v5", "--store", str(scene.file)]
+    assert_refused(lambda s: argv, "is not a biris store", scene, capsys)
+
+
+def test_a_uri_checkpoint_root_is_probed_and_left_as_it_was(tmp_path):
+    from biris.agents.checkpoint import check_root, probe_root
+
+    root = (tmp_path / "a" / "b").as_uri()
+    probe_root(check_root(root))
+    assert list(tmp_path.iterdir()) == []  # the folders the probe made are gone
+    (tmp_path / "c").mkdir()
+    probe_root(check_root((tmp_path / "c").as_uri()))
+    assert [p.name for p in tmp_path.iterdir()] == ["c"] and not any((tmp_path / "c").iterdir())
+
+
+def _option_paths(cls) -> set[str]:
+    """The options of a command's config that take a path (its positionals aside)."""
+    import dataclasses
+    import typing
+
+    import tyro
+
+    out = set()
+    hints = typing.get_type_hints(cls, include_extras=True)
+    for f in dataclasses.fields(cls):
+        tp, marks = hints[f.name], []
+        while typing.get_origin(tp) is typing.Annotated:
+            tp, *more = typing.get_args(tp)
+            marks += more
+        if any(m is tyro.conf.Positional for m in marks):
+            continue
+        if dataclasses.is_dataclass(tp):
+            out |= _option_paths(tp)
+        elif Path in (tp, *typing.get_args(tp)):
+            out.add("--" + f.name.replace("_", "-"))
+    return out
+
+
+def test_every_path_option_of_a_command_is_in_its_preflight():
+    """Each command that writes lists each of its path options as an output."""
+    import dataclasses
+
+    from biris.agents.config import ExperimentConfig
+    from biris.cli import mujoco, theory
+    from biris.cli.minigrid import GradStepsCommand, Table1Command, TradeoffCommand
+
+    budget = mujoco.Budget()
+    commands = [
+        mujoco.Train(config=ExperimentConfig()),
+        mujoco.Table2(budget=budget),
+        mujoco.AblateClip(budget=budget),
+        mujoco.AblateAlpha(budget=budget),
+        Table1Command(),
+        TradeoffCommand(),
+        GradStepsCommand(),
+        theory.StabilityCommand(),
+    ]
+    for cmd in commands:
+        listed = {o.option for o in cmd.outputs()}
+        assert listed == _option_paths(type(cmd)), type(cmd).__name__
+        assert dataclasses.is_dataclass(cmd)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -102,13 +103,20 @@ def check_same_shape(name: str, x, ref_name: str, ref) -> None:
         )
 
 
-def _where_writable(name: str, path: Path, target: Path) -> None:
-    """``path`` (a folder, maybe not there yet) can be created and written: its nearest
-    existing ancestor is a folder this process may write in, on a writable file system.
-    ``target``: the path the option gave, for the message."""
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest ancestor that exists (where the missing folders will be made)."""
     existing = path
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
+    return existing
+
+
+def _where_writable(name: str, path: Path, target: Path, probe: bool = True) -> None:
+    """``path`` (a folder, maybe not there yet) can be created and written: its nearest
+    existing ancestor is a folder this process may write in, on a writable file system,
+    and (with ``probe``) a folder can be made in it (``probe_writable``). ``target``: the
+    path the option gave, for the message."""
+    existing = _nearest_existing(path)
     where = f"{name}: cannot write {str(target)!r}"
     if not existing.is_dir():
         raise InputError(f"{where}: {str(existing)!r} is a file, not a folder")
@@ -122,34 +130,106 @@ def _where_writable(name: str, path: Path, target: Path) -> None:
             f"{where}: no permission to write in {str(existing)!r}; give a path "
             "in a folder you may write in"
         )
+    if probe:
+        probe_writable(name, path, target)
 
 
-def check_output_file(name: str, path) -> Path:
+def probe_writable(name: str, path, target=None) -> None:
+    """Prove that the folder ``path`` (maybe not there yet) can be written, by making a
+    folder in it, or in its nearest existing ancestor, and removing it again: what the
+    permission bits do not tell (``/proc``, a full disk, a root squashed by NFS) is found
+    here, before any work, not when the first file is written. Leaves nothing behind.
+    ``target``: the path the option gave, for the message (default ``path``)."""
+    path = Path(path)
+    existing = _nearest_existing(path)
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".biris-probe-", dir=existing))
+    except OSError as err:
+        raise InputError(
+            f"{name}: cannot write {str(target or path)!r}: no folder can be made in "
+            f"{str(existing)!r} ({err.strerror or err})"
+        ) from None
+
+
+def check_output_file(name: str, path, *, probe: bool = True) -> Path:
     """A file a command will write (or replace): not a folder, writable if it exists, and
     in a folder that can be created and written (files are written beside, then renamed).
-    Checks only; creates nothing. ``name`` says which option it is, e.g. ``--out``."""
+    Leaves nothing behind (``probe``: off, no probe folder is made either, see
+    ``probe_writable``). ``name`` says which option it is, e.g. ``--out``."""
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{name} must be a file path, {str(path)!r} is a folder")
     if path.exists() and not os.access(path, os.W_OK):
         raise InputError(f"{name}: {str(path)!r} is read-only; give a file you may write")
-    _where_writable(name, path.parent, path)
+    _where_writable(name, path.parent, path, probe)
     return path
 
 
-def check_output_dir(name: str, path) -> Path:
+def check_output_dir(name: str, path, *, probe: bool = True) -> Path:
     """A folder a command will write files into (created if missing): not a file, and
-    writable. Checks only; creates nothing."""
+    writable. Leaves nothing behind (see ``check_output_file``)."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise InputError(f"{name} must be a folder, {str(path)!r} is a file")
-    _where_writable(name, path, path)
+    _where_writable(name, path, path, probe)
     return path
 
 
-def check_png_path(path, option: str = "plot") -> Path:
+def check_png_path(path, option: str = "plot", *, probe: bool = True) -> Path:
     """A .png file a command will write (see ``check_output_file``)."""
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise InputError(f"{option} must be a path ending in .png, got {str(path)!r}")
-    return check_output_file(option, path)
+    return check_output_file(option, path, probe=probe)
+
+
+def machine_memory() -> int | None:
+    """This machine's physical memory in bytes; None where it cannot be read (no
+    ``sysconf``, as on Windows): counts are then not checked against it."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _size_text(n_bytes: float) -> str:
+    if math.isinf(n_bytes):
+        return "more than 1e308 bytes"
+    for unit, scale in (("PiB", 2**50), ("TiB", 2**40), ("GiB", 2**30)):
+        if n_bytes >= scale or unit == "GiB":
+            value = n_bytes / scale
+            return f"{value:.3g} {unit}" if value < 1e6 else f"{value:.2e} {unit}"
+    raise AssertionError  # unreachable: GiB is the last unit
+
+
+def check_fits(
+    name: str, count: int, bytes_each: float, what: str, *, advice: str | None = None
+) -> int:
+    """A count that sizes memory (seeds, curve points, simulated buffers, ...): ``count``
+    items of about ``bytes_each`` bytes must fit in this machine's memory. Checked before
+    anything is allocated, as ``ExperimentConfig.check_memory`` checks the replay buffers:
+    an absurd count is an ``InputError`` naming it and the largest that fits, not a
+    ``MemoryError`` (or a machine swapping) later.
+
+    Args:
+      name: the parameter, as the message names it (e.g. ``seeds``).
+      count: its value (an integer, already checked to be one).
+      bytes_each: memory that one unit of it takes, about (an upper estimate).
+      what: what the memory is for, e.g. "the seed list".
+      advice: what to do instead (default: give ``name`` at most the count that fits).
+
+    Returns:
+      ``count``.
+    """
+    ram = machine_memory()
+    try:
+        need = float(count) * bytes_each
+    except OverflowError:  # a count of hundreds of digits
+        need = math.inf
+    if ram is not None and need > ram:
+        advice = advice or f"give {name} <= {int(ram // bytes_each)}"
+        raise InputError(
+            f"{name} {count} needs {_size_text(need)} for {what}, more than this machine's "
+            f"{ram / 2**30:.1f} GiB; {advice}"
+        )
+    return count

@@ -247,18 +247,69 @@ class CheckpointDir:
         shutil.rmtree(self.path, ignore_errors=True)
 
 
-def check_root(root: str | os.PathLike) -> str:
+def check_root(root: str | os.PathLike, name: str = "checkpoint root") -> str:
     """A checkpoint root as jobs on any node receive it (a local path made absolute, since
-    a worker's folder is not the driver's); ValueError if it cannot hold checkpoints."""
+    a worker's folder is not the driver's); InputError if it cannot hold checkpoints.
+
+    Args:
+      root: a folder, or a URI of a filesystem pyarrow or fsspec knows.
+      name: what the message calls it, e.g. ``--checkpoint-root``.
+
+    Returns:
+      The root: the URI as given, or the folder's absolute path.
+    """
+    if not str(root).strip():  # Path("") is the current folder: never meant
+        raise InputError(
+            f"{name} must be a folder or a URI (s3://..., file:///...), got {str(root)!r}; "
+            "give '.' for the current folder"
+        )
     if is_uri(root):
         filesystem(str(root))  # an unknown scheme, or one whose library is missing
         return str(root)
     path = Path(root).expanduser().absolute()
     if path.exists() and not path.is_dir():
-        raise InputError(f"checkpoint root {str(root)!r} exists and is not a folder")
+        raise InputError(f"{name} {str(root)!r} exists and is not a folder")
     parent = path
     while not parent.exists():
         parent = parent.parent
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError(f"checkpoint root {str(root)!r}: cannot write in {parent}")
+        raise InputError(f"{name} {str(root)!r}: cannot write in {parent}")
     return str(path)
+
+
+def probe_root(root: str, name: str = "checkpoint root") -> None:
+    """Write and delete a small file under a checkpoint root, so that a root that cannot
+    hold checkpoints (``file:///proc/x``, a bucket without write access) is refused before
+    any job runs, not at a job's first checkpoint. The folders it makes to do so are
+    removed again.
+
+    Args:
+      root: a root as ``check_root`` returns it (a URI, or an absolute folder).
+      name: what the message calls it, e.g. ``--checkpoint-root``.
+    """
+    from biris._checks import probe_writable
+
+    if not is_uri(root):
+        probe_writable(name, root)
+        return
+    import pyarrow
+    import pyarrow.fs as pafs
+
+    fs, path = filesystem(root)
+    path = path.rstrip("/")
+    probe = f"{path}/.biris-probe-{uuid.uuid4().hex}"
+    made = None  # the topmost folder the probe makes, removed after it
+    try:
+        top = path
+        while top and fs.get_file_info(top).type == pafs.FileType.NotFound:
+            made, top = top, top.rpartition("/")[0]
+        fs.create_dir(path, recursive=True)
+        with fs.open_output_stream(probe) as f:
+            f.write(b"biris")
+        fs.delete_file(probe)
+    except (OSError, pyarrow.ArrowException) as err:
+        raise InputError(f"{name} {root!r} cannot be written ({err})") from None
+    finally:
+        if made is not None:
+            with contextlib.suppress(OSError, pyarrow.ArrowException):
+                fs.delete_dir(made)

@@ -16,14 +16,19 @@ BIRIS is on when ``biris_alpha > 0``. ``DEFAULT_BIRIS_ALPHA = 0.05`` is what
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from biris._checks import F32_MAX, MAX_LR, check_int, check_real
+from biris._checks import F32_MAX, MAX_LR, check_fits, check_int, check_real, machine_memory
 from biris.errors import InputError
 
 DEFAULT_BIRIS_ALPHA = 0.05
+ENV_BYTES = 2 * 2**20
+"""Memory of one simulated task (a MuJoCo model and its data), about: a run keeps one per
+seed for training and ``eval_episodes`` per seed for the test episodes."""
+EVAL_BYTES = 200
+"""Memory of one evaluation of one seed, about: its step and six curve values (numpy
+rows and Python lists)."""
 BirisSpace = Literal["action", "pre-tanh"]
 """Where SAC+BIRIS clips its densities (``ExperimentConfig.biris_space``)."""
 BIRIS_SPACES = get_args(BirisSpace)
@@ -253,6 +258,7 @@ class ExperimentConfig:
                 f"batch_size must be <= the transitions stored when learning starts "
                 f"(min(warmup, buffer_size, steps) = {filled}), got {c.batch_size}"
             )
+        _check_counts(c)
         return c
 
     def replay_bytes(self, obs_dim: int, act_dim: int) -> int:
@@ -264,12 +270,23 @@ class ExperimentConfig:
             total += 2 * 2 * (1 << max(0, (self.buffer_size - 1).bit_length())) * 8
         return self.seeds * total
 
+    def network_bytes(self, obs_dim: int, act_dim: int) -> int:
+        """Memory of the networks of every seed, about: actor and two critics, each with its
+        target copy and Adam's two moments, float32 (the actor's two heads counted)."""
+
+        def weights(sizes):
+            return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+        hidden = [int(h) for h in self.hidden]
+        actor = weights([obs_dim, *hidden, 2 * act_dim])
+        critic = weights([obs_dim + act_dim, *hidden, 1])
+        return self.seeds * 4 * 4 * (actor + 2 * critic)
+
     def check_memory(self, obs_dim: int, act_dim: int) -> None:
-        """Refuse replay buffers larger than this machine's memory, before any work (they
-        are allocated in one piece at the start)."""
-        try:
-            ram = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (AttributeError, ValueError, OSError):  # no sysconf (Windows): not checked
+        """Refuse replay buffers or networks larger than this machine's memory, before any
+        work (they are allocated in one piece at the start)."""
+        ram = machine_memory()
+        if ram is None:  # no sysconf (Windows): not checked
             return
         need = self.replay_bytes(obs_dim, act_dim)
         if need > ram:
@@ -280,6 +297,36 @@ class ExperimentConfig:
                 f"{obs_dim} + {obs_dim} + {act_dim} + 3 float32), more than this machine's "
                 f"{ram / 2**30:.1f} GiB; give a buffer_size <= {fits}"
             )
+        need = self.network_bytes(obs_dim, act_dim)
+        if need > ram:
+            raise InputError(
+                f"hidden {tuple(self.hidden)} needs {need / 2**30:.3g} GiB for the networks "
+                f"({self.seeds} seed(s) x actor and two critics, with their targets and "
+                f"Adam's moments, float32), more than this machine's {ram / 2**30:.1f} GiB; "
+                "give narrower or fewer hidden layers"
+            )
+
+
+def _check_counts(c: ExperimentConfig) -> None:
+    """The counts of a (checked) config that size memory before the replay buffers are
+    made: the simulated tasks (one per seed, and ``eval_episodes`` more per seed for the
+    test episodes) and the evaluation curves (``steps / eval_every`` rows per seed)."""
+    check_fits(
+        f"seeds {c.seeds} x (1 + eval_episodes {c.eval_episodes}) =",
+        c.seeds * (1 + c.eval_episodes),
+        ENV_BYTES,
+        "the simulated tasks (one per seed to train in, eval_episodes per seed to test in)",
+        advice="lower seeds or eval_episodes",
+    )
+    evaluations = c.steps // c.eval_every + 1
+    check_fits(
+        "steps",
+        c.steps,
+        EVAL_BYTES * c.seeds / c.eval_every,
+        f"the evaluation curves ({evaluations} evaluations of {c.seeds} seed(s), one every "
+        f"eval_every = {c.eval_every} steps)",
+        advice="lower steps or raise eval_every",
+    )
 
 
 def make_config(algo: str, replay: str = "uniform", biris_alpha: float = 0.0, **fields):

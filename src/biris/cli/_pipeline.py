@@ -3,7 +3,8 @@ the command's shipped sweep (``biris/sweeps/*.toml``, its flags applied), run in
 then that sweep's section of the report (Markdown, HTML, figures, CSV).
 
 Every check happens before any work: the sweep is expanded (every job's parameters
-checked by its kind) and the output folder tested before a job starts. Without
+checked by its kind), then the command's outputs (``--out``, ``--store``) pass the
+preflight (``biris.cli._preflight``) before a job starts. Without
 ``--store`` the jobs run into a temporary store; with one, finished jobs are skipped,
 so the same command resumes.
 """
@@ -17,7 +18,7 @@ from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
-from biris._checks import check_output_dir, check_output_file
+from biris.cli._preflight import OutputPath, preflight
 from biris.errors import InputError
 from biris.experiments.sweep import Sweep, expand, load_spec
 
@@ -87,6 +88,7 @@ def write_rows_csv(rows: list[dict], path: Path) -> Path:
 def run_and_report(
     sweep: Sweep,
     *,
+    outputs: list[OutputPath],
     store: Path | None,
     out: Path,
     workers: int | None = None,
@@ -94,14 +96,13 @@ def run_and_report(
     command: str | None = None,
 ) -> tuple[str, dict, list[Path]]:
     """Run ``sweep`` into ``store`` (a temporary one if None), then write its report into
-    ``out``. Returns (the report's Markdown, the sweep's summary, the files written)."""
+    ``out``, once the command's ``outputs`` (those two) pass the preflight. Returns (the
+    report's Markdown, the sweep's summary, the files written)."""
     from biris.experiments.runner import run_sweep
     from biris.experiments.store import Store
     from biris.report import build_report
 
-    check_output_dir("--out", out)  # every output checked before any work
-    if store is not None:
-        check_output_file("--store", store)
+    preflight(outputs)  # every output checked before any work
     with tempfile.TemporaryDirectory(prefix="biris-") as tmp:
         path = Path(tmp) / "store.db" if store is None else store
         with Store(path) as st:

@@ -12,6 +12,7 @@ import tyro
 from biris._checks import check_output_dir, check_output_file
 from biris._format import Output, markdown_table
 from biris.cli._pipeline import shipped_sweep_path
+from biris.cli._preflight import OutputPath, preflight
 from biris.errors import InputError
 
 DEFAULT_STORE = Path("out/biris.db")
@@ -99,7 +100,13 @@ class SweepCommand:
                 gpus_per_job=run["gpus_per_job"],
             )
         run = _run_settings(self, sweep)  # checked before the store is opened
-        check_output_file("--store", self.store)  # the store opens (or is made) after the checks
+        root = "--checkpoint-root" if self.checkpoint_root is not None else "checkpoint_root"
+        preflight(  # the store opens (or is made) after the checks
+            [
+                OutputPath("--store", self.store, "store"),
+                OutputPath(root, run["checkpoint_root"], "checkpoint-root"),
+            ]
+        )
         with Store(self.store) as st:
             outcome = run_sweep(
                 sweep,
@@ -126,8 +133,9 @@ def _run_settings(cmd: SweepCommand, sweep) -> dict:
     if cmd.backend != "ray" and (cmd.cpus_per_job is not None or cmd.gpus_per_job is not None):
         raise InputError("--cpus-per-job and --gpus-per-job are for --backend ray")
     root = cmd.checkpoint_root if cmd.checkpoint_root is not None else sweep.checkpoint_root
+    name = "--checkpoint-root" if cmd.checkpoint_root is not None else "checkpoint_root"
     return {
-        "checkpoint_root": None if root is None else check_root(root),
+        "checkpoint_root": None if root is None else check_root(root, name),
         "cpus_per_job": check_resource("cpus_per_job", cmd.cpus_per_job),
         "gpus_per_job": check_resource("gpus_per_job", cmd.gpus_per_job),
     }

@@ -11,9 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from biris._checks import check_int
+from biris._checks import check_fits, check_int
 from biris.cli._pipeline import run_and_report, shipped_spec, sweep_of, write_rows_csv
+from biris.cli._preflight import OutputPath
 from biris.errors import InputError
+from biris.experiments.sweep import JOB_BYTES
 
 QUICK_TASKS = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
 QUICK = {"tasks": QUICK_TASKS, "sizes": (30,), "seeds": 20}
@@ -29,10 +31,15 @@ class _Run:
     progress: bool = True
     """Show the progress line on stderr."""
 
+    def outputs(self) -> list[OutputPath]:
+        """What the command writes: the report folder (each command's --out) and the store."""
+        return [OutputPath("--out", self.out, "folder"), OutputPath("--store", self.store, "store")]
+
 
 def _seeds(first: int, n: int, minimum: int = 1) -> list[int]:
     first = check_int("first_seed", first, minimum=0)
-    return list(range(first, first + check_int("seeds", n, minimum=minimum)))
+    n = check_fits("seeds", check_int("seeds", n, minimum=minimum), JOB_BYTES, "their jobs")
+    return list(range(first, first + n))
 
 
 def _group(spec: dict, seeds: list[int]) -> int:
@@ -44,7 +51,12 @@ def _finish(spec: dict, source: str, out: Path, run: _Run, csv_name: str, rows_o
     shipped = shipped_spec(spec["name"].removesuffix("-quick").replace("-", "_"))
     sweep = sweep_of(spec, source, shipped)  # every job checked before any work
     text, data, written = run_and_report(
-        sweep, store=run.store, out=out, progress=run.progress, command=source
+        sweep,
+        outputs=run.outputs(),
+        store=run.store,
+        out=out,
+        progress=run.progress,
+        command=source,
     )
     rows = rows_of(data)
     if rows:

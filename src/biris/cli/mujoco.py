@@ -16,12 +16,13 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import tyro
 
-from biris._checks import check_int, check_output_dir, check_output_file
+from biris._checks import check_int
 from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, BirisSpace, ExperimentConfig
 from biris.agents.result import diverged_text
 from biris.cli._pipeline import run_and_report, shipped_spec, sweep_of, write_rows_csv
+from biris.cli._preflight import OutputPath, preflight
 from biris.published import PAPER_TABLE2_TASKS
 
 if TYPE_CHECKING:
@@ -104,19 +105,19 @@ class Train:
     log_every: int = 1000
     """With --tensorboard: write the training scalars every this many steps."""
 
+    def outputs(self) -> list[OutputPath]:
+        """What the run writes (with --resume, --checkpoint-dir is read, then written)."""
+        return [
+            OutputPath("--save-policy", self.save_policy),
+            OutputPath("--store", self.store, "store"),
+            OutputPath("--checkpoint-dir", self.checkpoint_dir, "folder"),
+            OutputPath("--tensorboard", self.tensorboard, "folder"),
+        ]
+
     def run(self) -> str | Output:
         check_int("log_every", self.log_every, minimum=1)
-        # every output checked before hours of training
-        for name, path in (("--save-policy", self.save_policy), ("--store", self.store)):
-            if path is not None:
-                check_output_file(name, path)
-        for name, path in (
-            ("--checkpoint-dir", self.checkpoint_dir),
-            ("--tensorboard", self.tensorboard),
-        ):
-            if path is not None and not (name == "--checkpoint-dir" and self.resume):
-                check_output_dir(name, path)
         cfg = self.config if self.resume else self.config.validate()
+        preflight(self.outputs())  # every output checked before hours of training
         if not self.resume and cfg.steps <= cfg.warmup:
             print(
                 f"biris: warning: --steps {cfg.steps} does not exceed the warm-up of "
@@ -184,6 +185,9 @@ class Evaluate:
     seed: int = 0
     """Seed of the episodes' starts."""
 
+    def outputs(self) -> list[OutputPath]:
+        return []  # it only reads
+
     def run(self) -> str:
         from biris.agents.saved_policy import evaluate_policy, load_policy
 
@@ -244,10 +248,15 @@ class Budget:
         spec.setdefault("fixed", {}).update(fixed)
         return spec
 
+    def outputs(self, out: Path) -> list[OutputPath]:
+        """What a grid command writes: its report folder ``out`` and the store."""
+        return [OutputPath("--out", out, "folder"), OutputPath("--store", self.store, "store")]
+
     def finish(self, spec: dict, shipped: str, source: str, out: Path, csv_rows) -> str:
         sweep = sweep_of(spec, source, shipped_spec(shipped))  # every job checked first
         text, data, written = run_and_report(
             sweep,
+            outputs=self.outputs(out),
             store=self.store,
             out=out,
             workers=self.workers,
@@ -288,6 +297,9 @@ class Table2:
     out: Path = Path("out/table2")
     """Output folder: report.md, report.html, summary.json, table2.csv, figures/."""
 
+    def outputs(self) -> list[OutputPath]:
+        return self.budget.outputs(self.out)
+
     def run(self) -> str:
         spec = self.budget.apply(shipped_spec("table2"))
         spec["grid"]["env"] = list(self.envs)
@@ -314,6 +326,9 @@ class AblateClip:
     """Clip the densities of the action (the paper's formula) or of u = atanh(a)."""
     out: Path = Path("out/ablate_clip")
     """Output folder: report.md, report.html, summary.json, ablate-clip.csv, figures/."""
+
+    def outputs(self) -> list[OutputPath]:
+        return self.budget.outputs(self.out)
 
     def run(self) -> str:
         spec = self.budget.apply(shipped_spec("ablate_clip"))
@@ -343,6 +358,9 @@ class AblateAlpha:
     out: Path = Path("out/ablate_alpha")
     """Output folder: report.md, report.html, summary.json, ablate-alpha.csv, figures/."""
 
+    def outputs(self) -> list[OutputPath]:
+        return self.budget.outputs(self.out)
+
     def run(self) -> str:
         spec = self.budget.apply(shipped_spec("ablate_alpha"))
         spec["grid"]["biris_alpha"] = list(self.alphas)
@@ -369,6 +387,9 @@ class Ablate:
     """The MuJoCo ablations of Appendix D (clip of SAC+BIRIS, alpha of TD3+BIRIS)."""
 
     which: tyro.conf.OmitArgPrefixes[AblateCommand]
+
+    def outputs(self) -> list[OutputPath]:
+        return self.which.outputs()
 
     def run(self) -> str:
         return self.which.run()

@@ -8,10 +8,12 @@ from typing import Annotated
 
 import tyro
 
+from biris._checks import check_fits, check_int
 from biris._format import markdown_table
+from biris.cli._preflight import OutputPath, preflight
 from biris.errors import InputError
 from biris.theory.bounds import finite_class_bound, theorem4_bound
-from biris.theory.stability import DEFAULT_M_VALUES, check_png_path, plot_stability, stability
+from biris.theory.stability import DEFAULT_M_VALUES, plot_stability, stability
 
 # bandit and construction (scipy, JAX) are imported where they run: parsing needs neither
 
@@ -91,6 +93,9 @@ class Theorem3Command:
         from biris.theory.construction import simulate_theorem3, theorem3_environment
 
         env = theorem3_environment(self.n, self.M, self.eps)
+        # the simulation holds (buffers, n) arrays and an (n, n) comparison per buffer
+        buffers = check_int("buffers", self.buffers, minimum=2)
+        check_fits("buffers", buffers, 48 * env.n + 9 * env.n**2, f"buffers of n = {env.n}")
         sim = simulate_theorem3(env, n_buffers=self.buffers, seed=self.seed)
         rows = [
             {
@@ -138,6 +143,8 @@ class ExampleCommand:
     def run(self) -> str:
         from biris.theory.construction import appendix_e_example
 
+        for m in self.buffer_sizes:  # a buffer: its actions, their set and their densities
+            check_fits("buffer size", check_int("buffer size", m, minimum=1), 200, "its buffer")
         rows = appendix_e_example(self.buffer_sizes, seed=self.seed)
         table = [
             {"m": r.m, "J(O(B))": r.j, "J_hat(O(B))": r.j_hat, "reuse error": r.reuse_error}
@@ -167,8 +174,12 @@ class StabilityCommand:
     plot: Path = Path("out/stability.png")
     """PNG written with reuse bias and beta_emp against M (its folder is created)."""
 
+    def outputs(self) -> list[OutputPath]:
+        return [OutputPath("--plot", self.plot, "png")]
+
     def run(self) -> str:
-        plot = check_png_path(self.plot)
+        preflight(self.outputs())
+        plot = self.plot
         r = stability(
             m=self.m,
             arm_means=self.arm_means,

@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from biris._checks import check_int, check_real
+from biris._checks import check_fits, check_int, check_real
 from biris.agents.result import EVAL_FIELDS
 from biris.errors import InputError
-from biris.gridworld.cell import check_cell, paper_methods, sweep_methods
+from biris.gridworld.cell import check_cell, paper_methods, sweep_methods, task_mdp
 
 Progress = Callable[[float, str], None]  # (fraction done, message)
 
@@ -178,6 +178,7 @@ class Table1Kind(Kind):
             checkpoints=p.checkpoints,
             layout_seed=p.layout_seed,
         )
+        _check_buffer_memory(p)
         return d
 
     def label(self, params: dict) -> str:
@@ -226,6 +227,15 @@ class Table1Kind(Kind):
                         v = arr[k] if arr.ndim == 1 else arr[i, k]
                         out.metrics.append((variant, seed, name, float(v)))
         return out
+
+
+def _check_buffer_memory(p: Table1Params) -> None:
+    """A buffer of ``m`` trajectories of one seed must fit in memory: sampled, each is the
+    uniform draws of its steps (float32) and its state-action visit counts (float32, one
+    per state-action pair), with room for the copies the gradient steps make."""
+    mdp = task_mdp(p.task, p.layout_seed)
+    per_trajectory = 2 * (12 * (mdp.max_steps + 1) + 8 * (mdp.n_states * mdp.n_actions + 1))
+    check_fits("m", p.m, per_trajectory, f"the buffer of one seed on {p.task}")
 
 
 # ---- mujoco ------------------------------------------------------------------------
@@ -344,6 +354,11 @@ class SyntheticParams:
     """Raise an error instead of returning (to see a failed job recorded)."""
 
 
+ROW_BYTES = 300
+"""Memory of one metric or curve row of a job's result, about: its tuple in the worker, the
+pickled copy the runner receives and the store's insert."""
+
+
 class SyntheticKind(Kind):
     name = "synthetic"
     version = "1"
@@ -352,8 +367,13 @@ class SyntheticKind(Kind):
     def normalise(self, params: dict) -> dict:
         p = SyntheticParams(**params)
         check_real("mean", p.mean)
-        check_int("n_metrics", p.n_metrics, minimum=0)
-        check_int("curve_points", p.curve_points, minimum=0)
+        for name in ("n_metrics", "curve_points"):  # rows of a seed, held until the job ends
+            check_fits(
+                name,
+                check_int(name, getattr(p, name), minimum=0),
+                ROW_BYTES,
+                "the rows of one seed",
+            )
         check_real("sleep_s", p.sleep_s, low=0.0)
         if not isinstance(p.fail, bool):
             raise InputError(f"fail must be true or false, got {p.fail!r}")

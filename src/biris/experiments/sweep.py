@@ -37,7 +37,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from biris._checks import check_real
+from biris._checks import check_fits, check_real
 from biris.errors import InputError
 from biris.experiments.kinds import Kind, get_kind
 
@@ -189,12 +189,18 @@ def load_spec(path: str | Path) -> dict:
         raise InputError(f"{path}: malformed TOML: {msg}") from None
 
 
+JOB_BYTES = 2000
+"""Memory of one job while a sweep is expanded and run, about: its parameters, seeds and
+id, its store row and the runner's bookkeeping. Every seed is in some job."""
+
+
 def _seed_list(value) -> list[int]:
     if isinstance(value, bool):
         raise InputError(f"seeds must be a count or a list of seeds, got {value!r}")
     if isinstance(value, int):
         if value < 1:
             raise InputError(f"seeds must be >= 1, got {value}")
+        check_fits("seeds", value, JOB_BYTES, "the jobs of the seeds")  # before the list
         return list(range(value))
     if (
         isinstance(value, list)
@@ -247,6 +253,7 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
                 raise _unknown(
                     f"parameter of kind {kind_name!r} in {source} ({where}):", key, allowed
                 )
+    _check_job_count(len(seeds), group, grid, variants)  # before the grid is walked
     groups = [tuple(seeds[i : i + group]) for i in range(0, len(seeds), group)]
     for g in groups:
         kind.check_seeds(g)
@@ -275,6 +282,19 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
         tuple(jobs),
         stored,
         **_run_settings(spec, source),
+    )
+
+
+def _check_job_count(n_seeds: int, group: int, grid: dict, variants: list) -> None:
+    """The jobs of a sweep (seed groups x grid points x variants) must fit in memory."""
+    cells = math.prod(len(values) for values in grid.values()) * len(variants)
+    jobs = -(-n_seeds // group) * cells
+    check_fits(
+        "the number of jobs",
+        jobs,
+        JOB_BYTES,
+        f"the sweep ({-(-n_seeds // group)} seed groups x {cells} grid points and variants)",
+        advice="give fewer seeds, grid values or variants, or a larger seed_group",
     )
 
 
