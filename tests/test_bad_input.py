@@ -628,27 +628,21 @@ def test_enough_bad_inputs_are_tried():
     assert len(CASES) >= 40 and len({c[0] for c in CASES}) == len(CASES)
 
 
-# ---- tyro's own argument errors: status 2, its message (a framed block), no traceback --
+# ---- tyro's own argument errors: the same one line, exit status 2 --------------------
 
 
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["export", "s.db", "--format", "xml"], "xml"),
-        (["train", "--algo", "ppo"], "ppo"),
-        (["table1", "--seeds", "many"], "many"),
-        (["sweep"], "file"),
+        (["export", "s.db", "--format", "xml"], "--format must be one of csv, parquet, got 'xml'"),
+        (["train", "--algo", "ppo"], "--algo must be one of sac, td3, got 'ppo'"),
+        (["table1", "--seeds", "many"], "--seeds takes an integer or None, got 'many'"),
+        (["sweep"], "biris sweep needs FILE; see biris sweep --help"),
     ],
     ids=["choice", "literal", "integer", "missing-positional"],
 )
 def test_unparsable_arguments_exit_2_without_traceback(argv, match, scene, capsys):
-    before = listing(scene.tmp)
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert match in err and "Traceback" not in err
-    assert listing(scene.tmp) == before
+    assert_refused(lambda s: argv, match, scene, capsys)
 
 
 # ---- the exit status and the absence of a traceback, through a real process ----------
@@ -1127,6 +1121,63 @@ PREFLIGHT_CASES = [
     ),
 ]
 
+# tyro's parse errors: each class, each command at least once
+PARSE_CASES = [
+    ("parse-no-command", [], "biris needs a command, one of: table1, tradeoff"),
+    ("parse-unknown-command", ["trian"], "unknown command 'trian' (did you mean 'train'?)"),
+    (
+        "parse-unknown-option",
+        ["train", "--stpes", "3"],
+        "biris train has no option --stpes (did you mean --steps?)",
+    ),
+    ("parse-bad-integer", ["train", "--steps", "1e3"], "--steps takes an integer, got '1e3'"),
+    ("parse-missing-value", ["train", "--steps"], "--steps needs a value: an integer"),
+    ("parse-flag-given-a-value", ["train", "--no-progress=3"], "--no-progress takes no value"),
+    ("parse-evaluate-missing-file", ["evaluate"], "biris evaluate needs FILE"),
+    ("parse-evaluate-bad-episodes", ["evaluate", "p", "--episodes", "x"], "--episodes takes an"),
+    ("parse-table1-choice", ["table1", "--init", "jax"], "--init must be one of torch, flax"),
+    (
+        "parse-table1-bad-size",
+        ["table1", "--sizes", "a"],
+        "--sizes takes integers or None, got 'a'",
+    ),
+    ("parse-tradeoff-bad-float", ["tradeoff", "--alphas", "x"], "--alphas takes numbers"),
+    ("parse-grad-steps-bad-list", ["grad-steps", "--checkpoints", "1.5"], "--checkpoints takes"),
+    ("parse-theory-missing-command", ["theory"], "biris theory needs a command, one of: theorem1"),
+    (
+        "parse-theory-unknown-command",
+        ["theory", "stabilty"],
+        "unknown command 'stabilty' of biris theory (did you mean 'stability'?)",
+    ),
+    ("parse-theory-option-first", ["theory", "--m", "3"], "give one of theorem1, theorem2"),
+    ("parse-theorem1", ["theory", "theorem1", "--arm-means", "a"], "--arm-means takes numbers"),
+    ("parse-theorem2", ["theory", "theorem2", "--m", "many"], "--m takes an integer, got 'many'"),
+    ("parse-theorem3", ["theory", "theorem3", "--eps", "small"], "--eps takes a number"),
+    ("parse-example", ["theory", "example", "--seed", "x"], "--seed takes an integer"),
+    ("parse-stability", ["theory", "stability", "--M", "x"], "--M takes numbers, got 'x'"),
+    ("parse-bound-missing-options", ["bound", "--m", "3"], "biris bound needs --eps1, --eps2"),
+    ("parse-bound-bad-float", ["bound", "--m", "3", "--eps1", "x", "--eps2", "1"], "--eps1 takes"),
+    ("parse-table2-choice", ["table2", "--biris-space", "x"], "--biris-space must be one of"),
+    (
+        "parse-ablate-missing-command",
+        ["ablate"],
+        "biris ablate needs a command, one of: clip, alpha",
+    ),
+    ("parse-ablate-unknown", ["ablate", "clips"], "(did you mean 'clip'?)"),
+    ("parse-ablate-clip", ["ablate", "clip", "--betas", "z"], "--betas takes numbers, got 'z'"),
+    ("parse-ablate-alpha", ["ablate", "alpha", "--env"], "--env needs a value: a string"),
+    ("parse-sweep-missing-file", ["sweep"], "biris sweep needs FILE; see biris sweep --help"),
+    (
+        "parse-sweep-choice",
+        ["sweep", "x", "--backend", "spark"],
+        "--backend must be one of local, ray",
+    ),
+    ("parse-status-extra", ["status", "a", "b"], "biris status takes no argument 'b' here"),
+    ("parse-export-choice", ["export", "s.db", "--format", "xml"], "--format must be one of csv"),
+    ("parse-import-missing-source", ["import"], "biris import needs SOURCE"),
+    ("parse-report-bad-reps", ["report", "x", "--reps", "many"], "--reps takes an integer"),
+]
+
 
 @pytest.mark.parametrize(
     ("argv", "match"),
@@ -1137,8 +1188,24 @@ def test_outputs_and_counts_are_refused_before_any_work(argv, match, scene, caps
     assert_refused(argv, match, scene, capsys)
 
 
+@pytest.mark.parametrize(
+    ("argv", "match"), [c[1:] for c in PARSE_CASES], ids=[c[0] for c in PARSE_CASES]
+)
+def test_parse_errors_are_one_line(argv, match, scene, capsys):
+    assert_refused(lambda s: argv, match, scene, capsys)
+
+
+def test_a_parse_error_suggests_only_the_commands_own_options(scene, capsys):
+    """`--out` is an option of other commands, not of status: tyro's box suggested it."""
+    assert_refused(
+        lambda s: ["status", "--outt"], "biris status has no option --outt;", scene, capsys
+    )
+    assert main(["status", "--outt"]) == 2
+    assert "did you mean" not in capsys.readouterr().err
+
+
 def test_enough_preflight_bound_and_parse_cases():
-    ids = [c[0] for c in PREFLIGHT_CASES]
+    ids = [c[0] for c in PREFLIGHT_CASES + PARSE_CASES]
     assert len(ids) >= 35 and len(set(ids)) == len(ids)
     assert not set(ids) & {c[0] for c in CASES}
 
@@ -1155,6 +1222,14 @@ def test_preflight_through_a_real_process(case_id, scene):
     assert proc.returncode == 2, proc.stderr
     assert match in _one_clean_line(proc.stderr) and proc.stdout == ""
     assert listing(scene.tmp) == before
+
+
+@pytest.mark.parametrize("case_id", ["parse-unknown-option", "parse-theory-missing-command"])
+def test_parse_errors_through_a_real_process(case_id, scene):
+    argv, match = next((c[1], c[2]) for c in PARSE_CASES if c[0] == case_id)
+    proc = _cli(argv, scene.tmp)
+    assert proc.returncode == 2, proc.stderr
+    assert match in _one_clean_line(proc.stderr) and proc.stdout == ""
 
 
 def test_help_is_still_the_full_help(capsys):

@@ -174,9 +174,9 @@ def test_ablate_clip_in_pre_tanh_space(capsys, tmp_path):
     ]
     assert main(argv) == 0
     assert "sac+biris (pre-tanh)" in capsys.readouterr().out
-    with pytest.raises(SystemExit) as exit_:  # a choice tyro checks while parsing
-        main([*argv[:4], "--biris-space", "latent", *argv[6:]])
-    assert exit_.value.code == 2 and "pre-tanh" in capsys.readouterr().err
+    # a choice tyro checks while parsing: one line naming the choices
+    assert main([*argv[:4], "--biris-space", "latent", *argv[6:]]) == 2
+    assert "--biris-space must be one of action, pre-tanh, got 'latent'" in capsys.readouterr().err
 
 
 def test_a_diverged_run_is_printed_recorded_and_exits_1(capsys, tmp_path):
