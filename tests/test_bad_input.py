@@ -1119,6 +1119,14 @@ PREFLIGHT_CASES = [
         lambda s: ["theory", "example", "--buffer-sizes", "10", HUGE],
         f"buffer size {HUGE} needs",
     ),
+    # a list option given no value: named, not the grid axis it fills
+    ("table1-no-tasks", lambda s: ["table1", "--tasks"], "--tasks needs at least one value"),
+    ("table1-no-sizes", lambda s: ["table1", "--sizes"], "--sizes needs at least one value"),
+    ("tradeoff-no-tasks", lambda s: ["tradeoff", "--tasks"], "--tasks needs at least one value"),
+    ("grad-steps-no-checkpoints", lambda s: ["grad-steps", "--checkpoints"], "--checkpoints needs"),
+    ("table2-no-envs", lambda s: ["table2", "--envs"], "--envs needs at least one value"),
+    ("ablate-clip-no-betas", lambda s: ["ablate", "clip", "--betas"], "--betas needs at least"),
+    ("ablate-alpha-no-alphas", lambda s: ["ablate", "alpha", "--alphas"], "--alphas needs"),
 ]
 
 # tyro's parse errors: each class, each command at least once

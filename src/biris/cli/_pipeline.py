@@ -28,6 +28,14 @@ class CommandFailed(Exception):
     message says what, and the command exits with status 1."""
 
 
+def listed(option: str, values) -> list:
+    """The values of a list option that sets a grid axis (``--tasks``, ``--envs``, ...):
+    at least one, or the option is named (not the grid axis it fills)."""
+    if not values:
+        raise InputError(f"{option} needs at least one value, got none")
+    return list(values)
+
+
 def shipped_sweep_path(name: str) -> Path:
     """The file of a sweep shipped with biris (``name``: e.g. "table1", "reduced/x")."""
     path = Path(str(resources.files("biris") / "sweeps" / f"{name}.toml"))

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 from biris._checks import check_fits, check_int
-from biris.cli._pipeline import run_and_report, shipped_spec, sweep_of, write_rows_csv
+from biris.cli._pipeline import listed, run_and_report, shipped_spec, sweep_of, write_rows_csv
 from biris.cli._preflight import OutputPath
 from biris.errors import InputError
 from biris.experiments.sweep import JOB_BYTES
@@ -112,9 +112,9 @@ class Table1Command(_Run):
         if self.quick:
             spec["name"] = "table1-quick"
         if pick["tasks"] is not None:
-            spec["grid"]["task"] = list(pick["tasks"])
+            spec["grid"]["task"] = listed("--tasks", pick["tasks"])
         if pick["sizes"] is not None:
-            spec["grid"]["m"] = list(pick["sizes"])
+            spec["grid"]["m"] = listed("--sizes", pick["sizes"])
         seeds = _seeds(self.first_seed, spec["seeds"] if pick["seeds"] is None else pick["seeds"])
         spec.update(seeds=seeds, seed_group=_group(spec, seeds))
         spec["fixed"].update(
@@ -170,7 +170,7 @@ class TradeoffCommand(_Run):
     def run(self) -> str:
         spec = shipped_spec("tradeoff")
         if self.tasks is not None:
-            spec["grid"]["task"] = list(self.tasks)
+            spec["grid"]["task"] = listed("--tasks", self.tasks)
         seeds = _seeds(self.first_seed, self.seeds, minimum=2)
         spec.update(seeds=seeds, seed_group=_group(spec, seeds))
         spec["fixed"].update(
@@ -222,12 +222,12 @@ class GradStepsCommand(_Run):
     def run(self) -> str:
         spec = shipped_spec("grad_steps")
         if self.tasks is not None:
-            spec["grid"]["task"] = list(self.tasks)
+            spec["grid"]["task"] = listed("--tasks", self.tasks)
         seeds = _seeds(self.first_seed, self.seeds, minimum=2)
         spec.update(seeds=seeds, seed_group=_group(spec, seeds))
         spec["fixed"].update(
             m=self.m,
-            checkpoints=sorted(set(self.checkpoints)),
+            checkpoints=sorted(set(listed("--checkpoints", self.checkpoints))),
             alpha=self.alpha,
             lr=self.lr,
             init=self.init,

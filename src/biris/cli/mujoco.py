@@ -21,7 +21,7 @@ from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, BirisSpace, ExperimentConfig
 from biris.agents.result import diverged_text
-from biris.cli._pipeline import run_and_report, shipped_spec, sweep_of, write_rows_csv
+from biris.cli._pipeline import listed, run_and_report, shipped_spec, sweep_of, write_rows_csv
 from biris.cli._preflight import OutputPath, preflight
 from biris.published import PAPER_TABLE2_TASKS
 
@@ -302,7 +302,7 @@ class Table2:
 
     def run(self) -> str:
         spec = self.budget.apply(shipped_spec("table2"))
-        spec["grid"]["env"] = list(self.envs)
+        spec["grid"]["env"] = listed("--envs", self.envs)
         for v in spec["variant"]:  # the +BIRIS rows take the alpha and SAC's space
             if v.get("biris_alpha", 0) > 0:
                 v["biris_alpha"] = self.biris_alpha
@@ -332,7 +332,7 @@ class AblateClip:
 
     def run(self) -> str:
         spec = self.budget.apply(shipped_spec("ablate_clip"))
-        spec["grid"]["biris_beta"] = list(self.betas)
+        spec["grid"]["biris_beta"] = listed("--betas", self.betas)
         spec["fixed"].update(env=self.env, biris_alpha=self.biris_alpha)
         if self.biris_space != "action":
             spec["fixed"]["biris_space"] = self.biris_space
@@ -363,7 +363,7 @@ class AblateAlpha:
 
     def run(self) -> str:
         spec = self.budget.apply(shipped_spec("ablate_alpha"))
-        spec["grid"]["biris_alpha"] = list(self.alphas)
+        spec["grid"]["biris_alpha"] = listed("--alphas", self.alphas)
         spec["fixed"].update(env=self.env)
         if self.biris_sigma != 1.0:
             spec["fixed"]["biris_sigma"] = self.biris_sigma
