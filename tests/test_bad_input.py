@@ -43,11 +43,18 @@ TINY_TRAIN = [
 
 
 def listing(root: Path) -> dict[str, tuple]:
-    """Every file and folder under ``root`` with its size and modification time."""
+    """Every file under ``root`` with its size and modification time, and every folder.
+
+    A folder's own time is left out: the preflight proves a folder writable by making and
+    removing an entry in it, which leaves nothing but that time changed.
+    """
     out = {}
     for path in sorted(root.rglob("*")):
         st = path.lstat()
-        out[str(path.relative_to(root))] = (path.is_dir(), st.st_size, st.st_mtime_ns)
+        is_dir = path.is_dir() and not path.is_symlink()
+        out[str(path.relative_to(root))] = (
+            (True,) if is_dir else (False, st.st_size, st.st_mtime_ns)
+        )
     return out
 
 
@@ -628,27 +635,21 @@ def test_enough_bad_inputs_are_tried():
     assert len(CASES) >= 40 and len({c[0] for c in CASES}) == len(CASES)
 
 
-# ---- tyro's own argument errors: status 2, its message (a framed block), no traceback --
+# ---- tyro's own argument errors: the same one line, exit status 2 --------------------
 
 
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["export", "s.db", "--format", "xml"], "xml"),
-        (["train", "--algo", "ppo"], "ppo"),
-        (["table1", "--seeds", "many"], "many"),
-        (["sweep"], "file"),
+        (["export", "s.db", "--format", "xml"], "--format must be one of csv, parquet, got 'xml'"),
+        (["train", "--algo", "ppo"], "--algo must be one of sac, td3, got 'ppo'"),
+        (["table1", "--seeds", "many"], "--seeds takes an integer or None, got 'many'"),
+        (["sweep"], "biris sweep needs FILE; see biris sweep --help"),
     ],
     ids=["choice", "literal", "integer", "missing-positional"],
 )
 def test_unparsable_arguments_exit_2_without_traceback(argv, match, scene, capsys):
-    before = listing(scene.tmp)
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert match in err and "Traceback" not in err
-    assert listing(scene.tmp) == before
+    assert_refused(lambda s: argv, match, scene, capsys)
 
 
 # ---- the exit status and the absence of a traceback, through a real process ----------
@@ -2109,3 +2110,446 @@ def test_the_library_raises_input_error_naming_the_argument(call, match, tmp_pat
 def test_enough_saved_file_and_api_cases_are_tried():
     ids = [c[0] for c in SAVED_FILE_CASES + API_CASES]
     assert len(SAVED_FILE_CASES) >= 12 and len(API_CASES) >= 25 and len(set(ids)) == len(ids)
+
+
+# ---- outputs checked before any work, bounds, parse errors ----------------------------
+
+
+PROC = "/proc/nope"  # a folder no process can make: refused by the preflight's probe
+NO_FOLDER = "no folder can be made in '/proc'"
+HUGE = "100000000000"  # a count no machine has the memory for
+TINY_BUDGET = ["--envs", "InvertedPendulum-v5", *TINY_TRAIN[2:]]
+ABLATE_BUDGET = ["--env", "InvertedPendulum-v5", *TINY_TRAIN[2:]]
+ROOT_SWEEP = 'name = "r"\nkind = "synthetic"\ncheckpoint_root = "file:///proc/x"\n'
+GRID_SWEEP = (  # 10^12 grid points: refused before the grid is walked
+    'name = "g"\nkind = "synthetic"\n[grid]\n'
+    + "".join(f"{k} = {list(range(1000))}\n" for k in ("mean", "n_metrics", "curve_points"))
+    + f"sleep_s = {[i / 10 for i in range(1000)]}\n"
+)
+EPISODES_SWEEP = (
+    'name = "e"\nkind = "mujoco"\n[fixed]\nenv = "InvertedPendulum-v5"\n'
+    "eval_episodes = 1_000_000_000\n"
+)
+
+
+def _table1(s, *extra):
+    return ["table1", "--quick", *extra, "--out", str(s.tmp / "o")]
+
+
+def _sweep(s, *extra):
+    return ["sweep", str(SMOKE), "--store", _new(s), *extra]
+
+
+# (id, argv built in the scene s, what the one line must say)
+PREFLIGHT_CASES = [
+    # train: each output, before any training
+    (
+        "train-policy-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--save-policy", f"{PROC}/x.msgpack"],
+        f"--save-policy: cannot write '{PROC}/x.msgpack': {NO_FOLDER}",
+    ),
+    (
+        "train-store-text-file",
+        lambda s: ["train", *TINY_TRAIN, "--store", str(s.file)],
+        "is not a biris store",
+    ),
+    (
+        "train-store-damaged",
+        lambda s: ["train", *TINY_TRAIN, "--store", _damaged(s)],
+        "is damaged",
+    ),
+    (
+        "train-store-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--store", f"{PROC}/s.db"],
+        f"--store: cannot write '{PROC}/s.db': {NO_FOLDER}",
+    ),
+    (
+        "train-store-under-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--store", str(s.file / "s.db")],
+        "is a file, not a folder",
+    ),
+    (
+        "train-checkpoint-dir-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--checkpoint-dir", f"{PROC}/ck"],
+        f"--checkpoint-dir: cannot write '{PROC}/ck': {NO_FOLDER}",
+    ),
+    (
+        "train-checkpoint-dir-under-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--checkpoint-dir", str(s.file / "ck")],
+        "is a file, not a folder",
+    ),
+    (
+        "train-tensorboard-in-proc",
+        lambda s: ["train", *TINY_TRAIN, "--tensorboard", f"{PROC}/tb"],
+        f"--tensorboard: cannot write '{PROC}/tb': {NO_FOLDER}",
+    ),
+    (
+        "train-tensorboard-under-a-file",
+        lambda s: ["train", *TINY_TRAIN, "--tensorboard", str(s.file / "tb")],
+        "is a file, not a folder",
+    ),
+    # the MiniGrid commands: --store and --out
+    (
+        "table1-store-text-file",
+        lambda s: _table1(s, "--store", str(s.file)),
+        "is not a biris store",
+    ),
+    ("table1-store-damaged", lambda s: _table1(s, "--store", _damaged(s)), "is damaged"),
+    (
+        "table1-out-in-proc",
+        lambda s: ["table1", "--quick", "--out", f"{PROC}/o"],
+        f"--out: cannot write '{PROC}/o': {NO_FOLDER}",
+    ),
+    (
+        "tradeoff-store-text-file",
+        lambda s: ["tradeoff", "--store", str(s.file), "--out", str(s.tmp / "o")],
+        "is not a biris store",
+    ),
+    ("tradeoff-out-in-proc", lambda s: ["tradeoff", "--out", f"{PROC}/o"], NO_FOLDER),
+    (
+        "grad-steps-store-damaged",
+        lambda s: ["grad-steps", "--store", _damaged(s), "--out", str(s.tmp / "o")],
+        "is damaged",
+    ),
+    (
+        "grad-steps-store-is-a-folder",
+        lambda s: ["grad-steps", "--store", str(s.tmp), "--out", str(s.tmp / "o")],
+        "--store must be a file path",
+    ),
+    ("grad-steps-store-in-proc", lambda s: ["grad-steps", "--store", f"{PROC}/s.db"], NO_FOLDER),
+    # table2 and the ablations
+    (
+        "table2-store-text-file",
+        lambda s: ["table2", *TINY_BUDGET, "--store", str(s.file), "--out", str(s.tmp / "t")],
+        "is not a biris store",
+    ),
+    ("table2-out-in-proc", lambda s: ["table2", *TINY_BUDGET, "--out", f"{PROC}/t"], NO_FOLDER),
+    (
+        "ablate-clip-store-damaged",
+        lambda s: ["ablate", "clip", *ABLATE_BUDGET, "--store", _damaged(s)],
+        "is damaged",
+    ),
+    (
+        "ablate-alpha-out-in-proc",
+        lambda s: ["ablate", "alpha", *ABLATE_BUDGET, "--out", f"{PROC}/a"],
+        NO_FOLDER,
+    ),
+    # theory stability --plot
+    (
+        "stability-plot-in-proc",
+        lambda s: ["theory", "stability", "--plot", f"{PROC}/s.png"],
+        NO_FOLDER,
+    ),
+    (
+        "stability-plot-not-png",
+        lambda s: ["theory", "stability", "--plot", str(s.tmp / "s.jpg")],
+        "--plot must be a path ending in .png",
+    ),
+    # sweep: --store and the checkpoint root (option or sweep file)
+    (
+        "sweep-checkpoint-root-uri-in-proc",
+        lambda s: _sweep(s, "--checkpoint-root", "file:///proc/x"),
+        "--checkpoint-root 'file:///proc/x' cannot be written",
+    ),
+    (
+        "sweep-checkpoint-root-empty",
+        lambda s: _sweep(s, "--checkpoint-root", ""),
+        "--checkpoint-root must be a folder or a URI (s3://..., file:///...), got ''",
+    ),
+    (
+        "sweep-checkpoint-root-blank",
+        lambda s: _sweep(s, "--checkpoint-root", "  "),
+        "--checkpoint-root must be a folder or a URI",
+    ),
+    (
+        "sweep-checkpoint-root-is-a-file",
+        lambda s: _sweep(s, "--checkpoint-root", str(s.file)),
+        "exists and is not a folder",
+    ),
+    (
+        "sweep-checkpoint-root-in-proc",
+        lambda s: _sweep(s, "--checkpoint-root", f"{PROC}/ck"),
+        f"--checkpoint-root: cannot write '{PROC}/ck': {NO_FOLDER}",
+    ),
+    (
+        "sweep-checkpoint-root-unknown-scheme",
+        lambda s: _sweep(s, "--checkpoint-root", "nosuch://x/y"),
+        "checkpoint location 'nosuch://x/y'",
+    ),
+    (
+        "sweep-file-checkpoint-root-in-proc",
+        lambda s: ["sweep", _toml(s, ROOT_SWEEP), "--store", _new(s)],
+        "checkpoint_root 'file:///proc/x' cannot be written",
+    ),
+    ("sweep-store-in-proc", lambda s: ["sweep", str(SMOKE), "--store", f"{PROC}/s.db"], NO_FOLDER),
+    ("sweep-store-damaged", lambda s: ["sweep", str(SMOKE), "--store", _damaged(s)], "is damaged"),
+    # the other commands' outputs get the same probe
+    ("report-out-in-proc", lambda s: ["report", str(s.store), "--out", f"{PROC}/r"], NO_FOLDER),
+    ("export-out-in-proc", lambda s: ["export", str(s.store), "--out", f"{PROC}/e"], NO_FOLDER),
+    (
+        "import-store-in-proc",
+        lambda s: ["import", str(s.export), "--store", f"{PROC}/n.db"],
+        NO_FOLDER,
+    ),
+    # counts that size memory: refused before anything is allocated
+    ("sweep-seeds-huge", lambda s: _sweep(s, "--set", f"seeds={HUGE}"), f"seeds {HUGE} needs"),
+    (
+        "sweep-curve-points-huge",
+        lambda s: _sweep(s, "--set", "curve_points=99999999999999999999"),
+        "curve_points 99999999999999999999 needs",
+    ),
+    ("sweep-n-metrics-huge", lambda s: _sweep(s, "--set", f"n_metrics={HUGE}"), "n_metrics"),
+    (
+        "sweep-grid-too-large",
+        lambda s: ["sweep", _toml(s, GRID_SWEEP), "--store", _new(s)],
+        "the number of jobs 1000000000000 needs",
+    ),
+    (
+        "sweep-eval-episodes-huge",
+        lambda s: ["sweep", _toml(s, EPISODES_SWEEP), "--store", _new(s)],
+        "for the simulated tasks",
+    ),
+    ("table1-seeds-huge", lambda s: ["table1", "--seeds", HUGE], f"seeds {HUGE} needs"),
+    ("table1-size-huge", lambda s: ["table1", "--sizes", HUGE], f"m {HUGE} needs"),
+    ("tradeoff-seeds-huge", lambda s: ["tradeoff", "--seeds", HUGE], f"seeds {HUGE} needs"),
+    ("grad-steps-seeds-huge", lambda s: ["grad-steps", "--seeds", HUGE], f"seeds {HUGE} needs"),
+    (
+        "table2-seeds-huge",
+        lambda s: ["table2", *TINY_BUDGET, "--seeds", HUGE],
+        f"seeds {HUGE} needs",
+    ),
+    (
+        "table2-eval-episodes-huge",
+        lambda s: ["table2", *TINY_BUDGET, "--eval-episodes", HUGE],
+        "for the simulated tasks",
+    ),
+    (
+        "train-seeds-huge",
+        lambda s: ["train", *TINY_TRAIN, "--seeds", HUGE],
+        "for the simulated tasks",
+    ),
+    (
+        "train-evaluations-huge",
+        lambda s: ["train", *TINY_TRAIN, "--steps", HUGE, "--eval-every", "1"],
+        "for the evaluation curves",
+    ),
+    (
+        "train-hidden-huge",
+        lambda s: ["train", *TINY_TRAIN[:8], *TINY_TRAIN[10:], "--hidden", *["65536"] * 4],
+        "for the networks",
+    ),
+    (
+        "train-hidden-too-wide",
+        lambda s: ["train", *TINY_TRAIN[:8], *TINY_TRAIN[10:], "--hidden", HUGE, HUGE],
+        "hidden must be one or more integer widths in [1, 65536]",
+    ),
+    (
+        "theorem3-buffers-huge",
+        lambda s: ["theory", "theorem3", "--buffers", HUGE],
+        f"buffers {HUGE} needs",
+    ),
+    (
+        "example-buffer-size-huge",
+        lambda s: ["theory", "example", "--buffer-sizes", "10", HUGE],
+        f"buffer size {HUGE} needs",
+    ),
+    # a list option given no value: named, not the grid axis it fills
+    ("table1-no-tasks", lambda s: ["table1", "--tasks"], "--tasks needs at least one value"),
+    ("table1-no-sizes", lambda s: ["table1", "--sizes"], "--sizes needs at least one value"),
+    ("tradeoff-no-tasks", lambda s: ["tradeoff", "--tasks"], "--tasks needs at least one value"),
+    ("grad-steps-no-checkpoints", lambda s: ["grad-steps", "--checkpoints"], "--checkpoints needs"),
+    ("table2-no-envs", lambda s: ["table2", "--envs"], "--envs needs at least one value"),
+    ("ablate-clip-no-betas", lambda s: ["ablate", "clip", "--betas"], "--betas needs at least"),
+    ("ablate-alpha-no-alphas", lambda s: ["ablate", "alpha", "--alphas"], "--alphas needs"),
+]
+
+# tyro's parse errors: each class, each command at least once
+PARSE_CASES = [
+    ("parse-no-command", [], "biris needs a command, one of: table1, tradeoff"),
+    ("parse-unknown-command", ["trian"], "unknown command 'trian' (did you mean 'train'?)"),
+    (
+        "parse-unknown-option",
+        ["train", "--stpes", "3"],
+        "biris train has no option --stpes (did you mean --steps?)",
+    ),
+    ("parse-bad-integer", ["train", "--steps", "1e3"], "--steps takes an integer, got '1e3'"),
+    ("parse-missing-value", ["train", "--steps"], "--steps needs a value: an integer"),
+    ("parse-flag-given-a-value", ["train", "--no-progress=3"], "--no-progress takes no value"),
+    ("parse-evaluate-missing-file", ["evaluate"], "biris evaluate needs FILE"),
+    ("parse-evaluate-bad-episodes", ["evaluate", "p", "--episodes", "x"], "--episodes takes an"),
+    ("parse-table1-choice", ["table1", "--init", "jax"], "--init must be one of torch, flax"),
+    (
+        "parse-table1-bad-size",
+        ["table1", "--sizes", "a"],
+        "--sizes takes integers or None, got 'a'",
+    ),
+    ("parse-tradeoff-bad-float", ["tradeoff", "--alphas", "x"], "--alphas takes numbers"),
+    ("parse-grad-steps-bad-list", ["grad-steps", "--checkpoints", "1.5"], "--checkpoints takes"),
+    ("parse-theory-missing-command", ["theory"], "biris theory needs a command, one of: theorem1"),
+    (
+        "parse-theory-unknown-command",
+        ["theory", "stabilty"],
+        "unknown command 'stabilty' of biris theory (did you mean 'stability'?)",
+    ),
+    ("parse-theory-option-first", ["theory", "--m", "3"], "give one of theorem1, theorem2"),
+    ("parse-theorem1", ["theory", "theorem1", "--arm-means", "a"], "--arm-means takes numbers"),
+    ("parse-theorem2", ["theory", "theorem2", "--m", "many"], "--m takes an integer, got 'many'"),
+    ("parse-theorem3", ["theory", "theorem3", "--eps", "small"], "--eps takes a number"),
+    ("parse-example", ["theory", "example", "--seed", "x"], "--seed takes an integer"),
+    ("parse-stability", ["theory", "stability", "--M", "x"], "--M takes numbers, got 'x'"),
+    ("parse-bound-missing-options", ["bound", "--m", "3"], "biris bound needs --eps1, --eps2"),
+    ("parse-bound-bad-float", ["bound", "--m", "3", "--eps1", "x", "--eps2", "1"], "--eps1 takes"),
+    ("parse-table2-choice", ["table2", "--biris-space", "x"], "--biris-space must be one of"),
+    (
+        "parse-ablate-missing-command",
+        ["ablate"],
+        "biris ablate needs a command, one of: clip, alpha",
+    ),
+    ("parse-ablate-unknown", ["ablate", "clips"], "(did you mean 'clip'?)"),
+    ("parse-ablate-clip", ["ablate", "clip", "--betas", "z"], "--betas takes numbers, got 'z'"),
+    ("parse-ablate-alpha", ["ablate", "alpha", "--env"], "--env needs a value: a string"),
+    ("parse-sweep-missing-file", ["sweep"], "biris sweep needs FILE; see biris sweep --help"),
+    (
+        "parse-sweep-choice",
+        ["sweep", "x", "--backend", "spark"],
+        "--backend must be one of local, ray",
+    ),
+    ("parse-status-extra", ["status", "a", "b"], "biris status takes no argument 'b' here"),
+    ("parse-export-choice", ["export", "s.db", "--format", "xml"], "--format must be one of csv"),
+    ("parse-import-missing-source", ["import"], "biris import needs SOURCE"),
+    ("parse-report-bad-reps", ["report", "x", "--reps", "many"], "--reps takes an integer"),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [c[1:] for c in PREFLIGHT_CASES],
+    ids=[c[0] for c in PREFLIGHT_CASES],
+)
+def test_outputs_and_counts_are_refused_before_any_work(argv, match, scene, capsys):
+    assert_refused(argv, match, scene, capsys)
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"), [c[1:] for c in PARSE_CASES], ids=[c[0] for c in PARSE_CASES]
+)
+def test_parse_errors_are_one_line(argv, match, scene, capsys):
+    assert_refused(lambda s: argv, match, scene, capsys)
+
+
+def test_a_parse_error_suggests_only_the_commands_own_options(scene, capsys):
+    """`--out` is an option of other commands, not of status: tyro's box suggested it."""
+    assert_refused(
+        lambda s: ["status", "--outt"], "biris status has no option --outt;", scene, capsys
+    )
+    assert main(["status", "--outt"]) == 2
+    assert "did you mean" not in capsys.readouterr().err
+
+
+def test_enough_preflight_bound_and_parse_cases():
+    ids = [c[0] for c in PREFLIGHT_CASES + PARSE_CASES]
+    assert len(ids) >= 35 and len(set(ids)) == len(ids)
+    assert not set(ids) & {c[0] for c in CASES}
+
+
+@pytest.mark.parametrize(
+    "case_id",
+    ["train-policy-in-proc", "sweep-checkpoint-root-uri-in-proc", "sweep-seeds-huge"],
+)
+def test_preflight_through_a_real_process(case_id, scene):
+    argv, match = next((c[1], c[2]) for c in PREFLIGHT_CASES if c[0] == case_id)
+    args = argv(scene)
+    before = listing(scene.tmp)
+    proc = _cli(args, scene.tmp)
+    assert proc.returncode == 2, proc.stderr
+    assert match in _one_clean_line(proc.stderr) and proc.stdout == ""
+    assert listing(scene.tmp) == before
+
+
+@pytest.mark.parametrize("case_id", ["parse-unknown-option", "parse-theory-missing-command"])
+def test_parse_errors_through_a_real_process(case_id, scene):
+    argv, match = next((c[1], c[2]) for c in PARSE_CASES if c[0] == case_id)
+    proc = _cli(argv, scene.tmp)
+    assert proc.returncode == 2, proc.stderr
+    assert match in _one_clean_line(proc.stderr) and proc.stdout == ""
+
+
+def test_help_is_still_the_full_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "usage: biris train" in out and "--save-policy" in out
+
+
+def test_a_bad_save_policy_is_refused_before_the_trainer_is_made(scene, capsys, monkeypatch):
+    import biris.agents.driver as driver
+
+    def never(*args, **kwargs):
+        raise AssertionError("the trainer was made: the output was checked after the work")
+
+    monkeypatch.setattr(driver, "make_trainer", never)
+    monkeypatch.setattr(driver, "train_to_end", never)
+    argv = ["train", "--env", "InvertedPendulum-v5", "--save-policy", f"{PROC}/x.msgpack"]
+    assert_refused(lambda s: argv, "--save-policy: cannot write", scene, capsys)
+    argv = ["train", "--env", "InvertedPendulum-v5", "--store", str(scene.file)]
+    assert_refused(lambda s: argv, "is not a biris store", scene, capsys)
+
+
+def test_a_uri_checkpoint_root_is_probed_and_left_as_it_was(tmp_path):
+    from biris.agents.checkpoint import check_root, probe_root
+
+    root = (tmp_path / "a" / "b").as_uri()
+    probe_root(check_root(root))
+    assert list(tmp_path.iterdir()) == []  # the folders the probe made are gone
+    (tmp_path / "c").mkdir()
+    probe_root(check_root((tmp_path / "c").as_uri()))
+    assert [p.name for p in tmp_path.iterdir()] == ["c"] and not any((tmp_path / "c").iterdir())
+
+
+def _option_paths(cls) -> set[str]:
+    """The options of a command's config that take a path (its positionals aside)."""
+    import dataclasses
+    import typing
+
+    import tyro
+
+    out = set()
+    hints = typing.get_type_hints(cls, include_extras=True)
+    for f in dataclasses.fields(cls):
+        tp, marks = hints[f.name], []
+        while typing.get_origin(tp) is typing.Annotated:
+            tp, *more = typing.get_args(tp)
+            marks += more
+        if any(m is tyro.conf.Positional for m in marks):
+            continue
+        if dataclasses.is_dataclass(tp):
+            out |= _option_paths(tp)
+        elif Path in (tp, *typing.get_args(tp)):
+            out.add("--" + f.name.replace("_", "-"))
+    return out
+
+
+def test_every_path_option_of_a_command_is_in_its_preflight():
+    """Each command that writes lists each of its path options as an output."""
+    import dataclasses
+
+    from biris.agents.config import ExperimentConfig
+    from biris.cli import mujoco, theory
+    from biris.cli.minigrid import GradStepsCommand, Table1Command, TradeoffCommand
+
+    budget = mujoco.Budget()
+    commands = [
+        mujoco.Train(config=ExperimentConfig()),
+        mujoco.Table2(budget=budget),
+        mujoco.AblateClip(budget=budget),
+        mujoco.AblateAlpha(budget=budget),
+        Table1Command(),
+        TradeoffCommand(),
+        GradStepsCommand(),
+        theory.StabilityCommand(),
+    ]
+    for cmd in commands:
+        listed = {o.option for o in cmd.outputs()}
+        assert listed == _option_paths(type(cmd)), type(cmd).__name__
+        assert dataclasses.is_dataclass(cmd)
