@@ -2553,3 +2553,19 @@ def test_every_path_option_of_a_command_is_in_its_preflight():
         listed = {o.option for o in cmd.outputs()}
         assert listed == _option_paths(type(cmd)), type(cmd).__name__
         assert dataclasses.is_dataclass(cmd)
+
+
+def test_at_least_150_bad_inputs_are_tried_in_all():
+    """Every table of cases together, each case named once."""
+    tables = (
+        CASES,
+        READ_ONLY_CASES,
+        STORE_IO_CASES,
+        FULL_DISK_CASES,
+        SAVED_FILE_CASES,
+        API_CASES,
+        PREFLIGHT_CASES,
+        PARSE_CASES,
+    )
+    ids = [c[0] for table in tables for c in table]
+    assert len(ids) >= 150 and len(set(ids)) == len(ids)
