@@ -25,6 +25,7 @@ from typing import Annotated
 import tyro
 
 from biris._format import Output
+from biris.cli._help import reflow_help
 from biris.cli._pipeline import CommandFailed
 from biris.cli.experiments import (
     ExportCommand,
@@ -55,6 +56,7 @@ Command = (
     | Annotated[ReportCommand, tyro.conf.subcommand("report")]
 )
 
+reflow_help(Command)  # the help of each option wraps at sentence boundaries
 
 # options that add up when repeated (--set a=1 --set b=2)
 REPEATABLE = ("--set", "--forget")
