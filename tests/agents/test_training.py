@@ -202,9 +202,10 @@ def test_tensorboard_scalars_per_seed(tmp_path):
         } <= tags
 
 
-def test_progress_rate_follows_the_current_phase(monkeypatch):
-    """The rate (and so the ETA) is that of the last 30 s, not the run's average: a fast
-    warm-up must not promise an ETA the learning phase cannot keep."""
+def test_progress_eta_follows_the_learning_phase(monkeypatch):
+    """The ETA goes by the rate of the last 30 s of learning steps, not the run's average:
+    a fast warm-up must not promise an ETA the learning phase cannot keep. The steps/s
+    shown is the one the trainer gives (the run's, as in the final figure)."""
     import io
 
     from biris.agents import training
@@ -212,28 +213,71 @@ def test_progress_rate_follows_the_current_phase(monkeypatch):
     clock = [0.0]
     monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
     out = io.StringIO()
-    progress = training._Progress(100_000, stream=out)
+    progress = training._Progress(100_000, warmup=60_000, stream=out)
     step = 0
-    for rate in [1000] * 60 + [100] * 60:  # one call a second
+    for rate in [1000] * 60 + [100] * 60:  # one call a second: warm-up, then learning
         clock[0] += 1.0
         step += rate
-        progress(step)
+        progress(step, 123.0)
     assert out.getvalue() == ""  # off a terminal: only evaluations print
-    progress.evaluated(step, "12.5")
+    progress.evaluated(step, 123.0, "12.5")
     last = out.getvalue()
-    assert "| 100 steps/s |" in last, last
+    assert "| 123 steps/s |" in last, last
     assert f"ETA {time.strftime('%H:%M:%S', time.gmtime((100_000 - step) / 100))}" in last
     assert last.endswith("| last eval 12.5\n") and "\r" not in last
 
 
+def test_eta_and_steps_per_s_as_pure_functions():
+    import math
+
+    from biris.agents.training import eta_s, phase, steps_per_s, window_rate
+
+    assert steps_per_s(600, 2.0) == 300.0 and steps_per_s(0, 0.0) == 0.0
+    assert math.isnan(window_rate([])) and math.isnan(window_rate([(1.0, 5)]))
+    assert math.isnan(window_rate([(1.0, 5), (1.0, 9)]))  # no time between
+    assert window_rate([(0.0, 100), (1.0, 150), (4.0, 400)]) == 75.0
+    assert phase(99, 100) == "warm-up" and phase(100, 100) == "learning"
+    learning = [(10.0, 200), (20.0, 1200)]  # 100 steps/s
+    assert eta_s(10_000, 1200, 100, learning) == 88.0
+    assert math.isnan(eta_s(10_000, 50, 100, [(0.0, 10), (1.0, 50)]))  # learning to come
+    assert eta_s(100, 50, 100, [(0.0, 10), (1.0, 50)]) == 1.25  # a run of warm-up only
+    assert math.isnan(eta_s(10_000, 200, 100, learning[:1]))  # one sample: not yet
+    assert eta_s(10_000, 10_000, 100, learning) == 0.0
+
+
+def test_progress_first_frame_shows_no_eta_from_the_setup(monkeypatch):
+    """The first frame comes after the setup and the first compile: its ETA is unknown,
+    not the steps left over one step's rate (hours)."""
+    import io
+
+    from biris.agents import training
+
+    clock = [0.0]
+    monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
+    out = io.StringIO()
+    progress = training._Progress(10_000, warmup=0, stream=out)
+    clock[0] += 30.0  # building the envs and compiling the first step
+    progress(1, 1 / 30)
+    assert progress.status(1, 1 / 30) == "0 steps/s | ETA ? | last eval -"
+    for step in range(2, 12):
+        clock[0] += 1.0
+        progress(step, 1.0)
+    progress.evaluated(11, 0.4, "1.0")
+    assert "ETA 02:46:29" in out.getvalue()  # (10_000 - 11) / 1 step/s, the timed rate
+    assert "| 0 steps/s |" in out.getvalue()  # the figure given: the run's
+
+
 def test_progress_off_a_terminal_is_one_plain_line_per_evaluation(capsys):
     cfg = make_config("sac", "uniform", 0.0, **TINY)
-    Trainer(cfg, progress=True).run()
+    result = Trainer(cfg, progress=True).run()
     err = capsys.readouterr().err
     assert "\r" not in err
     lines = err.splitlines()
     assert [line.split(" | ")[0] for line in lines] == ["step 120/240", "step 240/240"], lines
     assert all("steps/s | ETA " in line and "| last eval " in line for line in lines)
+    # the steps/s shown is the run's figure: at the last step, the final one
+    shown = float(lines[-1].split(" | ")[1].split()[0])
+    assert shown == pytest.approx(result.steps_per_s, rel=0.05, abs=1.0)
 
 
 def test_progress_on_a_terminal_is_a_bar(monkeypatch):
@@ -248,14 +292,14 @@ def test_progress_on_a_terminal_is_a_bar(monkeypatch):
     clock = [0.0]
     monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
     out = Terminal()
-    progress = training._Progress(1000, stream=out, start=0.0)
+    progress = training._Progress(1000, stream=out)
     assert progress.tty
     for step in range(1, 501):
         clock[0] += 0.01
-        progress(step)
-    progress.evaluated(500, "-3.5")
+        progress(step, 100.0)
+    progress.evaluated(500, 100.0, "-3.5")
     clock[0] += 5.0
-    progress.close(1000)
+    progress.close(1000, 100.0)
     text = out.getvalue()
     assert "1000/1000" in text and "100 steps/s" in text and "last eval -3.5" in text
     assert "\x1b[" in text  # drawn with terminal control codes

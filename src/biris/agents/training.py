@@ -170,27 +170,76 @@ def _hms(seconds: float) -> str:
     return "?" if not math.isfinite(seconds) else time.strftime("%H:%M:%S", time.gmtime(seconds))
 
 
+def steps_per_s(step: int, wall_s: float) -> float:
+    """The speed of a run: environment steps of each seed per second of training (warm-up,
+    updates and evaluations included), ``step / wall_s``; 0 before any time has passed.
+    ``RunResult.steps_per_s``, the progress display and TensorBoard's ``perf/steps_per_s``
+    all show this figure."""
+    return step / wall_s if wall_s > 0 else 0.0
+
+
+def window_rate(samples: Sequence[tuple[float, int]]) -> float:
+    """Steps per second from the first to the last of ``samples``, ``(time, step)`` pairs;
+    NaN with fewer than two, or no time between them."""
+    if len(samples) < 2 or samples[-1][0] <= samples[0][0]:
+        return math.nan
+    (t0, step0), (t1, step1) = samples[0], samples[-1]
+    return (step1 - step0) / (t1 - t0)
+
+
+def phase(step: int, warmup: int) -> str:
+    """``"warm-up"`` (uniform random actions, no update) before step ``warmup``, then
+    ``"learning"`` (a gradient update each step, several times slower)."""
+    return "learning" if step >= warmup else "warm-up"
+
+
+def eta_s(total: int, step: int, warmup: int, samples: Sequence[tuple[float, int]]) -> float:
+    """Seconds left of a run at ``step``: the steps left over the rate of ``samples`` (the
+    last ones of the current phase). NaN (shown as ``?``) while that rate is not yet the
+    one to go by: in a warm-up that learning follows (the learning steps set the pace,
+    and none has been timed), and before two samples of the phase.
+
+    Args:
+      total: the run's last step.
+      step: the current step.
+      warmup: the first learning step.
+      samples: ``(time, step)`` pairs of the current phase, oldest first.
+
+    Returns:
+      The estimated seconds to ``total``; 0 at the end; NaN when not known yet.
+    """
+    if step >= total:
+        return 0.0
+    if phase(step, warmup) == "warm-up" and warmup < total:
+        return math.nan
+    rate = window_rate(samples)
+    return (total - step) / rate if rate > 0 else math.nan
+
+
 @dataclass
 class _Progress:
-    """The progress of a run on stderr (or ``stream``): steps, steps/s over the last
-    ``window_s`` seconds (so the fast warm-up does not inflate the rate and the ETA of the
-    learning phase), ETA and the last evaluation.
+    """The progress of a run on stderr (or ``stream``): steps, the run's steps/s (the
+    figure of ``steps_per_s``, which the caller gives), the ETA and the last evaluation.
+
+    The ETA (``eta_s``) goes by the rate of the last ``window_s`` seconds of the current
+    phase: the fast random warm-up and the compile of the first update do not enter it,
+    and it shows ``?`` until learning steps have been timed.
 
     On a terminal a progress bar (rich), redrawn at most every ``every_s`` seconds; anywhere
     else (a log file, a pipe) one plain line per evaluation, never a carriage return.
     ``tty=None`` asks the stream."""
 
     total: int
+    warmup: int = 0
     stream: object = None
     every_s: float = 1.0
     window_s: float = 30.0
-    start: float = field(default_factory=time.perf_counter)
-    last: float = 0.0
-    start_step: int = 0
+    last: float = -math.inf
     last_eval: str = "-"
     history: collections.deque = field(default_factory=collections.deque)
     tty: bool | None = None
     _bar: object = None
+    _phase: str | None = None
 
     def __post_init__(self):
         if self.tty is None:
@@ -202,48 +251,42 @@ class _Progress:
         return self.stream or sys.stderr
 
     def _sample(self, step: int, now: float) -> None:
-        if not self.history:
-            self.history.append((self.start, self.start_step))
+        current = phase(step, self.warmup)
+        if current != self._phase:  # a new phase: its rate is timed from here
+            self.history.clear()
+            self._phase = current
         self.last = now
         self.history.append((now, step))
         while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
             self.history.popleft()
 
-    def rate(self, step: int) -> float:
-        """Steps per second over the window, up to ``step`` (the last sample)."""
-        if not self.history:
-            return 0.0
-        t0, step0 = self.history[0]
-        return (step - step0) / max(self.history[-1][0] - t0, 1e-9)
-
-    def status(self, step: int) -> str:
-        rate = self.rate(step)
-        eta = (self.total - step) / rate if rate > 0 else math.inf
+    def status(self, step: int, rate: float) -> str:
+        eta = eta_s(self.total, step, self.warmup, self.history)
         return f"{rate:.0f} steps/s | ETA {_hms(eta)} | last eval {self.last_eval}"
 
-    def line(self, step: int) -> str:
-        return f"step {step}/{self.total} | {self.status(step)}"
+    def line(self, step: int, rate: float) -> str:
+        return f"step {step}/{self.total} | {self.status(step, rate)}"
 
-    def __call__(self, step: int, force: bool = False) -> None:
+    def __call__(self, step: int, rate: float, force: bool = False) -> None:
+        """At ``step``, the run's steps/s ``rate`` so far."""
         now = time.perf_counter()
-        if not self.history:
-            self.history.append((self.start, self.start_step))
-        if not force and now - self.last < self.every_s:
+        new_phase = phase(step, self.warmup) != self._phase
+        if not (force or new_phase) and now - self.last < self.every_s:
             return
         self._sample(step, now)
         if self.tty:
-            self._draw(step)
+            self._draw(step, rate)
 
-    def evaluated(self, step: int, value: str) -> None:
+    def evaluated(self, step: int, rate: float, value: str) -> None:
         """Record the evaluation at ``step``; off a terminal, print its line."""
         self.last_eval = value
         self._sample(step, time.perf_counter())
         if self.tty:
-            self._draw(step)
+            self._draw(step, rate)
         else:
-            print(self.line(step), file=self.out, flush=True)
+            print(self.line(step, rate), file=self.out, flush=True)
 
-    def _draw(self, step: int) -> None:
+    def _draw(self, step: int, rate: float) -> None:
         if self._bar is None:
             from rich.console import Console
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -259,14 +302,14 @@ class _Progress:
             )
             self._task = self._bar.add_task("train", total=self.total, status="")
             self._bar.start()
-        self._bar.update(self._task, completed=step, status=self.status(step))
+        self._bar.update(self._task, completed=step, status=self.status(step, rate))
         self._bar.refresh()
 
-    def close(self, step: int) -> None:
+    def close(self, step: int, rate: float) -> None:
         """The final state; on a terminal, leave the bar drawn and release the display."""
         if self.tty:
             self._sample(step, time.perf_counter())
-            self._draw(step)
+            self._draw(step, rate)
             self._bar.stop()
             self._bar = None
 
@@ -359,7 +402,7 @@ class Trainer:
         )
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
         self._run_start = None  # when the run() in progress began (for wall_s)
-        self.progress = _Progress(cfg.steps) if progress else None
+        self.progress = _Progress(cfg.steps, warmup=cfg.warmup) if progress else None
         self.seeds = [cfg.seed + i for i in range(cfg.seeds)]
         programs = _programs(cfg.agent_key(), self.spec.obs_dim, self.spec.act_dim, fast_compile())
         self.agent, self._act, self._steps, self._greedy, self._q_of_greedy, init = programs
@@ -442,8 +485,6 @@ class Trainer:
             ) from None
         except ValueError as err:
             raise InputError(f"{where}: {err}") from None
-        if self.progress is not None:
-            self.progress.start_step = self.step
         return self
 
     def _load_state(self, ck: dict) -> None:
@@ -676,17 +717,17 @@ class Trainer:
             self.tensorboard.returns_seen = [len(r) for r in self.train_returns]  # resumed
         try:
             while self.step < stop:
-                self._one_step(start)
+                self._one_step()
         finally:  # a NaN loss too: result() has the right wall time
             self.wall_s += _clock() - start
             self._run_start = None
             if self.progress is not None:
-                self.progress.close(self.step)
+                self.progress.close(self.step, self.steps_per_s())
             if self.tensorboard is not None:
                 self.tensorboard.close()
         return self.result()
 
-    def _one_step(self, start: float) -> None:
+    def _one_step(self) -> None:
         c = self.cfg
         action, logp = self._behaviour_actions()
         self._env_step(action, logp)
@@ -707,10 +748,10 @@ class Trainer:
             for name in EVAL_FIELDS:
                 self.curves[name].append(ev[name])
             if self.progress is not None:
-                self.progress.evaluated(self.step, f"{np.nanmean(ev['return_mean']):.1f}")
+                last = f"{np.nanmean(ev['return_mean']):.1f}"
+                self.progress.evaluated(self.step, self.steps_per_s(), last)
             if self.tensorboard is not None:
-                rate = self.step / (self.wall_s + _clock() - start)
-                self.tensorboard.write(self.seeds, self.step, ev, rate)
+                self.tensorboard.write(self.seeds, self.step, ev, self.steps_per_s())
             if self.checkpoint_dir is not None and c.checkpoint_every is None:
                 self.save_checkpoint()
         if (
@@ -720,7 +761,15 @@ class Trainer:
         ):
             self.save_checkpoint()
         if self.progress is not None:
-            self.progress(self.step)
+            self.progress(self.step, self.steps_per_s())
+
+    def steps_per_s(self) -> float:
+        """The run's speed so far (``steps_per_s``: each seed's steps over the wall time of
+        training, this ``run()`` included)."""
+        wall_s = self.wall_s
+        if self._run_start is not None:
+            wall_s += _clock() - self._run_start
+        return steps_per_s(self.step, wall_s)
 
     def result(self) -> RunResult:
         curves = {
@@ -733,7 +782,7 @@ class Trainer:
             eval_steps=list(self.eval_steps),
             curves=curves,
             wall_s=self.wall_s,
-            steps_per_s=self.step / self.wall_s if self.wall_s > 0 else 0.0,
+            steps_per_s=steps_per_s(self.step, self.wall_s),
             git_revision=git_revision(),
             diverged=list(self.diverged),
         )
