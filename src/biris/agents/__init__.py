@@ -8,8 +8,11 @@
 - ``Trainer`` / ``train``: N seeds in one process with a vmapped update, evaluation with
   the reuse error of Sec. 4.3, checkpoints that resume exactly.
 - ``run_training``: the one driver of a run (``biris train`` and the sweep's jobs);
-  ``RunResult``: its result as plain data; ``save_policy`` / ``evaluate_policy``: a
-  trained actor saved as data and tested again.
+  ``RunResult``: its result as plain data (``per_seed()``: each seed's, with its policy).
+- ``Policy``: the trained actors as an object (``Trainer.policy()``, ``RunResult.policy``,
+  ``Policy.load``): ``act(obs)``, ``save(path)``; ``evaluate_policy(policy, env, ...)``:
+  test episodes with Stable-Baselines3's names and returns; ``save_policy`` /
+  ``load_policy``: the file underneath (data, never pickle).
 """
 
 import lazy_loader
@@ -32,8 +35,9 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
         "sac": ["SACState", "make_sac", "make_sac_losses"],
         "td3": ["TD3State", "make_td3", "make_td3_losses"],
         "driver": ["make_trainer", "run_training", "train_to_end"],
-        "result": ["EVAL_FIELDS", "RunResult", "diverged_records", "diverged_text"],
-        "saved_policy": ["evaluate_policy", "load_policy", "save_policy"],
+        "policy": ["Policy", "PolicyEnv", "evaluate_policy"],
+        "result": ["EVAL_FIELDS", "RunResult", "SeedResult", "diverged_records", "diverged_text"],
+        "saved_policy": ["load_policy", "save_policy"],
         "training": ["NonFiniteLossError", "Trainer", "make_agent", "train"],
     },
 )

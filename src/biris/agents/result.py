@@ -3,7 +3,8 @@ the store records and the report reads.
 
 - ``RunResult``: evaluation curves per seed, with Table 2's statistics (``table2_figure``,
   ``best``, ``best_per_seed``); every figure counts only the evaluations after the random
-  warm-up (``learned``).
+  warm-up (``learned``). A run's own result also holds its trained ``policy``;
+  ``per_seed()`` splits it into one ``SeedResult`` per seed.
 - ``diverged_records`` / ``diverged_text``: the seeds that stopped on a NaN or infinite
   loss, as a job's ``info`` records them.
 """
@@ -12,10 +13,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from biris.agents.config import ExperimentConfig
+
+if TYPE_CHECKING:
+    from biris.agents.policy import Policy
 
 EVAL_FIELDS = (
     "return_mean",
@@ -32,7 +37,12 @@ EVAL_FIELDS = (
 class RunResult:
     """Evaluation curves of one run: ``curves[name]`` has shape (n_seeds, n_evals), NaN
     where a seed has no evaluation (it stopped on a NaN loss before that step; each such
-    stop is one dict of ``diverged``, its ``seeds`` the seeds it stopped)."""
+    stop is one dict of ``diverged``, its ``seeds`` the seeds it stopped).
+
+    ``steps_per_s``: environment steps per second of each seed over the whole run (its
+    steps over the wall time of training, warm-up and evaluations included), the figure
+    the progress display shows. ``policy``: the trained actors (``Trainer.result()`` and
+    ``run_training`` give them; None for a result read from a store)."""
 
     config: ExperimentConfig
     seeds: list[int]
@@ -42,6 +52,23 @@ class RunResult:
     steps_per_s: float = 0.0
     git_revision: str | None = None
     diverged: list[dict] = field(default_factory=list)
+    policy: Policy | None = field(default=None, compare=False, repr=False)
+
+    def per_seed(self) -> list[SeedResult]:
+        """The run seed by seed: each seed's curves, best return, stop and policy."""
+        best = self.best()
+        stops = {int(s): d for d in self.diverged for s in d.get("seeds", [d.get("seed")])}
+        return [
+            SeedResult(
+                seed=int(seed),
+                eval_steps=list(self.eval_steps),
+                curves={k: np.asarray(v)[i] for k, v in self.curves.items()},
+                best=float(best[i]),
+                diverged=stops.get(int(seed)),
+                policy=None if self.policy is None else self.policy.for_seed(int(seed)),
+            )
+            for i, seed in enumerate(self.seeds)
+        ]
 
     def learned(self) -> np.ndarray:
         """Which evaluations come after the random warm-up (step > warmup): those of an
@@ -81,6 +108,21 @@ class RunResult:
         return np.array(
             [row[~np.isnan(row)].max() if (~np.isnan(row)).any() else math.nan for row in r]
         )
+
+
+@dataclass(frozen=True)
+class SeedResult:
+    """One seed of a run (``RunResult.per_seed()``): its evaluation curves,
+    ``curves[name]`` of shape (n_evals,) (NaN after a stop), its best return over the
+    evaluations after the warm-up, the record of its stop on a NaN or infinite loss (None
+    if it trained to the end) and its trained policy (a ``Policy`` of this seed alone)."""
+
+    seed: int
+    eval_steps: list[int]
+    curves: dict[str, np.ndarray]
+    best: float
+    diverged: dict | None = None
+    policy: Policy | None = field(default=None, compare=False, repr=False)
 
 
 def diverged_records(info: dict, seeds) -> list[dict]:

@@ -2,8 +2,9 @@
 never pickle, so loading a file cannot run code.
 
 The file holds the run's config (which says the algorithm, task and network sizes), its
-seeds and one actor per seed. ``evaluate_policy`` rebuilds the agent from the config and
-runs deterministic test episodes, as ``Trainer.evaluate`` does.
+seeds, one actor per seed and a record of its env (``biris.agents.policy.PolicyEnv``: the
+task id or factory path that makes it again, its sizes and action bounds). ``Policy.load``
+reads it into a ``Policy`` that acts and is evaluated (``biris.agents.policy``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import os
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
@@ -25,14 +25,20 @@ FORMAT = "biris-policy"
 VERSION = 1
 
 
-def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) -> Path:
-    """Write the actors (a pytree whose leaves have a leading seed axis) atomically."""
+def save_policy(
+    path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor, *, env: dict | None = None
+) -> Path:
+    """Write the actors (a pytree whose leaves have a leading seed axis) atomically.
+
+    ``env``: the record of the env the actors were trained on, ``PolicyEnv.to_json()``
+    (default: the task ``cfg.env``, its sizes and bounds left to be read from it)."""
     path = Path(path)
     header = {
         "format": FORMAT,
         "version": VERSION,
         "config": dataclasses.asdict(cfg),
         "seeds": [int(s) for s in seeds],
+        "env": {"name": cfg.env, "id": cfg.env} if env is None else env,
     }
     blob = serialization.msgpack_serialize(
         {"header": json.dumps(header), "actor": jax.tree.map(np.asarray, jax.device_get(actor))}
@@ -64,45 +70,3 @@ def load_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], d
     c = header["config"]
     cfg = ExperimentConfig(**{**c, "hidden": tuple(c["hidden"])})
     return cfg, list(header["seeds"]), data["actor"]
-
-
-def evaluate_policy(
-    path: str | os.PathLike, episodes: int = 10, env: str | None = None, seed: int = 0
-) -> np.ndarray:
-    """Test returns, (n_seeds, episodes): each saved actor's deterministic action on
-    ``episodes`` episodes of ``env`` (default: the task it was trained on), the episode
-    starts drawn from ``seed``."""
-    from biris._checks import check_int
-    from biris.agents.envs import make_env, task_spec
-    from biris.agents.training import make_agent
-
-    episodes = check_int("episodes", episodes, minimum=1)
-    seed = check_int("seed", seed, minimum=0)
-    cfg, seeds, actor = load_policy(path)
-    env_id = cfg.env if env is None else env
-    spec = task_spec(env_id)
-    agent = make_agent(cfg, spec.obs_dim, spec.act_dim)
-    template = agent.init(jax.random.key(0))
-    want = jax.tree.map(jnp.shape, template.actor)
-    got = jax.tree.map(lambda x: jnp.shape(x)[1:], actor)
-    if jax.tree.structure(want) != jax.tree.structure(got) or want != got:
-        raise InputError(
-            f"the saved actor does not fit {env_id!r} (its observation or action "
-            f"size differs from {cfg.env!r}'s)"
-        )
-    greedy = jax.jit(lambda a, obs: agent.greedy(template.replace(actor=a), obs))
-    out = np.zeros((len(seeds), episodes))
-    starts = np.random.SeedSequence(seed).generate_state(episodes)
-    for i in range(len(seeds)):
-        params = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), actor)
-        e = make_env(env_id)
-        for j in range(episodes):
-            obs, _ = e.reset(seed=int(starts[j]))
-            done = False
-            while not done:
-                action = np.asarray(greedy(params, jnp.asarray(obs, jnp.float32)[None]))[0]
-                obs, r, term, trunc, _ = e.step(spec.to_env(action))
-                out[i, j] += r
-                done = term or trunc
-        e.close()
-    return out

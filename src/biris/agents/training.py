@@ -51,6 +51,7 @@ from biris.agents.envs import (
     supports_snapshot,
 )
 from biris.agents.networks import uniform_log_density
+from biris.agents.policy import DEFAULT_ENV, Policy, PolicyEnv, env_label, factory_path
 from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
@@ -366,9 +367,11 @@ class Trainer:
     training episodes finished since.
 
     ``env_fn``: a factory of one's own (``() -> gymnasium.Env``) instead of the registered
-    task ``cfg.env`` (which then only names the run); ``wrappers``: callables ``env ->
+    task ``cfg.env``, which then only names the run; left at its default, the run is named
+    after its env (``env.spec.id``, else the env's class). ``wrappers``: callables ``env ->
     env`` applied in order to every training and test env (e.g. gymnasium's wrappers). The
     env needs a 1-D Box observation space and a bounded 1-D Box action space.
+    ``policy()`` gives the trained actors as a ``Policy`` (act, save, evaluate).
 
     Resuming is exact for MuJoCo tasks (their simulator state is in the checkpoint). For
     any other task the checkpoint holds the learner, the buffers, every RNG and the curves
@@ -393,6 +396,9 @@ class Trainer:
         self._tb_metrics: dict = {}  # the latest value of each metric (TD3: actor steps too)
         self.make_env = functools.partial(build_env, cfg.env, env_fn, tuple(wrappers))
         self.envs = [self.make_env() for _ in range(cfg.seeds)]
+        self.env_fn, self.wrappers = env_fn, tuple(wrappers)
+        if env_fn is not None and cfg.env == DEFAULT_ENV:  # named by its env, not the default
+            self.cfg = cfg = dataclasses.replace(cfg, env=env_label(self.envs[0]))
         self.spec: TaskSpec = env_spec(self.envs[0], cfg.env)
         cfg.check_memory(self.spec.obs_dim, self.spec.act_dim)  # before any allocation
         self.checkpoint_dir = (
@@ -771,6 +777,31 @@ class Trainer:
             wall_s += _clock() - self._run_start
         return steps_per_s(self.step, wall_s)
 
+    def policy(self, seed: int | None = None) -> Policy:
+        """The trained actors as a ``Policy`` (a copy: training on changes it no more).
+
+        Args:
+          seed: one of the trainer's seeds, for that seed's actor alone (None: every
+            seed's).
+
+        Returns:
+          The ``Policy``; it records the env: the task id, or with ``env_fn`` its dotted
+          path where another process can import it (no wrappers: they are not recorded).
+        """
+        made_by = None if self.wrappers else (self.env_fn and factory_path(self.env_fn))
+        registered = self.env_fn is None and not self.wrappers
+        env = PolicyEnv(
+            name=self.cfg.env,
+            id=self.cfg.env if registered else None,
+            factory=made_by,
+            obs_dim=self.spec.obs_dim,
+            act_dim=self.spec.act_dim,
+            action_low=tuple(float(x) for x in self.spec.low),
+            action_high=tuple(float(x) for x in self.spec.high),
+        )
+        policy = Policy(self.cfg, self.seeds, self.state.actor, env=env)
+        return policy if seed is None else policy.for_seed(seed)
+
     def result(self) -> RunResult:
         curves = {
             k: (np.stack(v, axis=1) if v else np.zeros((self.cfg.seeds, 0)))
@@ -785,6 +816,7 @@ class Trainer:
             steps_per_s=steps_per_s(self.step, self.wall_s),
             git_revision=git_revision(),
             diverged=list(self.diverged),
+            policy=self.policy(),
         )
 
 

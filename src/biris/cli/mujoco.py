@@ -173,29 +173,36 @@ class Train:
 
 @dataclass
 class Evaluate:
-    """Test a policy saved by `biris train --save-policy`: deterministic episodes."""
+    """Test a saved policy (`biris train --save-policy`, `Policy.save`): deterministic episodes."""
 
     file: tyro.conf.Positional[Path]
     """The saved policy."""
     env: str | None = None
-    """Task to test on (default: the one it was trained on)."""
+    """Task to test on: a registered id, or a dotted path module:factory to a function or
+    env class of one's own (installed or on PYTHONPATH). Default: the env the file records
+    (its task id, or the factory it was trained with)."""
     episodes: int = 10
     """Test episodes per saved seed."""
     seed: int = 0
     """Seed of the episodes' starts."""
 
     def run(self) -> str:
-        from biris.agents.saved_policy import evaluate_policy, load_policy
+        check_int("episodes", self.episodes, minimum=1)
+        check_int("seed", self.seed, minimum=0)
+        from biris.agents.policy import Policy, evaluate_policy
 
-        cfg, seeds, _ = load_policy(self.file)
-        returns = evaluate_policy(self.file, self.episodes, env=self.env, seed=self.seed)
+        policy = Policy.load(self.file)
+        rewards, _ = evaluate_policy(
+            policy, self.env, self.episodes, return_episode_rewards=True, seed=self.seed
+        )
+        returns = np.asarray(rewards).reshape(len(policy.seeds), self.episodes)
         rows = [
             {"seed": s, "return mean": float(r.mean()), "return std": float(r.std())}
-            for s, r in zip(seeds, returns)
+            for s, r in zip(policy.seeds, returns)
         ]
-        env = self.env or cfg.env
+        env = self.env or policy.env.name
         return (
-            f"{cfg.name} on {env}, {self.episodes} episodes per seed: return "
+            f"{policy.config.name} on {env}, {self.episodes} episodes per seed: return "
             f"{_pm((float(returns.mean()), float(returns.std())))} over all "
             f"{returns.size} episodes\n\n{markdown_table(rows, digits=2)}"
         )

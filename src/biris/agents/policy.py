@@ -1,0 +1,507 @@
+"""A trained actor as an object: act on observations, save, load, and evaluate with the
+names and return shapes of Stable-Baselines3's ``evaluate_policy``.
+
+- ``Policy``: the actors of one run (one per seed, or the one of a chosen seed), its
+  config and a record of its env (``PolicyEnv``). ``act(obs)`` maps one observation (or
+  a batch) to the env's action (or a batch of them); ``save`` / ``Policy.load`` go through
+  ``biris.agents.saved_policy``'s file (msgpack and a JSON header, never pickle).
+- ``evaluate_policy(policy, env, n_eval_episodes, deterministic, return_episode_rewards)``:
+  test episodes on an env, a registered task id or a factory (``"module:factory"`` too).
+- ``make_env_from(env)``: the env of an id, a dotted path ``"module:factory"`` or a
+  factory, as ``biris evaluate --env`` takes it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biris._checks import check_int
+from biris.agents.config import ExperimentConfig
+from biris.errors import InputError
+
+DEFAULT_ENV = next(f.default for f in dataclasses.fields(ExperimentConfig) if f.name == "env")
+"""``ExperimentConfig.env``'s default: with ``env_fn`` given, a run left at it takes the
+label of its env instead (``env_label``)."""
+
+
+def env_label(env) -> str:
+    """The name of a run on ``env``: its registered id (``env.spec.id``), else the class
+    of the unwrapped env.
+
+    Args:
+      env: a ``gymnasium.Env``, wrapped or not.
+
+    Returns:
+      ``env.spec.id``, or the class name of ``env.unwrapped`` when it has no spec.
+    """
+    spec = getattr(env, "spec", None)
+    if spec is not None and getattr(spec, "id", None):
+        return str(spec.id)
+    return type(getattr(env, "unwrapped", env)).__name__
+
+
+def factory_path(fn) -> str | None:
+    """The dotted path ``"module:name"`` of a factory that another process can import,
+    else None (a lambda, a local function, anything defined in ``__main__``).
+
+    Args:
+      fn: a callable returning a ``gymnasium.Env`` (a function or a class).
+
+    Returns:
+      ``"module:qualname"`` where importing ``module`` and taking ``qualname`` gives
+      ``fn`` back, else None.
+    """
+    module = getattr(fn, "__module__", None)
+    name = getattr(fn, "__qualname__", None)
+    if not module or not name or module == "__main__" or "<" in name:
+        return None
+    try:
+        found = importlib.import_module(module)
+        for part in name.split("."):
+            found = getattr(found, part)
+    except (ImportError, AttributeError):
+        return None
+    return f"{module}:{name}" if found is fn else None
+
+
+def _factory_of(name: str):
+    """The callable a dotted path ``"module:factory"`` names; None where ``module`` has no
+    such attribute (then ``name`` may be gymnasium's own ``"module:Task-v0"``)."""
+    module, _, attr = name.partition(":")
+    try:
+        found = importlib.import_module(module)
+    except ImportError as err:
+        raise InputError(
+            f"env {name!r}: cannot import module {module!r} ({err}); it must be installed "
+            "or on PYTHONPATH"
+        ) from None
+    if not all(part.isidentifier() for part in attr.split(".")):
+        return None
+    for part in attr.split("."):
+        found = getattr(found, part, None)
+    if found is None:
+        return None
+    if not callable(found):
+        raise InputError(
+            f"env {name!r}: {module}.{attr} must be a callable returning a gymnasium.Env"
+        )
+    return found
+
+
+def make_env_from(env):
+    """A fresh env from a registered task id, a dotted path or a factory.
+
+    Args:
+      env: a registered Gymnasium task id (``"Pendulum-v1"``, also gymnasium's
+        ``"module:Task-v0"``, which imports ``module`` first), a dotted path
+        ``"module:factory"`` to a callable returning a ``gymnasium.Env`` (a function or
+        an env class, as sweep kinds are named), or such a callable itself.
+
+    Returns:
+      ``(env, name)``: the new ``gymnasium.Env`` and the name it goes by in messages.
+    """
+    from biris.agents.envs import build_env, make_env
+
+    if isinstance(env, str) and env:
+        fn = _factory_of(env) if ":" in env else None
+        if fn is not None:
+            return build_env(env, fn), env
+        try:
+            return make_env(env), env
+        except InputError as err:
+            if ":" not in env:
+                raise
+            module, _, attr = env.partition(":")
+            raise InputError(
+                f"env {env!r}: module {module!r} has no factory {attr!r}, and it is no "
+                f"registered task id ({err})"
+            ) from None
+    if callable(env):
+        name = factory_path(env) or getattr(env, "__name__", type(env).__name__)
+        return build_env(name, env), name
+    raise InputError(
+        "env must be a gymnasium.Env, a registered task id, a dotted path 'module:factory' "
+        f"or a factory () -> gymnasium.Env, got {env!r}"
+    )
+
+
+@dataclass(frozen=True)
+class PolicyEnv:
+    """What a policy records of the env it was trained on (the ``env`` field of a saved
+    policy's header).
+
+    ``name`` is the run's label (``ExperimentConfig.env``). ``id`` (a registered task id)
+    and ``factory`` (a dotted path ``"module:factory"``) say how to make the env again;
+    ``evaluate_policy`` and ``biris evaluate`` use the factory, else the id, when no env
+    is given. Neither is recorded for a run with wrappers (they are code, not data: pass
+    the env to evaluate on). The sizes and the action bounds let ``Policy.act`` map the
+    actor's output in [-1, 1] to the env's action without making the env; None where a
+    file does not hold them (then they come from the env of ``id``)."""
+
+    name: str
+    id: str | None = None
+    factory: str | None = None
+    obs_dim: int | None = None
+    act_dim: int | None = None
+    action_low: tuple[float, ...] | None = None
+    action_high: tuple[float, ...] | None = None
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self) | {
+            "action_low": None if self.action_low is None else list(self.action_low),
+            "action_high": None if self.action_high is None else list(self.action_high),
+        }
+
+    @classmethod
+    def from_json(cls, d) -> PolicyEnv:
+        if not isinstance(d, dict) or not isinstance(d.get("name"), str):
+            raise InputError(f"the env record of a saved policy must be a table, got {d!r}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        d = {k: v for k, v in d.items() if k in names}
+        for k in ("action_low", "action_high"):
+            if d.get(k) is not None:
+                d[k] = tuple(float(x) for x in d[k])
+        return cls(**d)
+
+    def source(self) -> str | None:
+        """The dotted path or task id that makes this env again, None if neither is known."""
+        return self.factory or self.id
+
+
+def _header_env(path: Path, cfg: ExperimentConfig) -> PolicyEnv:
+    """The env record of a saved policy (a file ``load_policy`` has read): its header's
+    ``env`` field, or for a file without one the task its config names."""
+    from flax import serialization
+
+    header = json.loads(serialization.msgpack_restore(path.read_bytes())["header"])
+    record = header.get("env")
+    if record is None:
+        return PolicyEnv(name=cfg.env, id=cfg.env)
+    return PolicyEnv.from_json(record)
+
+
+def _actor_programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int):
+    """(state template, greedy, explore) of one seed's actor, compiled."""
+    from biris.agents.common import fast_compile
+
+    return _compiled(agent_cfg.agent_key(), obs_dim, act_dim, fast_compile())
+
+
+@functools.cache
+def _compiled(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: bool):
+    import jax
+
+    from biris.agents.common import jit
+    from biris.agents.sac import make_sac
+    from biris.agents.td3 import make_td3
+
+    agent = (make_sac if agent_cfg.algo == "sac" else make_td3)(agent_cfg, obs_dim, act_dim)
+    template = agent.init(jax.random.key(0))
+    greedy = jit(lambda actor, obs: agent.greedy(template.replace(actor=actor), obs))
+    explore = jit(lambda actor, obs, key: agent.explore(template.replace(actor=actor), obs, key)[0])
+    return template, greedy, explore
+
+
+class Policy:
+    """The trained actors of a run: one per seed (``seeds``), each SAC's or TD3's
+    deterministic policy, mapping observations to the env's actions.
+
+    ``Trainer.policy()`` and ``RunResult.policy`` give one; ``Policy.load(path)`` reads a
+    file that ``save`` (or ``biris train --save-policy``) wrote. ``act`` and
+    ``evaluate_policy`` on a policy of several seeds: ``act`` needs one seed
+    (``for_seed(s)``); ``evaluate_policy`` tests each seed's actor.
+
+    Args:
+      config: the run's ``ExperimentConfig`` (it says the algorithm and network sizes).
+      seeds: the seeds, one per actor.
+      actor: the actors' parameters, a pytree of arrays with a leading seed axis.
+      env: what the run's env was (``PolicyEnv``); by default the task ``config.env``.
+    """
+
+    def __init__(
+        self, config: ExperimentConfig, seeds, actor, env: PolicyEnv | None = None
+    ) -> None:
+        import jax
+
+        if not isinstance(config, ExperimentConfig):
+            raise InputError(f"config must be an ExperimentConfig, got {type(config).__name__}")
+        self.config = config
+        self.seeds = [int(s) for s in seeds]
+        self.actor = jax.tree.map(np.array, jax.device_get(actor))  # copies, on the host
+        sizes = {np.shape(x)[0] if np.ndim(x) else None for x in jax.tree.leaves(self.actor)}
+        if sizes != {len(self.seeds)}:
+            raise InputError(
+                f"actor must have a leading seed axis of {len(self.seeds)} (the seeds "
+                f"{self.seeds}), got leading sizes {sorted(sizes, key=str)}"
+            )
+        self.env = PolicyEnv(name=config.env, id=config.env) if env is None else env
+        self._key = jax.random.key(0)
+
+    def __repr__(self) -> str:
+        return f"Policy({self.config.name} on {self.env.name!r}, seeds {self.seeds})"
+
+    # ---- files -------------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the policy to ``path`` (atomically; the folders are made).
+
+        Args:
+          path: the file to write (``.msgpack`` by convention).
+
+        Returns:
+          The path written.
+        """
+        from biris.agents.saved_policy import save_policy
+
+        return save_policy(path, self.config, self.seeds, self.actor, env=self.env.to_json())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, seed: int | None = None) -> Policy:
+        """The policy saved in ``path`` (refused with the reason if damaged or foreign).
+
+        Args:
+          path: a file written by ``Policy.save`` or ``biris train --save-policy``.
+          seed: keep only this seed's actor (None: every seed the file holds).
+
+        Returns:
+          The ``Policy``.
+        """
+        from biris.agents.saved_policy import load_policy
+
+        cfg, seeds, actor = load_policy(path)
+        policy = cls(cfg, seeds, actor, env=_header_env(Path(path), cfg))
+        return policy if seed is None else policy.for_seed(seed)
+
+    def for_seed(self, seed: int) -> Policy:
+        """The policy of one of the seeds.
+
+        Args:
+          seed: one of ``seeds``.
+
+        Returns:
+          A ``Policy`` of that seed's actor alone.
+        """
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+            raise InputError(f"seed must be one of {self.seeds}, got {seed!r}")
+        if int(seed) not in self.seeds:
+            raise InputError(f"seed must be one of {self.seeds}, got {seed}")
+        import jax
+
+        i = self.seeds.index(int(seed))
+        one = jax.tree.map(lambda x: x[i : i + 1], self.actor)
+        return Policy(self.config, [int(seed)], one, env=self.env)
+
+    # ---- acting ------------------------------------------------------------------------
+
+    def _dims(self) -> tuple[int, int, np.ndarray, np.ndarray]:
+        """(obs_dim, act_dim, low, high) of the env, from the record or else its task."""
+        e = self.env
+        if None in (e.obs_dim, e.act_dim, e.action_low, e.action_high):
+            if e.source() is None:
+                raise InputError(
+                    f"the policy of {e.name!r} records neither its env's sizes nor a way to "
+                    "make the env"
+                )
+            env, _ = make_env_from(e.source())
+            try:
+                from biris.agents.envs import env_spec
+
+                spec = env_spec(env, e.name)
+            finally:
+                env.close()
+            self.env = dataclasses.replace(
+                e,
+                obs_dim=spec.obs_dim,
+                act_dim=spec.act_dim,
+                action_low=tuple(float(x) for x in spec.low),
+                action_high=tuple(float(x) for x in spec.high),
+            )
+            e = self.env
+        return e.obs_dim, e.act_dim, np.asarray(e.action_low), np.asarray(e.action_high)
+
+    def _one(self, what: str):
+        if len(self.seeds) != 1:
+            raise InputError(
+                f"{what} needs the actor of one seed, and this policy holds seeds "
+                f"{self.seeds}: take one with policy.for_seed(seed) (or Policy.load(path, "
+                "seed=...))"
+            )
+        if not hasattr(self, "_params"):
+            import jax
+            import jax.numpy as jnp
+
+            self._params = jax.tree.map(lambda x: jnp.asarray(x[0]), self.actor)
+        return self._params
+
+    def _programs(self, obs_dim: int, act_dim: int):
+        return _actor_programs(self.config, obs_dim, act_dim)
+
+    def _unit_action(self, obs: np.ndarray, deterministic: bool, key=None) -> np.ndarray:
+        """The actor's action in [-1, 1]^act_dim for a batch of float32 observations."""
+        obs_dim, act_dim, _, _ = self._dims()
+        _, greedy, explore = self._programs(obs_dim, act_dim)
+        params = self._one("act")
+        if deterministic:
+            return np.asarray(greedy(params, obs))
+        if key is None:
+            import jax
+
+            self._key, key = jax.random.split(self._key)
+        return np.asarray(explore(params, obs, key))
+
+    def act(self, obs, deterministic: bool = True, *, key=None) -> np.ndarray:
+        """The env's action for one observation, or a batch of them.
+
+        Args:
+          obs: one observation, shape (obs_dim,), or a batch, (B, obs_dim).
+          deterministic: the greedy action (SAC: tanh of the mean; TD3: the actor's
+            output); False samples the behaviour action (SAC's tanh-Gaussian, TD3's
+            Gaussian exploration noise).
+          key: with ``deterministic=False``, the JAX key of the draw (default: the
+            policy's own key stream, seeded 0).
+
+        Returns:
+          The action in the env's bounds, shape (act_dim,) for one observation, (B,
+          act_dim) for a batch (float64).
+        """
+        if not isinstance(deterministic, bool):
+            raise InputError(f"deterministic must be True or False, got {deterministic!r}")
+        self._one("act")
+        obs_dim, _, low, high = self._dims()
+        x = np.asarray(obs, dtype=np.float32)
+        if x.ndim not in (1, 2) or x.shape[-1] != obs_dim:
+            raise InputError(
+                f"obs must have shape ({obs_dim},) or (batch, {obs_dim}), got {list(x.shape)}"
+            )
+        single = x.ndim == 1
+        unit = self._unit_action(x[None] if single else x, deterministic, key)
+        action = low + (unit.astype(np.float64) + 1.0) * 0.5 * (high - low)
+        return action[0] if single else action
+
+
+def _check_fits(policy: Policy, spec, name: str) -> None:
+    """InputError unless the env of ``spec`` has the policy's observation and action sizes."""
+    obs_dim, act_dim = policy.env.obs_dim, policy.env.act_dim
+    if obs_dim is None:  # a file without sizes: compare with the actor built for the env
+        import jax
+
+        template, _, _ = _actor_programs(policy.config, spec.obs_dim, spec.act_dim)
+        want = jax.tree.map(np.shape, template.actor)
+        got = jax.tree.map(lambda x: np.shape(x)[1:], policy.actor)
+        fits = jax.tree.structure(want) == jax.tree.structure(got) and want == got
+    else:
+        fits = (obs_dim, act_dim) == (spec.obs_dim, spec.act_dim)
+    if not fits:
+        raise InputError(
+            f"the saved actor does not fit {name!r} (its observation or action size differs "
+            f"from {policy.env.name!r}'s)"
+        )
+
+
+def evaluate_policy(
+    policy,
+    env=None,
+    n_eval_episodes: int = 10,
+    deterministic: bool = True,
+    return_episode_rewards: bool = False,
+    *,
+    seed: int | None = 0,
+):
+    """Test episodes of a policy, with the names, order and returns of Stable-Baselines3's
+    ``evaluate_policy``.
+
+    Each seed's actor plays ``n_eval_episodes`` episodes, the same starts for every seed
+    (episode j starts from ``reset(seed=s_j)``, the ``s_j`` drawn from ``seed``).
+
+    Args:
+      policy: a ``Policy``, or the path of a saved one.
+      env: a ``gymnasium.Env`` (reset by this function; not closed), a registered task
+        id, a dotted path ``"module:factory"``, or a factory ``() -> gymnasium.Env``.
+        None: the env the policy records (its factory, else its task id).
+      n_eval_episodes: episodes per seed.
+      deterministic: greedy actions (True) or sampled behaviour actions.
+      return_episode_rewards: return every episode's return and length instead of the
+        mean and std.
+      seed: seed of the episodes' starts and, with ``deterministic=False``, of the action
+        draws (None: the env's own resets, unseeded).
+
+    Returns:
+      ``(mean, std)`` of the episode returns over every episode of every seed (floats);
+      with ``return_episode_rewards``, ``(episode_rewards, episode_lengths)``: lists of
+      ``len(policy.seeds) * n_eval_episodes`` floats and ints, seed by seed.
+    """
+    import gymnasium as gym
+    import jax
+
+    from biris.agents.envs import env_spec
+
+    n_eval_episodes = check_int("n_eval_episodes", n_eval_episodes, minimum=1)
+    for name, flag in (
+        ("deterministic", deterministic),
+        ("return_episode_rewards", return_episode_rewards),
+    ):
+        if not isinstance(flag, bool):
+            raise InputError(f"{name} must be True or False, got {flag!r}")
+    if seed is not None:
+        seed = check_int("seed", seed, minimum=0)
+    if isinstance(policy, str | os.PathLike):
+        policy = Policy.load(policy)
+    if not isinstance(policy, Policy):
+        raise InputError(f"policy must be a Policy or a saved policy's path, got {policy!r}")
+    owned = not isinstance(env, gym.Env)
+    if env is None:
+        if policy.env.source() is None:
+            raise InputError(
+                f"the policy of {policy.env.name!r} records no env to make again (a factory "
+                "defined in __main__, a lambda, or wrappers): pass env"
+            )
+        e, name = make_env_from(policy.env.source())
+        name = policy.env.name
+    elif owned:
+        e, name = make_env_from(env)
+    else:
+        e, name = env, env_label(env)
+    try:
+        spec = env_spec(e, name)
+        _check_fits(policy, spec, name)
+        starts = (
+            [None] * n_eval_episodes
+            if seed is None
+            else [int(s) for s in np.random.SeedSequence(seed).generate_state(n_eval_episodes)]
+        )
+        key = jax.random.key(0 if seed is None else seed)
+        rewards, lengths = [], []
+        for s in policy.seeds:
+            one = policy.for_seed(s) if len(policy.seeds) > 1 else policy
+            _, greedy, explore = one._programs(spec.obs_dim, spec.act_dim)
+            params = one._one("evaluate_policy")
+            for start in starts:
+                obs, _ = e.reset(seed=start)
+                total, length, done = 0.0, 0, False
+                while not done:
+                    x = np.asarray(obs, np.float32)[None]
+                    if deterministic:
+                        unit = np.asarray(greedy(params, x))[0]
+                    else:
+                        key, k = jax.random.split(key)
+                        unit = np.asarray(explore(params, x, k))[0]
+                    obs, r, term, trunc, _ = e.step(spec.to_env(unit))
+                    total += float(r)
+                    length += 1
+                    done = term or trunc
+                rewards.append(total)
+                lengths.append(length)
+    finally:
+        if owned:
+            e.close()
+    if return_episode_rewards:
+        return rewards, lengths
+    return float(np.mean(rewards)), float(np.std(rewards))
