@@ -31,6 +31,8 @@ MODULES = (
     "biris.gridworld.cell",
     "biris.gridworld.harness",
     "biris.published",
+    "biris.integrations.sb3",
+    "biris.integrations.torch_forms",
 )
 OUT = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
