@@ -1575,7 +1575,7 @@ SAVED_FILE_CASES = [
     (
         "policy-nan-weights",
         lambda s: ["evaluate", _policy(s, data=_layer("kernel", _nan))],
-        "every saved actor holds NaN or infinite weights",
+        "holds NaN or infinite weights (its training diverged)",
     ),
     (
         "policy-on-another-task",
@@ -2052,19 +2052,19 @@ API_CASES = [
         "progress must be a callable (fraction, message) or None, got 5",
     ),
     (
-        "evaluate_policy-path-none",
+        "evaluate_policy-policy-none",
         lambda: _agents().evaluate_policy(None),
-        "path must be a file path (str or os.PathLike), got None",
+        "policy must be a Policy or a saved policy's path, got None",
     ),
     (
         "evaluate_policy-episodes-0",
-        lambda: _agents().evaluate_policy("p.msgpack", episodes=0),
-        "episodes must be an integer >= 1, got 0",
+        lambda: _agents().evaluate_policy("p.msgpack", n_eval_episodes=0),
+        "n_eval_episodes must be an integer >= 1, got 0",
     ),
     (
-        "evaluate_policy-env-an-int",
-        lambda: _agents().evaluate_policy("p.msgpack", env=5),
-        "env must be a Gymnasium task id (a str) or None, got 5",
+        "evaluate_policy-deterministic-a-string",
+        lambda: _agents().evaluate_policy("p.msgpack", deterministic="yes"),
+        "deterministic must be True or False, got 'yes'",
     ),
     (
         "load_policy-path-an-int",

@@ -2,14 +2,15 @@
 never pickle, so loading a file cannot run code.
 
 The file is a msgpack map of two entries: ``header``, a JSON object (``format``
-``"biris-policy"``, ``version``, the run's ``config`` with every field, and its ``seeds``),
-and ``actor``, the actor's parameters with a leading seed axis (one actor per seed).
-``load_policy`` reads it against that schema before anything is built from it: the header's
-keys and types, the format version (a file of a newer biris says so), the config through
-``ExperimentConfig.from_dict`` (every field known, typed and in range), the seed list
-against the config and the actors, and every array's shape and dtype against the actor the
-config builds. ``evaluate_policy`` then checks the task's observation and action sizes, and
-runs deterministic test episodes, as ``Trainer.evaluate`` does.
+``"biris-policy"``, ``version``, the run's ``config`` with every field, its ``seeds`` and,
+optionally, ``env``: the record of its env, ``biris.agents.policy.PolicyEnv``, the task id or
+factory path that makes it again, its sizes and action bounds), and ``actor``, the actor's
+parameters with a leading seed axis (one actor per seed). ``read_policy`` reads it against
+that schema before anything is built from it: the header's keys and types, the format
+version (a file of a newer biris says so), the config through ``ExperimentConfig.from_dict``
+(every field known, typed and in range), the seed list against the config and the actors,
+and every array's shape and dtype against the actor the config builds. ``Policy.load``
+reads it into a ``Policy`` that acts and is evaluated (``biris.agents.policy``).
 """
 
 from __future__ import annotations
@@ -21,11 +22,10 @@ import uuid
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from biris._checks import check_int, check_output_file
+from biris._checks import check_output_file
 from biris.agents.config import ExperimentConfig
 from biris.errors import InputError
 
@@ -34,7 +34,47 @@ FORMAT = "biris-policy"
 VERSION = 1
 """The format version: a file of another version is refused, not guessed at."""
 _HEADER_KEYS = ("format", "version", "config", "seeds")
+_OPTIONAL_HEADER_KEYS = ("env",)
+_ENV_RECORD = {
+    "name": (str,),
+    "id": (str, type(None)),
+    "factory": (str, type(None)),
+    "obs_dim": (int, type(None)),
+    "act_dim": (int, type(None)),
+    "action_low": (list, type(None)),
+    "action_high": (list, type(None)),
+}
+"""The fields of a header's env record (``PolicyEnv``) and the JSON types each takes."""
 _ENTRIES = ("header", "actor")
+
+
+def _check_env_record(record, where: str = "env") -> dict:
+    """An env record (``PolicyEnv.to_json()``): a table of the fields of ``_ENV_RECORD``,
+    each of its type, sizes >= 1 and bounds of ``act_dim`` finite numbers; InputError
+    naming ``where`` and the field otherwise."""
+    if not isinstance(record, dict) or "name" not in record:
+        raise InputError(f"{where} must be a table with a 'name', got {record!r}")
+    extra = sorted(map(str, set(record) - set(_ENV_RECORD)))
+    if extra:
+        raise InputError(f"{where} has unknown fields {extra}; allowed: {', '.join(_ENV_RECORD)}")
+    for key, kinds in _ENV_RECORD.items():
+        value = record.get(key)
+        if not isinstance(value, kinds) or isinstance(value, bool):
+            allowed = " or ".join("null" if k is type(None) else k.__name__ for k in kinds)
+            raise InputError(f"{where}: {key} must be {allowed}, got {value!r}")
+    for key in ("obs_dim", "act_dim"):
+        if record.get(key) is not None and record[key] < 1:
+            raise InputError(f"{where}: {key} must be >= 1, got {record[key]}")
+    for key in ("action_low", "action_high"):
+        bound = record.get(key)
+        if bound is None:
+            continue
+        n = record.get("act_dim")
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in bound) or (
+            n is not None and len(bound) != n
+        ):
+            raise InputError(f"{where}: {key} must be a list of act_dim numbers, got {bound!r}")
+    return record
 
 
 def _path(name: str, path) -> Path:
@@ -136,7 +176,9 @@ def check_actor(where: str, cfg: ExperimentConfig, n_seeds: int, actor) -> tuple
     return obs_dim, act_dim
 
 
-def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) -> Path:
+def save_policy(
+    path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor, *, env: dict | None = None
+) -> Path:
     """Write the actors atomically (a temporary file beside ``path``, then a rename).
 
     Args:
@@ -145,6 +187,8 @@ def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) ->
       seeds: the run's seeds, one per actor (``RunResult.seeds``).
       actor: the actors' parameters, a pytree whose leaves have a leading seed axis
         (``Trainer.state.actor``).
+      env: the record of the env the actors were trained on, ``PolicyEnv.to_json()``
+        (default: the task ``cfg.env``, its sizes and bounds left to be read from it).
 
     Returns:
       ``path``. InputError, before anything is written, if an argument does not fit the
@@ -165,6 +209,7 @@ def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) ->
         "version": VERSION,
         "config": {**dataclasses.asdict(cfg), "hidden": list(cfg.hidden)},
         "seeds": seeds,
+        "env": {"name": cfg.env, "id": cfg.env} if env is None else _check_env_record(env),
     }
     blob = serialization.msgpack_serialize({"header": json.dumps(header), "actor": arrays})
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -181,14 +226,28 @@ def save_policy(path: str | os.PathLike, cfg: ExperimentConfig, seeds, actor) ->
 
 
 def load_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], dict]:
+    """A saved policy, read against its schema (``read_policy`` without the env record).
+
+    Args:
+      path: a file written by ``save_policy`` (``biris train --save-policy``).
+
+    Returns:
+      ``(config, seeds, actor)``, as ``read_policy`` gives them.
+    """
+    cfg, seeds, actor, _ = read_policy(path)
+    return cfg, seeds, actor
+
+
+def read_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], dict, dict | None]:
     """A saved policy, read against its schema before anything is built from it.
 
     Args:
       path: a file written by ``save_policy`` (``biris train --save-policy``).
 
     Returns:
-      ``(config, seeds, actor)``: the run's validated config, its seeds and the actors'
-      parameters (numpy leaves with a leading seed axis, one actor per seed). InputError,
+      ``(config, seeds, actor, env)``: the run's validated config, its seeds, the actors'
+      parameters (numpy leaves with a leading seed axis, one actor per seed) and the env
+      record of the header (``PolicyEnv.to_json()``; None in a file without one). InputError,
       naming the file and what is wrong, for a missing or unreadable file, one that is not
       a policy file, of another format version, a header without a key or with an unknown
       one, an invalid config, seeds that do not match the config or the actors, or an
@@ -238,76 +297,16 @@ def load_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], d
     for key in _HEADER_KEYS:
         if key not in header:
             raise InputError(f"{path}: its header has no {key!r}")
-    extra = sorted(set(header) - set(_HEADER_KEYS))
+    allowed = (*_HEADER_KEYS, *_OPTIONAL_HEADER_KEYS)
+    extra = sorted(set(header) - set(allowed))
     if extra:
         raise InputError(
-            f"{path}: its header has unknown keys {extra}; allowed: {', '.join(_HEADER_KEYS)}"
+            f"{path}: its header has unknown keys {extra}; allowed: {', '.join(allowed)}"
         )
     cfg = ExperimentConfig.from_dict(header["config"], f"{path}: its config")
     seeds = _check_seeds(f"{path}: the seeds of its header", header["seeds"], cfg.seeds)
     check_actor(str(path), cfg, len(seeds), data["actor"])
-    return cfg, seeds, data["actor"]
-
-
-def evaluate_policy(
-    path: str | os.PathLike, episodes: int = 10, env: str | None = None, seed: int = 0
-) -> np.ndarray:
-    """Test returns of the saved actors, each acting deterministically.
-
-    Args:
-      path: a file written by ``save_policy``.
-      episodes: test episodes per saved actor, an integer >= 1.
-      env: the task to test on (default: the one it was trained on); its observation and
-        action sizes must be the actor's.
-      seed: the seed of the episodes' starts, an integer >= 0.
-
-    Returns:
-      Returns of shape ``(n_seeds, episodes)``. An actor whose weights are not all finite
-      (its seed diverged in training) gets NaN, not episodes; InputError if every one is.
-    """
-    from biris.agents.envs import make_env, task_spec
-    from biris.agents.training import make_agent
-
-    episodes = check_int("episodes", episodes, minimum=1)
-    seed = check_int("seed", seed, minimum=0)
-    if env is not None and (not isinstance(env, str) or not env):
-        raise InputError(f"env must be a Gymnasium task id (a str) or None, got {env!r}")
-    cfg, seeds, actor = load_policy(path)
-    env_id = cfg.env if env is None else env
-    spec = task_spec(env_id)
-    obs_dim, act_dim = check_actor(str(path), cfg, len(seeds), actor)
-    if (obs_dim, act_dim) != (spec.obs_dim, spec.act_dim):
-        raise InputError(
-            f"the saved actor does not fit {env_id!r}: it takes observations of size {obs_dim} "
-            f"and gives actions of size {act_dim}, {env_id!r} has {spec.obs_dim} and "
-            f"{spec.act_dim} (it was trained on {cfg.env!r})"
-        )
-    finite = [
-        all(np.isfinite(x[i]).all() for x in jax.tree.leaves(actor)) for i in range(len(seeds))
-    ]
-    if not any(finite):
-        raise InputError(
-            f"{path}: every saved actor holds NaN or infinite weights (its training diverged): "
-            "there is no policy to evaluate"
-        )
-    agent = make_agent(cfg, spec.obs_dim, spec.act_dim)
-    template = agent.init(jax.random.key(0))
-    greedy = jax.jit(lambda a, obs: agent.greedy(template.replace(actor=a), obs))
-    out = np.zeros((len(seeds), episodes))
-    starts = np.random.SeedSequence(seed).generate_state(episodes)
-    for i in range(len(seeds)):
-        if not finite[i]:
-            out[i] = np.nan
-            continue
-        params = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), actor)
-        e = make_env(env_id)
-        for j in range(episodes):
-            obs, _ = e.reset(seed=int(starts[j]))
-            done = False
-            while not done:
-                action = np.asarray(greedy(params, jnp.asarray(obs, jnp.float32)[None]))[0]
-                obs, r, term, trunc, _ = e.step(spec.to_env(action))
-                out[i, j] += r
-                done = term or trunc
-        e.close()
-    return out
+    env = header.get("env")
+    if env is not None:
+        env = _check_env_record(env, f"{path}: the env record of its header")
+    return cfg, seeds, data["actor"], env
