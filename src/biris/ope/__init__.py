@@ -6,6 +6,7 @@ import lazy_loader
 __getattr__, __dir__, __all__ = lazy_loader.attach(
     __name__,
     submod_attrs={
+        "estimate": ["ESTIMATORS", "Estimate", "estimate"],
         "estimators": [
             "effective_sample_size",
             "log_ordinary_is",

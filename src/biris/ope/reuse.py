@@ -14,6 +14,7 @@ paired: a run's J_hat and J are resampled together).
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from typing import Literal
 
@@ -57,6 +58,41 @@ def reuse_error(j_hat, j) -> np.ndarray:
     return j_hat - j
 
 
+def _takes_axis(statistic) -> bool:
+    try:
+        params = inspect.signature(statistic).parameters
+    except (TypeError, ValueError):  # a builtin without a signature: call it plainly
+        return False
+    return "axis" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
+
+
+def _check_statistic(statistic, samples, vectorized: bool) -> None:
+    """Call ``statistic`` on the samples (and, vectorised, on a batch of two) before scipy
+    does, so that a statistic of the wrong form is named with the form it must have."""
+    form = (
+        "statistic(*samples, axis) reducing along axis (one value per resample)"
+        if vectorized
+        else "statistic(*samples) -> one number"
+    )
+    try:
+        if vectorized:
+            out = np.asarray(statistic(*(np.stack([x, x]) for x in samples), axis=-1))
+            want = (2,)
+        else:
+            out = np.asarray(statistic(*samples))
+            want = ()
+    except Exception as err:
+        raise InputError(
+            f"statistic must be {form}, for {len(samples)} sample(s) of shape "
+            f"{samples[0].shape}; calling it failed: {type(err).__name__}: {err}"
+        ) from err
+    if out.shape != want:
+        raise InputError(
+            f"statistic must be {form}; on {len(samples)} sample(s) of shape "
+            f"{samples[0].shape} it returned shape {out.shape}"
+        )
+
+
 def bootstrap_ci(
     statistic,
     *samples,
@@ -65,18 +101,60 @@ def bootstrap_ci(
     seed: int = 0,
     paired: bool = True,
 ) -> tuple[float, float]:
-    """Percentile bootstrap CI of ``statistic(*samples)``: paired over runs (a run's values
-    resampled together), or with ``paired=False`` each sample resampled on its own."""
+    """Percentile bootstrap CI of ``statistic(*samples)``, through ``scipy.stats.bootstrap``.
+
+    The statistic takes one of two forms, told apart by whether it has a parameter named
+    ``axis`` (or ``**kwargs``):
+
+    - plain: ``statistic(*samples) -> float``, called once per resample with 1-D arrays,
+      e.g. ``lambda w, r: np.sum(w * r) / np.sum(w)``;
+    - vectorised (scipy's form, much faster): ``statistic(*samples, axis) -> array``,
+      called on batches of resamples stacked on the leading axes and reducing along
+      ``axis``, e.g. ``lambda x, axis=-1: np.mean(x, axis=axis)``.
+
+    It is called on the samples before the bootstrap starts; one of the wrong form is
+    refused then with an ``InputError`` that names the form it must have.
+
+    Args:
+      statistic: the function of the samples, plain or vectorised (above).
+      *samples: one or more 1-D arrays of runs, each of at least 2 entries; of one length
+        when ``paired``.
+      confidence: the CI's level, in (0, 1).
+      n_resamples: bootstrap resamples.
+      seed: the resampling's seed.
+      paired: resample the runs, a run's values together (the samples then share their
+        length); False: each sample resampled on its own.
+
+    Returns:
+      ``(low, high)``.
+    """
     check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
     check_int("n_resamples", n_resamples, minimum=1)
+    check_int("seed", seed, minimum=0)
+    if not callable(statistic):
+        raise InputError(f"statistic must be a function of the samples, got {statistic!r}")
+    if not samples:
+        raise InputError("bootstrap_ci needs at least one sample after the statistic")
+    samples = tuple(np.asarray(x, dtype=np.float64) for x in samples)
+    for i, x in enumerate(samples):
+        if x.ndim != 1:
+            raise InputError(f"sample {i} must be a 1-D array of runs, got shape {x.shape}")
+        check_finite_array(f"sample {i}", x)
     n = len(samples[0])
-    if n < 2:
-        raise InputError(f"a bootstrap CI needs at least 2 runs, got {n}")
+    if paired and any(len(x) != n for x in samples):
+        raise InputError(
+            "paired samples must have one length (a run's values together), got lengths "
+            f"{[len(x) for x in samples]}; pass paired=False to resample each on its own"
+        )
+    if min(len(x) for x in samples) < 2:
+        raise InputError(f"a bootstrap CI needs at least 2 runs, got {min(map(len, samples))}")
+    vectorized = _takes_axis(statistic)
+    _check_statistic(statistic, samples, vectorized)
     res = stats.bootstrap(
         samples,
         statistic,
         paired=paired,
-        vectorized=True,
+        vectorized=vectorized,
         confidence_level=confidence,
         n_resamples=n_resamples,
         method="percentile",
