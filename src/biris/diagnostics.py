@@ -16,6 +16,15 @@ where the buffer's state distribution differs from the start distribution.
 - ``mean_q``: ``mean Q(s, pi(s))``, traceable under ``jax.jit``/``jax.vmap``.
 - ``reuse_error_parts``: the aggregation of those parts into the reuse error.
 - ``evenly_spaced``: the buffer indices the figure reads (``max_states`` of them).
+- ``reuse_error_ci``: its bootstrap CI; ``SCALARS``: the names it is logged under;
+  ``warn_if_signs_differ``: the warning when the two figures disagree in sign.
+
+Which figure to read: ``reuse_error_init`` compares the critic with the returns of the
+same states, so it is the critic's own over- or under-estimate. ``reuse_error`` adds the
+difference in value between the buffer's states and the start states (on a swing-up
+task the buffer holds upright states worth far more than the hanging start), which is
+no error of the critic. ``reuse_error`` is the figure ``biris train`` stores and the
+report's tables show: comparable between runs of one task, not a critic's error by itself.
 
 ``biris.agents.Trainer`` computes its ``reuse_error`` with these same functions.
 """
@@ -23,6 +32,7 @@ where the buffer's state distribution differs from the start distribution.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -257,18 +267,12 @@ def actor_critic_reuse_error(
     parts = reuse_error_parts(q_buf.mean(), q_init.mean(), runs.discounted_returns)
     lo = hi = float("nan")
     if confidence is not None:
-        from biris.ope.reuse import bootstrap_ci
-
-        # one state: its Q is a constant of the resampling (scipy wants two or more)
-        q_sample = q_buf if len(q_buf) > 1 else np.repeat(q_buf, 2)
-        lo, hi = bootstrap_ci(
-            lambda q, g, axis: np.mean(q, axis=axis) - np.mean(g, axis=axis),
-            q_sample,
+        lo, hi = reuse_error_ci(
+            q_buf,
             runs.discounted_returns,
             confidence=confidence,
             n_resamples=n_resamples,
             seed=seed,
-            paired=False,
         )
     return ReuseErrorEstimate(
         reuse_error=float(parts["reuse_error"]),
@@ -285,12 +289,93 @@ def actor_critic_reuse_error(
     )
 
 
+def reuse_error_ci(
+    q_values, discounted_returns, *, confidence: float = 0.95, n_resamples: int = 2000, seed=0
+) -> tuple[float, float]:
+    """Percentile-bootstrap CI of ``mean(q_values) - mean(discounted_returns)``.
+
+    Args:
+      q_values: ``Q(s, pi(s))`` of each buffer state, shape ``(N,)``.
+      discounted_returns: ``sum_t gamma^t r_t`` of each test episode, shape ``(k,)``, k >= 2.
+      confidence: the CI's level, in (0, 1).
+      n_resamples: bootstrap resamples; the states and the episodes are resampled
+        independently.
+      seed: the resampling's seed.
+
+    Returns:
+      ``(low, high)`` of the reuse error ``q_buffer - mc_return``.
+    """
+    from biris.ope.reuse import bootstrap_ci
+
+    q_values = np.asarray(q_values, np.float64).reshape(-1)
+    # one state: its Q is a constant of the resampling (scipy wants two or more)
+    q_sample = q_values if len(q_values) > 1 else np.repeat(q_values, 2)
+    return bootstrap_ci(
+        lambda q, g, axis: np.mean(q, axis=axis) - np.mean(g, axis=axis),
+        q_sample,
+        np.asarray(discounted_returns, np.float64).reshape(-1),
+        confidence=confidence,
+        n_resamples=n_resamples,
+        seed=seed,
+        paired=False,
+    )
+
+
+SCALARS: dict[str, str] = {
+    "reuse/error": "reuse_error",
+    "reuse/ci_low": "ci_low",
+    "reuse/ci_high": "ci_high",
+    "reuse/q_buffer": "q_buffer",
+    "reuse/mc_return": "mc_return",
+    "reuse/q_init": "q_init",
+    "reuse/error_init": "reuse_error_init",
+    "reuse/test_return": "return_mean",
+}
+"""The logged name of each part of the reuse error (a ``ReuseErrorEstimate`` field), the
+same in ``biris.integrations.sb3.ReuseErrorCallback`` and ``biris train --tensorboard``."""
+
+
+class ReuseErrorSignWarning(UserWarning):
+    """``reuse_error`` (Q over buffer states) and ``reuse_error_init`` (Q over the test
+    episodes' start states) have opposite signs: the buffer's states are worth more or less
+    than the start states, and ``reuse_error_init`` is the figure that compares like with
+    like."""
+
+
+def warn_if_signs_differ(reuse_error: float, reuse_error_init: float, where: str) -> bool:
+    """Warn (``ReuseErrorSignWarning``) when the two figures have opposite signs.
+
+    Args:
+      reuse_error: mean Q over buffer states minus the Monte-Carlo return.
+      reuse_error_init: mean Q over the test episodes' start states minus that return.
+      where: what the figures are of (a seed, a timestep), for the message.
+
+    Returns:
+      True when it warned.
+    """
+    if not (reuse_error * reuse_error_init < 0):  # NaN (a stopped seed) never warns
+        return False
+    warnings.warn(
+        f"{where}: reuse error {reuse_error:.4g} over buffer states but {reuse_error_init:.4g} "
+        "over the test episodes' start states; the two disagree in sign, so the gap "
+        "between buffer and start states outweighs the critic's error: read "
+        "reuse_error_init (reuse/error_init)",
+        ReuseErrorSignWarning,
+        stacklevel=3,
+    )
+    return True
+
+
 __all__ = [
+    "SCALARS",
     "ReuseErrorEstimate",
+    "ReuseErrorSignWarning",
     "Rollouts",
     "actor_critic_reuse_error",
     "evenly_spaced",
     "mean_q",
     "reuse_error_parts",
+    "reuse_error_ci",
     "rollout",
+    "warn_if_signs_differ",
 ]

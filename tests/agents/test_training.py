@@ -9,6 +9,7 @@ import pytest
 
 from biris.agents import NonFiniteLossError, Trainer, all_combinations, make_config, train
 from biris.agents.training import CHECKPOINT_FILE
+from biris.diagnostics import SCALARS, ReuseErrorSignWarning
 
 TINY = dict(
     env="InvertedPendulum-v5",
@@ -194,12 +195,22 @@ def test_tensorboard_scalars_per_seed(tmp_path):
             (240, pytest.approx(result.curves["return_mean"][k, 1])),
         ]
         tags = {t for t, _, _ in scalars}
-        assert {
-            "eval/reuse_error",
-            "train/critic_loss",
-            "train/actor_loss",
-            "perf/steps_per_s",
-        } <= tags
+        assert (
+            set(SCALARS)
+            | {
+                "eval/return_mean",
+                "eval/return_std",
+                "train/critic_loss",
+                "train/actor_loss",
+                "perf/steps_per_s",
+            }
+            <= tags
+        )
+        assert not {t for t in tags if t.startswith("eval/") and "return" not in t}
+        at = {t: [v for tag, _, v in scalars if tag == t] for t in SCALARS}
+        np.testing.assert_allclose(at["reuse/error"], result.curves["reuse_error"][k], rtol=1e-5)
+        for lo, err, hi in zip(at["reuse/ci_low"], at["reuse/error"], at["reuse/ci_high"]):
+            assert lo <= err + 1e-4 and err <= hi + 1e-4 and lo < hi
 
 
 def test_progress_rate_follows_the_current_phase(monkeypatch):
@@ -273,10 +284,28 @@ def test_tensorboard_training_scalars_every_log_every_steps(tmp_path):
         # learning starts at step 64 (the warm-up): losses from the log at 120 on
         for tag in ("train/critic_loss", "train/actor_loss", "train/biris_penalty"):
             assert steps[tag] == [120, 180, 240], (algo, tag)
-        assert steps["eval/reuse_error"] == [120, 240]
+        assert steps["reuse/error"] == steps["reuse/ci_high"] == [120, 240]
         returns = [v for t, _, v in scalars if t == "train/episode_return"]
         finished = trainer.train_returns[0]
         assert returns and np.isfinite(returns).all() and len(returns) <= len(finished)
         assert min(finished) - 1e-4 <= min(returns) and max(returns) <= max(finished) + 1e-4
     with pytest.raises(ValueError, match="log_every must be an integer >= 1"):
         Trainer(cfg, log_every=0)
+
+
+def test_a_seed_warns_once_when_its_two_reuse_errors_disagree_in_sign():
+    import warnings
+
+    trainer = Trainer(make_config("sac", "uniform", 0.0, seeds=2, **TINY))
+    with pytest.warns(ReuseErrorSignWarning, match=r"seed 1, step 0: reuse error -3 .* 2 over"):
+        trainer._warn_on_sign(
+            {"reuse_error": np.array([1.0, -3.0]), "reuse_error_init": [2.0, 2.0]}
+        )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        trainer._warn_on_sign(
+            {"reuse_error": np.array([1.0, -3.0]), "reuse_error_init": [2.0, 2.0]}
+        )
+        trainer._warn_on_sign(
+            {"reuse_error": np.array([np.nan, 1.0]), "reuse_error_init": [2.0, 2.0]}
+        )

@@ -2,6 +2,7 @@
 the stored log pi_hat is the behaviour density, and the callback logs for SAC, TD3, DDPG."""
 
 import csv
+import dataclasses
 
 import gymnasium as gym
 import numpy as np
@@ -18,6 +19,7 @@ from stable_baselines3.common.noise import NormalActionNoise  # noqa: E402
 from biris import regularizers as jx  # noqa: E402
 from biris.agents import networks  # noqa: E402
 from biris.agents.sac import sac_biris_log_densities  # noqa: E402
+from biris.diagnostics import SCALARS, ReuseErrorSignWarning  # noqa: E402
 from biris.integrations.sb3 import (  # noqa: E402
     SACBIRIS,
     TD3BIRIS,
@@ -215,15 +217,74 @@ def test_callback_logs_the_reuse_error_for_sb3s_own_agents(make, tmp_path):
     model.learn(300, callback=cb)
     assert [t for t, _ in cb.history] == [100, 200, 300]
     rows = [r for r in read_csv(tmp_path) if r.get("reuse/error")]
-    assert [int(r["time/total_timesteps"] or 0) for r in rows] in ([100, 200, 300], [0, 0, 0])
+    assert [int(r["time/total_timesteps"]) for r in rows] == [100, 200, 300]
     for (t, est), row in zip(cb.history, rows):
+        assert set(SCALARS) | {"time/total_timesteps"} == {k for k, v in row.items() if v}
         assert float(row["reuse/error"]) == pytest.approx(est.reuse_error, rel=1e-5)
         assert est.reuse_error == pytest.approx(est.q_buffer - est.mc_return)
         assert est.ci_low <= est.reuse_error <= est.ci_high
         # the callback runs after the env step, before SB3 stores its transition
         assert est.n_states == min(200, t - 1) and est.n_episodes == 2
-        for key in ("reuse/q_buffer", "reuse/mc_return", "reuse/error_init", "reuse/test_return"):
-            assert np.isfinite(float(row[key])), key
+        for name, field in SCALARS.items():
+            assert float(row[name]) == pytest.approx(getattr(est, field), rel=1e-5), name
+
+
+def sb3_rows(rows):
+    """SB3's own rows, without the columns that hold wall time."""
+    return [
+        {k: v for k, v in r.items() if v and k not in ("time/fps", "time/time_elapsed")}
+        for r in rows
+        if not r.get("reuse/error")
+    ]
+
+
+def test_callback_rows_carry_the_step_and_leave_sb3s_rows_alone(tmp_path):
+    """Every row of progress.csv has its timestep; SB3's rows (train/*, rollout/*) are
+    those of the same run without the callback, as many and with the same values."""
+
+    def run(folder, callback):
+        model = SAC("MlpPolicy", make_env(), **small())
+        model.set_logger(configure(str(folder), ["csv"]))
+        model.learn(400, log_interval=1, callback=callback)
+        return read_csv(folder)
+
+    cb = ReuseErrorCallback(make_env, every=75, episodes=2, max_states=100)
+    rows = run(tmp_path / "with", cb)
+    plain = run(tmp_path / "without", None)
+    assert all(r["time/total_timesteps"] for r in rows)
+    assert [int(r["time/total_timesteps"]) for r in rows if r["reuse/error"]] == [
+        75,
+        150,
+        225,
+        300,
+        375,
+        400,
+    ]
+    ours = sb3_rows(rows)
+    assert ours == sb3_rows(plain)
+    assert sum(1 for r in ours if r.get("train/actor_loss")) == 6  # one per episode after 100
+
+
+def test_callback_warns_once_when_the_two_figures_disagree_in_sign(monkeypatch):
+    from biris.integrations import sb3 as integration
+
+    real = integration.actor_critic_reuse_error
+
+    def disagreeing(*args, **kwargs):
+        est = real(*args, **kwargs)
+        return dataclasses.replace(
+            est,
+            reuse_error=-abs(est.reuse_error) - 1.0,
+            reuse_error_init=abs(est.reuse_error_init) + 1.0,
+        )
+
+    monkeypatch.setattr(integration, "actor_critic_reuse_error", disagreeing)
+    model = SAC("MlpPolicy", make_env(), **small())
+    cb = ReuseErrorCallback(make_env, every=60, episodes=2, max_states=50)
+    with pytest.warns(ReuseErrorSignWarning, match="timestep 60: reuse error -") as caught:
+        model.learn(150, callback=cb)
+    assert len(cb.history) == 3
+    assert len([w for w in caught if w.category is ReuseErrorSignWarning]) == 1
 
 
 @pytest.mark.parametrize(

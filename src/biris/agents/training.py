@@ -55,7 +55,15 @@ from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.agents.sac import make_sac
 from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
-from biris.diagnostics import evenly_spaced, mean_q, reuse_error_parts, rollout
+from biris.diagnostics import (
+    SCALARS,
+    evenly_spaced,
+    mean_q,
+    reuse_error_ci,
+    reuse_error_parts,
+    rollout,
+    warn_if_signs_differ,
+)
 from biris.errors import InputError
 
 
@@ -113,11 +121,13 @@ def _check_array(name: str, x, shape, dtype) -> None:
 
 
 class _Scalars:
-    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed: ``eval/*`` and
-    ``perf/steps_per_s`` at each evaluation (``write``); ``train/*`` (the last update's
-    losses, the BIRIS penalty, ...) and ``train/episode_return`` (the mean return of the
-    training episodes finished since the last such point) every ``log_every`` steps
-    (``write_train``)."""
+    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed. At each
+    evaluation (``write``): the reuse error, its CI and parts under the names of
+    ``biris.diagnostics.SCALARS`` (``reuse/error``, ``reuse/ci_low``, ...: those of the SB3
+    callback), the test return also as ``eval/return_mean`` and ``eval/return_std``, and
+    ``perf/steps_per_s``. Every ``log_every`` steps (``write_train``): ``train/*`` (the last
+    update's losses, the BIRIS penalty, ...) and ``train/episode_return`` (the mean return
+    of the training episodes finished since the last such point)."""
 
     def __init__(self, root: str | os.PathLike):
         try:
@@ -137,10 +147,12 @@ class _Scalars:
         return self.writers[s]
 
     def write(self, seeds, step: int, ev: dict, steps_per_s: float) -> None:
+        tags = {field: name for name, field in SCALARS.items() if field != "return_mean"}
         for i, s in enumerate(seeds):
             w = self._w(s)
             for name, values in ev.items():
-                w.add_scalar(f"eval/{name}", float(np.asarray(values)[i]), step)
+                w.add_scalar(tags.get(name, f"eval/{name}"), float(np.asarray(values)[i]), step)
+            w.add_scalar("reuse/test_return", float(np.asarray(ev["return_mean"])[i]), step)
             w.add_scalar("perf/steps_per_s", steps_per_s, step)
 
     def write_train(self, seeds, step: int, metrics: dict, train_returns: Sequence[list]) -> None:
@@ -660,9 +672,37 @@ class Trainer:
             "return_std": ret.std(axis=1),
             **reuse_error_parts(q_buffer, q_init, runs.discounted_returns.reshape(n, e)),
         }
+        if self.tensorboard is not None:  # the CI of reuse_error, for its reuse/ci_* scalars
+            out.update(self._reuse_ci(buffer_obs, runs.discounted_returns.reshape(n, e)))
         if self.stopped.any():
             out = {k: np.where(self.stopped, np.nan, v) for k, v in out.items()}
+        self._warn_on_sign(out)
         return out
+
+    def _reuse_ci(self, buffer_obs, discounted_returns) -> dict[str, np.ndarray]:
+        """Per seed, the bootstrap CI of ``reuse_error`` (``diagnostics.reuse_error_ci``:
+        buffer states and test episodes resampled), NaN with fewer than 2 test episodes."""
+        if not hasattr(self, "_q_states"):
+            agent = self.agent
+            self._q_states = jit(jax.vmap(lambda st, o: agent.q_value(st, o, agent.greedy(st, o))))
+        q = np.asarray(self._q_states(self.state, jnp.asarray(buffer_obs)), np.float64)
+        ci = np.full((len(self.seeds), 2), np.nan)
+        for i, s in enumerate(self.seeds):
+            if discounted_returns.shape[1] >= 2 and not self.stopped[i]:
+                ci[i] = reuse_error_ci(q[i], discounted_returns[i], seed=s)
+        return {"ci_low": ci[:, 0], "ci_high": ci[:, 1]}
+
+    def _warn_on_sign(self, ev: dict) -> None:
+        """``ReuseErrorSignWarning`` the first time a seed's two reuse errors disagree in sign."""
+        if not hasattr(self, "_sign_warned"):
+            self._sign_warned: set[int] = set()
+        for i, s in enumerate(self.seeds):
+            if s not in self._sign_warned and warn_if_signs_differ(
+                float(ev["reuse_error"][i]),
+                float(ev["reuse_error_init"][i]),
+                f"seed {s}, step {self.step}",
+            ):
+                self._sign_warned.add(s)
 
     def run(self, until: int | None = None) -> RunResult:
         """Train to ``cfg.steps`` (or stop after step ``until``, e.g. to test resuming).

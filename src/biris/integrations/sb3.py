@@ -6,9 +6,9 @@ Install: ``pip install torch==2.13.0`` (the CPU wheel) first, then ``pip install
 
 - ``ReuseErrorCallback(env_fn, every=N)``: every ``N`` calls (environment steps of the
   vectorised env) logs the actor-critic reuse error of ``biris.diagnostics`` and its parts
-  (``reuse/error``, ``reuse/q_buffer``, ``reuse/mc_return``, ...) to the model's logger,
-  so to its TensorBoard. Works for SB3's own SAC, TD3 and DDPG (any off-policy model with
-  a ``critic`` and a ``replay_buffer``).
+  (``reuse/error``, ``reuse/ci_low``, ``reuse/q_buffer``, ...) to the model's logger, so
+  to its CSV and TensorBoard, as rows of their own at that timestep. Works for SB3's own
+  SAC, TD3 and DDPG (any off-policy model with a ``critic`` and a ``replay_buffer``).
 - ``BehaviorLogProbReplayBuffer``: SB3's ``ReplayBuffer`` plus ``behavior_logp``, the
   behaviour log-density ``log pi_hat(a|s)`` of each stored (scaled) action, taken when the
   action was chosen.
@@ -52,7 +52,12 @@ except ImportError:  # pragma: no cover - exercised only without the extra
     ) from None
 
 from biris._checks import check_int, check_real
-from biris.diagnostics import ReuseErrorEstimate, actor_critic_reuse_error
+from biris.diagnostics import (
+    SCALARS,
+    ReuseErrorEstimate,
+    actor_critic_reuse_error,
+    warn_if_signs_differ,
+)
 from biris.errors import InputError
 from biris.integrations.torch_forms import (
     gaussian_log_density,
@@ -253,11 +258,28 @@ class ReuseErrorCallback(BaseCallback):
     ``episodes`` deterministic test episodes in fresh envs from ``env_fn()`` (reset seeds
     ``seed + episodes * k + j`` at the k-th evaluation), and ``Q(s, pi(s))`` over up to
     ``max_states`` evenly spaced states of the model's replay buffer, with the critics
-    combined by ``q`` (``"mean"`` as ``biris train``, ``"min"``, or ``"first"``). Records
-    ``reuse/error``, ``reuse/ci_low``, ``reuse/ci_high``, ``reuse/q_buffer``,
-    ``reuse/mc_return``, ``reuse/q_init``, ``reuse/error_init`` and ``reuse/test_return``,
-    then dumps the logger at the current timestep. ``history`` holds ``(timestep,
-    ReuseErrorEstimate)`` pairs. Works for SAC, TD3 and DDPG, with or without BIRIS.
+    combined by ``q`` (``"mean"`` as ``biris train``, ``"min"``, or ``"first"``).
+
+    Each evaluation is one row of the model's logger (CSV, stdout, TensorBoard) at the
+    current timestep, with ``time/total_timesteps`` in it: ``reuse/error``,
+    ``reuse/ci_low``, ``reuse/ci_high``, ``reuse/q_buffer``, ``reuse/mc_return``,
+    ``reuse/q_init``, ``reuse/error_init`` and ``reuse/test_return``
+    (``biris.diagnostics.SCALARS``, the names ``biris train --tensorboard`` writes). What
+    SB3 recorded since its last dump (``train/*``, ``rollout/*``) is left for SB3's own
+    next row. The first time ``reuse/error`` and ``reuse/error_init`` disagree in sign it
+    warns (``ReuseErrorSignWarning``): read ``reuse/error_init`` then. ``history`` holds
+    ``(timestep, ReuseErrorEstimate)`` pairs. Works for SAC, TD3 and DDPG, with or without
+    BIRIS.
+
+    Args:
+      env_fn: makes a fresh test env.
+      every: evaluate every this many calls (steps of the vectorised env).
+      episodes: test episodes per evaluation (at least 2 for a CI).
+      max_states: buffer states Q is averaged over, evenly spaced.
+      q: how the twin critics are combined.
+      confidence: the CI's level (None: no CI, logged as NaN).
+      seed: the first reset seed and the bootstrap's seed.
+      verbose: SB3's verbosity.
     """
 
     def __init__(
@@ -283,6 +305,7 @@ class ReuseErrorCallback(BaseCallback):
         self.max_states = check_int("max_states", max_states, minimum=1)
         self.confidence, self.seed = confidence, check_int("seed", seed, minimum=0)
         self.history: list[tuple[int, ReuseErrorEstimate]] = []
+        self._warned = False
 
     def _on_step(self) -> bool:
         if self.n_calls % self.every == 0:
@@ -319,6 +342,24 @@ class ReuseErrorCallback(BaseCallback):
         actions, _ = self.model.predict(obs, deterministic=True)
         return self.model.policy.scale_action(actions)  # the critic's action space, [-1, 1]
 
+    def _dump(self, values: dict[str, float]) -> None:
+        """Write ``values`` as a row of their own at the current timestep, with
+        ``time/total_timesteps`` as SB3's rows have it (not in TensorBoard, as SB3 does).
+        What the model recorded since SB3's last dump (``train/*``, ``rollout/*``) stays
+        pending for SB3's own next row: the logger's pending values (its ``name_to_*``
+        tables, SB3 2.9.x) are set aside and put back."""
+        log = self.logger
+        tables = (log.name_to_value, log.name_to_count, log.name_to_excluded)
+        pending = [dict(t) for t in tables]
+        for t in tables:
+            t.clear()
+        for key, value in values.items():
+            log.record(key, value)
+        log.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        log.dump(self.num_timesteps)
+        for t, saved in zip(tables, pending):
+            t.update(saved)
+
     def evaluate(self) -> ReuseErrorEstimate:
         """Compute, log and return the reuse error now."""
         k = len(self.history)
@@ -335,18 +376,10 @@ class ReuseErrorCallback(BaseCallback):
             confidence=self.confidence,
             seed=self.seed,
         )
-        for key, value in (
-            ("error", est.reuse_error),
-            ("ci_low", est.ci_low),
-            ("ci_high", est.ci_high),
-            ("q_buffer", est.q_buffer),
-            ("mc_return", est.mc_return),
-            ("q_init", est.q_init),
-            ("error_init", est.reuse_error_init),
-            ("test_return", est.return_mean),
-        ):
-            self.logger.record(f"reuse/{key}", value)
-        self.logger.dump(self.num_timesteps)
+        self._dump({name: getattr(est, field) for name, field in SCALARS.items()})
+        if not self._warned:
+            where = f"ReuseErrorCallback at timestep {self.num_timesteps}"
+            self._warned = warn_if_signs_differ(est.reuse_error, est.reuse_error_init, where)
         self.history.append((self.num_timesteps, est))
         return est
 
