@@ -81,14 +81,15 @@ def record(args: Args, path: str):
     # the stored action is the Gaussian's draw (its density is pi_hat's); Pendulum clips the
     # torque to +-2 itself, so minari's note that a draw lies outside the box is dropped
     warnings.filterwarnings("ignore", message="Action is not in action space")
-    obs, _ = env.reset(seed=args.seed)
-    for _ in range(2 * args.runs * args.episodes_per_half):
+    # every reset gets its seed: without one, minari's DataCollector reseeds the env itself
+    # and the dataset differs from run to run
+    for reset_seed in rng.integers(0, 2**31 - 1, size=2 * args.runs * args.episodes_per_half):
+        obs, _ = env.reset(seed=int(reset_seed))
         done = False
         while not done:
             a = np.array([obs @ BEHAVIOUR_W + args.sigma * rng.normal()], np.float32)
             obs, _, term, trunc, _ = env.step(a)
             done = term or trunc
-        obs, _ = env.reset()
     with warnings.catch_warnings():  # minari's notes on a dataset without author etc.
         warnings.simplefilter("ignore", UserWarning)
         return env.create_dataset("biris/pendulum-gaussian-v0", algorithm_name="gaussian")

@@ -9,14 +9,23 @@ actor-critic reuse error (mean Q(s, pi(s)) over buffer states minus the discount
 test episodes) is measured with ``biris.diagnostics``.
 
     python examples/sac_biris_jax.py --env-id Pendulum-v1 --total-timesteps 20000
-    python examples/sac_biris_jax.py --biris-alpha 0   # plain SAC
+    python examples/sac_biris_jax.py --biris-alpha 0 --seed 1   # plain SAC, another seed
+    tensorboard --logdir runs                                    # the curves of every run
+
+As CleanRL's files do, each run writes TensorBoard scalars to ``runs/<env>__<exp>__<seed>__<time>``
+(``charts/*``, ``losses/*`` and, at the end, the reuse error under ``reuse/*``: the names
+of ``biris.integrations.sb3.ReuseErrorCallback`` and ``biris train --tensorboard``). The
+seed fixes everything: the networks, the warm-up actions, the buffer's draws, the training
+env's resets and the test episodes, so a seed prints the same figures on every run (all
+but steps/s).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import partial
 
 import flax.linen as nn
@@ -26,14 +35,19 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import tyro
+from tensorboardX import SummaryWriter
 
 from biris.buffers import ReplayBuffer
-from biris.diagnostics import actor_critic_reuse_error
+from biris.diagnostics import SCALARS, actor_critic_reuse_error
 from biris.regularizers import biris_loss, sac_log_ratio, state_biris_penalty
 
 
 @dataclass
 class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment (in the run folder's name)"""
+    seed: int = 0
+    """seed of the networks, the warm-up actions, the buffer, the env resets and the tests"""
     env_id: str = "Pendulum-v1"
     """Gymnasium task with Box observations and actions"""
     total_timesteps: int = 20_000
@@ -57,7 +71,6 @@ class Args:
     """print the losses every this many steps"""
     eval_episodes: int = 5
     """test episodes of the final reuse error"""
-    seed: int = 0
 
 
 class Actor(nn.Module):
@@ -97,6 +110,12 @@ def sample(actor, params, obs, key):
 
 
 def main(args: Args) -> None:
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    writer = SummaryWriter(f"runs/{run_name}")
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()),
+    )
     env = gym.wrappers.RecordEpisodeStatistics(gym.make(args.env_id))
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
@@ -169,7 +188,9 @@ def main(args: Args) -> None:
         obs = next_obs
         if terminated or truncated:
             print(f"step {step}: episodic return {float(info['episode']['r']):.1f}")
-            obs, _ = env.reset()
+            writer.add_scalar("charts/episodic_return", float(info["episode"]["r"]), step)
+            writer.add_scalar("charts/episodic_length", int(info["episode"]["l"]), step)
+            obs, _ = env.reset()  # the env's own generator, seeded by the first reset
         if step > args.learning_starts:
             batch, _, _ = buffer.sample(args.batch_size)
             key, k = jax.random.split(key)
@@ -180,6 +201,9 @@ def main(args: Args) -> None:
             sps = step / (time.perf_counter() - start)
             line = " ".join(f"{k} {float(v):.4g}" for k, v in metrics.items())
             print(f"step {step}: {sps:.0f} steps/s {line}")
+            for k, v in metrics.items():
+                writer.add_scalar(f"losses/{k}", float(v), step)
+            writer.add_scalar("charts/SPS", int(sps), step)
 
     # the actor-critic reuse error of the final agent (Sec. 4.3)
     est = actor_critic_reuse_error(
@@ -193,6 +217,9 @@ def main(args: Args) -> None:
         to_env=to_env,
         max_states=1000,
     )
+    for name, field in SCALARS.items():
+        writer.add_scalar(name, getattr(est, field), args.total_timesteps)
+    writer.close()
     print(
         f"reuse error {est.reuse_error:.2f} [{est.ci_low:.2f}, {est.ci_high:.2f}] = "
         f"mean Q(s, pi(s)) {est.q_buffer:.2f} - discounted return {est.mc_return:.2f} "

@@ -31,7 +31,10 @@ def test_example_runs(code, tmp_path, monkeypatch):
         request_cleanup = lambda: None  # noqa: E731
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    # a block that reads a dataset by its local id runs after the block that records it
+    prelude = [b for b in BLOCKS if "create_dataset(" in b] if 'from_minari("' in code else []
     try:
-        exec(compile(code, "docs/integrations.md", "exec"), {"__name__": "__doc__"})
+        for block in [*prelude, code]:
+            exec(compile(block, "docs/integrations.md", "exec"), {"__name__": "__doc__"})
     finally:
         request_cleanup()
