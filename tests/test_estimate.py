@@ -203,6 +203,15 @@ def test_the_same_seed_repeats_and_another_differs():
         ({"rewards": np.zeros((5, 3))}, "must have one horizon T"),
         ({"rewards": np.zeros(5)}, r"rewards must be an \(n_episodes, horizon\) array"),
         ({"rewards": []}, "rewards must hold at least one episode"),
+        (
+            {
+                "target_logp": np.zeros((0, 4)),
+                "behavior_logp": np.zeros((0, 4)),
+                "rewards": np.zeros((0, 4)),
+                "lengths": None,
+            },
+            "hold no episode",
+        ),
         ({"rewards": [np.zeros((2, 2))] * 5}, "one 1-D sequence per episode, got episode 0"),
         ({"target_logp": [[0.0]] * 5, "lengths": None}, "episode 0 has 1 steps in target_logp"),
         ({"behavior_logp": np.full((5, 4), np.nan)}, "behavior_logp contains NaN"),

@@ -107,6 +107,8 @@ def _padded(target_logp, behavior_logp, rewards, lengths):
             f"target_logp, behavior_logp and rewards must hold as many episodes, got {counts}"
         )
     n = counts["target_logp"]
+    if n == 0:
+        raise InputError("target_logp, behavior_logp and rewards hold no episode")
     ragged = {
         name: np.array([len(r) for r in rows])
         for name, (rows, _) in parts.items()
