@@ -1841,12 +1841,12 @@ API_CASES = [
     (
         "bootstrap_ci-statistic-a-string",
         lambda: _ope().bootstrap_ci("mean", [1.0, 2.0]),
-        "statistic must be a callable (*samples, axis) -> statistic, got 'mean'",
+        "statistic must be a function of the samples, got 'mean'",
     ),
     (
         "bootstrap_ci-unpaired-lengths",
         lambda: _ope().bootstrap_ci(lambda x, y, axis: x.mean(axis), [1.0, 2.0], [1.0]),
-        "samples[1] must hold one value per run of samples[0] (2) when paired, got 1",
+        "paired samples must have one length (a run's values together), got lengths [2, 1]",
     ),
     # biris.data
     (
