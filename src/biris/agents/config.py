@@ -542,3 +542,20 @@ def all_combinations(biris_alpha: float = DEFAULT_BIRIS_ALPHA, **fields):
         for r in ("uniform", "per")
         for b in (0.0, biris_alpha)
     ]
+
+
+def check_config(name: str, cfg) -> None:
+    """Check that ``cfg`` is an ``ExperimentConfig``.
+
+    Args:
+      name: the argument's name, for the error.
+      cfg: the value to check.
+
+    Raises:
+      InputError: naming ``name`` when ``cfg`` is anything else.
+    """
+    if not isinstance(cfg, ExperimentConfig):
+        raise InputError(
+            f"{name} must be a biris.agents.ExperimentConfig (e.g. make_config('sac', ...)), "
+            f"got {type(cfg).__name__}"
+        )

@@ -17,9 +17,9 @@ from collections.abc import Callable
 import numpy as np
 
 from biris.agents.checkpoint import CheckpointDir
-from biris.agents.config import ExperimentConfig
+from biris.agents.config import ExperimentConfig, check_config
 from biris.agents.result import RunResult
-from biris.agents.training import NonFiniteLossError, Trainer, check_config
+from biris.agents.training import NonFiniteLossError, Trainer
 from biris.errors import InputError
 
 Progress = Callable[[float, str], None]  # (fraction done, message)

@@ -26,7 +26,7 @@ import numpy as np
 from flax import serialization
 
 from biris._checks import check_output_file
-from biris.agents.config import ExperimentConfig
+from biris.agents.config import ExperimentConfig, check_config
 from biris.errors import InputError
 
 FORMAT = "biris-policy"
@@ -123,9 +123,10 @@ def actor_template(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
     Returns:
       The actor's parameter pytree with ``jax.ShapeDtypeStruct`` leaves.
     """
-    from biris.agents.training import make_agent
+    from biris.agents.sac import make_sac
+    from biris.agents.td3 import make_td3
 
-    agent = make_agent(cfg, obs_dim, act_dim)
+    agent = (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
     return jax.eval_shape(agent.init, jax.random.key(0)).actor
 
 
@@ -194,8 +195,6 @@ def save_policy(
       ``path``. InputError, before anything is written, if an argument does not fit the
       others (the file would not load).
     """
-    from biris.agents.training import check_config
-
     path = check_output_file("path", _path("path", path))
     check_config("cfg", cfg)
     cfg = cfg.validate()

@@ -41,7 +41,7 @@ from biris._provenance import git_revision
 from biris._rng_state import rng_state, set_rng_state
 from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
 from biris.agents.common import Batch, fast_compile, jit
-from biris.agents.config import ExperimentConfig, check_hidden
+from biris.agents.config import ExperimentConfig, check_config, check_hidden
 from biris.agents.envs import (
     TaskSpec,
     build_env,
@@ -116,23 +116,6 @@ def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
     check_int("act_dim", act_dim, minimum=1)
     check_hidden(cfg.hidden)
     return (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
-
-
-def check_config(name: str, cfg) -> None:
-    """Check that ``cfg`` is an ``ExperimentConfig``.
-
-    Args:
-      name: the argument's name, for the error.
-      cfg: the value to check.
-
-    Raises:
-      InputError: naming ``name`` when ``cfg`` is anything else.
-    """
-    if not isinstance(cfg, ExperimentConfig):
-        raise InputError(
-            f"{name} must be a biris.agents.ExperimentConfig (e.g. make_config('sac', ...)), "
-            f"got {type(cfg).__name__}"
-        )
 
 
 def _config_to_json(cfg: ExperimentConfig) -> dict:

@@ -206,8 +206,8 @@ class StatusCommand:
 @dataclass
 class ExportCommand:
     """Write every table of a store as CSV (or Parquet) files: jobs, sweeps, metrics, ...,
-    and manifest.json (each file's rows and sha256), into a new folder that replaces
-    --out whole at the end: an interrupted export leaves the old one as it was."""
+    and manifest.json (each file's rows and sha256), into a new folder that replaces the
+    folder of --out whole at the end: an interrupted export leaves the old one as it was."""
 
     store: tyro.conf.Positional[Path]
     out: Path = Path("out/export")
