@@ -142,15 +142,13 @@ def test_mujoco_rules():
     # a diverged run is not a failed job: it counts (5 seeds, a verdict) and is named
     diverged = mujoco(figs, agg=agg, diverged={"sac+biris": (2, 0)})
     rows = {r["claim"].split()[0]: r for r in table(diverged)}
-    assert rows["C7"]["evidence"].endswith(
-        "; 2 runs diverged (a NaN loss) and count with the evaluations before it"
-    )
+    assert rows["C7"]["evidence"].endswith("; 2 runs diverged (a NaN loss), counted up to then")
     assert rows["C7"]["verdict"] == "SAC+BIRIS: reproduced at this budget (5 seeds)"
     # one that diverged before its first evaluation has no seed in the figures: named apart
     diverged = mujoco(figs, agg=agg, diverged={"sac+biris": (2, 0), "sac": (0, 1)})
     rows = {r["claim"].split()[0]: r for r in table(diverged)}
     assert rows["C7"]["evidence"].endswith(
-        "; 2 runs diverged (a NaN loss) and count with the evaluations before it; 1 run "
+        "; 2 runs diverged (a NaN loss), counted up to then; 1 run "
         "diverged before its first evaluation and is not counted"
     )
 
@@ -234,7 +232,15 @@ def test_one_row_per_claim_judged_at_the_largest_budget():
     rows = table(small, large)
     assert [r["claim"].split()[0] for r in rows] == ["C7", "C9", "C10", "C11"]  # C9-10 not run
     c7 = rows[0]
-    assert list(c7) == ["claim", "verdict", "budget", "evidence", "smaller budgets", "sweep"]
+    assert list(c7) == [
+        "claim",
+        "verdict",
+        "budget",
+        "evidence",
+        "smaller budgets",
+        "sweep",
+        "details",
+    ]
     assert c7["sweep"] == "b-large" and c7["budget"].startswith("sweep b-large: Walker2d-v5;")
     assert c7["verdict"].startswith("SAC+BIRIS: not testable at this budget: the CI")
     assert c7["smaller budgets"] == "a-small"
@@ -272,3 +278,67 @@ def test_the_table1_sweep_with_the_most_seeds_judges():
     assert by_claim["C4"]["smaller budgets"] == "a" and "200 seeds" in by_claim["C4"]["budget"]
     (c4,) = [r for r in claims_by_budget(judge_claims([few, many])) if r["claim"].startswith("C4")]
     assert c4["verdict"] == "not reproduced" and "50 seeds" in c4["budget"]
+
+
+def test_evidence_cells_stay_short_at_full_scale():
+    """Five tasks, every method, runs that diverged and jobs that failed: each evidence
+    cell still holds at most 40 words, the rest left to the claim's section."""
+    from biris.agents.config import PAPER_TASKS
+    from biris.report.claim import EVIDENCE_WORDS
+
+    methods = ("sac", "sac+biris", "sac+per", "sac+per+biris")
+    methods += tuple(m.replace("sac", "td3") for m in methods)
+    cells = []
+    for k, env in enumerate(PAPER_TASKS[:5]):
+        figs = {m: (1000.0 + 100 * i + k, 10.0 + i) for i, m in enumerate(methods)}
+        cells += mujoco(figs, env=env, diverged={"sac+biris": (1, 1)}).cells
+    cells = [c._replace(smoothness=5.0 + i % 3) for i, c in enumerate(cells)]
+    agg = {
+        f"{x} vs {y}": (0.4, 0.2, 0.7)
+        for a in ("SAC", "TD3")
+        for x, y in ((f"{a}+BIRIS", a), (f"{a}+PER", a), (f"{a}+PER+BIRIS", f"{a}+PER"))
+    }
+    t2 = Table2Data(
+        sweep("t2", failed=3),
+        cells=tuple(cells),
+        pairs=tuple(Improvement(k, *v) for k, v in agg.items()),
+    )
+    rows = table(t2)
+    judged = [r for r in rows if not r["verdict"].startswith("not testable: not run")]
+    assert {r["claim"].split()[0] for r in judged} >= {"C7", "C8", "C11"}
+    for r in rows:
+        assert len(r["evidence"].split()) <= EVIDENCE_WORDS, (r["claim"], r["evidence"])
+    (c7,) = [r for r in rows if r["claim"].startswith("C7")]
+    assert "P(SAC+BIRIS > SAC) 0.40 [0.20, 0.70]" in c7["evidence"]
+    assert (
+        "(each task's means, 3 failed jobs and 10 diverged runs in the Table 2 section)"
+        in c7["evidence"]
+    )
+
+
+def test_committed_evidence_cells_stay_short():
+    """The committed report's claims tables: at most 40 words in each evidence cell."""
+    import re
+    from pathlib import Path
+
+    from biris.report.claim import EVIDENCE_WORDS
+
+    md = Path(__file__).resolve().parents[2] / "docs" / "results" / "report" / "report.md"
+    lines = md.read_text().splitlines()
+    header = [i for i, line in enumerate(lines) if line.startswith("| claim |")]
+    assert header, "no claims table in the committed report"
+    checked = 0
+
+    def cells(line):  # a cell's own "|" is written "\\|"
+        return [c.strip() for c in re.split(r"(?<!\\)\|", line.strip().strip("|"))]
+
+    for i in header:
+        column = cells(lines[i]).index("evidence")
+        for line in lines[i + 2 :]:
+            if not line.startswith("|"):
+                break
+            cells_ = cells(line)
+            assert len(cells_) == len(cells(lines[i])), line
+            assert len(cells_[column].split()) <= EVIDENCE_WORDS, cells_[0]
+            checked += 1
+    assert checked >= 11

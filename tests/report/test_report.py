@@ -177,7 +177,11 @@ def test_report_sections_tables_and_figures(report):
     assert tr["wins"] + tr["losses"] + tr["unclear"] == tr["comparable"]
     assert [r["steps"] for r in summary["gs"]["grad_steps"]][:2] == [2, 5]
     assert f"of {tr['comparable']} points: BIRIS lower in {tr['wins']}" in next(
-        r["evidence"] for r in summary["claims"] if r["claim"].startswith("C5")
+        r["details"] for r in summary["claims"] if r["claim"].startswith("C5")
+    )
+    assert (
+        "further figures: PG+IS+BIRIS vs PG+IS: P(smaller |error|)"
+        in (out / "report.md").read_text()
     )
     # two seed groups per cell: each figure per group, and the behaviour's J per group
     spread = summary["t1"]["seed_sets"]
@@ -303,6 +307,7 @@ def test_claims_section_gives_one_row_per_claim_and_links_its_sweep(report):
         "evidence",
         "smaller budgets",
         "sweep",
+        "details",
     ]
     md = (out / "report.md").read_text()
     assert "| claim | verdict | budget | evidence | smaller budgets |" in md

@@ -108,7 +108,7 @@ def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]
             links[-1][0].append(key)
         else:
             links.append(([key], r["sweep"]))
-    shown = [{k: v for k, v in r.items() if k != "sweep"} for r in rows]
+    shown = [{k: v for k, v in r.items() if k not in ("sweep", "details")} for r in rows]
     blocks: list[Block] = [
         Heading("The paper's claims (C1-C11)"),
         Para(
@@ -119,6 +119,7 @@ def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]
             "budgets are named in the last column and judged in the table after this one."
         ),
         Table(shown, bold={(i, "verdict") for i in range(len(shown))}),
+        *_details_blocks(rows),
     ]
     if links:
         blocks.append(
@@ -136,9 +137,19 @@ def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]
         blocks += [
             Heading("The claims at smaller budgets", 3),
             Para("The same rules at every smaller budget judged, largest first."),
-            Table(smaller),
+            Table([{k: v for k, v in r.items() if k != "details"} for r in smaller]),
+            *_details_blocks(smaller),
         ]
     return blocks
+
+
+def _details_blocks(rows: list[dict]) -> list[Block]:
+    """A paragraph per row with further figures than its evidence cell holds."""
+    return [
+        Para(f"{r['claim'].split()[0]} ({r['budget']}), further figures: {r['details']}.")
+        for r in rows
+        if r.get("details")
+    ]
 
 
 def _sweep_para(spec: dict, jobs: list[dict], counts: dict) -> Para:

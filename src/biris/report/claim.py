@@ -49,6 +49,12 @@ class Sections(tuple):
         return next(iter(self.of(kind)), None)
 
 
+EVIDENCE_WORDS = 40
+"""The most words of a claim's evidence cell in the claims tables; a rule puts further
+figures in ``Verdict.details`` (or, for the per-task means of Table 2, leaves them to that
+section)."""
+
+
 @dataclass(frozen=True)
 class Verdict:
     """A claim judged on one section.
@@ -62,6 +68,8 @@ class Verdict:
         tuples) is its row of the claims table.
       text: the claim as stated for this budget where it names the budget's values (the
         buffer sizes compared), else None: the claim's ``text``.
+      details: further figures the verdict rests on, too many for the evidence cell
+        (``EVIDENCE_WORDS``); the claims section gives them after its table. None: none.
     """
 
     verdict: str
@@ -69,6 +77,7 @@ class Verdict:
     budget: str
     size: tuple = ()
     text: str | None = None
+    details: str | None = None
 
 
 @dataclass(frozen=True)
@@ -177,8 +186,8 @@ def claims_table(judged: list[Judged]) -> list[dict]:
       judged: ``judge_claims``'s verdicts.
 
     Returns:
-      The rows (claim, verdict, budget, evidence, smaller budgets, and ``sweep``: the
-      sweep judged, None for a claim not run).
+      The rows (claim, verdict, budget, evidence, smaller budgets, ``sweep``: the sweep
+      judged, None for a claim not run, and ``details``: the verdict's further figures).
     """
     out: list[dict] = []
     for j in judged:
@@ -194,6 +203,7 @@ def claims_table(judged: list[Judged]) -> list[dict]:
                 "evidence": v.evidence,
                 "smaller budgets": [],
                 "sweep": j.sweep,
+                "details": v.details,
             }
         )
     for r in out:
@@ -209,8 +219,8 @@ def claims_by_budget(judged: list[Judged]) -> list[dict]:
       judged: ``judge_claims``'s verdicts.
 
     Returns:
-      One row (claim, budget, verdict, evidence) per (claim, smaller budget), largest
-      budget first.
+      One row (claim, budget, verdict, evidence, details) per (claim, smaller budget),
+      largest budget first.
     """
     out, seen = [], set()
     for j in judged:
@@ -218,7 +228,13 @@ def claims_by_budget(judged: list[Judged]) -> list[dict]:
         if key in seen:
             v = j.verdict
             out.append(
-                {"claim": j.claim, "budget": v.budget, "verdict": v.verdict, "evidence": v.evidence}
+                {
+                    "claim": j.claim,
+                    "budget": v.budget,
+                    "verdict": v.verdict,
+                    "evidence": v.evidence,
+                    "details": v.details,
+                }
             )
         seen.add(key)
     return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from biris._format import count
@@ -120,8 +121,9 @@ def _c4_wis_smaller(t1: Table1Data, _sections) -> Verdict | None:
     return _verdict(t1, f"{n}/{len(pairs)} cells", count_verdict(n, len(pairs)))
 
 
-def _c5_costs(t1: Table1Data, sections) -> str:
-    """C5's evidence on the cost: mean true improvements, rliable's odds, the trade-off."""
+def _c5_costs(t1: Table1Data, sections) -> tuple[str, str]:
+    """C5's evidence on the cost: the mean true improvements, then (the details) rliable's
+    odds and the trade-off."""
     cells = _cells(t1)
     mean = {}
     for me in (*_BASES, "PG+IS+BIRIS", "PG+WIS+BIRIS"):
@@ -144,7 +146,8 @@ def _c5_costs(t1: Table1Data, sections) -> str:
     )
     return (
         f"mean true improvement PG+IS {mean['PG+IS']:.4f} -> +BIRIS {mean['PG+IS+BIRIS']:.4f}, "
-        f"PG+WIS {mean['PG+WIS']:.4f} -> +BIRIS {mean['PG+WIS+BIRIS']:.4f}; {odds}. {trade}"
+        f"PG+WIS {mean['PG+WIS']:.4f} -> +BIRIS {mean['PG+WIS+BIRIS']:.4f}",
+        f"{odds}. {trade}" if odds else trade,
     )
 
 
@@ -163,11 +166,12 @@ def _c5_biris_reduces(t1: Table1Data, sections) -> Verdict | None:
     verdict = count_verdict(n, len(pairs))
     if pairs and n >= 0.9 * len(pairs):
         verdict = "reproduced" if inside >= len(pairs) / 2 else _C5_SIZE_NOT_REPRODUCED
+    costs, details = _c5_costs(t1, sections)
     evidence = (
         f"|bias| lower in {n}/{len(pairs)} (cell, estimator) pairs; the paper's BIRIS figure "
-        f"inside our 95% CI in {inside}/{len(pairs)}; " + _c5_costs(t1, sections)
+        f"inside our 95% CI in {inside}/{len(pairs)}; {costs}"
     )
-    return _verdict(t1, evidence, verdict)
+    return dataclasses.replace(_verdict(t1, evidence, verdict), details=details)
 
 
 def _c6_bound_holds(t1: Table1Data, _sections) -> Verdict | None:

@@ -3,9 +3,11 @@ tasks (a sweep on a task of one's own has its own section, and no verdict here).
 
 from __future__ import annotations
 
+import numpy as np
+
 from biris._format import count, format_mean_std
 from biris.report.aggregates import Improvement
-from biris.report.claim import Claim, Sections, Verdict, register_claim
+from biris.report.claim import EVIDENCE_WORDS, Claim, Sections, Verdict, register_claim
 from biris.report.claims.minigrid import count_verdict
 from biris.report.layouts.ablation import AblationData
 from biris.report.layouts.table2 import Table2Cell, Table2Data
@@ -81,10 +83,7 @@ def _left_out(t2: Table2Data) -> str:
             "(the sweep's section gives the error)"
         )
     if n_div := sum(c.diverged for c in t2.cells):
-        out += (
-            f"; {count(n_div, 'run')} diverged (a NaN loss) and "
-            f"{'counts' if n_div == 1 else 'count'} with the evaluations before it"
-        )
+        out += f"; {count(n_div, 'run')} diverged (a NaN loss), counted up to then"
     if n_early := sum(c.diverged_early for c in t2.cells):
         its, verb = ("its", "is") if n_early == 1 else ("their", "are")
         out += (
@@ -102,7 +101,7 @@ def _saturated(t2: Table2Data) -> bool:
     )
 
 
-def _pair(t2: Table2Data, x: str, y: str, side: str) -> tuple[str, str] | None:
+def _pair(t2: Table2Data, x: str, y: str, side: str) -> tuple[tuple[str, str], str] | None:
     """One pair's evidence and verdict, None where the pair did not run."""
     envs = sorted({c.env for c in t2.cells})
     both = [(a, b) for e in envs if (a := t2.cell(x.lower(), e)) and (b := t2.cell(y.lower(), e))]
@@ -116,18 +115,27 @@ def _pair(t2: Table2Data, x: str, y: str, side: str) -> tuple[str, str] | None:
     )
     p = t2.pair(f"{x} vs {y}")
     per_env = ", ".join(f"{a.env} {a.figure[0]:.1f} vs {b.figure[0]:.1f}" for a, b in both)
-    ptxt = "" if p is None else f"; P({x} > {y}) {p.p:.2f} [{p.low:.2f}, {p.high:.2f}]"
+    ptxt = "" if p is None else f"P({x} > {y}) {p.p:.2f} [{p.low:.2f}, {p.high:.2f}]"
     v = p_verdict(p, side, _saturated(t2), seeds, tied)
     if v in ("reproduced", "not reproduced") and max(c.steps for c in t2.cells) < FULL_STEPS:
         v += f" at this budget ({count(seeds, 'seed')})"  # not the 1M claim
-    return f"{x} vs {y}: {per_env}{ptxt}", f"{x}: {v}"
+    full = f"{ptxt}: {per_env}" if ptxt else f"{x} vs {y}: {per_env}"
+    return (full, ptxt or full), f"{x}: {v}"
 
 
 def _pairs_verdict(t2: Table2Data, pairs, side: str) -> Verdict | None:
     judged = [j for x, y in pairs if (j := _pair(t2, x, y, side))]
     if not judged:
         return None
-    evidence = "; ".join(e for e, _ in judged) + _left_out(t2)
+    evidence = "; ".join(full for (full, _), _ in judged) + _left_out(t2)
+    if len(evidence.split()) > EVIDENCE_WORDS:
+        short = "; ".join(brief for (_, brief), _ in judged)
+        n_failed = t2.sweep.counts.get("failed", 0)
+        n_div = sum(c.diverged + c.diverged_early for c in t2.cells)
+        more = [f"{count(n_failed, 'failed job')}"] if n_failed else []
+        more += [f"{count(n_div, 'diverged run')}"] if n_div else []
+        listed = ", ".join(["each task's means", *more[:-1]]) + (f" and {more[-1]}" if more else "")
+        evidence = f"{short} ({listed} in the Table 2 section)"
     verdict = "; ".join(v for _, v in judged)
     return Verdict(verdict, evidence, _budget(t2), t2.size() + (len(judged),))
 
@@ -254,6 +262,15 @@ def _c11_smoother(t2: Table2Data, _sections) -> Verdict | None:
         )
     parts = [f"{x.upper()} {a.env}: {a.smoothness:.1f} vs {b.smoothness:.1f}" for x, a, b in pairs]
     evidence = "mean across-seed std over the curve, +BIRIS vs base: " + "; ".join(parts)
+    if len(evidence.split()) > EVIDENCE_WORDS:  # many tasks: the figures, not the pairs
+        ratios = [a.smoothness / b.smoothness for _, a, b in pairs if b.smoothness > 0]
+        evidence = (
+            f"mean across-seed std over the curve lower with +BIRIS in {n}/{total} (task, "
+            f"algorithm) pairs; +BIRIS over base, median {np.median(ratios):.2f}, range "
+            f"{min(ratios):.2f}-{max(ratios):.2f}"
+            if ratios
+            else f"mean across-seed std over the curve lower with +BIRIS in {n}/{total} pairs"
+        )
     return Verdict(verdict, evidence, _budget(t2), t2.size() + (total,))
 
 
