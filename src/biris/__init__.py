@@ -23,7 +23,11 @@ The command line (``biris ...``) lives in ``biris.cli``, which the library never
 
 import lazy_loader
 
+from biris import _compilation_cache
+
 __version__ = "0.1.0"
+
+_compilation_cache.enable()  # see biris._compilation_cache: where, and how to turn it off
 
 __getattr__, __dir__, __all__ = lazy_loader.attach(
     __name__,

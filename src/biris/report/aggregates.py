@@ -52,6 +52,11 @@ class IqmEstimate(NamedTuple):
     mean: Interval
 
 
+_PAIRWISE_MAX = 1024
+"""Up to this many (x, y) pairs per task the U statistic is counted pair by pair, several
+times faster than ranking for a handful of seeds; both give the same exact halves."""
+
+
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
     """P(X > Y) averaged over tasks, ties counting one half: rliable's
     ``metrics.probability_of_improvement`` (the Mann-Whitney U over nx * ny per task),
@@ -72,8 +77,13 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> fl
     if np.isnan(x).any() or np.isnan(y).any():
         raise InputError("scores contain NaN: give every run a score (e.g. with finite())")
     nx, ny = len(x), len(y)
-    ranks = rankdata(np.concatenate([x, y]), axis=0)[:nx]  # (nx, tasks)
-    u = ranks.sum(axis=0) - nx * (nx + 1) / 2  # per task: #(x > y) + #(x == y) / 2
+    if nx * ny <= _PAIRWISE_MAX:  # few runs (Table 2's seeds): count the pairs directly
+        gt = (x[:, None] > y[None, :]).sum(axis=(0, 1))
+        eq = (x[:, None] == y[None, :]).sum(axis=(0, 1))
+        u = gt + 0.5 * eq  # the same exact halves the ranks give
+    else:
+        ranks = rankdata(np.concatenate([x, y]), axis=0)[:nx]  # (nx, tasks)
+        u = ranks.sum(axis=0) - nx * (nx + 1) / 2  # per task: #(x > y) + #(x == y) / 2
     return float((u / (nx * ny)).mean())
 
 
