@@ -1504,12 +1504,12 @@ SAVED_FILE_CASES = [
     (
         "policy-newer-version",
         lambda s: ["evaluate", _policy(s, header=lambda h: h.update(version=2))],
-        "was written by a newer biris (policy format version 2); this biris reads version 1",
+        "was written by a newer biris (policy file format version 2); this biris reads version 1",
     ),
     (
         "policy-version-a-string",
         lambda s: ["evaluate", _policy(s, header=lambda h: h.update(version="1"))],
-        "is a policy file of version '1'; this biris reads version 1",
+        "is a policy file of format version '1'; this biris reads version 1",
     ),
     (
         "policy-other-format",

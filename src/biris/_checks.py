@@ -284,3 +284,29 @@ def check_fits(
             f"{ram / 2**30:.1f} GiB; {advice}"
         )
     return count
+
+
+def check_version(where: str, version, current: int, kind: str, newer: str, other: str) -> None:
+    """A file's format version must be this biris's: one of a newer biris says so.
+
+    Args:
+      where: names the file in errors.
+      version: the version the file's header gives (any JSON value).
+      current: the version this biris writes and reads.
+      kind: what the file is, e.g. ``"policy"`` or ``"checkpoint"``.
+      newer: what to do with a file of a newer biris.
+      other: what to do with a file of another version (appended in brackets, or "").
+
+    Raises:
+      InputError: naming the file and both versions.
+    """
+    if type(version) is int and version > current:
+        raise InputError(
+            f"{where} was written by a newer biris ({kind} format version {version}); this "
+            f"biris reads version {current}{newer}"
+        )
+    if version != current or type(version) is not int:
+        raise InputError(
+            f"{where} is a {kind} of format version {version!r}; this biris reads version "
+            f"{current}{other}"
+        )

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biris._checks import check_version
 from biris.errors import InputError
 
 CHECKPOINT_FILE = "checkpoint.npz"
@@ -152,17 +153,14 @@ def read(f, where: str) -> dict:
         raise InputError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(f"{where} is not a biris checkpoint (no {FORMAT!r} header)")
-    version = meta.get("version")
-    if type(version) is int and version > VERSION:
-        raise InputError(
-            f"{where} was written by a newer biris (checkpoint format version {version}); this "
-            f"biris reads version {VERSION} only: resume it with the biris that wrote it"
-        )
-    if version != VERSION:
-        raise InputError(
-            f"{where} is a checkpoint of format version {version!r}; this biris reads version "
-            f"{VERSION} only (start the run again, or resume it with the biris that wrote it)"
-        )
+    check_version(
+        str(where),
+        meta.get("version"),
+        VERSION,
+        "checkpoint",
+        " only: resume it with the biris that wrote it",
+        " only (start the run again, or resume it with the biris that wrote it)",
+    )
     if "state" not in meta:
         raise InputError(f"{where} is a damaged checkpoint: its header has no 'state'")
     try:

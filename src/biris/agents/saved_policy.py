@@ -25,7 +25,7 @@ import jax
 import numpy as np
 from flax import serialization
 
-from biris._checks import check_output_file
+from biris._checks import check_output_file, check_version
 from biris.agents.config import ExperimentConfig, check_config
 from biris.errors import InputError
 
@@ -284,15 +284,14 @@ def read_policy(path: str | os.PathLike) -> tuple[ExperimentConfig, list[int], d
     if header.get("format") != FORMAT:
         raise InputError(f"{path} is not a biris policy file (no {FORMAT!r} header)")
     version = header.get("version")
-    if type(version) is int and version > VERSION:
-        raise InputError(
-            f"{path} was written by a newer biris (policy format version {version}); this "
-            f"biris reads version {VERSION}: read it with a biris that knows version {version}"
-        )
-    if version != VERSION or type(version) is not int:
-        raise InputError(
-            f"{path} is a policy file of version {version!r}; this biris reads version {VERSION}"
-        )
+    check_version(
+        str(path),
+        version,
+        VERSION,
+        "policy file",
+        f": read it with a biris that knows version {version}",
+        "",
+    )
     for key in _HEADER_KEYS:
         if key not in header:
             raise InputError(f"{path}: its header has no {key!r}")
