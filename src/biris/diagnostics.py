@@ -292,6 +292,35 @@ def _q_values(policy, q_fn, states, what: str) -> np.ndarray:
     return q
 
 
+def _check_confidence(confidence, episodes: int) -> None:
+    """``confidence``: None, or a level in (0, 1) with at least 2 test episodes."""
+    if confidence is not None:
+        check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
+        if episodes < 2:
+            raise InputError(
+                f"a CI needs at least 2 test episodes, got episodes={episodes}; "
+                "pass confidence=None for the figure alone"
+            )
+
+
+def _test_episodes(policy, env_fn, episodes, gamma, seeds, to_env, dtype, max_steps):
+    """``rollout`` of ``policy`` on ``episodes`` fresh envs of ``env_fn``, closed after."""
+    envs = [env_fn() for _ in range(episodes)]
+    try:
+        return rollout(
+            policy,
+            envs,
+            gamma=gamma,
+            seeds=seeds,
+            to_env=to_env,
+            dtype=dtype,
+            max_steps=max_steps,
+        )
+    finally:
+        for env in envs:
+            env.close()
+
+
 def actor_critic_reuse_error(
     policy: Callable,
     q_fn: Callable,
@@ -349,13 +378,7 @@ def actor_critic_reuse_error(
         check_int("max_steps", max_steps, minimum=1)
     env_fn = _env_factory(env_fn)
     check_int("n_resamples", n_resamples, minimum=1)
-    if confidence is not None:
-        check_real("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True)
-        if episodes < 2:
-            raise InputError(
-                f"a CI needs at least 2 test episodes, got episodes={episodes}; "
-                "pass confidence=None for the figure alone"
-            )
+    _check_confidence(confidence, episodes)
     states = check_array("states", states, kinds="biuf")
     if states.ndim < 1 or len(states) == 0:
         raise InputError(f"states must be a non-empty batch (N, *obs_shape), got {states.shape}")
@@ -366,20 +389,9 @@ def actor_critic_reuse_error(
     else:
         reset_seeds = _check_seeds("reset_seeds", reset_seeds, episodes, "episode")
     q_buf = _q_values(policy, q_fn, states, "buffer states")
-    envs = [env_fn() for _ in range(episodes)]
-    try:
-        runs = rollout(
-            policy,
-            envs,
-            gamma=gamma,
-            seeds=reset_seeds,
-            to_env=to_env,
-            dtype=states.dtype,
-            max_steps=max_steps,
-        )
-    finally:
-        for env in envs:
-            env.close()
+    runs = _test_episodes(
+        policy, env_fn, episodes, gamma, reset_seeds, to_env, states.dtype, max_steps
+    )
     q_init = _q_values(policy, q_fn, runs.initial_obs, "test episodes' initial states")
     parts = reuse_error_parts(q_buf.mean(), q_init.mean(), runs.discounted_returns)
     lo = hi = float("nan")

@@ -417,6 +417,54 @@ def _check_fits(policy: Policy, spec, name: str) -> None:
         )
 
 
+def _env_to_test(policy: Policy, env):
+    """``(env, name)`` to test ``policy`` on: ``env`` itself, the env it makes, or (None)
+    the env the policy records."""
+    import gymnasium as gym
+
+    if env is None:
+        if policy.env.source() is None:
+            raise InputError(
+                f"the policy of {policy.env.name!r} records no env to make again (a factory "
+                "defined in __main__, a lambda, or wrappers): pass env"
+            )
+        e, _ = make_env_from(policy.env.source())
+        return e, policy.env.name
+    if isinstance(env, gym.Env):
+        return env, env_label(env)
+    return make_env_from(env)
+
+
+def _unit_actor(policy: Policy, spec, deterministic: bool, keys: list):
+    """``act(obs batch of one) -> action in [-1, 1]`` of a one-seed policy; sampled actions
+    draw from ``keys[0]``, which it advances."""
+    import jax
+
+    _, greedy, explore = policy._programs(spec.obs_dim, spec.act_dim)
+    params = policy._one("evaluate_policy")
+
+    def act(x):
+        if deterministic:
+            return np.asarray(greedy(params, x))[0]
+        keys[0], k = jax.random.split(keys[0])
+        return np.asarray(explore(params, x, k))[0]
+
+    return act
+
+
+def _episode(e, spec, act, start: int | None) -> tuple[float, int]:
+    """One test episode from ``e.reset(seed=start)``: its return and its length."""
+    obs, _ = e.reset(seed=start)
+    total, length, done = 0.0, 0, False
+    while not done:
+        unit = act(np.asarray(obs, np.float32)[None])
+        obs, r, term, trunc, _ = e.step(spec.to_env(unit))
+        total += float(r)
+        length += 1
+        done = term or trunc
+    return total, length
+
+
 def evaluate_policy(
     policy,
     env=None,
@@ -471,18 +519,7 @@ def evaluate_policy(
     if not isinstance(policy, Policy):
         raise InputError(f"policy must be a Policy or a saved policy's path, got {policy!r}")
     owned = not isinstance(env, gym.Env)
-    if env is None:
-        if policy.env.source() is None:
-            raise InputError(
-                f"the policy of {policy.env.name!r} records no env to make again (a factory "
-                "defined in __main__, a lambda, or wrappers): pass env"
-            )
-        e, name = make_env_from(policy.env.source())
-        name = policy.env.name
-    elif owned:
-        e, name = make_env_from(env)
-    else:
-        e, name = env, env_label(env)
+    e, name = _env_to_test(policy, env)
     try:
         spec = env_spec(e, name)
         _check_fits(policy, spec, name)
@@ -491,7 +528,7 @@ def evaluate_policy(
             if seed is None
             else [int(s) for s in np.random.SeedSequence(seed).generate_state(n_eval_episodes)]
         )
-        key = jax.random.key(0 if seed is None else seed)
+        keys = [jax.random.key(0 if seed is None else seed)]  # one stream over every seed
         finite = policy.finite_seeds()
         if not finite:
             raise InputError(
@@ -505,22 +542,9 @@ def evaluate_policy(
                 lengths += [0] * n_eval_episodes
                 continue
             one = policy.for_seed(s) if len(policy.seeds) > 1 else policy
-            _, greedy, explore = one._programs(spec.obs_dim, spec.act_dim)
-            params = one._one("evaluate_policy")
+            act = _unit_actor(one, spec, deterministic, keys)
             for start in starts:
-                obs, _ = e.reset(seed=start)
-                total, length, done = 0.0, 0, False
-                while not done:
-                    x = np.asarray(obs, np.float32)[None]
-                    if deterministic:
-                        unit = np.asarray(greedy(params, x))[0]
-                    else:
-                        key, k = jax.random.split(key)
-                        unit = np.asarray(explore(params, x, k))[0]
-                    obs, r, term, trunc, _ = e.step(spec.to_env(unit))
-                    total += float(r)
-                    length += 1
-                    done = term or trunc
+                total, length = _episode(e, spec, act, start)
                 rewards.append(total)
                 lengths.append(length)
     finally:
