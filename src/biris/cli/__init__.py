@@ -34,7 +34,7 @@ except ImportError:  # then tyro prints its own framed message, still with statu
     tyro_errors = None
 
 from biris._format import Output
-from biris.cli._help import reflow_help
+from biris.cli._help import dataclasses_under, reflow_help
 from biris.cli._pipeline import CommandFailed
 from biris.cli.experiments import (
     ExportCommand,
@@ -71,14 +71,16 @@ reflow_help(Command)  # the help of each option wraps at sentence boundaries
 REPEATABLE = ("--set", "--forget")
 
 
-def _flags_of_tuples(tp, out: set[str]) -> set[str]:
+def _flags_of_tuples(tp) -> set[str]:
     """The options of the configs under ``tp`` that take several values (tuple fields)."""
-    if typing.get_origin(tp) is typing.Annotated:
-        return _flags_of_tuples(typing.get_args(tp)[0], out)
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        for member in typing.get_args(tp):
-            _flags_of_tuples(member, out)
-        return out
+    out = set()
+    for cls in dataclasses_under(tp):
+        hints = typing.get_type_hints(cls, include_extras=True)
+        for f in dataclasses.fields(cls):
+            kinds = [hints[f.name], *typing.get_args(hints[f.name])]
+            if any(typing.get_origin(k) is tuple for k in kinds):
+                out.add("--" + f.name.replace("_", "-"))
+    return out
     if dataclasses.is_dataclass(tp):
         hints = typing.get_type_hints(tp, include_extras=True)
         for f in dataclasses.fields(tp):
@@ -93,7 +95,7 @@ def repeated_option(argv: list[str]) -> str | None:
     """The first option of ``argv`` that takes several values and is given twice, but for
     those of ``REPEATABLE``: argparse would keep only the last list, silently. (A
     one-value option given twice keeps the last, as argparse does: an override.)"""
-    multi = _flags_of_tuples(Command, set()) - set(REPEATABLE)
+    multi = _flags_of_tuples(Command) - set(REPEATABLE)
     seen = set()
     for token in argv:
         if token == "--":

@@ -86,18 +86,29 @@ def field_docstrings(cls: type) -> dict[str, str]:
     return out
 
 
-def _dataclasses_under(tp, out: list) -> list:
+def dataclasses_under(tp, out: list | None = None) -> list:
+    """The dataclasses a command type holds: itself, the members of a union (annotated or
+    not) and, in turn, those of their fields' types, each once, in the order found.
+
+    Args:
+      tp: the type ``tyro.cli`` parses, or a field's type.
+      out: the list to append to (a new one by default).
+
+    Returns:
+      ``out``.
+    """
+    out = [] if out is None else out
     if typing.get_origin(tp) is typing.Annotated:
-        return _dataclasses_under(typing.get_args(tp)[0], out)
+        return dataclasses_under(typing.get_args(tp)[0], out)
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
         for member in typing.get_args(tp):
-            _dataclasses_under(member, out)
+            dataclasses_under(member, out)
         return out
     if dataclasses.is_dataclass(tp) and tp not in out:
         out.append(tp)
         hints = typing.get_type_hints(tp, include_extras=True)
         for f in dataclasses.fields(tp):
-            _dataclasses_under(hints[f.name], out)
+            dataclasses_under(hints[f.name], out)
     return out
 
 
@@ -109,7 +120,7 @@ def reflow_help(command) -> None:
     Args:
       command: the type ``tyro.cli`` parses.
     """
-    for cls in _dataclasses_under(command, []):
+    for cls in dataclasses_under(command, []):
         docs: dict[str, str] = {}
         for base in reversed(cls.__mro__):  # a subclass's docstring over its base's
             if dataclasses.is_dataclass(base):
