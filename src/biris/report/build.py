@@ -108,7 +108,7 @@ def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]
             links[-1][0].append(key)
         else:
             links.append(([key], r["sweep"]))
-    shown = [{k: v for k, v in r.items() if k not in ("sweep", "details")} for r in rows]
+    shown = _table_cells(rows)
     blocks: list[Block] = [
         Heading("The paper's claims (C1-C11)"),
         Para(
@@ -137,10 +137,15 @@ def _claims_blocks(rows: list[dict], smaller: list[dict], titles: dict[str, str]
         blocks += [
             Heading("The claims at smaller budgets", 3),
             Para("The same rules at every smaller budget judged, largest first."),
-            Table([{k: v for k, v in r.items() if k != "details"} for r in smaller]),
+            Table(_table_cells(smaller)),
             *_details_blocks(smaller),
         ]
     return blocks
+
+
+def _table_cells(rows: list[dict]) -> list[dict]:
+    """The claims rows as their table shows them: without the sweep and the details."""
+    return [{k: v for k, v in r.items() if k not in ("sweep", "details")} for r in rows]
 
 
 def _details_blocks(rows: list[dict]) -> list[Block]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 from biris._format import count
@@ -48,10 +47,12 @@ def _grid(t1: Table1Data) -> tuple[list[str], list[int], list[int]]:
     return tasks, sorted({r.m for r in t1.results}), sorted({r.seeds for r in t1.results})
 
 
-def _verdict(t1: Table1Data, evidence: str, verdict: str, text: str | None = None) -> Verdict:
+def _verdict(
+    t1: Table1Data, evidence: str, verdict: str, text: str | None = None, details: str | None = None
+) -> Verdict:
     tasks, sizes, seeds = _grid(t1)
     size = (min(seeds), len(tasks), len(sizes))  # more seeds judge first
-    return Verdict(verdict, evidence, _budget(t1), size, text)
+    return Verdict(verdict, evidence, _budget(t1), size, text, details)
 
 
 def _rel(t1: Table1Data, task: str, m: int, method: str) -> float | None:
@@ -171,7 +172,7 @@ def _c5_biris_reduces(t1: Table1Data, sections) -> Verdict | None:
         f"|bias| lower in {n}/{len(pairs)} (cell, estimator) pairs; the paper's BIRIS figure "
         f"inside our 95% CI in {inside}/{len(pairs)}; {costs}"
     )
-    return dataclasses.replace(_verdict(t1, evidence, verdict), details=details)
+    return _verdict(t1, evidence, verdict, details=details)
 
 
 def _c6_bound_holds(t1: Table1Data, _sections) -> Verdict | None:

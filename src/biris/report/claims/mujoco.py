@@ -72,9 +72,19 @@ def _budget(t2: Table2Data) -> str:
     )
 
 
+def _stops(t2: Table2Data) -> tuple[int, int, int]:
+    """The jobs of the sweep that failed, the runs that diverged after an evaluation, and
+    those that diverged before their first."""
+    return (
+        t2.sweep.counts.get("failed", 0),
+        sum(c.diverged for c in t2.cells),
+        sum(c.diverged_early for c in t2.cells),
+    )
+
+
 def _left_out(t2: Table2Data) -> str:
     """The evidence's note on the jobs that failed and the runs that diverged."""
-    n_failed = t2.sweep.counts.get("failed", 0)
+    n_failed, n_div, n_early = _stops(t2)
     out = ""
     if n_failed:
         verb = "is" if n_failed == 1 else "are"
@@ -82,9 +92,9 @@ def _left_out(t2: Table2Data) -> str:
             f"; {count(n_failed, 'job')} of the sweep failed and {verb} not counted "
             "(the sweep's section gives the error)"
         )
-    if n_div := sum(c.diverged for c in t2.cells):
+    if n_div:
         out += f"; {count(n_div, 'run')} diverged (a NaN loss), counted up to then"
-    if n_early := sum(c.diverged_early for c in t2.cells):
+    if n_early:
         its, verb = ("its", "is") if n_early == 1 else ("their", "are")
         out += (
             f"; {count(n_early, 'run')} diverged before {its} first evaluation "
@@ -130,11 +140,11 @@ def _pairs_verdict(t2: Table2Data, pairs, side: str) -> Verdict | None:
     evidence = "; ".join(full for (full, _), _ in judged) + _left_out(t2)
     if len(evidence.split()) > EVIDENCE_WORDS:
         short = "; ".join(brief for (_, brief), _ in judged)
-        n_failed = t2.sweep.counts.get("failed", 0)
-        n_div = sum(c.diverged + c.diverged_early for c in t2.cells)
-        more = [f"{count(n_failed, 'failed job')}"] if n_failed else []
-        more += [f"{count(n_div, 'diverged run')}"] if n_div else []
-        listed = ", ".join(["each task's means", *more[:-1]]) + (f" and {more[-1]}" if more else "")
+        n_failed, n_div, n_early = _stops(t2)
+        items = ["each task's means"]
+        items += [count(n_failed, "failed job")] if n_failed else []
+        items += [count(n_div + n_early, "diverged run")] if n_div + n_early else []
+        listed = " and ".join([", ".join(items[:-1]), items[-1]]) if len(items) > 1 else items[0]
         evidence = f"{short} ({listed} in the Table 2 section)"
     verdict = "; ".join(v for _, v in judged)
     return Verdict(verdict, evidence, _budget(t2), t2.size() + (len(judged),))
