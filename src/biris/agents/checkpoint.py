@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biris._atomic import write_atomically
 from biris._checks import check_version
 from biris.errors import InputError
 
@@ -348,11 +349,10 @@ class CheckpointDir:
         Args:
           state: the state, a dict for ``pack``.
         """
-        tmp_name = f".{CHECKPOINT_FILE}.{uuid.uuid4().hex}.tmp"
         if self.uri:
             fs, path = self.fs
             fs.create_dir(path, recursive=True)
-            tmp = f"{path}/{tmp_name}"
+            tmp = f"{path}/.{CHECKPOINT_FILE}.{uuid.uuid4().hex}.tmp"
             try:
                 with fs.open_output_stream(tmp) as f:
                     write(f, state)
@@ -363,15 +363,7 @@ class CheckpointDir:
                 raise
             return
         self.path.mkdir(parents=True, exist_ok=True)
-        tmp = self.path / tmp_name
-        try:
-            with open(tmp, "wb") as f:
-                write(f, state)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.file)
-        finally:
-            tmp.unlink(missing_ok=True)
+        write_atomically(self.file, lambda f: write(f, state))
 
     def load(self) -> dict:
         """Read the checkpoint.

@@ -18,13 +18,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import uuid
 from pathlib import Path
 
 import jax
 import numpy as np
 from flax import serialization
 
+from biris._atomic import write_atomically
 from biris._checks import check_output_file, check_version
 from biris.agents.config import ExperimentConfig, check_config
 from biris.errors import InputError
@@ -212,15 +212,7 @@ def save_policy(
     }
     blob = serialization.msgpack_serialize({"header": json.dumps(header), "actor": arrays})
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(blob)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_atomically(path, lambda f: f.write(blob))
     return path
 
 
