@@ -38,6 +38,7 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
         "policy": ["Policy", "PolicyEnv", "evaluate_policy"],
         "result": ["EVAL_FIELDS", "RunResult", "SeedResult", "diverged_records", "diverged_text"],
         "saved_policy": ["load_policy", "save_policy"],
-        "training": ["NonFiniteLossError", "Trainer", "make_agent", "train"],
+        "factory": ["make_agent"],
+        "training": ["NonFiniteLossError", "Trainer", "train"],
     },
 )

@@ -204,10 +204,9 @@ def _compiled(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: boo
     import jax
 
     from biris.agents.common import jit
-    from biris.agents.sac import make_sac
-    from biris.agents.td3 import make_td3
+    from biris.agents.factory import make_agent
 
-    agent = (make_sac if agent_cfg.algo == "sac" else make_td3)(agent_cfg, obs_dim, act_dim)
+    agent = make_agent(agent_cfg, obs_dim, act_dim)
     template = agent.init(jax.random.key(0))
     greedy = jit(lambda actor, obs: agent.greedy(template.replace(actor=actor), obs))
     explore = jit(lambda actor, obs, key: agent.explore(template.replace(actor=actor), obs, key)[0])

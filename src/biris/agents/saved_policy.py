@@ -123,10 +123,9 @@ def actor_template(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
     Returns:
       The actor's parameter pytree with ``jax.ShapeDtypeStruct`` leaves.
     """
-    from biris.agents.sac import make_sac
-    from biris.agents.td3 import make_td3
+    from biris.agents.factory import make_agent
 
-    agent = (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
+    agent = make_agent(cfg, obs_dim, act_dim)
     return jax.eval_shape(agent.init, jax.random.key(0)).actor
 
 

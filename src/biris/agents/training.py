@@ -41,7 +41,7 @@ from biris._provenance import git_revision
 from biris._rng_state import rng_state, set_rng_state
 from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
 from biris.agents.common import Batch, fast_compile, jit
-from biris.agents.config import ExperimentConfig, check_config, check_hidden
+from biris.agents.config import ExperimentConfig, check_config
 from biris.agents.envs import (
     TaskSpec,
     build_env,
@@ -50,11 +50,10 @@ from biris.agents.envs import (
     snapshot,
     supports_snapshot,
 )
+from biris.agents.factory import make_agent
 from biris.agents.networks import uniform_log_density
 from biris.agents.policy import DEFAULT_ENV, Policy, PolicyEnv, env_label, factory_path
 from biris.agents.result import EVAL_FIELDS, RunResult
-from biris.agents.sac import make_sac
-from biris.agents.td3 import make_td3
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
 from biris.diagnostics import (
     SCALARS,
@@ -98,24 +97,6 @@ class NonFiniteLossError(FloatingPointError):
             "update": self.update,
             "last_eval": eval_steps[-1] if len(eval_steps) else None,
         }
-
-
-def make_agent(cfg: ExperimentConfig, obs_dim: int, act_dim: int):
-    """The ``Agent`` of ``cfg``'s algorithm.
-
-    Args:
-      cfg: the run's config.
-      obs_dim: the observation dimension.
-      act_dim: the action dimension.
-
-    Returns:
-      ``make_sac`` or ``make_td3`` of it.
-    """
-    check_config("cfg", cfg)
-    check_int("obs_dim", obs_dim, minimum=1)
-    check_int("act_dim", act_dim, minimum=1)
-    check_hidden(cfg.hidden)
-    return (make_sac if cfg.algo == "sac" else make_td3)(cfg, obs_dim, act_dim)
 
 
 def _config_to_json(cfg: ExperimentConfig) -> dict:
