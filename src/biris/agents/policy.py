@@ -417,8 +417,9 @@ def _check_fits(policy: Policy, spec, name: str) -> None:
 
 
 def _env_to_test(policy: Policy, env):
-    """``(env, name)`` to test ``policy`` on: ``env`` itself, the env it makes, or (None)
-    the env the policy records."""
+    """``(env, name, owned)`` to test ``policy`` on: ``env`` itself (not owned: the caller
+    closes it), or the env it makes or (None) the one the policy records (owned: closed
+    after the test)."""
     import gymnasium as gym
 
     if env is None:
@@ -428,10 +429,10 @@ def _env_to_test(policy: Policy, env):
                 "defined in __main__, a lambda, or wrappers): pass env"
             )
         e, _ = make_env_from(policy.env.source())
-        return e, policy.env.name
+        return e, policy.env.name, True
     if isinstance(env, gym.Env):
-        return env, env_label(env)
-    return make_env_from(env)
+        return env, env_label(env), False
+    return (*make_env_from(env), True)
 
 
 def _unit_actor(policy: Policy, spec, deterministic: bool, keys: list):
@@ -499,7 +500,6 @@ def evaluate_policy(
       are NaN and its lengths 0, and the mean and std leave it out. InputError if every
       seed is so.
     """
-    import gymnasium as gym
     import jax
 
     from biris.agents.envs import env_spec
@@ -517,8 +517,7 @@ def evaluate_policy(
         policy = Policy.load(policy)
     if not isinstance(policy, Policy):
         raise InputError(f"policy must be a Policy or a saved policy's path, got {policy!r}")
-    owned = not isinstance(env, gym.Env)
-    e, name = _env_to_test(policy, env)
+    e, name, owned = _env_to_test(policy, env)
     try:
         spec = env_spec(e, name)
         _check_fits(policy, spec, name)
