@@ -14,16 +14,8 @@ from scipy.special import softmax
 from biris.cli import main
 from biris.cli.theory import StabilityCommand
 from biris.theory.enumeration import Bandit
-from biris.theory.stability import (
-    OffPolicySPG,
-    biris_constraint,
-    measure,
-    pg_step,
-    simulate_reuse_error,
-    stability,
-    theorem6_bound,
-    theorem6_constants,
-)
+from biris.theory.spg import OffPolicySPG, biris_constraint, pg_step, simulate_reuse_error
+from biris.theory.stability import measure, stability, theorem6_bound, theorem6_constants
 
 # its module fixtures are built once: every test of the file on one xdist worker
 pytestmark = pytest.mark.xdist_group("stability")

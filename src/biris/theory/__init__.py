@@ -24,8 +24,8 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
             "theorem3_environment",
         ],
         "enumeration": ["Bandit", "enumerate_buffers", "n_buffers"],
+        "spg": ["OffPolicySPG", "simulate_reuse_error"],
         "stability": [
-            "OffPolicySPG",
             "StabilityResult",
             "StabilityRow",
             "plot_stability",
