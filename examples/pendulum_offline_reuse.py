@@ -31,9 +31,9 @@ import optax
 import tyro
 
 from biris.data import RecordBehaviorLogProb, from_minari
-from biris.diagnostics import rollout
 from biris.ope import reuse_bias, weighted_is
 from biris.regularizers import biris_penalty
+from biris.rollouts import rollout
 
 
 @dataclass

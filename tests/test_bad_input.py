@@ -1748,11 +1748,11 @@ def _acre(**kwargs):
 
 
 def _rollout(**kwargs):
-    from biris import diagnostics
+    from biris import rollouts
 
     args = {"policy": lambda o: o, "envs": [_make_env("InvertedPendulum-v5")]}
     args.update(kwargs)
-    return diagnostics.rollout(gamma=0.9, **args)
+    return rollouts.rollout(gamma=0.9, **args)
 
 
 def _tiny_config(**fields):

@@ -12,8 +12,8 @@ from biris.diagnostics import (
     evenly_spaced,
     mean_q,
     reuse_error_parts,
-    rollout,
 )
+from biris.rollouts import rollout
 
 
 class Countdown(gym.Env):

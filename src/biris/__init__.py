@@ -8,6 +8,7 @@ Reference implementation of "On the Reuse Bias in Off-Policy Reinforcement Learn
 - ``biris.regularizers``: the BIRIS penalty terms (Sec. 4.2-4.3, Appendix F).
 - ``biris.diagnostics``: the actor-critic reuse error (Sec. 4.3) of any agent.
 - ``biris.data``: logged episodes as the padded arrays the estimators take.
+- ``biris.rollouts``: test episodes of a batched policy in several environments at once.
 - ``biris.theory``: the paper's bounds and executable versions of its theorems.
 - ``biris.gridworld``: exact MiniGrid MDPs and the Table 1 harness (Sec. 5.2).
 - ``biris.agents``: SAC and TD3 with prioritized replay and BIRIS, the trainer (Sec. 5.3).
@@ -43,6 +44,7 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
         "published",
         "regularizers",
         "report",
+        "rollouts",
         "theory",
     ],
 )

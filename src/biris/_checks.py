@@ -14,6 +14,7 @@ import numbers
 import os
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -310,3 +311,24 @@ def check_version(where: str, version, current: int, kind: str, newer: str, othe
             f"{where} is a {kind} of format version {version!r}; this biris reads version "
             f"{current}{other}"
         )
+
+
+def check_seed_list(name: str, seeds, k: int, per: str) -> list[int]:
+    """``seeds``: one reset seed (an integer >= 0) per ``per`` (``k`` of them).
+
+    Args:
+      name: the argument's name, for the message.
+      seeds: the value given.
+      k: how many seeds it must hold.
+      per: what each seed is for ("env", "episode").
+
+    Returns:
+      The seeds as a list of ints.
+    """
+    if isinstance(seeds, str | bytes) or not isinstance(seeds, Sequence | np.ndarray):
+        raise InputError(f"{name} must be a list of one seed per {per} ({k}), got {seeds!r}")
+    if len(seeds) != k:
+        raise InputError(f"{name} must hold one seed per {per} ({k}), got {len(seeds)}")
+    for s in seeds:
+        check_int(f"each of {name}", s, minimum=0)
+    return [int(s) for s in seeds]

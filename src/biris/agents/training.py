@@ -61,10 +61,10 @@ from biris.diagnostics import (
     mean_q,
     reuse_error_ci,
     reuse_error_parts,
-    rollout,
     warn_if_signs_differ,
 )
 from biris.errors import InputError
+from biris.rollouts import rollout
 
 
 class NonFiniteLossError(FloatingPointError):
