@@ -28,22 +28,16 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from biris._checks import check_output_file
 from biris.errors import InputError
-from biris.experiments._interrupt import leftovers
+from biris.experiments._sqlite import Transaction, connect, damaged_error
 from biris.experiments.kinds import JobResult
 from biris.experiments.schema import (
     COLUMNS,
     RESULT_ROWS,
-    SCHEMA_SQL,
     SCHEMA_VERSION,
     STATUSES,
     TABLES,
-    DiskFull,
-    check_not_empty,
-    check_version,
     invariants,
-    is_disk_full,
 )
 from biris.experiments.sweep import Job, Sweep, canonical_json, did_you_mean
 
@@ -85,63 +79,8 @@ class Store:
 
     def __init__(self, path: str | os.PathLike, *, create: bool = True, readonly: bool = False):
         self.path = str(path)
-        self.readonly = False  # True: opened read-only, as the file cannot be written
-        target = self.path
-        made: list[Path] = []  # the file and folders this call makes: removed on a failure
-        if self.path != ":memory:":
-            p = Path(self.path)
-            if not p.exists() and not create:
-                left = leftovers(p, "import")
-                raise InputError(
-                    f"store {self.path!r} does not exist"
-                    + (" (an import into it was cut short: run biris import again)" if left else "")
-                )
-            if p.exists():
-                if not p.is_file():
-                    raise InputError(f"store {self.path!r} is a folder, not a store file")
-                check_not_empty(p)
-                writable = _writable(p)
-                if not writable and not readonly:
-                    raise InputError(
-                        f"store {self.path!r} is read-only (read-only media or no write "
-                        "permission); status, export and report read it, to run a sweep "
-                        "into it copy it somewhere writable"
-                    )
-                self.readonly = not writable
-                if self.readonly:  # no -shm/-wal files can be made beside it: read as is
-                    target = p.resolve().as_uri() + "?mode=ro&immutable=1"
-                check_version(p, target if self.readonly else None)
-            else:
-                check_output_file("store", p)
-                made = [p, *(d for d in p.parents if not d.exists())]
-                p.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(target, timeout=60, isolation_level=None, uri=self.readonly)
-        self.db.row_factory = sqlite3.Row
-        try:
-            if self.readonly:
-                return
-            if self.path != ":memory:":
-                self.db.execute("PRAGMA journal_mode=WAL")
-            self.db.execute("PRAGMA synchronous=NORMAL")
-            self.db.execute("PRAGMA foreign_keys=ON")
-            with self.transaction():
-                for stmt in SCHEMA_SQL.strip().split(";\n"):
-                    if stmt.strip():
-                        self.db.execute(stmt)
-                self.db.execute(
-                    "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
-                    (str(SCHEMA_VERSION),),
-                )
-        except (sqlite3.DatabaseError, InputError) as err:
-            self.db.close()
-            if made:  # e.g. a full disk: no half-made store stays behind
-                _remove_made(made)
-                if isinstance(err, DiskFull) or is_disk_full(err):
-                    raise DiskFull(
-                        f"cannot make the store {self.path!r}: the disk is full; nothing was "
-                        "written: free some space and run the command again"
-                    ) from None
-            raise self.damaged(err) from None
+        # readonly: True when opened read-only, as the file cannot be written
+        self.db, self.readonly = connect(self.path, create=create, readonly=readonly)
 
     def damaged(self, err: Exception) -> Exception:
         """The one-line error for a store that SQLite (or its JSON) cannot read, or whose
@@ -154,17 +93,7 @@ class Store:
         Returns:
           an ``InputError`` that says what is wrong, or ``err`` itself.
         """
-        if type(err) is sqlite3.DatabaseError or isinstance(err, json.JSONDecodeError):
-            return InputError(
-                f"store {self.path!r} is damaged ({err}); restore it from a copy or an "
-                "export (biris import)"
-            )
-        if is_disk_full(err):
-            return DiskFull(
-                f"store {self.path!r}: the disk is full (SQLite: {err}); the store is intact, "
-                "without the change that did not fit: free some space and run the command again"
-            )
-        return err
+        return damaged_error(self.path, err)
 
     # ---- plumbing --------------------------------------------------------------------
 
@@ -174,7 +103,7 @@ class Store:
         Returns:
           The transaction (``with store.transaction(): ...``).
         """
-        return _Transaction(self)
+        return Transaction(self.db, self.damaged)
 
     def close(self) -> None:
         """Close the database connection."""
@@ -548,53 +477,3 @@ class Store:
         from biris.experiments.importing import import_export
 
         return import_export(cls, src, path)
-
-
-def _remove_made(made: list[Path]) -> None:
-    """A store file this process made (with its -wal and -shm), then the folders made for
-    it, as long as they are empty."""
-    for suffix in ("", "-wal", "-shm"):
-        Path(f"{made[0]}{suffix}").unlink(missing_ok=True)
-    for folder in made[1:]:
-        try:
-            folder.rmdir()
-        except OSError:
-            break
-
-
-def _writable(path: Path) -> bool:
-    """A store file this process may write, with its folder (for the -wal and -shm files)."""
-    read_only_fs = hasattr(os, "statvfs") and os.statvfs(path).f_flag & os.ST_RDONLY
-    folder = path.resolve().parent
-    return not read_only_fs and os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK)
-
-
-class _Transaction:
-    """``BEGIN IMMEDIATE`` ... ``COMMIT``, or ``ROLLBACK`` on an exception. SQLite rolls
-    some failed statements back itself (a full disk): then the rollback is skipped, and
-    the error that caused it is the one raised (as the store's ``damaged`` words it)."""
-
-    def __init__(self, store: Store):
-        self.store, self.db = store, store.db
-
-    def __enter__(self):
-        self.db.execute("BEGIN IMMEDIATE")
-        return self.db
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            try:
-                self.db.execute("COMMIT")
-                return False
-            except sqlite3.OperationalError as err:
-                exc = err
-        if self.db.in_transaction:
-            try:
-                self.db.execute("ROLLBACK")
-            except sqlite3.OperationalError:
-                pass  # the error that made the rollback is the one to tell
-        if exc is not None and is_disk_full(exc):
-            raise self.store.damaged(exc) from None
-        if exc_type is None:
-            raise exc
-        return False
