@@ -10,8 +10,9 @@ import pytest
 
 from biris.gridworld import build_mdp
 from biris.gridworld.cell import Method, paper_methods
-from biris.gridworld.harness import _log_weights, _tables, run_cell
+from biris.gridworld.harness import _tables, run_cell
 from biris.gridworld.policy import PatchConv2x2, _max_pool_2x2, init_params, make_policy
+from biris.gridworld.training import log_weights
 from biris.ope import trajectory_log_weights
 
 # its module fixtures are built once: every test of the file on one xdist worker
@@ -98,7 +99,7 @@ def test_biris_reference_carries_across_checkpoint_segments(first_steps):
     np.testing.assert_allclose(segments[1].eps2, straight.eps2, rtol=1e-4)
 
 
-def test_counts_log_weights_equal_per_step_log_weights():
+def test_counts_log_weights_equal_per_steplog_weights():
     """Sufficient statistics over distinct images == a pass over every stored step."""
     mdp = build_mdp("MiniGrid-Empty-Random-6x6-v0")
     tables = _tables(mdp)
@@ -108,7 +109,7 @@ def test_counts_log_weights_equal_per_step_log_weights():
     logp_hat = jax.nn.log_softmax(jnp.asarray(rng.normal(size=(u, 7)), jnp.float32))
     counts = rng.integers(0, 3, size=(4, mdp.n_states, 7)).astype(np.float32)
     counts_u = np.einsum("msa,su->mua", counts, np.asarray(tables.state_to_image))
-    ours = np.asarray(_log_weights(jnp.asarray(counts_u), logp, logp_hat))
+    ours = np.asarray(log_weights(jnp.asarray(counts_u), logp, logp_hat))
     image = np.asarray(tables.image_of_state)
     steps = [
         [(s, a) for s in range(mdp.n_states) for a in range(7) for _ in range(int(counts[i, s, a]))]

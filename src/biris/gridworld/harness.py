@@ -24,12 +24,10 @@ import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from biris.errors import InputError
 from biris.gridworld.cell import (
@@ -40,9 +38,9 @@ from biris.gridworld.cell import (
 )
 from biris.gridworld.exact import exact_evaluation
 from biris.gridworld.mdp import GridMDP
-from biris.gridworld.methods import TrainInputs, get_family
 from biris.gridworld.policy import init_params, make_policy
 from biris.gridworld.sampling import sample_visit_counts, sample_visit_counts_env
+from biris.gridworld.training import Buffer, adam_init, log_weights, train_batch
 from biris.ope import ordinary_is_from_weights, weighted_is_from_weights
 from biris.regularizers import biris_penalty_from_weights
 
@@ -95,77 +93,6 @@ def _buffer_keys(seeds, chunk):
     return jax.vmap(one)(seeds)
 
 
-class Buffer(NamedTuple):
-    """A seed's buffer as sufficient statistics, padded to the stream length."""
-
-    counts_u: jax.Array  # (m_stream, U, A) visit counts per distinct image
-    returns: jax.Array  # (m_stream,)
-    mask: jax.Array  # (m_stream,) True for the first m trajectories: the buffer
-
-
-def _log_weights(counts_u, logp_u, logp_hat_u):
-    # counts_u (m, U, A); logp (U, A): log w_i = sum N_i[u,a] (log pi - log pi_hat)[u,a]
-    return jnp.einsum("mua,ua->m", counts_u, logp_u - logp_hat_u)
-
-
-def _objective(family: str, estimator: str):
-    """The loss of a registered family on a buffer, as the training step calls it."""
-    loss_fn = get_family(family).loss
-
-    def loss(logp_u, buf: Buffer, logp_ref_u, coef):
-        log_w = _log_weights(buf.counts_u, logp_u, logp_ref_u)
-        x = TrainInputs(log_w, buf.returns, buf.mask, buf.counts_u, logp_u, logp_ref_u)
-        return loss_fn(x, estimator, coef)
-
-    return loss
-
-
-def _train(
-    net,
-    family,
-    estimator,
-    n_steps,
-    params,
-    opt_state,
-    logp_ref_u,
-    first,
-    buf,
-    images,
-    coef,
-    lr,
-    limit,
-):
-    """``n_steps`` full-batch Adam steps for one (method, seed); vmapped by the caller.
-
-    The log-weights are taken against ``logp_ref_u``, log pi_hat as this very program
-    computes it: on the ``first`` segment, step 0 (where the parameters are still the
-    behaviour network's) sets it from its own forward pass, so that the log-weights are
-    exactly 0 there and the first BIRIS gradient is exactly 0, as in the paper's code;
-    later segments carry it on. Steps from ``limit`` on leave the parameters unchanged
-    (a method that takes fewer steps than others of its batch).
-    """
-    loss_fn = _objective(family, estimator)
-    adam = optax.scale_by_adam()
-
-    def step(carry, t):
-        params, opt_state, logp_ref_u = carry
-
-        def total(p):
-            logp_u = jax.nn.log_softmax(net.apply(p, images))
-            ref = jnp.where(first & (t == 0), jax.lax.stop_gradient(logp_u), logp_ref_u)
-            return loss_fn(logp_u, buf, ref, coef), ref
-
-        grads, logp_ref_u = jax.grad(total, has_aux=True)(params)
-        updates, opt_state = adam.update(grads, opt_state, params)
-        rate = jnp.where(t < limit, lr, 0.0)
-        params = jax.tree.map(lambda p, u: p - rate * u, params, updates)
-        return (params, opt_state, logp_ref_u), None
-
-    carry = (params, opt_state, logp_ref_u)
-    (params, opt_state, logp_ref_u), _ = jax.lax.scan(step, carry, jnp.arange(n_steps))
-    return params, opt_state, logp_ref_u
-
-
 @partial(jax.jit, static_argnames="net")
 def _behavior(net, images, image_of_state, params0):
     """Per seed: log pi_hat per image and pi_hat per state of the initial network."""
@@ -176,42 +103,6 @@ def _behavior(net, images, image_of_state, params0):
 @partial(jax.jit, static_argnames=("mdp", "m"))
 def _sample(mdp, m, pi_hat, keys):
     return jax.vmap(lambda p, k: sample_visit_counts(mdp, p, m, k))(pi_hat, keys)
-
-
-@jax.jit
-def _adam_init(params):
-    return jax.vmap(jax.vmap(optax.scale_by_adam().init))(params)
-
-
-@partial(jax.jit, static_argnames=("net", "family", "estimator", "n_steps"))
-def _train_batch(
-    net,
-    family,
-    estimator,
-    n_steps,
-    params,
-    opt_state,
-    logp_ref_u,
-    first,
-    buf,
-    images,
-    coefs,
-    lrs,
-    limits,
-):
-    """Train (method, seed) pairs: params and references have leading axes (k methods, N seeds)."""
-    train = jax.vmap(
-        jax.vmap(
-            partial(_train, net, family, estimator, n_steps),
-            in_axes=(0, 0, 0, None, 0, None, None, None, None),
-        ),
-        in_axes=(0, 0, 0, None, None, None, 0, 0, 0),
-    )
-    params, opt_state, logp_ref_u = train(
-        params, opt_state, logp_ref_u, first, buf, images, coefs, lrs, limits
-    )
-    logp = jax.vmap(jax.vmap(lambda p: jax.nn.log_softmax(net.apply(p, images))))(params)
-    return params, opt_state, logp_ref_u, logp
 
 
 SAMPLE_CHUNK = 50  # trajectories per sampling call: buffers are prefixes of one stream
@@ -457,7 +348,7 @@ def _train_runs(prepared, buf, masks, methods, runs, checkpoints) -> np.ndarray:
         k = len(mts)
         # broadcast seeds' data over the runs of the group: leading axes (k, N)
         params = jax.tree.map(lambda x, k=k: jnp.broadcast_to(x, (k, *x.shape)), prepared.params0)
-        opt_state = _adam_init(params)
+        opt_state = adam_init(params)
         logp_ref_u = jnp.broadcast_to(prepared.logp_hat_u, (k, *prepared.logp_hat_u.shape))
         if checkpoints is None:
             limits = jnp.asarray([mt.steps for mt in mts], jnp.int32)
@@ -473,7 +364,7 @@ def _train_runs(prepared, buf, masks, methods, runs, checkpoints) -> np.ndarray:
         done = 0
         for c, stop in enumerate(group_stops):
             # step counter t restarts per segment: shift the limits by what is done
-            params, opt_state, logp_ref_u, logp = _train_batch(
+            params, opt_state, logp_ref_u, logp = train_batch(
                 prepared.net,
                 g.family,
                 g.estimator,
@@ -542,7 +433,7 @@ def _exact(mdp, image_of_state, logp_u, pi_hat):
 @jax.jit
 def _buffer_metrics(logp_u, logp_hat_u, buf: Buffer):
     """IS and WIS estimates, eps2 = L(pi, B) and the ESS of each (method, seed) on its buffer."""
-    per_run = jax.vmap(jax.vmap(_log_weights), in_axes=(None, 0, None))
+    per_run = jax.vmap(jax.vmap(log_weights), in_axes=(None, 0, None))
     log_w = per_run(buf.counts_u, logp_u, logp_hat_u)  # (M, N, m_stream)
 
     def one(lw, b):
