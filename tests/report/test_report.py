@@ -386,11 +386,13 @@ def test_probability_of_improvement_is_rliables():
     from rliable import metrics
 
     rng = np.random.default_rng(0)
-    x = rng.integers(0, 4, size=(7, 3)).astype(float)  # ties included
-    y = rng.integers(0, 4, size=(5, 3)).astype(float)
-    assert probability_of_improvement(x, y) == pytest.approx(
-        metrics.probability_of_improvement(x, y)
-    )
+    # ties included; a few runs (pairs counted directly) and many (Y's scores sorted)
+    for nx, ny in ((7, 5), (40, 30)):
+        x = rng.integers(0, 4, size=(nx, 3)).astype(float)
+        y = rng.integers(0, 4, size=(ny, 3)).astype(float)
+        assert probability_of_improvement(x, y) == pytest.approx(
+            metrics.probability_of_improvement(x, y)
+        )
     same = rng.normal(size=(4, 2))
     assert probability_of_improvement(same, same) == pytest.approx(0.5)
 

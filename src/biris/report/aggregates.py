@@ -53,16 +53,18 @@ class IqmEstimate(NamedTuple):
 
 
 _PAIRWISE_MAX = 1024
-"""Up to this many (x, y) pairs per task the U statistic is counted pair by pair, several
-times faster than ranking for a handful of seeds; both give the same exact halves."""
+"""Up to this many (x, y) pairs per task the U statistic is counted pair by pair, faster
+than sorting for a handful of seeds; both give the same exact halves."""
 
 
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
     """P(X > Y) averaged over tasks, ties counting one half: rliable's
-    ``metrics.probability_of_improvement`` (the Mann-Whitney U over nx * ny per task),
-    from the ranks of each task's pooled scores (ties get their average rank) instead of
-    a scipy call per task, which makes its 2000-resample bootstrap over 18 cells of 200
-    runs take seconds rather than minutes.
+    ``metrics.probability_of_improvement`` (the Mann-Whitney U over nx * ny per task).
+
+    Per task, U counts each x's y below it and half its ties, read from Y's sorted scores
+    (two binary searches per x) instead of a scipy call per task, which makes a
+    2000-resample bootstrap over 18 cells of 200 runs take seconds rather than minutes.
+    The counts are the exact integers and halves of the ranks' U.
 
     Args:
       scores_x: X's scores, (runs, tasks).
@@ -71,8 +73,6 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> fl
     Returns:
       P(X > Y), in [0, 1].
     """
-    from scipy.stats import rankdata
-
     x, y = np.asarray(scores_x, np.float64), np.asarray(scores_y, np.float64)
     if np.isnan(x).any() or np.isnan(y).any():
         raise InputError("scores contain NaN: give every run a score (e.g. with finite())")
@@ -80,10 +80,15 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> fl
     if nx * ny <= _PAIRWISE_MAX:  # few runs (Table 2's seeds): count the pairs directly
         gt = (x[:, None] > y[None, :]).sum(axis=(0, 1))
         eq = (x[:, None] == y[None, :]).sum(axis=(0, 1))
-        u = gt + 0.5 * eq  # the same exact halves the ranks give
+        u = gt + 0.5 * eq
     else:
-        ranks = rankdata(np.concatenate([x, y]), axis=0)[:nx]  # (nx, tasks)
-        u = ranks.sum(axis=0) - nx * (nx + 1) / 2  # per task: #(x > y) + #(x == y) / 2
+        y_sorted = np.sort(y, axis=0)
+        u = np.array(
+            [
+                (np.searchsorted(ys, xs, "left").sum() + np.searchsorted(ys, xs, "right").sum()) / 2
+                for xs, ys in zip(x.T, y_sorted.T)
+            ]
+        )  # per task: #(y < x) + #(y == x) / 2, summed over x
     return float((u / (nx * ny)).mean())
 
 
