@@ -261,26 +261,9 @@ def _build(task_id: str, seed: int, fixed_seed: bool, max_states: int) -> GridMD
 def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
     n_actions = int(u.action_space.n)
     max_steps = int(u.max_steps)
-
-    # 1. The layout must not depend on the reset seed (unless the caller fixes the seed);
-    # the starts of the same resets are the evidence for a fixed start.
-    starts: set[tuple[int, int, int]] = set()
-    if not fixed_seed:
-        u.reset(seed=seed)
-        grid0 = u.grid.encode()
-        starts.add(_agent_state(u))
-        for k in range(1, _RESET_CHECK_SEEDS + 1):
-            u.reset(seed=seed + k)
-            if not np.array_equal(u.grid.encode(), grid0):
-                raise InputError(
-                    f"cannot enumerate {task_id}: its grid layout changes between resets "
-                    f"(seed {seed} vs {seed + k}), so (cell, dir) of one fixed grid is not "
-                    f"the state; {_USE_A_FIXED_LAYOUT}"
-                )
-            starts.add(_agent_state(u))
+    starts = _check_layout(u, task_id, seed, fixed_seed)
     u.reset(seed=seed)
     grid0 = u.grid.encode()
-    grid0_state = _grid_state(u.grid)
     if u.carrying is not None:
         raise InputError(f"cannot enumerate {task_id}: the agent starts carrying an object")
 
@@ -291,88 +274,139 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
             f"cannot enumerate {task_id}: reset(seed={seed}) starts at {start}, outside the "
             "initial-state support derived from the env's reset logic"
         )
-
-    goal_r = float(goal_reward(0, max_steps))
-    rng_a = np.random.default_rng(12345)
-    rng_b = np.random.default_rng(54321)
-
-    def step(state, a, rng):
-        _set_state(u, *state)
-        u.step_count = 0
-        u._np_random = rng  # the step must not depend on the env's random stream
-        obs, r, term, trunc, _ = u.step(a)
-        return _agent_state(u), float(r), bool(term), obs["image"], u.carrying
-
-    # 2. Breadth-first enumeration of the states reachable from the initial support.
     saved_rng = u._np_random
+    try:
+        trans, step_obs = _explore(u, task_id, init, n_actions, max_steps, max_states)
+    finally:
+        u._np_random = saved_rng
+    arrays = _tables(u, task_id, trans, step_obs, init, n_actions)
+    arrays["grid"] = grid0
+    for arr in arrays.values():
+        arr.setflags(write=False)
+    return GridMDP(
+        task_id=task_id,
+        seed=int(seed),
+        max_steps=max_steps,
+        n_states=len(trans),
+        n_actions=n_actions,
+        fixed_seed=bool(fixed_seed),
+        **arrays,
+    )
+
+
+def _check_layout(u, task_id, seed, fixed_seed) -> set[tuple[int, int, int]]:
+    """The layout must not depend on the reset seed (unless the caller fixes the seed);
+    the starts of the same resets are the evidence for a fixed start (returned)."""
+    starts: set[tuple[int, int, int]] = set()
+    if fixed_seed:
+        return starts
+    u.reset(seed=seed)
+    grid0 = u.grid.encode()
+    starts.add(_agent_state(u))
+    for k in range(1, _RESET_CHECK_SEEDS + 1):
+        u.reset(seed=seed + k)
+        if not np.array_equal(u.grid.encode(), grid0):
+            raise InputError(
+                f"cannot enumerate {task_id}: its grid layout changes between resets "
+                f"(seed {seed} vs {seed + k}), so (cell, dir) of one fixed grid is not "
+                f"the state; {_USE_A_FIXED_LAYOUT}"
+            )
+        starts.add(_agent_state(u))
+    return starts
+
+
+def _explore(u, task_id, init, n_actions, max_steps, max_states):
+    """Breadth-first enumeration of the states reachable from the initial support: each
+    state's row of ``(next state or None, entered the goal)`` per action, and the
+    observation each state is entered with."""
+    grid0_state = _grid_state(u.grid)
+    goal_r = float(goal_reward(0, max_steps))
+    rngs = (np.random.default_rng(12345), np.random.default_rng(54321))
     trans: dict[tuple[int, int, int], list[tuple[tuple[int, int, int] | None, bool]]] = {}
     step_obs: dict[tuple[int, int, int], np.ndarray] = {}
     frontier = sorted(init)
     seen = set(frontier)
-    try:
-        while frontier:
-            new = []
-            for state in frontier:
-                row = []
-                for a in range(n_actions):
-                    nxt, r, term, img, carrying = step(state, a, rng_a)
-                    if carrying is not None:
+    while frontier:
+        new = []
+        for state in frontier:
+            row = []
+            for a in range(n_actions):
+                nxt, r, term, img = _checked_step(u, task_id, state, a, grid0_state, rngs)
+                if term:
+                    row.append((None, _is_goal(task_id, r, goal_r)))
+                    continue
+                if r != 0.0:
+                    raise InputError(
+                        f"cannot enumerate {task_id}: non-terminal reward {r} in state "
+                        f"{state}, action {a} (only a goal reward is supported)"
+                    )
+                row.append((nxt, False))
+                prev = step_obs.get(nxt)
+                if prev is None:
+                    step_obs[nxt] = img
+                elif not np.array_equal(prev, img):
+                    raise InputError(
+                        f"cannot enumerate {task_id}: the observation of {nxt} depends "
+                        "on how it was reached"
+                    )
+                if nxt not in seen:
+                    seen.add(nxt)
+                    new.append(nxt)
+                    if len(seen) > max_states:
                         raise InputError(
-                            f"cannot enumerate {task_id}: action {a} in state {state} picks "
-                            "up an object, so (cell, dir) is not a sufficient state"
+                            f"cannot enumerate {task_id}: more than max_states="
+                            f"{max_states} reachable (cell, dir) states"
                         )
-                    if _grid_state(u.grid) != grid0_state:
-                        raise InputError(
-                            f"cannot enumerate {task_id}: action {a} in state {state} "
-                            "changes the grid (objects, doors, keys or moving obstacles), "
-                            "so (cell, dir) is not a sufficient state"
-                        )
-                    again = step(state, a, rng_b)
-                    if again[:3] != (nxt, r, term) or not np.array_equal(again[3], img):
-                        raise InputError(
-                            f"cannot enumerate {task_id}: action {a} in state {state} is "
-                            "stochastic (two steps with different random streams differ)"
-                        )
-                    if term:
-                        if r == 0.0:
-                            goal = False  # e.g. lava: terminal, no reward
-                        elif np.isclose(r, goal_r, rtol=0, atol=1e-12):
-                            goal = True
-                        else:
-                            raise InputError(
-                                f"cannot enumerate {task_id}: terminal reward {r} is not "
-                                f"1 - 0.9 * step_count / max_steps"
-                            )
-                        row.append((None, goal))
-                        continue
-                    if r != 0.0:
-                        raise InputError(
-                            f"cannot enumerate {task_id}: non-terminal reward {r} in state "
-                            f"{state}, action {a} (only a goal reward is supported)"
-                        )
-                    row.append((nxt, False))
-                    prev = step_obs.get(nxt)
-                    if prev is None:
-                        step_obs[nxt] = img
-                    elif not np.array_equal(prev, img):
-                        raise InputError(
-                            f"cannot enumerate {task_id}: the observation of {nxt} depends "
-                            "on how it was reached"
-                        )
-                    if nxt not in seen:
-                        seen.add(nxt)
-                        new.append(nxt)
-                        if len(seen) > max_states:
-                            raise InputError(
-                                f"cannot enumerate {task_id}: more than max_states="
-                                f"{max_states} reachable (cell, dir) states"
-                            )
-                trans[state] = row
-            frontier = new
-    finally:
-        u._np_random = saved_rng
+            trans[state] = row
+        frontier = new
+    return trans, step_obs
 
-    # 3. Index the states and fill the tables.
+
+def _step(u, state, a, rng):
+    """One step of the env from ``state``, its randomness from ``rng``."""
+    _set_state(u, *state)
+    u.step_count = 0
+    u._np_random = rng  # the step must not depend on the env's random stream
+    obs, r, term, trunc, _ = u.step(a)
+    return _agent_state(u), float(r), bool(term), obs["image"], u.carrying
+
+
+def _checked_step(u, task_id, state, a, grid0_state, rngs):
+    """``_step``, refused where (cell, dir) is not a sufficient, deterministic state."""
+    nxt, r, term, img, carrying = _step(u, state, a, rngs[0])
+    if carrying is not None:
+        raise InputError(
+            f"cannot enumerate {task_id}: action {a} in state {state} picks "
+            "up an object, so (cell, dir) is not a sufficient state"
+        )
+    if _grid_state(u.grid) != grid0_state:
+        raise InputError(
+            f"cannot enumerate {task_id}: action {a} in state {state} "
+            "changes the grid (objects, doors, keys or moving obstacles), "
+            "so (cell, dir) is not a sufficient state"
+        )
+    again = _step(u, state, a, rngs[1])
+    if again[:3] != (nxt, r, term) or not np.array_equal(again[3], img):
+        raise InputError(
+            f"cannot enumerate {task_id}: action {a} in state {state} is "
+            "stochastic (two steps with different random streams differ)"
+        )
+    return nxt, r, term, img
+
+
+def _is_goal(task_id, r, goal_r) -> bool:
+    """Whether a terminal step with reward ``r`` entered the goal (else e.g. lava)."""
+    if r == 0.0:
+        return False  # e.g. lava: terminal, no reward
+    if np.isclose(r, goal_r, rtol=0, atol=1e-12):
+        return True
+    raise InputError(
+        f"cannot enumerate {task_id}: terminal reward {r} is not 1 - 0.9 * step_count / max_steps"
+    )
+
+
+def _tables(u, task_id, trans, step_obs, init, n_actions) -> dict[str, np.ndarray]:
+    """Index the states (sorted) and fill the MDP's tables."""
     states = sorted(trans)
     index = {s: i for i, s in enumerate(states)}
     n = len(states)
@@ -395,25 +429,12 @@ def _enumerate(env, u, task_id, seed, fixed_seed, max_states) -> GridMDP:
             raise AssertionError(s)
         init_dist[index[s]] = p
     init_dist /= init_dist.sum()
-
-    arrays = dict(
+    return dict(
         cells_dirs=np.asarray(states, dtype=np.int64).reshape(n, 3),
         obs=obs,
         next_state=next_state,
         enters_goal=enters_goal,
         init_dist=init_dist,
-        grid=grid0,
-    )
-    for arr in arrays.values():
-        arr.setflags(write=False)
-    return GridMDP(
-        task_id=task_id,
-        seed=int(seed),
-        max_steps=max_steps,
-        n_states=n,
-        n_actions=n_actions,
-        fixed_seed=bool(fixed_seed),
-        **arrays,
     )
 
 
