@@ -45,7 +45,7 @@ class Bare:
 
     def __init__(self, cfg):
         self.trainer = trainer = Trainer(cfg)
-        trainer.run(until=cfg.resolve().warmup + 2)  # compiles the programs
+        trainer.run(until=cfg.warmup + 2)  # compiles the programs
         samples = [buf.sample(cfg.batch_size) for buf in trainer.buffers]
         self.batch = jax.device_put(
             Batch(
@@ -74,7 +74,7 @@ class Ours:
 
     def __init__(self, cfg):
         self.trainer = Trainer(cfg)
-        self.trainer.run(until=cfg.resolve().warmup + 50)
+        self.trainer.run(until=cfg.warmup + 50)
 
     def window(self, n: int) -> float:
         t = time.perf_counter()

@@ -63,8 +63,8 @@ def main(args: Args) -> None:
         seed=args.seed,
     )
     trainer = Trainer(cfg)
-    net = GaussianActor(cfg.resolve().hidden, trainer.buffers[0].action.shape[-1])
-    beta = cfg.resolve().biris_beta
+    net = GaussianActor(cfg.hidden, trainer.buffers[0].action.shape[-1])
+    beta = cfg.biris_beta
     np.set_printoptions(precision=2, suppress=True, linewidth=200)
     clip = f"clip in {args.space} space" if args.clip else "no clip"
     print(

@@ -122,7 +122,7 @@ def test_default_warm_up_scales_with_the_run():
     from biris.agents import make_config
 
     def warmup(algo, steps, **kw):
-        return make_config(algo, steps=steps, **kw).resolve().warmup
+        return make_config(algo, steps=steps, **kw).warmup
 
     assert warmup("sac", 1_000_000) == 10_000 and warmup("td3", 1_000_000) == 25_000
     assert warmup("sac", 100_000) == 10_000 and warmup("td3", 200_000) == 20_000

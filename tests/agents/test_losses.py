@@ -82,7 +82,7 @@ def test_tanh_gaussian_sample_density_matches_change_of_variables():
 
 
 def test_sac_critic_loss_hand_computed():
-    cfg = make_config("sac", gamma=0.9).resolve()
+    cfg = make_config("sac", gamma=0.9)
     critic_loss, _, _ = make_sac_losses(
         gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma, biris=cfg.biris
     )
@@ -118,7 +118,7 @@ def test_sac_actor_loss_with_biris_hand_computed(clip, space):
     alpha_b, beta = 0.05, -1.0
     cfg = make_config(
         "sac", biris_alpha=alpha_b, biris_beta=beta, biris_clip=clip, biris_space=space
-    ).resolve()
+    )
     _, actor_loss, _ = make_sac_losses(
         gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma, biris=cfg.biris
     )
@@ -163,7 +163,7 @@ def test_pre_tanh_ratio_of_an_edge_action_is_bounded():
 
 
 def test_sac_alpha_loss_sign():
-    cfg = make_config("sac", auto_entropy=True).resolve()
+    cfg = make_config("sac", auto_entropy=True)
     _, _, alpha_loss = make_sac_losses(
         gaussian_actor_apply, critic_apply, ACT, gamma=cfg.gamma, biris=cfg.biris
     )
@@ -190,7 +190,7 @@ def det_actor_apply(p, obs):
 
 
 def test_td3_critic_loss_hand_computed_and_noise_clip():
-    cfg = make_config("td3", gamma=0.95, policy_noise=0.0).resolve()
+    cfg = make_config("td3", gamma=0.95, policy_noise=0.0)
     critic_loss, _ = make_td3_losses(det_actor_apply, critic_apply, **_td3(cfg))
     critic = twins(critic_params(5), critic_params(6))
     target = twins(critic_params(7), critic_params(8))
@@ -205,7 +205,7 @@ def test_td3_critic_loss_hand_computed_and_noise_clip():
     assert float(loss) == pytest.approx(sum(np.mean(BATCH.weight * t**2) for t in td), rel=1e-5)
 
     # huge smoothing noise clipped at +-0.5, then the action clipped to [-1, 1]
-    cfg = make_config("td3", gamma=0.95, policy_noise=100.0, noise_clip=0.5).resolve()
+    cfg = make_config("td3", gamma=0.95, policy_noise=100.0, noise_clip=0.5)
     critic_loss, _ = make_td3_losses(det_actor_apply, critic_apply, **_td3(cfg))
     loss, _ = critic_loss(critic, target, ACTOR, BATCH, key)
     eps = np.sign(np.asarray(jax.random.normal(key, BATCH.action.shape)))
@@ -218,7 +218,7 @@ def test_td3_critic_loss_hand_computed_and_noise_clip():
 
 @pytest.mark.parametrize("sigma", [1.0, 0.1])
 def test_td3_actor_loss_with_biris_is_the_gaussian_ratio(sigma):
-    cfg = make_config("td3", biris_alpha=0.1, biris_sigma=sigma).resolve()
+    cfg = make_config("td3", biris_alpha=0.1, biris_sigma=sigma)
     _, actor_loss = make_td3_losses(det_actor_apply, critic_apply, **_td3(cfg))
     critic = twins(critic_params(5), critic_params(6))
     mu_hat = np.tanh(BATCH.obs @ np.array([[0.2, -0.1], [0.3, 0.3]], np.float32))

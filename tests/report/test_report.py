@@ -603,7 +603,7 @@ def test_seeds_that_stopped_early_count_with_the_evaluations_they_reached():
 
     nan = np.nan
     r = RunResult(
-        make_config("sac", warmup=5),
+        make_config("sac", warmup=5, batch_size=4),
         [0, 1],
         [10, 20, 30],
         {"return_mean": np.array([[1.0, 5.0, 3.0], [3.0, nan, nan]])},
@@ -623,7 +623,7 @@ def test_evaluations_before_the_warm_up_ends_do_not_count():
     from biris.report.mujoco import smoothness
 
     r = RunResult(
-        make_config("sac", warmup=10),
+        make_config("sac", warmup=10, batch_size=4),
         [0, 1],
         [5, 10, 20, 30],
         {"return_mean": np.array([[980.0, 970.0, 300.0, 500.0], [990.0, 960.0, 100.0, 700.0]])},

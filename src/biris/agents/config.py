@@ -5,7 +5,7 @@ batch 256, buffer 1M, gamma 0.99, tau 0.005, one update per environment step; SA
 lr 1e-3, a fixed entropy coefficient 0.2 and 10k random warm-up steps; TD3 with lr 3e-4,
 25k warm-up steps, exploration noise 0.1, target policy noise 0.2 clipped at 0.5 and an
 actor delay of 2 (noises in units of the action half-range). Fields left ``None`` take
-the algorithm's default (see ``resolve``); the warm-up's scales with a short run
+the algorithm's default when the config is made; the warm-up's scales with a short run
 (``default_warmup``: at most 10% of the steps), while the Table 2 sweep files set
 Tianshou's explicitly.
 
@@ -111,7 +111,7 @@ def default_warmup(algo: str, steps: int, batch_size: int) -> int:
     """
     tianshou = _ALGO_DEFAULTS[algo]["warmup"]
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        return tianshou  # validate() names the bad --steps
+        return tianshou  # the config's check names the bad --steps
     return min(tianshou, max(steps // 10, batch_size if isinstance(batch_size, int) else 0))
 
 
@@ -149,8 +149,11 @@ def _json_field(where: str, value, hint):
     return value
 
 
+# The fields as given, unchecked, ``None`` where the algorithm's default applies: what the
+# command line parses (``biris train``), so that a bad value is said after parsing, as
+# every other command's. ``ExperimentConfig`` is the same run resolved and checked.
 @dataclass(frozen=True)
-class ExperimentConfig:
+class ExperimentFields:
     """A training run of one algorithm x replay x BIRIS setting on one task, N seeds."""
 
     algo: Literal["sac", "td3"] = "sac"
@@ -236,17 +239,51 @@ class ExperimentConfig:
     """Write a checkpoint every this many steps (None: only with a checkpoint directory, at
     the evaluations)."""
 
+
+@dataclass(frozen=True)
+class ExperimentConfig(ExperimentFields):
+    """A training run of one algorithm x replay x BIRIS setting on one task, N seeds,
+    resolved and checked when it is made.
+
+    A field given ``None`` (``actor_lr``, ``critic_lr``, ``warmup``) holds the algorithm's
+    default (``default_warmup`` for the warm-up) from then on; ``checkpoint_every`` keeps
+    its ``None``. A field out of range raises ``InputError`` naming it, as does a config
+    whose counts do not fit in memory.
+    """
+
+    def __post_init__(self):
+        if self.algo not in _ALGO_DEFAULTS:
+            raise InputError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
+        for name, default in _ALGO_DEFAULTS[self.algo].items():
+            if getattr(self, name) is None:
+                if name == "warmup":
+                    default = default_warmup(self.algo, self.steps, self.batch_size)
+                object.__setattr__(self, name, default)  # frozen: set once, here
+        _check_fields(self)
+
+    @classmethod
+    def of(cls, fields: ExperimentFields) -> ExperimentConfig:
+        """The config of a run given as ``ExperimentFields`` (the command line's).
+
+        Args:
+          fields: the run's fields, as given.
+
+        Returns:
+          The ``ExperimentConfig``, resolved and checked.
+        """
+        return cls(**{f.name: getattr(fields, f.name) for f in dataclasses.fields(fields)})
+
     @classmethod
     def from_dict(cls, fields, where: str = "config") -> ExperimentConfig:
         """The config a file holds, as a JSON object of every field (``hidden`` a list),
-        checked field by field, then by ``validate`` (whose resolved config it returns).
+        checked field by field, then as every config is when made.
 
         Args:
           fields: the parsed JSON object (``dataclasses.asdict`` of a config, as saved).
           where: what holds it, for the messages (``"policy.msgpack: its config"``).
 
         Returns:
-          The validated config. InputError, naming ``where`` and the field, for a value that
+          The config, resolved. InputError, naming ``where`` and the field, for a value that
           is not an object, a missing or unknown field (the allowed ones listed), a value of
           the wrong type or out of range.
         """
@@ -269,22 +306,9 @@ class ExperimentConfig:
         for name in names:
             values[name] = _json_field(f"{where}: {name}", fields[name], hints[name])
         try:
-            return cls(**values).validate()
+            return cls(**values)
         except InputError as err:
             raise InputError(f"{where}: {err}") from None
-
-    def resolve(self) -> ExperimentConfig:
-        """The config with algorithm defaults filled in (the form saved with results).
-
-        Returns:
-          A new ``ExperimentConfig`` with no field left ``None`` but ``checkpoint_every``.
-        """
-        if self.algo not in _ALGO_DEFAULTS:
-            raise InputError(f"algo must be one of 'sac', 'td3', got {self.algo!r}")
-        fill = {k: v for k, v in _ALGO_DEFAULTS[self.algo].items() if getattr(self, k) is None}
-        if "warmup" in fill:
-            fill["warmup"] = default_warmup(self.algo, self.steps, self.batch_size)
-        return dataclasses.replace(self, **fill)
 
     @property
     def biris(self) -> BirisSettings:
@@ -307,7 +331,6 @@ class ExperimentConfig:
         Returns:
           The key, an ``ExperimentConfig``.
         """
-        c = self.resolve()
         loop_only = (
             "replay",
             "env",
@@ -327,60 +350,7 @@ class ExperimentConfig:
             "checkpoint_every",
         )
         defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in loop_only}
-        return dataclasses.replace(c, **defaults)
-
-    def validate(self) -> ExperimentConfig:
-        """Check every field (raising ``InputError`` naming it).
-
-        Returns:
-          The resolved config.
-        """
-        c = self.resolve()
-        if not isinstance(c.env, str) or not c.env:
-            raise InputError(f"env must be a Gymnasium task id (a non-empty str), got {c.env!r}")
-        if c.replay not in ("uniform", "per"):
-            raise InputError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
-        if c.biris_space not in BIRIS_SPACES:
-            raise InputError(
-                f"biris_space must be one of {', '.join(map(repr, BIRIS_SPACES))}, "
-                f"got {c.biris_space!r}"
-            )
-        check_real("biris_alpha", c.biris_alpha, low=0.0, high=F32_MAX)
-        check_real("biris_beta", c.biris_beta, high=0.0)
-        check_real("biris_sigma", c.biris_sigma, low=0.0, low_open=True)
-        check_int("steps", c.steps, minimum=1)
-        check_int("seeds", c.seeds, minimum=1)
-        check_int("seed", c.seed, minimum=0)
-        check_hidden(c.hidden)
-        check_int("batch_size", c.batch_size, minimum=1)
-        check_int("buffer_size", c.buffer_size, minimum=1)
-        check_int("warmup", c.warmup, minimum=0)
-        check_real("gamma", c.gamma, low=0.0, high=1.0)
-        check_real("tau", c.tau, low=0.0, high=1.0, low_open=True)
-        for name in ("actor_lr", "critic_lr", "alpha_lr"):
-            check_real(name, getattr(c, name), low=0.0, low_open=True, high=MAX_LR)
-        check_real("per_eps", c.per_eps, low=0.0, low_open=True)
-        check_real("entropy_coef", c.entropy_coef, low=0.0, low_open=c.auto_entropy)
-        check_real("exploration_noise", c.exploration_noise, low=0.0)
-        check_real("policy_noise", c.policy_noise, low=0.0)
-        check_real("noise_clip", c.noise_clip, low=0.0)
-        check_int("actor_delay", c.actor_delay, minimum=1)
-        check_real("per_alpha", c.per_alpha, low=0.0)
-        check_real("per_beta", c.per_beta, low=0.0, high=1.0)
-        check_real("per_beta_final", c.per_beta_final, low=0.0, high=1.0)
-        check_int("eval_every", c.eval_every, minimum=1)
-        check_int("eval_episodes", c.eval_episodes, minimum=1)
-        check_int("reuse_states", c.reuse_states, minimum=1)
-        if c.checkpoint_every is not None:
-            check_int("checkpoint_every", c.checkpoint_every, minimum=1)
-        filled = min(c.warmup, c.buffer_size, c.steps)
-        if c.batch_size > filled:
-            raise InputError(
-                f"batch_size must be <= the transitions stored when learning starts "
-                f"(min(warmup, buffer_size, steps) = {filled}), got {c.batch_size}"
-            )
-        _check_counts(c)
-        return c
+        return dataclasses.replace(self, **defaults)
 
     def replay_bytes(self, obs_dim: int, act_dim: int) -> int:
         """Memory of the replay buffers of every seed.
@@ -455,6 +425,55 @@ class ExperimentConfig:
             )
 
 
+def _check_fields(c: ExperimentConfig) -> None:
+    """Check every field of a config whose defaults are filled in (``InputError`` naming
+    the first bad one)."""
+    if not isinstance(c.env, str) or not c.env:
+        raise InputError(f"env must be a Gymnasium task id (a non-empty str), got {c.env!r}")
+    if c.replay not in ("uniform", "per"):
+        raise InputError(f"replay must be one of 'uniform', 'per', got {c.replay!r}")
+    if c.biris_space not in BIRIS_SPACES:
+        raise InputError(
+            f"biris_space must be one of {', '.join(map(repr, BIRIS_SPACES))}, "
+            f"got {c.biris_space!r}"
+        )
+    check_real("biris_alpha", c.biris_alpha, low=0.0, high=F32_MAX)
+    check_real("biris_beta", c.biris_beta, high=0.0)
+    check_real("biris_sigma", c.biris_sigma, low=0.0, low_open=True)
+    check_int("steps", c.steps, minimum=1)
+    check_int("seeds", c.seeds, minimum=1)
+    check_int("seed", c.seed, minimum=0)
+    check_hidden(c.hidden)
+    check_int("batch_size", c.batch_size, minimum=1)
+    check_int("buffer_size", c.buffer_size, minimum=1)
+    check_int("warmup", c.warmup, minimum=0)
+    check_real("gamma", c.gamma, low=0.0, high=1.0)
+    check_real("tau", c.tau, low=0.0, high=1.0, low_open=True)
+    for name in ("actor_lr", "critic_lr", "alpha_lr"):
+        check_real(name, getattr(c, name), low=0.0, low_open=True, high=MAX_LR)
+    check_real("per_eps", c.per_eps, low=0.0, low_open=True)
+    check_real("entropy_coef", c.entropy_coef, low=0.0, low_open=c.auto_entropy)
+    check_real("exploration_noise", c.exploration_noise, low=0.0)
+    check_real("policy_noise", c.policy_noise, low=0.0)
+    check_real("noise_clip", c.noise_clip, low=0.0)
+    check_int("actor_delay", c.actor_delay, minimum=1)
+    check_real("per_alpha", c.per_alpha, low=0.0)
+    check_real("per_beta", c.per_beta, low=0.0, high=1.0)
+    check_real("per_beta_final", c.per_beta_final, low=0.0, high=1.0)
+    check_int("eval_every", c.eval_every, minimum=1)
+    check_int("eval_episodes", c.eval_episodes, minimum=1)
+    check_int("reuse_states", c.reuse_states, minimum=1)
+    if c.checkpoint_every is not None:
+        check_int("checkpoint_every", c.checkpoint_every, minimum=1)
+    filled = min(c.warmup, c.buffer_size, c.steps)
+    if c.batch_size > filled:
+        raise InputError(
+            f"batch_size must be <= the transitions stored when learning starts "
+            f"(min(warmup, buffer_size, steps) = {filled}), got {c.batch_size}"
+        )
+    _check_counts(c)
+
+
 def _check_counts(c: ExperimentConfig) -> None:
     """The counts of a (checked) config that size memory before the replay buffers are
     made: the simulated tasks (one per seed, and ``eval_episodes`` more per seed for the
@@ -487,7 +506,7 @@ def make_config(algo: str, replay: str = "uniform", biris_alpha: float = 0.0, **
       **fields: any other ``ExperimentConfig`` field.
 
     Returns:
-      The ``ExperimentConfig`` (checked in full by ``validate``, which ``Trainer`` calls).
+      The ``ExperimentConfig``, resolved and checked in full.
       InputError for an unknown field (the allowed ones listed) or algorithm.
     """
     names = [f.name for f in dataclasses.fields(ExperimentConfig)]

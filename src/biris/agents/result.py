@@ -85,7 +85,7 @@ class RunResult:
         Returns:
           A boolean mask over the evaluations.
         """
-        return np.asarray(self.eval_steps, dtype=np.int64) > self.config.resolve().warmup
+        return np.asarray(self.eval_steps, dtype=np.int64) > self.config.warmup
 
     def complete(self) -> tuple[list[int], np.ndarray]:
         """The evaluations after the warm-up that every seed reached.

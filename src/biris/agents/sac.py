@@ -149,7 +149,6 @@ def make_sac(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
     Returns:
       The ``Agent``.
     """
-    cfg = cfg.resolve()
     actor_net = GaussianActor(cfg.hidden, act_dim)
     critic_net = Critic(cfg.hidden)
     critic_loss, actor_loss, alpha_loss = make_sac_losses(

@@ -196,7 +196,6 @@ def save_policy(
     """
     path = check_output_file("path", _path("path", path))
     check_config("cfg", cfg)
-    cfg = cfg.validate()
     if isinstance(seeds, np.ndarray) and seeds.ndim == 1:
         seeds = seeds.tolist()
     seeds = _check_seeds("seeds", seeds, cfg.seeds)

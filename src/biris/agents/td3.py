@@ -113,7 +113,6 @@ def make_td3(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
     Returns:
       The ``Agent``.
     """
-    cfg = cfg.resolve()
     actor_net = DeterministicActor(cfg.hidden, act_dim)
     critic_net = Critic(cfg.hidden)
     critic_loss, actor_loss = make_td3_losses(

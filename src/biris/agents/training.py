@@ -465,7 +465,7 @@ class Trainer:
             raise InputError(
                 f"wrappers must be a sequence of callables env -> env, got {wrappers!r}"
             )
-        self.cfg = cfg = cfg.validate()
+        self.cfg = cfg
         self.log_every = check_int("log_every", log_every, minimum=1)
         self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
         self._tb_metrics: dict = {}  # the latest value of each metric (TD3: actor steps too)

@@ -19,7 +19,7 @@ import tyro
 from biris._checks import check_int
 from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
-from biris.agents.config import DEFAULT_BIRIS_ALPHA, BirisSpace, ExperimentConfig
+from biris.agents.config import DEFAULT_BIRIS_ALPHA, BirisSpace, ExperimentConfig, ExperimentFields
 from biris.agents.result import diverged_text
 from biris.cli._pipeline import listed, run_and_report, shipped_spec, sweep_of, write_rows_csv
 from biris.cli._preflight import OutputPath, preflight
@@ -85,7 +85,7 @@ def record_run(store: Path, result: RunResult) -> str:
 class Train:
     """Train one algorithm x replay x BIRIS config on one task, N seeds in one process."""
 
-    config: tyro.conf.OmitArgPrefixes[ExperimentConfig]
+    config: tyro.conf.OmitArgPrefixes[ExperimentFields]
     store: Path | None = None
     """Record the run in this results store (created if missing): `biris report STORE`
     then shows its curves, best return and reuse error."""
@@ -116,7 +116,8 @@ class Train:
 
     def run(self) -> str | Output:
         check_int("log_every", self.log_every, minimum=1)
-        cfg = self.config if self.resume else self.config.validate()
+        # resuming trains the checkpoint's config: the one given is not read, nor checked
+        cfg = ExperimentConfig() if self.resume else ExperimentConfig.of(self.config)
         preflight(self.outputs())  # every output checked before hours of training
         if not self.resume and cfg.steps <= cfg.warmup:
             print(

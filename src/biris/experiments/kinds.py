@@ -397,7 +397,7 @@ class MujocoKind(Kind):
         """
         from biris.agents.envs import task_spec
 
-        cfg = self.config(params).validate()
+        cfg = self.config(params)
         spec = task_spec(cfg.env)  # unknown task, or one without Box spaces: fail now
         cfg.check_memory(spec.obs_dim, spec.act_dim)
         d = dataclasses.asdict(cfg)

@@ -220,7 +220,7 @@ def published(r: RunResult) -> Published | None:
     curve = TIANSHOU_CURVES.get((r.config.name, r.config.env))
     if curve is None:
         return None
-    warmup = r.config.resolve().warmup
+    warmup = r.config.warmup
     steps, complete = r.complete()
     done = [t - warmup for t in steps if t - warmup in curve]
     if not done:
