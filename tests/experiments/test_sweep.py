@@ -1,5 +1,6 @@
 """Sweep files: expansion into jobs, stable job ids, overrides and bad input."""
 
+import re
 from pathlib import Path
 
 import pytest
@@ -248,3 +249,29 @@ def test_reduced_200k_sweeps_share_the_table2_jobs():
     assert {j.job_id for j in hc.jobs} == {
         j.job_id for j in td3.jobs if j.params["env"] == "HalfCheetah-v5"
     }
+
+
+def test_an_override_sets_a_key_of_one_variant():
+    two = spec(variant=[{"label": "a"}, {"label": "b", "n_metrics": 1}])
+    out = apply_overrides(two, ["variant2.n_metrics=3", "variant1.mean=5.0"])
+    assert out["variant"] == [{"label": "a", "mean": 5.0}, {"label": "b", "n_metrics": 3}]
+    assert two["variant"][1] == {"label": "b", "n_metrics": 1}  # the given spec is kept
+    for bad, said in [
+        ("variant3.n_metrics=1", "--set variant3.n_metrics: the sweep has 2 [[variant]]"),
+        ("variant0.n_metrics=1", "--set variant0.n_metrics: the sweep has 2 [[variant]]"),
+    ]:
+        with pytest.raises(ValueError, match=re.escape(said)):
+            apply_overrides(two, [bad])
+    with pytest.raises(ValueError, match=re.escape("the sweep has 0 [[variant]] table(s)")):
+        apply_overrides(spec(), ["variant1.mean=1"])
+
+
+def test_an_override_is_read_back_as_the_value_it_was_written_from():
+    from biris.experiments.sweep import format_override
+
+    values = [0.1, 1e-05, float("inf"), -0.0, 3, True, "pre-tanh", 'a"b\\c\x7f\x01é', [1e-05, 2]]
+    for value in [*values, ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0"), (64, 64)]:
+        text = format_override("key", value)
+        got = apply_overrides({}, [text])["fixed"]["key"]
+        assert got == (list(value) if isinstance(value, tuple) else value), text
+        assert type(got) is (list if isinstance(value, tuple) else type(value)), text

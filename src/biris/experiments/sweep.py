@@ -211,11 +211,41 @@ def _parse_value(text: str):
         return text
 
 
+def format_override(key: str, value) -> str:
+    """The ``--set`` override that gives ``key`` the value ``value`` (``apply_overrides``
+    reads it back as that value).
+
+    Args:
+      key: a top-level key, a parameter or ``variantN.parameter``.
+      value: a bool, int, float, str or list of them.
+
+    Returns:
+      ``"key=value"``, the value in TOML.
+    """
+
+    def toml(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)  # TOML reads 1e-05, inf and nan as Python writes them
+        if isinstance(v, str):
+            return json.dumps(v).replace("\x7f", "\\u007f")  # a TOML basic string
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(toml(x) for x in v) + "]"
+        raise InputError(f"--set {key}: no TOML form for {v!r}")
+
+    return f"{key}={toml(value)}"
+
+
+_VARIANT_KEY = re.compile(r"variant([0-9]+)\.(.+)")
+
+
 def apply_overrides(spec: dict, overrides: list[str]) -> dict:
     """``--set key=value``: a top-level key (seeds, seed_group, name) or a parameter.
 
     A parameter given in [grid] is replaced by the value (a list stays a grid axis, a
-    single value fixes it); otherwise it goes into [fixed]. Values are TOML.
+    single value fixes it); otherwise it goes into [fixed]. ``variantN.key`` sets the
+    parameter of the N-th [[variant]] (from 1). Values are TOML.
 
     Args:
       spec: the parsed sweep file.
@@ -231,8 +261,19 @@ def apply_overrides(spec: dict, overrides: list[str]) -> dict:
         if not sep or not key:
             raise InputError(f"--set takes key=value, got {item!r}")
         value = _parse_value(text.strip())
+        variant = _VARIANT_KEY.fullmatch(key)
         if key in ("name", "seeds", "seed_group", "layout", "description"):
             spec[key] = value
+        elif variant is not None:
+            variants = spec.get("variant")
+            n = int(variant.group(1))
+            if not isinstance(variants, list) or not 1 <= n <= len(variants):
+                have = len(variants) if isinstance(variants, list) else 0
+                raise InputError(f"--set {key}: the sweep has {have} [[variant]] table(s)")
+            if not isinstance(variants[n - 1], dict):
+                raise InputError(f"--set {key}: variant {n} of the sweep is not a table")
+            spec["variant"] = [dict(v) if isinstance(v, dict) else v for v in variants]
+            spec["variant"][n - 1][variant.group(2)] = value
         elif key in spec.get("grid", {}):
             spec["grid"][key] = value if isinstance(value, list) else [value]
         else:
@@ -430,7 +471,9 @@ def _run_settings(spec: dict, source: str) -> dict:
     return out
 
 
-def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
+def load_sweep(
+    path: str | Path, overrides: list[str] | None = None, source: str | None = None
+) -> Sweep:
     """A sweep file, with ``--set`` overrides.
 
     The stored spec lists the overrides under ``"set"``, so that a report can say the
@@ -439,12 +482,13 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
     Args:
       path: the TOML file.
       overrides: ``key=value`` strings, or None.
+      source: names the sweep in errors (default: ``path``).
 
     Returns:
       The expanded ``Sweep``.
     """
     spec = apply_overrides(load_spec(path), overrides or [])
-    sweep = expand(spec, source=str(path))
+    sweep = expand(spec, source=str(path) if source is None else source)
     if overrides:
         sweep = replace(sweep, spec={**sweep.spec, "set": list(overrides)})
     return sweep
