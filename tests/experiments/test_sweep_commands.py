@@ -140,3 +140,94 @@ def test_a_kind_named_as_code_is_said_to_run_that_code(tmp_path, capsys):
     assert "runs that module's code, also under --dry-run" in " ".join(
         capsys.readouterr().out.split()
     )
+
+
+class _Registered(Exception):
+    """Raised in place of running a sweep: the command's sweep, checked, nothing run."""
+
+
+def _registered(monkeypatch, tmp_path, argv):
+    import biris.experiments.runner as runner
+
+    def capture(sweep, store, **kwargs):
+        raise _Registered(sweep)
+
+    monkeypatch.setattr(runner, "run_sweep", capture)
+    with pytest.raises(_Registered) as caught:
+        main([*argv, "--no-progress", "--out", str(tmp_path / "out")])
+    return caught.value.args[0]
+
+
+@pytest.mark.parametrize(
+    ("argv", "file"),
+    [
+        (["table1"], "table1"),
+        (["tradeoff"], "tradeoff"),
+        (["grad-steps"], "grad_steps"),
+        (["table2"], "table2"),
+        (["ablate", "clip"], "ablate_clip"),
+        (["ablate", "alpha"], "ablate_alpha"),
+    ],
+)
+def test_a_command_at_its_defaults_registers_its_shipped_sweep(monkeypatch, tmp_path, argv, file):
+    """Each flag's default is the shipped sweep's value: no override, the file's jobs."""
+    from biris.experiments.sweep import load_sweep
+
+    sweep = _registered(monkeypatch, tmp_path, argv)
+    shipped = load_sweep(ROOT / "sweeps" / f"{file}.toml")
+    assert [j.job_id for j in sweep.jobs] == [j.job_id for j in shipped.jobs]
+    assert sweep.spec == shipped.spec and "set" not in sweep.spec
+
+
+@pytest.mark.parametrize(
+    ("argv", "file", "sets"),
+    [
+        (
+            ["table1", "--tasks", "MiniGrid-Empty-5x5-v0", "--first-seed", "3", "--seeds", "2"]
+            + ["--lr", "1e-3", "--init", "flax"],
+            "table1",
+            ['task=["MiniGrid-Empty-5x5-v0"]', "seeds=[3, 4]", "lr=0.001", 'init="flax"'],
+        ),
+        (
+            ["table1", "--quick"],
+            "table1",
+            [
+                'name="table1-quick"',
+                'task=["MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0"]',
+                "m=[30]",
+                "seeds=20",
+            ],
+        ),
+        (
+            ["grad-steps", "--checkpoints", "100", "20", "20", "--seeds", "2"],
+            "grad_steps",
+            ["seeds=2", "checkpoints=[20, 100]"],
+        ),
+        (
+            ["table2", "--envs", "Hopper-v5", "--seeds", "2", "--steps", "30000"]
+            + ["--warmup", "5000", "--biris-alpha", "0.1", "--biris-space", "pre-tanh"],
+            "table2",
+            ["seeds=2", "steps=30000", "warmup=5000"]
+            + [f"variant{i}.warmup=5000" for i in range(1, 7)]
+            + ['env=["Hopper-v5"]', "variant3.biris_alpha=0.1", 'variant3.biris_space="pre-tanh"']
+            + ["variant6.biris_alpha=0.1"],
+        ),
+        (
+            ["ablate", "alpha", "--alphas", "0.1", "--env", "Hopper-v5", "--biris-sigma", "0.5"],
+            "ablate_alpha",
+            ["biris_alpha=[0.1]", 'env="Hopper-v5"', "biris_sigma=0.5"],
+        ),
+    ],
+)
+def test_a_command_registers_its_flags_as_the_overrides_given(
+    monkeypatch, tmp_path, argv, file, sets
+):
+    """The flags become ``--set`` overrides of the shipped sweep, stored as they are: the
+    sweep is the file loaded with them."""
+    from biris.experiments.sweep import load_sweep
+
+    sweep = _registered(monkeypatch, tmp_path, argv)
+    assert sweep.spec["set"] == sets
+    loaded = load_sweep(ROOT / "sweeps" / f"{file}.toml", sets)
+    assert [j.job_id for j in sweep.jobs] == [j.job_id for j in loaded.jobs]
+    assert sweep.spec == loaded.spec

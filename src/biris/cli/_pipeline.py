@@ -12,15 +12,21 @@ so the same command resumes.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import tempfile
-from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
 from biris.cli._preflight import OutputPath, preflight
 from biris.errors import InputError
-from biris.experiments.sweep import Sweep, did_you_mean, expand, load_spec
+from biris.experiments.sweep import (
+    Sweep,
+    did_you_mean,
+    format_override,
+    load_spec,
+    load_sweep,
+)
 
 
 class CommandFailed(Exception):
@@ -73,37 +79,40 @@ def shipped_spec(name: str) -> dict:
     return load_spec(shipped_sweep_path(name))
 
 
-def sweep_of(spec: dict, source: str, shipped: dict | None = None) -> Sweep:
-    """The sweep of a spec built by a command: every job checked, nothing run yet. With
-    the ``shipped`` spec it started from, the stored spec lists what the flags changed
-    (as ``--set`` overrides do), so that the report does not describe the shipped sweep
-    alone."""
-    sweep = expand(spec, source=source)
-    if shipped is not None:
-        before = _settings(shipped)
-        changed = [f"{k}={_toml(v)}" for k, v in _settings(spec).items() if before.get(k) != v]
-        if changed:
-            sweep = replace(sweep, spec={**sweep.spec, "set": changed})
-    return sweep
+def sweep_of(name: str, overrides: list[str], source: str) -> Sweep:
+    """The shipped sweep ``name`` with a command's flags applied as ``--set`` overrides
+    (``load_sweep``): every job checked, nothing run yet. The stored spec lists the
+    overrides, so that the report does not describe the shipped sweep alone.
+
+    Args:
+      name: the shipped sweep's name (``shipped_sweeps``).
+      overrides: ``key=value`` strings, as ``biris sweep --set`` takes them.
+      source: the command, naming the sweep in errors.
+
+    Returns:
+      The expanded ``Sweep``.
+    """
+    return load_sweep(shipped_sweep_path(name), overrides, source=source)
 
 
-def _settings(spec: dict) -> dict:
-    out = {k: v for k, v in spec.items() if k not in ("fixed", "grid", "variant", "description")}
-    for table in ("fixed", "grid"):
-        out.update(spec.get(table, {}))
-    for i, v in enumerate(spec.get("variant", [])):
-        out.update({f"variant{i + 1}.{k}": x for k, x in v.items()})
-    return out
+def flag_overrides(cmd, names) -> list[str]:
+    """The overrides of a command's flags: ``name=value`` for each of its fields ``names``
+    (each a parameter of its sweep, by the same name) that is not at its default. A
+    flag's default is the shipped sweep's value, left as it is.
 
+    Args:
+      cmd: the command (a dataclass).
+      names: the fields to apply.
 
-def _toml(v) -> str:
-    return (
-        json.dumps(v)
-        if isinstance(v, str | list)
-        else str(v).lower()
-        if isinstance(v, bool)
-        else str(v)
-    )
+    Returns:
+      The overrides, in the order of ``names``.
+    """
+    defaults = {f.name: f.default for f in dataclasses.fields(cmd)}
+    return [
+        format_override(name, getattr(cmd, name))
+        for name in names
+        if getattr(cmd, name) != defaults[name]
+    ]
 
 
 def write_rows_csv(rows: list[dict], path: Path) -> Path:

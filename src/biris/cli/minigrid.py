@@ -12,10 +12,17 @@ from pathlib import Path
 from typing import Literal
 
 from biris._checks import check_fits, check_int
-from biris.cli._pipeline import listed, run_and_report, shipped_spec, sweep_of, write_rows_csv
+from biris.cli._pipeline import (
+    flag_overrides,
+    listed,
+    run_and_report,
+    shipped_spec,
+    sweep_of,
+    write_rows_csv,
+)
 from biris.cli._preflight import OutputPath
 from biris.errors import InputError
-from biris.experiments.sweep import JOB_BYTES
+from biris.experiments.sweep import JOB_BYTES, format_override
 
 QUICK_TASKS = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
 QUICK = {"tasks": QUICK_TASKS, "sizes": (30,), "seeds": 20}
@@ -36,20 +43,20 @@ class _Run:
         return [OutputPath("--out", self.out, "folder"), OutputPath("--store", self.store, "store")]
 
 
-def _seeds(first: int, n: int, minimum: int = 1) -> list[int]:
+def _seeds(first: int, n: int, given: bool, minimum: int = 1) -> list[str]:
+    """The override of the seeds ``first ... first + n - 1``: none where they are the
+    shipped sweep's (not ``given``, from 0), else ``seeds=n`` or, not from 0, their list."""
     first = check_int("first_seed", first, minimum=0)
     n = check_fits("seeds", check_int("seeds", n, minimum=minimum), JOB_BYTES, "their jobs")
-    return list(range(first, first + n))
+    if not given and first == 0:
+        return []
+    return [format_override("seeds", n if first == 0 else list(range(first, first + n)))]
 
 
-def _group(spec: dict, seeds: list[int]) -> int:
-    """The shipped sweep's seeds per job (so that its jobs are the command's), at most all."""
-    return min(spec["seed_group"], len(seeds))
-
-
-def _finish(spec: dict, source: str, out: Path, run: _Run, csv_name: str, rows_of) -> str:
-    shipped = shipped_spec(spec["name"].removesuffix("-quick").replace("-", "_"))
-    sweep = sweep_of(spec, source, shipped)  # every job checked before any work
+def _finish(
+    shipped: str, overrides: list[str], source: str, out: Path, run: _Run, csv_name, rows_of
+) -> str:
+    sweep = sweep_of(shipped, overrides, source)  # every job checked before any work
     text, data, written = run_and_report(
         sweep,
         outputs=run.outputs(),
@@ -108,27 +115,19 @@ class Table1Command(_Run):
                 f"--quick fixes the tasks, sizes and seeds; drop {', '.join(given)} or --quick"
             )
         pick = {k: (QUICK[k] if self.quick else getattr(self, k)) for k in QUICK}
-        spec = shipped_spec("table1")
-        if self.quick:
-            spec["name"] = "table1-quick"
+        sets = [format_override("name", "table1-quick")] if self.quick else []
         if pick["tasks"] is not None:
-            spec["grid"]["task"] = listed("--tasks", pick["tasks"])
+            sets.append(format_override("task", listed("--tasks", pick["tasks"])))
         if pick["sizes"] is not None:
-            spec["grid"]["m"] = listed("--sizes", pick["sizes"])
-        seeds = _seeds(self.first_seed, spec["seeds"] if pick["seeds"] is None else pick["seeds"])
-        spec.update(seeds=seeds, seed_group=_group(spec, seeds))
-        spec["fixed"].update(
-            alpha=self.alpha,
-            lr=self.lr,
-            steps=self.steps,
-            init=self.init,
-            sampler=self.sampler,
-            delta=self.delta,
-        )
-        if self.layout_seed is not None:
-            spec["fixed"]["layout_seed"] = self.layout_seed
+            sets.append(format_override("m", listed("--sizes", pick["sizes"])))
+        counted = pick["seeds"] is not None
+        n = pick["seeds"] if counted else shipped_spec("table1")["seeds"]
+        sets += _seeds(self.first_seed, n, counted)
+        keys = ("alpha", "lr", "steps", "init", "sampler", "delta", "layout_seed")
+        sets += flag_overrides(self, keys)
         return _finish(
-            spec,
+            "table1",
+            sets,
             "biris table1",
             self.out,
             self,
@@ -168,24 +167,15 @@ class TradeoffCommand(_Run):
     """Output folder: report.md, report.html, summary.json, tradeoff.csv, figures/."""
 
     def run(self) -> str:
-        spec = shipped_spec("tradeoff")
+        sets = []
         if self.tasks is not None:
-            spec["grid"]["task"] = listed("--tasks", self.tasks)
-        seeds = _seeds(self.first_seed, self.seeds, minimum=2)
-        spec.update(seeds=seeds, seed_group=_group(spec, seeds))
-        spec["fixed"].update(
-            m=self.m,
-            alphas=list(self.alphas),
-            step_counts=list(self.step_counts),
-            lrs=list(self.lrs),
-            lr=self.lr,
-            steps=self.steps,
-            init=self.init,
-        )
-        if self.layout_seed is not None:
-            spec["fixed"]["layout_seed"] = self.layout_seed
+            sets.append(format_override("task", listed("--tasks", self.tasks)))
+        sets += _seeds(self.first_seed, self.seeds, self.seeds != TradeoffCommand.seeds, minimum=2)
+        keys = ("m", "alphas", "step_counts", "lrs", "lr", "steps", "init", "layout_seed")
+        sets += flag_overrides(self, keys)
         return _finish(
-            spec,
+            "tradeoff",
+            sets,
             "biris tradeoff",
             self.out,
             self,
@@ -220,22 +210,17 @@ class GradStepsCommand(_Run):
     """Output folder: report.md, report.html, summary.json, grad_steps.csv, figures/."""
 
     def run(self) -> str:
-        spec = shipped_spec("grad_steps")
+        sets = []
         if self.tasks is not None:
-            spec["grid"]["task"] = listed("--tasks", self.tasks)
-        seeds = _seeds(self.first_seed, self.seeds, minimum=2)
-        spec.update(seeds=seeds, seed_group=_group(spec, seeds))
-        spec["fixed"].update(
-            m=self.m,
-            checkpoints=sorted(set(listed("--checkpoints", self.checkpoints))),
-            alpha=self.alpha,
-            lr=self.lr,
-            init=self.init,
-        )
-        if self.layout_seed is not None:
-            spec["fixed"]["layout_seed"] = self.layout_seed
+            sets.append(format_override("task", listed("--tasks", self.tasks)))
+        sets += _seeds(self.first_seed, self.seeds, self.seeds != GradStepsCommand.seeds, minimum=2)
+        checkpoints = sorted(set(listed("--checkpoints", self.checkpoints)))
+        if checkpoints != sorted(set(GradStepsCommand.checkpoints)):
+            sets.append(format_override("checkpoints", checkpoints))
+        sets += flag_overrides(self, ("m", "alpha", "lr", "init", "layout_seed"))
         return _finish(
-            spec,
+            "grad_steps",
+            sets,
             "biris grad-steps",
             self.out,
             self,

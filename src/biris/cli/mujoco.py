@@ -21,8 +21,16 @@ from biris._format import Output, markdown_table
 from biris._format import format_mean_std as _pm
 from biris.agents.config import DEFAULT_BIRIS_ALPHA, BirisSpace, ExperimentConfig, ExperimentFields
 from biris.agents.result import diverged_text
-from biris.cli._pipeline import listed, run_and_report, shipped_spec, sweep_of, write_rows_csv
+from biris.cli._pipeline import (
+    flag_overrides,
+    listed,
+    run_and_report,
+    shipped_spec,
+    sweep_of,
+    write_rows_csv,
+)
 from biris.cli._preflight import OutputPath, preflight
+from biris.experiments.sweep import expand, format_override
 from biris.published import PAPER_TABLE2_TASKS
 
 if TYPE_CHECKING:
@@ -74,7 +82,7 @@ def record_run(store: Path, result: RunResult) -> str:
         "fixed": params,
         "description": f"`biris train` of {cfg.name} on {cfg.env}.",
     }
-    sweep = sweep_of(spec, "biris train")
+    sweep = expand(spec, source="biris train")
     with Store(store) as st:
         st.add_sweep(sweep)
         st.record(sweep.jobs[0], mujoco_job_result(result), git_revision())
@@ -242,29 +250,24 @@ class Budget:
     progress: bool = True
     """Show the progress line on stderr."""
 
-    def apply(self, spec: dict) -> dict:
-        spec.update(seeds=self.seeds, seed_group=self.seed_group)
-        fixed = {
-            "steps": self.steps,
-            "batch_size": self.batch_size,
-            "buffer_size": self.buffer_size,
-            "hidden": list(self.hidden),
-            "eval_every": self.eval_every,
-            "eval_episodes": self.eval_episodes,
-        }
-        if self.warmup is not None:  # over the sweep's own, also where a variant sets one
-            fixed["warmup"] = self.warmup
-            for v in spec.get("variant", []):
-                v.pop("warmup", None)
-        spec.setdefault("fixed", {}).update(fixed)
-        return spec
+    def overrides(self, shipped: str) -> list[str]:
+        """The budget's flags as overrides of the shipped sweep ``shipped``: each not at its
+        default, the warm-up also over a [[variant]]'s own."""
+        sizes = ("steps", "batch_size", "buffer_size", "hidden", "eval_every", "eval_episodes")
+        sets = flag_overrides(self, ("seeds", "seed_group", *sizes))
+        if self.warmup is not None:
+            sets.append(format_override("warmup", self.warmup))
+            for i, v in enumerate(shipped_spec(shipped).get("variant", []), 1):
+                if "warmup" in v:
+                    sets.append(format_override(f"variant{i}.warmup", self.warmup))
+        return sets
 
     def outputs(self, out: Path) -> list[OutputPath]:
         """What a grid command writes: its report folder ``out`` and the store."""
         return [OutputPath("--out", out, "folder"), OutputPath("--store", self.store, "store")]
 
-    def finish(self, spec: dict, shipped: str, source: str, out: Path, csv_rows) -> str:
-        sweep = sweep_of(spec, source, shipped_spec(shipped))  # every job checked first
+    def finish(self, shipped: str, overrides: list[str], source: str, out: Path, csv_rows) -> str:
+        sweep = sweep_of(shipped, overrides, source)  # every job checked first
         text, data, written = run_and_report(
             sweep,
             outputs=self.outputs(out),
@@ -276,7 +279,7 @@ class Budget:
         )
         rows = csv_rows(data)
         if rows:
-            written.append(write_rows_csv(rows, out / f"{spec['name']}.csv"))
+            written.append(write_rows_csv(rows, out / f"{sweep.name}.csv"))
         return text + "\nwrote " + ", ".join(str(p) for p in written)
 
 
@@ -312,15 +315,18 @@ class Table2:
         return self.budget.outputs(self.out)
 
     def run(self) -> str:
-        spec = self.budget.apply(shipped_spec("table2"))
-        spec["grid"]["env"] = listed("--envs", self.envs)
-        for v in spec["variant"]:  # the +BIRIS rows take the alpha and SAC's space
-            if v.get("biris_alpha", 0) > 0:
-                v["biris_alpha"] = self.biris_alpha
+        sets = self.budget.overrides("table2")
+        envs = listed("--envs", self.envs)
+        if tuple(envs) != Table2.envs:
+            sets.append(format_override("env", envs))
+        for i, v in enumerate(shipped_spec("table2")["variant"], 1):
+            if v.get("biris_alpha", 0) > 0:  # the +BIRIS rows take the alpha and SAC's space
+                if self.biris_alpha != Table2.biris_alpha:
+                    sets.append(format_override(f"variant{i}.biris_alpha", self.biris_alpha))
                 if v["algo"] == "sac" and self.biris_space != "action":
-                    v["biris_space"] = self.biris_space
+                    sets.append(format_override(f"variant{i}.biris_space", self.biris_space))
         return self.budget.finish(
-            spec, "table2", "biris table2", self.out, lambda data: _csv_rows(data.get("table2", {}))
+            "table2", sets, "biris table2", self.out, lambda data: _csv_rows(data.get("table2", {}))
         )
 
 
@@ -342,14 +348,14 @@ class AblateClip:
         return self.budget.outputs(self.out)
 
     def run(self) -> str:
-        spec = self.budget.apply(shipped_spec("ablate_clip"))
-        spec["grid"]["biris_beta"] = listed("--betas", self.betas)
-        spec["fixed"].update(env=self.env, biris_alpha=self.biris_alpha)
-        if self.biris_space != "action":
-            spec["fixed"]["biris_space"] = self.biris_space
+        sets = self.budget.overrides("ablate_clip")
+        betas = listed("--betas", self.betas)
+        if tuple(betas) != AblateClip.betas:
+            sets.append(format_override("biris_beta", betas))
+        sets += flag_overrides(self, ("env", "biris_alpha", "biris_space"))
         return self.budget.finish(
-            spec,
             "ablate_clip",
+            sets,
             "biris ablate clip",
             self.out,
             lambda data: _csv_rows(data.get("ablation", {})),
@@ -373,14 +379,14 @@ class AblateAlpha:
         return self.budget.outputs(self.out)
 
     def run(self) -> str:
-        spec = self.budget.apply(shipped_spec("ablate_alpha"))
-        spec["grid"]["biris_alpha"] = listed("--alphas", self.alphas)
-        spec["fixed"].update(env=self.env)
-        if self.biris_sigma != 1.0:
-            spec["fixed"]["biris_sigma"] = self.biris_sigma
+        sets = self.budget.overrides("ablate_alpha")
+        alphas = listed("--alphas", self.alphas)
+        if tuple(alphas) != AblateAlpha.alphas:
+            sets.append(format_override("biris_alpha", alphas))
+        sets += flag_overrides(self, ("env", "biris_sigma"))
         return self.budget.finish(
-            spec,
             "ablate_alpha",
+            sets,
             "biris ablate alpha",
             self.out,
             lambda data: _csv_rows(data.get("ablation", {})),
