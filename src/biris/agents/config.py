@@ -22,17 +22,12 @@ import typing
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from biris._checks import F32_MAX, MAX_LR, check_fits, check_int, check_real, machine_memory
+from biris._checks import F32_MAX, MAX_LR, check_int, check_real
+from biris.agents.memory import MemoryNeeds, check_counts
 from biris.errors import InputError
 
 DEFAULT_BIRIS_ALPHA = 0.05
 """The alpha of ``table2_configs``: the paper found 0.01, 0.05 and 0.1 alike (TD3)."""
-ENV_BYTES = 2 * 2**20
-"""Memory of one simulated task (a MuJoCo model and its data), about: a run keeps one per
-seed for training and ``eval_episodes`` per seed for the test episodes."""
-EVAL_BYTES = 200
-"""Memory of one evaluation of one seed, about: its step and six curve values (numpy
-rows and Python lists)."""
 BirisSpace = Literal["action", "pre-tanh"]
 """Where SAC+BIRIS clips its densities (``ExperimentConfig.biris_space``)."""
 BIRIS_SPACES = get_args(BirisSpace)
@@ -241,7 +236,7 @@ class ExperimentFields:
 
 
 @dataclass(frozen=True)
-class ExperimentConfig(ExperimentFields):
+class ExperimentConfig(ExperimentFields, MemoryNeeds):
     """A training run of one algorithm x replay x BIRIS setting on one task, N seeds,
     resolved and checked when it is made.
 
@@ -352,78 +347,6 @@ class ExperimentConfig(ExperimentFields):
         defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in loop_only}
         return dataclasses.replace(self, **defaults)
 
-    def replay_bytes(self, obs_dim: int, act_dim: int) -> int:
-        """Memory of the replay buffers of every seed.
-
-        float32 obs, next obs, action, reward, termination and behaviour log-density, with
-        PER's sum and min trees.
-
-        Args:
-          obs_dim: the observation dimension.
-          act_dim: the action dimension.
-
-        Returns:
-          The bytes.
-        """
-        per_row = 4 * (2 * obs_dim + act_dim + 3)
-        total = self.buffer_size * per_row
-        if self.replay == "per":
-            total += 2 * 2 * (1 << max(0, (self.buffer_size - 1).bit_length())) * 8
-        return self.seeds * total
-
-    def network_bytes(self, obs_dim: int, act_dim: int) -> int:
-        """Memory of the networks of every seed, about.
-
-        The actor and two critics, each with its target copy and Adam's two moments, in
-        float32 (the actor's two heads counted).
-
-        Args:
-          obs_dim: the observation dimension.
-          act_dim: the action dimension.
-
-        Returns:
-          The bytes, an int.
-        """
-
-        def weights(sizes):
-            return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))
-
-        hidden = [int(h) for h in self.hidden]
-        actor = weights([obs_dim, *hidden, 2 * act_dim])
-        critic = weights([obs_dim + act_dim, *hidden, 1])
-        return self.seeds * 4 * 4 * (actor + 2 * critic)
-
-    def check_memory(self, obs_dim: int, act_dim: int) -> None:
-        """Refuse replay buffers or networks larger than the memory of the machine that runs
-        the job.
-
-        They are allocated in one piece at the start, so this runs before any work.
-
-        Args:
-          obs_dim: the observation dimension.
-          act_dim: the action dimension.
-        """
-        ram = machine_memory()
-        if ram is None:  # no sysconf (Windows): not checked
-            return
-        need = self.replay_bytes(obs_dim, act_dim)
-        if need > ram:
-            fits = max(int(self.buffer_size * ram / need), 0)
-            raise InputError(
-                f"buffer_size {self.buffer_size} needs {need / 2**30:.1f} GiB for the replay "
-                f"buffers ({self.seeds} seed(s) x {self.buffer_size} transitions of "
-                f"{obs_dim} + {obs_dim} + {act_dim} + 3 float32), more than this machine's "
-                f"{ram / 2**30:.1f} GiB; give a buffer_size <= {fits}"
-            )
-        need = self.network_bytes(obs_dim, act_dim)
-        if need > ram:
-            raise InputError(
-                f"hidden {tuple(self.hidden)} needs {need / 2**30:.3g} GiB for the networks "
-                f"({self.seeds} seed(s) x actor and two critics, with their targets and "
-                f"Adam's moments, float32), more than this machine's {ram / 2**30:.1f} GiB; "
-                "give narrower or fewer hidden layers"
-            )
-
 
 def _check_fields(c: ExperimentConfig) -> None:
     """Check every field of a config whose defaults are filled in (``InputError`` naming
@@ -471,29 +394,7 @@ def _check_fields(c: ExperimentConfig) -> None:
             f"batch_size must be <= the transitions stored when learning starts "
             f"(min(warmup, buffer_size, steps) = {filled}), got {c.batch_size}"
         )
-    _check_counts(c)
-
-
-def _check_counts(c: ExperimentConfig) -> None:
-    """The counts of a (checked) config that size memory before the replay buffers are
-    made: the simulated tasks (one per seed, and ``eval_episodes`` more per seed for the
-    test episodes) and the evaluation curves (``steps / eval_every`` rows per seed)."""
-    check_fits(
-        f"seeds {c.seeds} x (1 + eval_episodes {c.eval_episodes}) =",
-        c.seeds * (1 + c.eval_episodes),
-        ENV_BYTES,
-        "the simulated tasks (one per seed to train in, eval_episodes per seed to test in)",
-        advice="lower seeds or eval_episodes",
-    )
-    evaluations = c.steps // c.eval_every + 1
-    check_fits(
-        "steps",
-        c.steps,
-        EVAL_BYTES * c.seeds / c.eval_every,
-        f"the evaluation curves ({evaluations} evaluations of {c.seeds} seed(s), one every "
-        f"eval_every = {c.eval_every} steps)",
-        advice="lower steps or raise eval_every",
-    )
+    check_counts(c)
 
 
 def make_config(algo: str, replay: str = "uniform", biris_alpha: float = 0.0, **fields):
