@@ -3,7 +3,7 @@ never pickle, so loading a file cannot run code.
 
 The file is a msgpack map of two entries: ``header``, a JSON object (``format``
 ``"biris-policy"``, ``version``, the run's ``config`` with every field, its ``seeds`` and,
-optionally, ``env``: the record of its env, ``biris.agents.policy.PolicyEnv``, the task id or
+optionally, ``env``: the record of its env, ``biris.agents.env_source.PolicyEnv``, the task id or
 factory path that makes it again, its sizes and action bounds), and ``actor``, the actor's
 parameters with a leading seed axis (one actor per seed). ``read_policy`` reads it against
 that schema before anything is built from it: the header's keys and types, the format
