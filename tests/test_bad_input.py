@@ -2497,7 +2497,7 @@ def test_a_bad_save_policy_is_refused_before_the_trainer_is_made(scene, capsys, 
 
 
 def test_a_uri_checkpoint_root_is_probed_and_left_as_it_was(tmp_path):
-    from biris.agents.checkpoint import check_root, probe_root
+    from biris._locations import check_root, probe_root
 
     root = (tmp_path / "a" / "b").as_uri()
     probe_root(check_root(root))

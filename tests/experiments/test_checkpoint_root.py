@@ -6,8 +6,9 @@ import uuid
 import numpy as np
 import pytest
 
+from biris._locations import check_root, join
 from biris.agents import Trainer
-from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, check_root, join
+from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir
 from biris.cli import main
 from biris.experiments import Store, expand, run_sweep
 from biris.experiments.kinds import MujocoKind

@@ -55,7 +55,7 @@ def preflight(outputs: Iterable[OutputPath]) -> None:
 
 
 def _check(o: OutputPath) -> None:
-    from biris.agents.checkpoint import check_root, is_uri
+    from biris._locations import check_root, is_uri
 
     if o.kind == "folder":
         check_output_dir(o.option, o.path, probe=False)
@@ -74,7 +74,7 @@ def _check(o: OutputPath) -> None:
 
 
 def _probe(o: OutputPath) -> None:
-    from biris.agents.checkpoint import check_root, probe_root
+    from biris._locations import check_root, probe_root
 
     if o.kind == "checkpoint-root":
         probe_root(check_root(o.path, o.option), o.option)

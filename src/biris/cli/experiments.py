@@ -137,7 +137,7 @@ class SweepCommand:
 
 def _run_settings(cmd: SweepCommand, sweep) -> dict:
     """--checkpoint-root, --cpus-per-job and --gpus-per-job, checked (ValueError)."""
-    from biris.agents.checkpoint import check_root
+    from biris._locations import check_root
     from biris.experiments.sweep import check_resource
 
     if cmd.backend != "ray" and (cmd.cpus_per_job is not None or cmd.gpus_per_job is not None):

@@ -31,9 +31,10 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from biris._locations import check_root
+from biris._locations import join as join_location
+from biris._locations import remove as remove_location
 from biris._provenance import git_revision
-from biris.agents.checkpoint import CheckpointDir, check_root
-from biris.agents.checkpoint import join as join_location
 from biris.agents.result import diverged_records, diverged_text
 from biris.errors import InputError
 from biris.experiments._interrupt import sigterm_as_interrupt
@@ -223,7 +224,7 @@ def _checkpoint_dir(store: Store, job: Job, root: str | None = None) -> str | No
 
 def _clear_checkpoint(path: str | None) -> None:
     if path is not None:
-        CheckpointDir(path).remove()
+        remove_location(path)
 
 
 _clock = time.perf_counter  # the sweep's clock (wall_s, --stop-after); tests replace it
