@@ -149,6 +149,19 @@ def test_progress_line_counts_jobs(tmp_path):
     assert "ETA" in text
 
 
+def test_a_jobs_events_end_its_line_of_progress():
+    """Events of one name go together, in the order they first come, whatever the kind."""
+    events = [
+        {"event": "diverged", "text": "seed 1: loss became nan", "seed": 1},
+        {"event": "restarted", "text": "on node b"},
+        {"event": "diverged", "text": "seed 3: loss became inf"},
+    ]
+    assert runner.events_text(events) == (
+        ", diverged (seed 1: loss became nan; seed 3: loss became inf), restarted (on node b)"
+    )
+    assert runner.events_text([]) == ""
+
+
 def test_progress_line_counts_other_processes_work(tmp_path):
     """Two processes on one store: each line counts the jobs the other finished, and the
     ETA shares the remaining jobs among them."""

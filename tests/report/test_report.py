@@ -5,6 +5,7 @@ runs for the Table 2 and ablation layouts, a synthetic sweep) and reported twice
 the store file and from its CSV export.
 """
 
+import io
 import json
 import re
 import shutil
@@ -518,8 +519,9 @@ def test_a_sweep_registered_with_overrides_says_so(tmp_path):
     ) in md
 
 
-def _nan_sweep(db, name: str, env: str, seed_group: int) -> list[dict]:
-    """Run SAC, seeds 0 and 1, on a task whose reward turns NaN; the sweep's jobs."""
+def _nan_sweep(db, name: str, env: str, seed_group: int, stream=None) -> list[dict]:
+    """Run SAC, seeds 0 and 1, on a task whose reward turns NaN; the sweep's jobs (the
+    progress display goes to ``stream``, if given)."""
     sw = expand(
         {
             "name": name,
@@ -531,7 +533,7 @@ def _nan_sweep(db, name: str, env: str, seed_group: int) -> list[dict]:
         }
     )
     with Store(db) as st:
-        out = run_sweep(sw, st, workers=1, progress=False)
+        out = run_sweep(sw, st, workers=1, progress=stream is not None, stream=stream)
         assert not out.failed, out.summary()
         return st.jobs(name)
 
@@ -578,7 +580,10 @@ def test_a_diverged_run_is_recorded_with_its_evaluations_and_marked(tmp_path, ca
 def test_one_seed_of_a_job_diverges_and_its_other_seeds_finish(tmp_path, capsys):
     """A job of two seeds where one's loss turns NaN: that seed is recorded as diverged
     with its evaluations before it, the other runs to the end with its final return."""
-    (j,) = _nan_sweep(tmp_path / "r.db", "nan2", "BirisTestNaNRewardSeed1-v0", seed_group=2)
+    shown = io.StringIO()
+    (j,) = _nan_sweep(tmp_path / "r.db", "nan2", "BirisTestNaNRewardSeed1-v0", 2, shown)
+    # the job's divergence event ends its line in the progress display
+    assert "| done, diverged (seed 1: critic_loss became nan at step " in shown.getvalue()
     with Store(tmp_path / "r.db") as st:
         (d,) = j["info"]["diverged"]
         assert (d["seed"], d["seeds"], d["last_eval"]) == (1, [1], 100)

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from biris._checks import check_fits, check_int, check_real
-from biris.agents.result import EVAL_FIELDS
+from biris.agents.result import EVAL_FIELDS, diverged_text
 from biris.errors import InputError
 from biris.gridworld.cell import check_cell, paper_methods, sweep_methods, task_mdp
 
@@ -38,11 +38,22 @@ Progress = Callable[[float, str], None]  # (fraction done, message)
 
 @dataclass
 class JobResult:
-    """What a job hands back to the runner, which writes it to the store in one go."""
+    """What a job hands back to the runner, which writes it to the store in one go.
+
+    - ``metrics``: per-run rows ``(variant, seed, name, value)``;
+    - ``curves``: per-run rows ``(variant, seed, name, step, value)``;
+    - ``info``: JSON-able facts of the job (``wall_s``, ...), stored with it;
+    - ``events``: what happened in the job that its line in the progress display names
+      when it ends, each a dict ``{"event": name, "text": one line}`` (more keys may hold
+      data), e.g. ``{"event": "diverged", "text": "seed 3: actor loss became nan ..."}``.
+      The line reads ``done, diverged (TEXT; TEXT)``, events of one name together.
+      Events are shown, not stored: what is to be kept goes into ``info`` as well.
+    """
 
     metrics: list[tuple[str, int, str, float]] = field(default_factory=list)
     curves: list[tuple[str, int, str, int, float]] = field(default_factory=list)
     info: dict = field(default_factory=dict)
+    events: list[dict] = field(default_factory=list)
 
 
 class Kind:
@@ -481,7 +492,7 @@ def mujoco_job_result(result) -> JobResult:
     """What the store keeps of a training run.
 
     Its evaluation curves, each seed's up to where it stopped, and in ``info`` the wall
-    time, the speed and the seeds that diverged.
+    time, the speed and the seeds that diverged (each also a ``diverged`` event).
 
     Args:
       result: the ``RunResult``.
@@ -492,6 +503,7 @@ def mujoco_job_result(result) -> JobResult:
     out = JobResult(info={"wall_s": result.wall_s, "steps_per_s": result.steps_per_s})
     if result.diverged:
         out.info["diverged"] = result.diverged
+        out.events = [{"event": "diverged", "text": diverged_text(d)} for d in result.diverged]
     name = result.config.name
     ret = np.asarray(result.curves["return_mean"])
     reached = ~np.isnan(ret)  # a stopped seed has no evaluation after its stop

@@ -35,7 +35,6 @@ from biris._locations import check_root
 from biris._locations import join as join_location
 from biris._locations import remove as remove_location
 from biris._provenance import git_revision
-from biris.agents.result import diverged_records, diverged_text
 from biris.errors import InputError
 from biris.experiments._interrupt import sigterm_as_interrupt
 from biris.experiments.kinds import execute
@@ -202,6 +201,22 @@ def _error_text(err: BaseException) -> str:
     return f"{type(err).__name__}: {err}\n{tb[-4000:]}"
 
 
+def events_text(events: list[dict]) -> str:
+    """The events of a job as its line in the progress display ends with them.
+
+    Args:
+      events: its ``JobResult.events``, each with ``event`` (a name) and ``text``.
+
+    Returns:
+      ``", diverged (TEXT; TEXT), NAME (TEXT)"``: the events of one name together, in
+      the order they first come; ``""`` for none.
+    """
+    texts: dict[str, list[str]] = {}
+    for e in events:
+        texts.setdefault(str(e.get("event", "event")), []).append(str(e.get("text", "")))
+    return "".join(f", {name} ({'; '.join(t)})" for name, t in texts.items())
+
+
 def _done_and_elsewhere(store: Store, ids: list[str]) -> tuple[int, int]:
     """Of these jobs, how many are done and how many another live process is running."""
     if not ids:
@@ -363,10 +378,7 @@ def run_sweep(
         else:
             store.fail(job, err)
             failed.append((job.label, err))
-        what = "done" if err is None else "FAILED"
-        stops = diverged_records(result.info, job.seeds) if err is None else []
-        if stops:
-            what = f"done, diverged ({'; '.join(diverged_text(d) for d in stops)})"
+        what = "FAILED" if err is not None else "done" + events_text(result.events)
         bar.job_finished(
             job.job_id, err is None, f"{what}: {job.label} seeds {job.seeds[0]}..{job.seeds[-1]}"
         )
