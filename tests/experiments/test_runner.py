@@ -7,6 +7,7 @@ import socket
 import pytest
 
 from biris.experiments import Store, expand, run_sweep, runner
+from biris.experiments.kinds import SyntheticKind
 from biris.experiments.runner import SweepProgress
 from biris.experiments.store import TABLES
 
@@ -147,6 +148,33 @@ def test_progress_line_counts_jobs(tmp_path):
     text = buf.getvalue()
     assert "[s] 0/6 jobs done, 0 failed" in text and "[s] 6/6 jobs done, 0 failed" in text
     assert "ETA" in text
+
+
+class CheckpointingKind(SyntheticKind):
+    """Synthetic jobs given a checkpoint folder where their mean is > 0, one at a time."""
+
+    name = "checkpointing"
+    default_workers = 1
+
+    def keeps_checkpoint(self, params):
+        return params["mean"] > 0
+
+    def run(self, params, seeds, context):
+        out = super().run(params, seeds, context)
+        out.info["checkpoint_dir"] = context.checkpoint_dir
+        return out
+
+
+def test_a_kind_decides_its_checkpoint_folder_and_its_workers(tmp_path):
+    sweep = expand(
+        {"name": "c", "kind": "test_runner:CheckpointingKind", "grid": {"mean": [0.0, 1.0]}}
+    )
+    assert runner.default_workers(sweep.kind) == 1
+    assert runner.default_workers("synthetic") == max(1, os.cpu_count() or 1)
+    with Store(tmp_path / "c.db") as st:
+        assert run_sweep(sweep, st, progress=False).ran == 2  # one at a time, in this process
+        given = {j["params"]["mean"]: j["info"]["checkpoint_dir"] for j in st.jobs("c")}
+    assert given == {0.0: None, 1.0: str(tmp_path / "c.db.checkpoints" / sweep.jobs[1].job_id)}
 
 
 def test_a_jobs_events_end_its_line_of_progress():

@@ -66,7 +66,10 @@ class Kind:
       (raise ``ValueError`` naming the field): called for every job before any runs;
     - ``run(params, seeds, context) -> JobResult``: the job's metrics and curves;
       ``context.report(fraction, message)`` shows progress, ``context.checkpoint_dir``
-      (or None) is where it may keep a checkpoint.
+      (or None) is where it may keep a checkpoint;
+    - optionally ``default_workers`` (jobs a local sweep runs at once unless told: None
+      for one per core, 1 for jobs that use every core already) and
+      ``keeps_checkpoint(params)`` (whether a job is given a checkpoint folder).
 
     A sweep names it by its dotted path, ``kind = "mypkg.kinds:MyKind"``.
     """
@@ -75,6 +78,7 @@ class Kind:
     version: str = "1"
     params: type  # a dataclass whose fields are the parameters, with their defaults
     exclude: tuple[str, ...] = ()
+    default_workers: int | None = None
 
     def param_names(self) -> list[str]:
         """The parameters a job of this kind holds: the fields of ``params``, less ``exclude``.
@@ -116,6 +120,20 @@ class Kind:
         """
         for s in seeds:
             check_int("seed", s, minimum=0)
+
+    def keeps_checkpoint(self, params: dict) -> bool:
+        """Whether a job keeps a checkpoint (default: no).
+
+        The runner then gives it a folder of its own, ROOT/<job_id>, as
+        ``context.checkpoint_dir``, and clears the folder once the job is recorded.
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          True to be given the folder.
+        """
+        return False
 
     def run(self, params: dict, seeds: tuple[int, ...], context: JobContext) -> JobResult:
         """Run one job: its metrics and curves.
@@ -226,6 +244,7 @@ class Table1Kind(Kind):
     # the gradient 0 at w = 1
     version = "2"
     params = Table1Params
+    default_workers = 1  # a job uses every core through XLA already
 
     def normalise(self, params: dict) -> dict:
         """The ``Table1Params`` of a job, checked with ``check_cell``; unused fields left out.
@@ -446,6 +465,17 @@ class MujocoKind(Kind):
         super().check_seeds(seeds)
         if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
             raise InputError(f"a mujoco job trains consecutive seeds, got the group {seeds}")
+
+    def keeps_checkpoint(self, params: dict) -> bool:
+        """A job checkpoints every ``checkpoint_every`` steps, if that is set.
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          Whether ``checkpoint_every`` is set.
+        """
+        return bool(params.get("checkpoint_every"))
 
     def params_of(self, cfg) -> dict:
         """A config's parameters as a job holds them (normalised; seeds apart).

@@ -37,7 +37,7 @@ from biris._locations import remove as remove_location
 from biris._provenance import git_revision
 from biris.errors import InputError
 from biris.experiments._interrupt import sigterm_as_interrupt
-from biris.experiments.kinds import execute
+from biris.experiments.kinds import execute, get_kind
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep, check_resource
 
@@ -226,9 +226,10 @@ def _done_and_elsewhere(store: Store, ids: list[str]) -> tuple[int, int]:
 
 
 def _checkpoint_dir(store: Store, job: Job, root: str | None = None) -> str | None:
-    """ROOT/<job_id> of a MuJoCo job with checkpoint_every (ROOT: ``root``, by default the
-    folder STORE.checkpoints beside the store, made absolute for jobs on other nodes)."""
-    if job.kind != "mujoco" or not job.params.get("checkpoint_every"):
+    """ROOT/<job_id> of a job whose kind keeps a checkpoint for it (ROOT: ``root``, by
+    default the folder STORE.checkpoints beside the store, made absolute for jobs on other
+    nodes)."""
+    if not get_kind(job.kind).keeps_checkpoint(job.params):
         return None
     if root is None:
         if store.path == ":memory:":
@@ -246,17 +247,16 @@ _clock = time.perf_counter  # the sweep's clock (wall_s, --stop-after); tests re
 
 
 def default_workers(kind: str) -> int:
-    """The default number of jobs at once for a kind.
-
-    table1 jobs use every core through XLA already; training jobs one core each.
+    """The default number of jobs at once for a kind: its ``default_workers``, or one per
+    core (a training job uses one core; a MiniGrid cell every core, through XLA).
 
     Args:
-      kind: the jobs' kind.
+      kind: the jobs' kind (a name or a ``"module:Class"`` path).
 
     Returns:
-      1 for table1, else the number of cores.
+      The number of jobs.
     """
-    return 1 if kind == "table1" else max(1, os.cpu_count() or 1)
+    return get_kind(kind).default_workers or max(1, os.cpu_count() or 1)
 
 
 def check_run_options(
