@@ -1,5 +1,6 @@
 """The package's layers, read from the source: the library never imports its command line,
-and no two modules import each other (directly or through others)."""
+the experiments' machinery imports no domain, and no two modules import each other
+(directly or through others)."""
 
 from __future__ import annotations
 
@@ -48,6 +49,33 @@ def test_the_library_imports_no_command_module():
     assert not bad, bad
 
 
+DOMAINS = ("biris.agents", "biris.gridworld", "biris.integrations")
+"""The packages of what jobs compute, which the sweep machinery must not import."""
+
+
+def _within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def _domain_imports(graph: dict[str, set[str]]) -> list[str]:
+    """The edges from ``biris.experiments`` (sweep, store, runner, the kinds' plugin API)
+    into a domain of ``DOMAINS``."""
+    return [
+        f"{m} imports {d}"
+        for m, deps in sorted(graph.items())
+        if _within(m, "biris.experiments")
+        for d in sorted(deps)
+        if any(_within(d, p) for p in DOMAINS)
+    ]
+
+
+def test_the_experiments_import_no_domain():
+    """The built-in kinds live beside their domain and are found by name, so the sweep,
+    the store and the runner run every kind alike, a kind of one's own included."""
+    bad = _domain_imports(_imports())
+    assert not bad, bad
+
+
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     """The import circles of ``graph`` found by a depth-first walk."""
     state: dict[str, int] = {}
@@ -81,4 +109,8 @@ def test_the_walk_sees_real_imports():
     assert "biris.agents.result" in graph["biris.report.mujoco"]
     assert "biris.gridworld.cell" in graph["biris.gridworld.harness"]
     assert "biris.experiments.runner" in graph["biris.cli._pipeline"]  # a function-level one
+    assert "biris.experiments.kinds" in graph["biris.gridworld.kind"]  # a domain's kind
+    assert _domain_imports({"biris.experiments.runner": {"biris.agents.result", "biris.errors"}})
+    assert _domain_imports({"biris.experiments": {"biris.gridworld"}})
+    assert not _domain_imports({"biris.experimental": {"biris.agents"}})
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"]]

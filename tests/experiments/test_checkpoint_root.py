@@ -9,9 +9,9 @@ import pytest
 from biris._locations import check_root, join
 from biris.agents import Trainer
 from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir
+from biris.agents.kind import MujocoKind
 from biris.cli import main
 from biris.experiments import Store, expand, run_sweep
-from biris.experiments.kinds import MujocoKind
 
 # its module fixtures are built once: every test of the file on one xdist worker
 pytestmark = pytest.mark.xdist_group("checkpoint-root")

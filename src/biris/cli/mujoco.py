@@ -59,7 +59,7 @@ def record_run(store: Path, result: RunResult) -> str:
     """Record a finished run in ``store`` as a sweep of one job (layout ``curves``), as
     ``biris sweep`` would have; returns the sweep's name."""
     from biris._provenance import git_revision
-    from biris.experiments.kinds import MujocoKind, mujoco_job_result
+    from biris.agents.kind import MujocoKind, mujoco_job_result
     from biris.experiments.store import Store
 
     cfg = result.config

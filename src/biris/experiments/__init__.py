@@ -1,7 +1,9 @@
 """Sweeps, the results store and the runner (local process pool or Ray).
 
 - ``sweep``: TOML sweep files -> flat lists of ``Job`` (kind x parameters x seed group).
-- ``kinds``: what a job runs (``table1``, ``mujoco``, ``synthetic``).
+- ``kinds``: the plugin API of what a job runs (``Kind``, ``JobResult``, ``get_kind``);
+  the built-in kinds live beside their domain (``biris.gridworld.kind``,
+  ``biris.agents.kind``) and are found by name, so this package imports no domain.
 - ``store``: the SQLite results store (WAL), kill-safe, with CSV/Parquet export.
 - ``runner``: ``run_sweep`` on the local or the Ray backend, with a progress line.
 """

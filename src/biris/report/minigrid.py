@@ -7,9 +7,9 @@ from collections import defaultdict
 
 import numpy as np
 
-from biris.experiments.kinds import TABLE1_METRICS, Table1Kind
 from biris.experiments.store import Store
 from biris.gridworld.cell import CellResult
+from biris.gridworld.kind import MINIGRID_METRICS, MinigridKind
 from biris.gridworld.table1 import TASK_LABELS
 from biris.report.common import group_jobs, value_of
 
@@ -26,7 +26,7 @@ def table1_cells(store: Store, jobs: list[dict], checkpoint: int | None = None) 
     Returns:
       The cells, in the paper's order of tasks, then by m.
     """
-    kind = Table1Kind()
+    kind = MinigridKind()
     cells = []
     for group in group_jobs(jobs).values():
         params = group[0]["params"]
@@ -39,7 +39,7 @@ def table1_cells(store: Store, jobs: list[dict], checkpoint: int | None = None) 
         tag = "" if checkpoint is None else f"@{checkpoint}"
         arr = {
             name: np.array([[values[(mt.name + tag, s)][name] for s in seeds] for mt in methods])
-            for name in TABLE1_METRICS
+            for name in MINIGRID_METRICS
         }
         cells.append(
             CellResult(

@@ -8,8 +8,8 @@ from collections import defaultdict
 
 import numpy as np
 
+from biris.agents.kind import MujocoKind
 from biris.agents.result import EVAL_FIELDS, RunResult, diverged_records
-from biris.experiments.kinds import MujocoKind
 from biris.experiments.store import Store
 from biris.report.common import group_jobs, value_of
 
