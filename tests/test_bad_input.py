@@ -144,7 +144,7 @@ def _old_store(s) -> str:
 
 INF_SWEEP = 'name = "b"\nkind = "synthetic"\n[grid]\nmean = [inf]\n'
 NAN_SWEEP = 'name = "b"\nkind = "synthetic"\n[fixed]\nmean = nan\n'
-TABLE1_SWEEP = 'name = "t"\nkind = "table1"\n[fixed]\nlr = 1e300\n'
+TABLE1_SWEEP = 'name = "t"\nkind = "minigrid"\n[fixed]\nlr = 1e300\n'
 MUJOCO_SWEEP = (
     'name = "m"\nkind = "mujoco"\n[fixed]\nenv = "InvertedPendulum-v5"\n'
     "buffer_size = 1_000_000_000_000\n"

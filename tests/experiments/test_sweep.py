@@ -137,8 +137,48 @@ def test_mujoco_params_are_checked_before_any_work():
         expand({**base, "fixed": {"env": "InvertedPendulum-v5", "warmup": 10}})
 
 
+def test_the_minigrid_kind_keeps_its_former_name_in_files_and_job_ids():
+    """The kind once named table1 is minigrid now: a sweep file that gives the old name
+    still expands, to the same jobs, and every job id hashes the old name, so the jobs a
+    store holds stay done."""
+    import json
+
+    from biris.experiments.kinds import current_name, get_kind
+    from biris.experiments.sweep import job_hash
+
+    new = expand({"name": "t", "kind": "minigrid", "seeds": 1})
+    old = expand({"name": "t", "kind": "table1", "seeds": 1})
+    assert new.kind == old.kind == "minigrid" and {j.kind for j in old.jobs} == {"minigrid"}
+    assert [j.job_id for j in new.jobs] == [j.job_id for j in old.jobs]
+    (job,) = new.jobs
+    assert job.job_id == job_hash("table1", job.params, job.seeds, job.version)
+    assert json.loads(json.dumps(job.to_json()))["kind"] == "minigrid"
+    assert type(get_kind("table1")) is type(get_kind("minigrid"))
+    assert current_name("table1") == "minigrid" and current_name("mujoco") == "mujoco"
+    with pytest.raises(ValueError, match="did you mean 'minigrid'"):
+        expand({"name": "t", "kind": "minigird"})
+
+
+def test_a_store_names_a_kind_by_its_name_now(tmp_path):
+    """A store written before the rename holds table1 in its kind columns: read back, the
+    jobs and the sweep name the kind minigrid; the rows themselves stay as stored."""
+    from biris.experiments.store import Store
+
+    sw = expand({"name": "t", "kind": "minigrid", "seeds": 1})
+    with Store(tmp_path / "s.db") as st:
+        st.add_sweep(sw)
+        for table in ("jobs", "sweeps"):
+            st.db.execute(f"UPDATE {table} SET kind = 'table1'")
+        st.db.commit()
+        assert [j["kind"] for j in st.jobs("t")] == ["minigrid"]
+        assert [s["kind"] for s in st.sweeps()] == ["minigrid"]
+        assert st.rows("jobs", ["kind"]) == [("table1",)]  # what an export writes
+        st.add_sweep(sw)  # the same sweep again: its job is the one stored
+        assert st.rows("jobs", ["job_id"]) == [(sw.jobs[0].job_id,)]
+
+
 def test_table1_params_are_checked():
-    base = {"name": "t", "kind": "table1"}
+    base = {"name": "t", "kind": "minigrid"}
     with pytest.raises(ValueError, match="Supported task ids"):
         expand({**base, "fixed": {"task": "MiniGrid-Nope-v0"}})
     with pytest.raises(ValueError, match="methods must be"):
@@ -167,16 +207,18 @@ def test_committed_jobs_keep_their_ids():
     import csv
     import json
 
-    from biris.experiments.kinds import get_kind
+    from biris.experiments.kinds import current_name, get_kind
     from biris.experiments.sweep import Job
 
     with open(ROOT / "docs/results/store/jobs.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert rows
     for row in rows:
-        kind = get_kind(row["kind"])
+        kind = get_kind(row["kind"])  # a kind renamed since is found by its former name
         params = kind.normalise(json.loads(row["params"]))
-        job = Job(row["kind"], params, tuple(json.loads(row["seeds"])), version=row["version"])
+        seeds = tuple(json.loads(row["seeds"]))
+        # as a sweep makes it: the kind's name now, hashed by its hashed_name
+        job = Job(current_name(row["kind"]), params, seeds, "", row["version"], kind.hashed_name)
         assert job.job_id == row["job_id"], (row["kind"], row["label"])
 
 

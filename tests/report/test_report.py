@@ -45,7 +45,7 @@ def sweeps():
         expand(
             {
                 "name": "t1",
-                "kind": "table1",
+                "kind": "minigrid",
                 "layout": "table1",
                 "seeds": 4,
                 "seed_group": 2,
@@ -90,7 +90,7 @@ def sweeps():
         expand(
             {
                 "name": "tr",
-                "kind": "table1",
+                "kind": "minigrid",
                 "layout": "tradeoff",
                 "seeds": 3,
                 "seed_group": 3,
@@ -106,7 +106,7 @@ def sweeps():
         expand(
             {
                 "name": "gs",
-                "kind": "table1",
+                "kind": "minigrid",
                 "layout": "grad-steps",
                 "seeds": 3,
                 "seed_group": 3,

@@ -37,7 +37,7 @@ class SweepCommand:
     backend: Literal["local", "ray"] = "local"
     """local: this machine (a process pool of --workers); ray: one Ray task per job."""
     workers: int | None = None
-    """Parallel jobs (None: 1 for table1 jobs, which use every core already, else the
+    """Parallel jobs (None: 1 for minigrid jobs, which use every core already, else the
     number of cores). For ray without --address: the CPUs of the local Ray instance."""
     address: str | None = None
     """Ray: the address of an existing cluster (e.g. ray://head:10001 or auto)."""

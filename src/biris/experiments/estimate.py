@@ -18,6 +18,8 @@ import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
+from biris.experiments.kinds import current_name
+
 COMMITTED = Path(__file__).resolve().parents[3] / "docs" / "results" / "store"
 """The committed results store (a CSV export), whose done jobs time the estimates too."""
 COMMITTED_NOTE = "docs/results/store (a 2-core CPU, no GPU, two jobs at a time)"
@@ -95,6 +97,8 @@ def measurements(store: Path | None = None, committed: Path | None = COMMITTED) 
     for name, rows in sources:
         for kind, label, seeds, params, info in rows:
             if isinstance(info, dict) and isinstance(params, dict) and isinstance(seeds, list):
+                # an export may name a kind by a former name (the store's jobs say it now)
+                kind = current_name(kind)
                 out.append(Measured(kind, label, len(seeds), params, info, name))
     return out
 

@@ -8,9 +8,10 @@ and the store re-runs those jobs instead of mixing old and new results.
 
 The built-in kinds live beside their domain and are found by name (``KINDS``):
 
-- ``table1``: one (task, m) cell of Table 1 for a seed group (the MiniGrid harness;
+- ``minigrid``: one (task, m) cell of Table 1 for a seed group (the MiniGrid harness;
   ``biris.gridworld.kind``); variants are the methods PG+IS, PG+WIS, PG+IS+BIRIS,
-  PG+WIS+BIRIS.
+  PG+WIS+BIRIS. Its former name ``table1`` still names it (``RENAMED``), and its job
+  ids hash that name, so stored jobs keep their ids.
 - ``mujoco``: one ``ExperimentConfig`` (SAC/TD3 x replay x BIRIS) for a seed group
   (``biris.agents.kind``).
 - ``synthetic``: deterministic numbers with an optional sleep, no JAX: checks a backend
@@ -71,13 +72,17 @@ class Kind:
       ``context.report(fraction, message)`` shows progress, ``context.checkpoint_dir``
       (or None) is where it may keep a checkpoint;
     - optionally ``default_workers`` (jobs a local sweep runs at once unless told: None
-      for one per core, 1 for jobs that use every core already) and
-      ``keeps_checkpoint(params)`` (whether a job is given a checkpoint folder).
+      for one per core, 1 for jobs that use every core already),
+      ``keeps_checkpoint(params)`` (whether a job is given a checkpoint folder) and
+      ``hashed_name`` (the name that enters job ids, where not the one the sweep gives:
+      a kind renamed, or moved to another module, names its former name there, and its
+      stored jobs keep their ids).
 
     A sweep names it by its dotted path, ``kind = "mypkg.kinds:MyKind"``.
     """
 
     name: str = ""
+    hashed_name: str = ""  # "": the name the sweep gives (a built-in name, or the path)
     version: str = "1"
     params: type  # a dataclass whose fields are the parameters, with their defaults
     exclude: tuple[str, ...] = ()
@@ -268,11 +273,26 @@ class SyntheticKind(Kind):
 
 
 KINDS: dict[str, str] = {
-    "table1": "biris.gridworld.kind:MinigridKind",
+    "minigrid": "biris.gridworld.kind:MinigridKind",
     "mujoco": "biris.agents.kind:MujocoKind",
     "synthetic": "biris.experiments.kinds:SyntheticKind",
 }
 """The built-in kinds by name: the ``"module:Class"`` path of each, imported on first use."""
+RENAMED: dict[str, str] = {"table1": "minigrid"}
+"""Former names of built-in kinds -> their names now: sweep files and stores that give a
+former name still work (a renamed kind hashes its former name, so job ids stay)."""
+
+
+def current_name(name):
+    """The name of a kind now: a former name of a built-in kind gives its current one.
+
+    Args:
+      name: a kind's name as a sweep file or a store gives it.
+
+    Returns:
+      The current name (any name not in ``RENAMED`` is itself).
+    """
+    return RENAMED.get(name, name) if isinstance(name, str) else name
 
 
 def get_kind(name: str) -> Kind:
@@ -282,7 +302,8 @@ def get_kind(name: str) -> Kind:
     worker: installed, or on ``PYTHONPATH``) can import. See ``examples/bandit_kind.py``.
 
     Args:
-      name: ``table1``, ``mujoco``, ``synthetic`` or ``"module:Class"``.
+      name: ``minigrid``, ``mujoco``, ``synthetic`` (or a former name of one, see
+        ``RENAMED``) or ``"module:Class"``.
 
     Returns:
       An instance of the kind.
@@ -292,8 +313,8 @@ def get_kind(name: str) -> Kind:
     """
     if not isinstance(name, str) or not name:
         raise InputError(f"kind must be a name or 'module:Class', got {name!r}")
-    if name in KINDS:
-        return _kind_class(KINDS[name], name)()
+    if current_name(name) in KINDS:
+        return _kind_class(KINDS[current_name(name)], name)()
     if ":" not in name:
         close = difflib.get_close_matches(name, list(KINDS), n=1, cutoff=0.6)
         hint = f" (did you mean {close[0]!r}?)" if close else ""

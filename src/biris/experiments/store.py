@@ -31,7 +31,7 @@ from pathlib import Path
 from biris._checks import check_output_file
 from biris.errors import InputError
 from biris.experiments._interrupt import leftovers
-from biris.experiments.kinds import JobResult
+from biris.experiments.kinds import JobResult, current_name
 from biris.experiments.schema import (
     COLUMNS,
     RESULT_ROWS,
@@ -398,10 +398,13 @@ class Store:
         """Every sweep the store holds, by name.
 
         Returns:
-          One dict per sweep: its columns, with ``spec`` parsed from JSON.
+          One dict per sweep: its columns, with ``spec`` parsed from JSON and ``kind`` the
+          kind's current name (``current_name``: a store may hold a former one).
         """
         rows = self.db.execute("SELECT * FROM sweeps ORDER BY sweep").fetchall()
-        return [dict(r) | {"spec": json.loads(r["spec"])} for r in rows]
+        return [
+            dict(r) | {"kind": current_name(r["kind"]), "spec": json.loads(r["spec"])} for r in rows
+        ]
 
     def jobs(self, sweep: str | None = None, status: str | None = None) -> list[dict]:
         """The jobs of a sweep (in its order) or of the store, with their JSON fields parsed.
@@ -411,8 +414,8 @@ class Store:
           status: only jobs in this state.
 
         Returns:
-          One dict per job: ``job_id``, ``kind``, ``label``, ``params``, ``seeds``, ``status``,
-          ``info``, ``error``, ...
+          One dict per job: ``job_id``, ``kind`` (its current name, as ``current_name``
+          gives it), ``label``, ``params``, ``seeds``, ``status``, ``info``, ``error``, ...
         """
         q, args = "SELECT j.* FROM jobs j", []
         if sweep is not None:
@@ -425,6 +428,7 @@ class Store:
         out = []
         for r in self.db.execute(q, args):
             d = dict(r)
+            d["kind"] = current_name(d["kind"])
             d["params"] = json.loads(d["params"])
             d["seeds"] = json.loads(d["seeds"])
             d["info"] = json.loads(d["info"]) if d["info"] else {}

@@ -22,7 +22,9 @@ that kind's parameters::
 Jobs are seed group x grid point x variant, seed groups outermost (the order they run
 in), so that a sweep cut short holds whole seed groups of every cell. A job's id is a
 hash of its kind, its full parameter set (defaults filled in), its seeds and the kind's
-code version, so the same job in two sweeps, or in a re-run, is one row of the store.
+code version, so the same job in two sweeps, or in a re-run, is one row of the store (the
+kind enters the hash by its ``hashed_name`` where it has one: a renamed kind's jobs keep
+their ids).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from pathlib import Path
 
 from biris._checks import check_fits, check_real
 from biris.errors import InputError
-from biris.experiments.kinds import Kind, get_kind
+from biris.experiments.kinds import Kind, current_name, get_kind
 
 LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "plain")
 """The report layouts a sweep may ask for (``layout = ...``), one report section each."""
@@ -126,22 +128,27 @@ def _unknown(what: str, key: str, allowed) -> InputError:
 
 @dataclass(frozen=True)
 class Job:
-    """One unit of work: a kind, its parameters (defaults filled in) and a seed group."""
+    """One unit of work: a kind, its parameters (defaults filled in) and a seed group.
+
+    Its id hashes ``hashed_kind`` in place of ``kind`` where that is given (the kind's
+    ``hashed_name``, e.g. a renamed kind's former name).
+    """
 
     kind: str
     params: dict
     seeds: tuple[int, ...]
     label: str = ""
     version: str = ""
+    hashed_kind: str = ""
     job_id: str = field(init=False)
 
     def __post_init__(self):
-        object.__setattr__(
-            self, "job_id", job_hash(self.kind, self.params, self.seeds, self.version)
-        )
+        kind = self.hashed_kind or self.kind
+        object.__setattr__(self, "job_id", job_hash(kind, self.params, self.seeds, self.version))
 
     def to_json(self) -> dict:
-        """The job as the store and a worker take it (its id is derived from it).
+        """The job as the store and a worker take it (its id is derived from it, with
+        ``hashed_kind``).
 
         Returns:
           ``{"kind", "label", "params", "seeds", "version"}``.
@@ -323,6 +330,7 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
         kind: Kind = get_kind(kind_name)
     except ValueError as err:
         raise InputError(f"{source}: {err}") from None
+    kind_name = current_name(kind_name)  # a former name of a built-in kind: its name now
     layout = spec.get("layout", "plain")
     if layout not in LAYOUTS:
         raise InputError(f"{source}: layout must be one of {LAYOUTS}, got {layout!r}")
@@ -368,7 +376,7 @@ def expand(spec: dict, source: str = "<sweep>") -> Sweep:
     jobs, seen = [], set()
     for g in groups:
         for params, label in cells:
-            job = Job(kind_name, params, g, label, kind.version)
+            job = Job(kind_name, params, g, label, kind.version, kind.hashed_name)
             if job.job_id not in seen:
                 seen.add(job.job_id)
                 jobs.append(job)

@@ -3,7 +3,7 @@ arguments, and its result.
 
 A *cell* is (task, buffer size m, a list of methods, a list of seeds); ``run_cell`` in
 ``biris.gridworld.harness`` trains it. ``check_cell`` is the one validation of a cell's
-arguments: the harness, the ``table1`` job kind and the commands all call it, so bad
+arguments: the harness, the ``minigrid`` job kind and the commands all call it, so bad
 input fails the same way everywhere, before any work.
 """
 

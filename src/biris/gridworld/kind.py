@@ -19,7 +19,7 @@ from biris.gridworld.cell import check_cell, paper_methods, sweep_methods, task_
 
 @dataclass(frozen=True)
 class MinigridParams:
-    """The parameters of a ``table1`` job: one (task, m) MiniGrid cell.
+    """The parameters of a ``minigrid`` job: one (task, m) MiniGrid cell.
 
     ``recipe`` picks the methods: ``paper`` (the methods named in ``methods``, at ``alpha``,
     ``lr``, ``steps``) or ``tradeoff`` (``biris.gridworld.cell.sweep_methods``).
@@ -72,18 +72,19 @@ MINIGRID_METRICS = (
     "j_behavior",
     "buffer_return",
 )
-"""The per-run metrics a ``table1`` job stores: J, J_hat (own estimator, IS, WIS), Theorem 4's
+"""The per-run metrics a ``minigrid`` job stores: J, J_hat (own estimator, IS, WIS), Theorem 4's
 terms, the behaviour policy's return, and more.
 """
 
 
 class MinigridKind(Kind):
-    """The kind ``table1``: one (task, m) cell of the MiniGrid harness for a seed group.
+    """The kind ``minigrid``: one (task, m) cell of the MiniGrid harness for a seed group.
 
     Its variants are the methods (``PG+IS``, ..., or the trade-off's recipes).
     """
 
-    name = "table1"
+    name = "minigrid"
+    hashed_name = "table1"  # its former name, in the ids of every job stored under it
     # 2: the BIRIS penalty acts on every log-weight (no snap of small ones to 0), with
     # the gradient 0 at w = 1
     version = "2"

@@ -5,7 +5,7 @@ A *family* is one way of training the policy on its buffer: an objective to mini
 part of the buffer trains and which judges the policy. A family lives in one module of
 this package (or of one's own) and registers itself with ``register_family``; a
 ``biris.gridworld.cell.Method`` names its family, and the harness looks the family up by
-that name. The harness, the ``table1`` job kind, the report and the claims never name a
+that name. The harness, the ``minigrid`` job kind, the report and the claims never name a
 concrete family.
 
 Objectives are written with JAX, but the module that registers a family must import
