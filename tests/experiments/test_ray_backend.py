@@ -3,7 +3,7 @@ sweep starts itself listens on 127.0.0.1 only."""
 
 import pytest
 
-from biris.experiments import Store, expand, run_sweep, runner
+from biris.experiments import Store, _ray, expand, run_sweep
 
 ray = pytest.importorskip("ray")
 
@@ -64,7 +64,7 @@ def test_bad_cpus_per_job_are_refused(tmp_path, value):
 def test_a_ray_instance_the_sweep_starts_listens_on_localhost_only(tmp_path, monkeypatch):
     psutil = pytest.importorskip("psutil")
     seen = {}
-    start = runner._init_local_ray
+    start = _ray._init_local_ray
 
     def start_and_look(ray_module, workers):
         start(ray_module, workers)
@@ -76,7 +76,7 @@ def test_a_ray_instance_the_sweep_starts_listens_on_localhost_only(tmp_path, mon
         }
         seen["nodes"] = {n["NodeManagerAddress"] for n in ray_module.nodes()}
 
-    monkeypatch.setattr(runner, "_init_local_ray", start_and_look)
+    monkeypatch.setattr(_ray, "_init_local_ray", start_and_look)
     assert not ray.is_initialized()
     with Store(tmp_path / "r.db") as st:
         out = run_sweep(synthetic(), st, backend="ray", workers=1, progress=False)

@@ -16,27 +16,21 @@ uninterrupted run: finished jobs are skipped, the rest run again. A store that
 
 from __future__ import annotations
 
-import contextlib
 import importlib.util
 import math
-import multiprocessing as mp
 import os
-import sqlite3
 import sys
-import threading
 import time
-import traceback
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from biris._locations import check_root
-from biris._locations import join as join_location
-from biris._locations import remove as remove_location
 from biris._provenance import git_revision
 from biris.errors import InputError
 from biris.experiments._interrupt import sigterm_as_interrupt
+from biris.experiments._jobs import Claims, checkpoint_dir, clear_checkpoint, error_text
+from biris.experiments._pool import run_pool
+from biris.experiments._ray import run_ray
 from biris.experiments.kinds import execute, get_kind
 from biris.experiments.store import Store
 from biris.experiments.sweep import Job, Sweep, check_resource
@@ -196,11 +190,6 @@ def _first(*values):
     return next((v for v in values if v is not None), None)
 
 
-def _error_text(err: BaseException) -> str:
-    tb = "".join(traceback.format_exception(type(err), err, err.__traceback__))
-    return f"{type(err).__name__}: {err}\n{tb[-4000:]}"
-
-
 def events_text(events: list[dict]) -> str:
     """The events of a job as its line in the progress display ends with them.
 
@@ -223,24 +212,6 @@ def _done_and_elsewhere(store: Store, ids: list[str]) -> tuple[int, int]:
         return 0, 0
     done = sum(v == "done" for v in store.status(ids).values())
     return done, store.running_elsewhere(ids)
-
-
-def _checkpoint_dir(store: Store, job: Job, root: str | None = None) -> str | None:
-    """ROOT/<job_id> of a job whose kind keeps a checkpoint for it (ROOT: ``root``, by
-    default the folder STORE.checkpoints beside the store, made absolute for jobs on other
-    nodes)."""
-    if not get_kind(job.kind).keeps_checkpoint(job.params):
-        return None
-    if root is None:
-        if store.path == ":memory:":
-            return None
-        root = str(Path(store.path + ".checkpoints").absolute())
-    return join_location(root, job.job_id)
-
-
-def _clear_checkpoint(path: str | None) -> None:
-    if path is not None:
-        remove_location(path)
 
 
 _clock = time.perf_counter  # the sweep's clock (wall_s, --stop-after); tests replace it
@@ -331,14 +302,7 @@ def run_sweep(
       The ``SweepOutcome``.
     """
     check_run_options(backend, workers, address, stop_after_s)
-    if backend != "ray" and (cpus_per_job is not None or gpus_per_job is not None):
-        raise InputError("--cpus-per-job and --gpus-per-job are for --backend ray")
-    resources = {
-        "num_cpus": check_resource("cpus_per_job", _first(cpus_per_job, sweep.cpus_per_job)),
-        "num_gpus": check_resource("gpus_per_job", _first(gpus_per_job, sweep.gpus_per_job)),
-    }
-    root = _first(checkpoint_root, sweep.checkpoint_root)
-    root = None if root is None else check_root(root)
+    resources, root = _run_settings(sweep, backend, checkpoint_root, cpus_per_job, gpus_per_job)
     workers = default_workers(sweep.kind) if workers is None else int(workers)
     store.check()  # never resume into a damaged store: "done" there may not be done
     store.add_sweep(sweep)
@@ -361,339 +325,90 @@ def run_sweep(
     )
     bar.show(force=True)
     start = _clock()
-    failed: list[tuple[str, str]] = []
-    rev = git_revision()
-    ran = 0  # jobs run to the end here
+    finish = _Finish(store, bar)
     left: list[Job] = []  # jobs not started here for --stop-after
 
     def may_start() -> bool:
         return stop_after_s is None or _clock() - start < stop_after_s
 
-    def finish(job: Job, result=None, err: str | None = None, ck: str | None = None):
-        nonlocal ran
-        ran += 1
-        if err is None:
-            store.record(job, result, rev)
-            _clear_checkpoint(ck)
-        else:
-            store.fail(job, err)
-            failed.append((job.label, err))
-        what = "FAILED" if err is not None else "done" + events_text(result.events)
-        bar.job_finished(
-            job.job_id, err is None, f"{what}: {job.label} seeds {job.seeds[0]}..{job.seeds[-1]}"
-        )
-
     with sigterm_as_interrupt():  # SIGTERM unwinds the sweep as Ctrl-C does
         if todo and backend == "ray":
-            left = _run_ray(
+            left = run_ray(
                 todo, store, finish, workers, address, retries, bar, root, resources, may_start
             )
         elif todo and workers == 1:
-            claims = _Claims(store)
-            try:
-                for i, job in enumerate(todo):
-                    if not may_start():
-                        left = todo[i:]
-                        break
-                    if not claims.claim(job):
-                        continue
-                    ck = _checkpoint_dir(store, job, root)
-                    try:
-                        result = execute(
-                            job.to_json(), ck, lambda f, m, j=job: bar.job_progress(j.job_id, f, m)
-                        )
-                    except Exception as err:  # recorded as failed; the sweep goes on
-                        finish(job, err=_error_text(err))
-                    else:
-                        finish(job, result, ck=ck)
-                    claims.done(job)
-            except BaseException:  # Ctrl-C, SIGTERM: the job is pending again
-                claims.release_all()
-                raise
+            left = _run_here(todo, store, finish, bar, may_start, root)
         elif todo:
-            left = _run_pool(todo, store, finish, workers, bar, may_start, root)
+            left = run_pool(todo, store, finish, workers, bar, may_start, root)
     bar.show(force=True, newline=True)
     # of the jobs this process left, another process sharing the store may have run some
     # or be running them: only the rest wait for the next run of the command
     done, elsewhere = _done_and_elsewhere(store, [j.job_id for j in left])
-    not_started = len(left) - done - elsewhere
+    wall_s, not_started = _clock() - start, len(left) - done - elsewhere
     return SweepOutcome(
-        sweep.name, len(sweep.jobs), skipped, ran, failed, _clock() - start, not_started
+        sweep.name, len(sweep.jobs), skipped, finish.ran, finish.failed, wall_s, not_started
     )
 
 
-# ---- process pool ------------------------------------------------------------------
-
-_QUEUE = None
-
-
-def _exit_with_parent(parent: int) -> None:
-    """In a helper process of the pool: exit once the sweep ``parent`` that started it is
-    gone (killed, Ctrl-C), rather than run on with nobody to write its results. The pid
-    comes from the parent: read here, it could already be init's."""
-
-    def watch():
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
-def _init_worker(queue, parent: int) -> None:
-    global _QUEUE
-    _QUEUE = queue
-    _exit_with_parent(parent)
-
-
-def _pool_execute(job: dict, ck: str | None):
-    job_id = job.get("job_id")
-
-    def report(fraction, message):
-        if _QUEUE is not None:
-            _QUEUE.put((job_id, fraction, message))
-
-    return execute(job, ck, report)
-
-
-class _Claims:
-    """The jobs this process claimed and has not finished, all put back to pending on an
-    interrupt: also one claimed a moment before it reached a worker (a job is listed
-    before its claim, and a release touches only a job this process holds)."""
-
-    def __init__(self, store: Store):
-        self.store, self.jobs = store, {}
-
-    def claim(self, job: Job) -> bool:
-        self.jobs[job.job_id] = job
-        if self.store.claim(job):
-            return True
-        del self.jobs[job.job_id]
-        return False
-
-    def done(self, job: Job) -> None:
-        self.jobs.pop(job.job_id, None)
-
-    def release_all(self) -> None:
-        for job in self.jobs.values():
-            try:
-                self.store.release(job)
-            except (sqlite3.Error, InputError):  # e.g. a full disk: the error that stopped
-                pass  # the sweep is the one to tell; a dead owner's job is pending anyway
-
-
-def _run_pool(todo, store, finish, workers, bar, may_start, root=None) -> list[Job]:
-    """Run ``todo`` on ``workers`` processes; returns the jobs not started because
-    ``may_start()`` said no."""
-    from multiprocessing.managers import SyncManager
-
-    ctx = mp.get_context("spawn")  # JAX and fork do not mix
-    manager = SyncManager(ctx=ctx)
-    manager.start(_exit_with_parent, (os.getpid(),))  # its server, too, exits with the sweep
-    try:
-        queue = manager.Queue()
-        pool = ProcessPoolExecutor(
-            workers, mp_context=ctx, initializer=_init_worker, initargs=(queue, os.getpid())
-        )
-        running, pending, claims = {}, list(todo), _Claims(store)
-        try:
-
-            def submit():  # claim a job only when a worker is free: "running" means running
-                while pending and len(running) < workers and may_start():
-                    job = pending.pop(0)
-                    if claims.claim(job):
-                        ck = _checkpoint_dir(store, job, root)
-                        payload = job.to_json() | {"job_id": job.job_id}
-                        running[pool.submit(_pool_execute, payload, ck)] = (job, ck)
-
-            submit()
-            while running:
-                done, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
-                while not queue.empty():
-                    job_id, fraction, message = queue.get_nowait()
-                    bar.job_progress(job_id, fraction, message)
-                for fut in done:
-                    job, ck = running.pop(fut)
-                    try:
-                        result = fut.result()
-                    except Exception as err:
-                        finish(job, err=_error_text(err))
-                    else:
-                        finish(job, result, ck=ck)
-                    claims.done(job)
-                submit()
-        except BaseException:  # Ctrl-C, SIGTERM: the jobs in flight are pending again
-            claims.release_all()
-            # stop the workers now (ProcessPoolExecutor has no public way before 3.14)
-            for proc in list((getattr(pool, "_processes", None) or {}).values()):
-                proc.terminate()
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown()
-    finally:
-        manager.shutdown()
-    return pending
-
-
-# ---- ray ---------------------------------------------------------------------------
-
-
-def _ray_execute(job: dict, queue, checkpoint_dir: str | None = None, gpu_share: float = 0.0):
-    """A Ray task: run the job (resuming from ``checkpoint_dir`` if it holds a checkpoint),
-    sending its progress through a Ray queue to the driver; its info names the node and
-    the resources Ray gave it."""
-    import ray
-
-    if 0 < gpu_share < 1:  # JAX takes 75 % of a GPU at start: leave the other jobs theirs
-        os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 * gpu_share:.3f}")
-    job_id = job["job_id"]
-
-    def report(fraction, message):
-        try:
-            queue.put_nowait((job_id, fraction, message))
-        except Exception:  # a full or closed queue, or one lost with its node: no matter
-            pass
-
-    result = execute(job, checkpoint_dir, report)
-    context = ray.get_runtime_context()
-    result.info["ray_node"] = context.get_node_id()
-    result.info["ray_resources"] = context.get_assigned_resources()
-    return result
-
-
-def _init_local_ray(ray, workers: int) -> None:
-    """Start a Ray instance for this sweep alone, every server of it listening on
-    127.0.0.1 only. Ray turns a node address of 127.0.0.1 into the machine's outside
-    address unless clusters are off (its setting for machines that cannot host one), so it
-    is off while this instance starts: nothing from another machine can reach it."""
-    from ray._private import ray_constants
-
-    kwargs = dict(
-        include_dashboard=False,
-        log_to_driver=False,
-        configure_logging=False,
-        num_cpus=workers,
-        _node_ip_address="127.0.0.1",
-    )
-    old = ray_constants.ENABLE_RAY_CLUSTER
-    ray_constants.ENABLE_RAY_CLUSTER = False
-    try:
-        ray.init(**kwargs)
-    finally:
-        ray_constants.ENABLE_RAY_CLUSTER = old
-
-
-def _task_options(resources: dict, retries: int) -> dict:
-    """``ray.remote`` options of a job's task (a GPU task gets a fresh worker process, Ray's
-    default, so that JAX starts on the GPU Ray gave it and frees it at the end)."""
-    opts = {
-        "num_cpus": 1 if resources.get("num_cpus") is None else resources["num_cpus"],
-        "max_retries": retries,
+def _run_settings(sweep: Sweep, backend: str, checkpoint_root, cpus_per_job, gpus_per_job):
+    """The resources each Ray task asks for and the checkpoint root, from the options, else
+    the sweep file (checked: InputError)."""
+    if backend != "ray" and (cpus_per_job is not None or gpus_per_job is not None):
+        raise InputError("--cpus-per-job and --gpus-per-job are for --backend ray")
+    resources = {
+        "num_cpus": check_resource("cpus_per_job", _first(cpus_per_job, sweep.cpus_per_job)),
+        "num_gpus": check_resource("gpus_per_job", _first(gpus_per_job, sweep.gpus_per_job)),
     }
-    if resources.get("num_gpus"):
-        opts["num_gpus"] = resources["num_gpus"]
-    return opts
+    root = _first(checkpoint_root, sweep.checkpoint_root)
+    return resources, None if root is None else check_root(root)
 
 
-def _check_feasible(ray, opts: dict) -> None:
-    """A job that asks for more CPUs or GPUs than the Ray cluster has would wait forever."""
-    have = ray.cluster_resources()
-    for key, name in (("num_cpus", "CPU"), ("num_gpus", "GPU")):
-        if opts.get(key, 0) > have.get(name, 0):
-            flag = "--cpus-per-job" if name == "CPU" else "--gpus-per-job"
-            raise InputError(
-                f"{flag} {opts[key]:g}: the Ray cluster has {have.get(name, 0):g} "
-                f"{name}s in all, so no job could start"
-            )
+class _Finish:
+    """What happens when a job ends, whatever ran it: its result (or its error) written to
+    the store in one transaction, its checkpoint cleared, and its line of progress ended
+    (with the events of its result)."""
 
+    def __init__(self, store: Store, bar: SweepProgress):
+        self.store, self.bar = store, bar
+        self.rev = git_revision()
+        self.ran = 0  # jobs run to the end here
+        self.failed: list[tuple[str, str]] = []  # (label, error)
 
-def _run_ray(
-    todo,
-    store,
-    finish,
-    workers,
-    address,
-    retries,
-    bar,
-    root=None,
-    resources=None,
-    may_start=lambda: True,
-) -> list[Job]:
-    """Run ``todo`` as Ray tasks, as many at once as the cluster's CPUs and GPUs hold (a
-    job is claimed when its task is submitted, so another driver sharing the store takes
-    the rest); returns the jobs not started because ``may_start()`` said no."""
-    try:
-        import ray
-        from ray.util.queue import Queue
-        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-    except ImportError:
-        raise InputError("--backend ray needs Ray: python -m pip install -e '.[ray]'") from None
-    resources = resources or {}
-    started_here = not ray.is_initialized()
-    if started_here:
-        if address is None:
-            _init_local_ray(ray, workers)
+    def __call__(self, job: Job, result=None, err: str | None = None, ck: str | None = None):
+        self.ran += 1
+        if err is None:
+            self.store.record(job, result, self.rev)
+            clear_checkpoint(ck)
         else:
-            ray.init(
-                address=address,
-                include_dashboard=False,
-                log_to_driver=False,
-                configure_logging=False,
-            )
-    refs, claims = {}, _Claims(store)
+            self.store.fail(job, err)
+            self.failed.append((job.label, err))
+        what = "FAILED" if err is not None else "done" + events_text(result.events)
+        self.bar.job_finished(
+            job.job_id, err is None, f"{what}: {job.label} seeds {job.seeds[0]}..{job.seeds[-1]}"
+        )
+
+
+def _run_here(todo, store, finish, bar, may_start, root=None) -> list[Job]:
+    """Run ``todo`` one after the other in this process; returns the jobs not started
+    because ``may_start()`` said no."""
+    claims = Claims(store)
     try:
-        opts = _task_options(resources, retries)
-        _check_feasible(ray, opts)
-        # the progress queue lives on the driver's node, so that losing a worker node does
-        # not lose it
-        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=True)
-        queue = Queue(maxsize=10_000, actor_options={"num_cpus": 0, "scheduling_strategy": here})
-        remote = ray.remote(**opts)(_ray_execute)
-        share = opts.get("num_gpus", 0.0)
-        pending = list(todo)
-
-        def capacity() -> int:  # jobs the cluster runs at once (nodes may join or leave)
-            have = ray.cluster_resources()
-            n = have.get("CPU", 0) / opts["num_cpus"]
-            if share:
-                n = min(n, have.get("GPU", 0) / share)
-            return max(1, int(n + 1e-9))
-
-        def submit():
-            room = capacity()
-            while pending and len(refs) < room and may_start():
-                job = pending.pop(0)
-                if claims.claim(job):
-                    ck = _checkpoint_dir(store, job, root)
-                    payload = job.to_json() | {"job_id": job.job_id}
-                    refs[remote.remote(payload, queue, ck, share)] = (job, ck)
-
-        submit()
-        while refs:
-            done, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
+        for i, job in enumerate(todo):
+            if not may_start():
+                return todo[i:]
+            if not claims.claim(job):
+                continue
+            ck = checkpoint_dir(store, job, root)
             try:
-                n = queue.qsize()
-                messages = queue.get_nowait_batch(n) if n else []
-            except Exception:  # the queue's actor is gone: the jobs go on, unseen
-                messages = []
-            for job_id, fraction, message in messages:
-                bar.job_progress(job_id, fraction, message)
-            for ref in done:
-                job, ck = refs.pop(ref)
-                try:
-                    result = ray.get(ref)
-                except Exception as err:  # RayTaskError wraps the job's own exception
-                    finish(job, err=_error_text(err))
-                else:
-                    finish(job, result, ck=ck)
-                claims.done(job)
-            submit()
-        with contextlib.suppress(Exception):
-            queue.shutdown()
-        return pending
-    except BaseException:  # Ctrl-C, SIGTERM: the jobs in flight are pending again
+                result = execute(
+                    job.to_json(), ck, lambda f, m, j=job: bar.job_progress(j.job_id, f, m)
+                )
+            except Exception as err:  # recorded as failed; the sweep goes on
+                finish(job, err=error_text(err))
+            else:
+                finish(job, result, ck=ck)
+            claims.done(job)
+    except BaseException:  # Ctrl-C, SIGTERM: the job is pending again
         claims.release_all()
         raise
-    finally:
-        if started_here:
-            ray.shutdown()
+    return []
