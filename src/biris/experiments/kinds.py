@@ -15,7 +15,7 @@ The built-in kinds live beside their domain and are found by name (``KINDS``):
 - ``mujoco``: one ``ExperimentConfig`` (SAC/TD3 x replay x BIRIS) for a seed group
   (``biris.agents.kind``).
 - ``synthetic``: deterministic numbers with an optional sleep, no JAX: checks a backend
-  or a cluster (and the store's kill safety) in seconds (here).
+  or a cluster (and the store's kill safety) in seconds (this module).
 
 A kind's module is imported on first use of its name, so this package imports none of
 the domains; heavy modules (JAX, MuJoCo) are imported inside ``run`` so that a worker, or
