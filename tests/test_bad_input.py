@@ -144,7 +144,7 @@ def _old_store(s) -> str:
 
 INF_SWEEP = 'name = "b"\nkind = "synthetic"\n[grid]\nmean = [inf]\n'
 NAN_SWEEP = 'name = "b"\nkind = "synthetic"\n[fixed]\nmean = nan\n'
-TABLE1_SWEEP = 'name = "t"\nkind = "table1"\n[fixed]\nlr = 1e300\n'
+TABLE1_SWEEP = 'name = "t"\nkind = "minigrid"\n[fixed]\nlr = 1e300\n'
 MUJOCO_SWEEP = (
     'name = "m"\nkind = "mujoco"\n[fixed]\nenv = "InvertedPendulum-v5"\n'
     "buffer_size = 1_000_000_000_000\n"
@@ -2497,7 +2497,7 @@ def test_a_bad_save_policy_is_refused_before_the_trainer_is_made(scene, capsys, 
 
 
 def test_a_uri_checkpoint_root_is_probed_and_left_as_it_was(tmp_path):
-    from biris.agents.checkpoint import check_root, probe_root
+    from biris._locations import check_root, probe_root
 
     root = (tmp_path / "a" / "b").as_uri()
     probe_root(check_root(root))

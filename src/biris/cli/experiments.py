@@ -37,7 +37,7 @@ class SweepCommand:
     backend: Literal["local", "ray"] = "local"
     """local: this machine (a process pool of --workers); ray: one Ray task per job."""
     workers: int | None = None
-    """Parallel jobs (None: 1 for table1 jobs, which use every core already, else the
+    """Parallel jobs (None: 1 for minigrid jobs, which use every core already, else the
     number of cores). For ray without --address: the CPUs of the local Ray instance."""
     address: str | None = None
     """Ray: the address of an existing cluster (e.g. ray://head:10001 or auto)."""
@@ -137,7 +137,7 @@ class SweepCommand:
 
 def _run_settings(cmd: SweepCommand, sweep) -> dict:
     """--checkpoint-root, --cpus-per-job and --gpus-per-job, checked (ValueError)."""
-    from biris.agents.checkpoint import check_root
+    from biris._locations import check_root
     from biris.experiments.sweep import check_resource
 
     if cmd.backend != "ray" and (cmd.cpus_per_job is not None or cmd.gpus_per_job is not None):
