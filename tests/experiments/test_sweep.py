@@ -309,7 +309,7 @@ def test_an_override_sets_a_key_of_one_variant():
 
 
 def test_an_override_is_read_back_as_the_value_it_was_written_from():
-    from biris.experiments.sweep import format_override
+    from biris.experiments.overrides import format_override
 
     values = [0.1, 1e-05, float("inf"), -0.0, 3, True, "pre-tanh", 'a"b\\c\x7f\x01é', [1e-05, 2]]
     for value in [*values, ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0"), (64, 64)]:

@@ -20,13 +20,8 @@ from pathlib import Path
 
 from biris.cli._preflight import OutputPath, preflight
 from biris.errors import InputError
-from biris.experiments.sweep import (
-    Sweep,
-    did_you_mean,
-    format_override,
-    load_spec,
-    load_sweep,
-)
+from biris.experiments.overrides import format_override
+from biris.experiments.sweep import Sweep, did_you_mean, load_spec, load_sweep
 
 
 class CommandFailed(Exception):

@@ -22,7 +22,8 @@ from biris.cli._pipeline import (
 )
 from biris.cli._preflight import OutputPath
 from biris.errors import InputError
-from biris.experiments.sweep import JOB_BYTES, format_override
+from biris.experiments.overrides import format_override
+from biris.experiments.sweep import JOB_BYTES
 
 QUICK_TASKS = ("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")
 QUICK = {"tasks": QUICK_TASKS, "sizes": (30,), "seeds": 20}

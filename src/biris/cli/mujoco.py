@@ -30,7 +30,8 @@ from biris.cli._pipeline import (
     write_rows_csv,
 )
 from biris.cli._preflight import OutputPath, preflight
-from biris.experiments.sweep import expand, format_override
+from biris.experiments.overrides import format_override
+from biris.experiments.sweep import expand
 from biris.published import PAPER_TABLE2_TASKS
 
 if TYPE_CHECKING:

@@ -15,8 +15,9 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
     __name__,
     submod_attrs={
         "kinds": ["KINDS", "JobResult", "execute", "get_kind"],
+        "overrides": ["apply_overrides", "format_override"],
         "runner": ["BACKENDS", "SweepOutcome", "run_sweep"],
         "store": ["Store"],
-        "sweep": ["Job", "Sweep", "apply_overrides", "expand", "load_sweep"],
+        "sweep": ["Job", "Sweep", "expand", "load_sweep"],
     },
 )
