@@ -219,12 +219,12 @@ def test_progress_eta_follows_the_learning_phase(monkeypatch):
     shown is the one the trainer gives (the run's, as in the final figure)."""
     import io
 
-    from biris.agents import training
+    from biris import _progress
 
     clock = [0.0]
-    monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(_progress.time, "perf_counter", lambda: clock[0])
     out = io.StringIO()
-    progress = training._Progress(100_000, warmup=60_000, stream=out)
+    progress = _progress.RunProgress(100_000, warmup=60_000, stream=out)
     step = 0
     for rate in [1000] * 60 + [100] * 60:  # one call a second: warm-up, then learning
         clock[0] += 1.0
@@ -241,7 +241,7 @@ def test_progress_eta_follows_the_learning_phase(monkeypatch):
 def test_eta_and_steps_per_s_as_pure_functions():
     import math
 
-    from biris.agents.training import eta_s, phase, steps_per_s, window_rate
+    from biris._progress import eta_s, phase, steps_per_s, window_rate
 
     assert steps_per_s(600, 2.0) == 300.0 and steps_per_s(0, 0.0) == 0.0
     assert math.isnan(window_rate([])) and math.isnan(window_rate([(1.0, 5)]))
@@ -261,12 +261,12 @@ def test_progress_first_frame_shows_no_eta_from_the_setup(monkeypatch):
     not the steps left over one step's rate (hours)."""
     import io
 
-    from biris.agents import training
+    from biris import _progress
 
     clock = [0.0]
-    monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(_progress.time, "perf_counter", lambda: clock[0])
     out = io.StringIO()
-    progress = training._Progress(10_000, warmup=0, stream=out)
+    progress = _progress.RunProgress(10_000, warmup=0, stream=out)
     clock[0] += 30.0  # building the envs and compiling the first step
     progress(1, 1 / 30)
     assert progress.status(1, 1 / 30) == "0 steps/s | ETA ? | last eval -"
@@ -294,16 +294,16 @@ def test_progress_off_a_terminal_is_one_plain_line_per_evaluation(capsys):
 def test_progress_on_a_terminal_is_a_bar(monkeypatch):
     import io
 
-    from biris.agents import training
+    from biris import _progress
 
     class Terminal(io.StringIO):
         def isatty(self):
             return True
 
     clock = [0.0]
-    monkeypatch.setattr(training.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(_progress.time, "perf_counter", lambda: clock[0])
     out = Terminal()
-    progress = training._Progress(1000, stream=out)
+    progress = _progress.RunProgress(1000, stream=out)
     assert progress.tty
     for step in range(1, 501):
         clock[0] += 0.01

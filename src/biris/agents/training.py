@@ -21,15 +21,12 @@ resuming continues bit for bit.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import functools
 import math
 import os
-import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -37,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from biris._checks import check_int
+from biris._progress import RunProgress, steps_per_s
 from biris._provenance import git_revision
 from biris._rng_state import rng_state, set_rng_state
 from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
@@ -208,176 +206,6 @@ class _Scalars:
         self.writers = {}
 
 
-def _hms(seconds: float) -> str:
-    return "?" if not math.isfinite(seconds) else time.strftime("%H:%M:%S", time.gmtime(seconds))
-
-
-def steps_per_s(step: int, wall_s: float) -> float:
-    """The speed of a run: environment steps of each seed per second of training.
-
-    Warm-up, updates and evaluations are included. ``RunResult.steps_per_s``, the progress
-    display and TensorBoard's ``perf/steps_per_s`` all show this figure.
-
-    Args:
-      step: the steps of each seed so far.
-      wall_s: the seconds of training so far.
-
-    Returns:
-      ``step / wall_s``; 0 before any time has passed.
-    """
-    return step / wall_s if wall_s > 0 else 0.0
-
-
-def window_rate(samples: Sequence[tuple[float, int]]) -> float:
-    """Steps per second from the first to the last of ``samples``.
-
-    Args:
-      samples: ``(time, step)`` pairs, oldest first.
-
-    Returns:
-      The rate; NaN with fewer than two samples, or no time between them.
-    """
-    if len(samples) < 2 or samples[-1][0] <= samples[0][0]:
-        return math.nan
-    (t0, step0), (t1, step1) = samples[0], samples[-1]
-    return (step1 - step0) / (t1 - t0)
-
-
-def phase(step: int, warmup: int) -> str:
-    """The phase of a run at ``step``.
-
-    Args:
-      step: the steps of each seed so far.
-      warmup: the random warm-up's steps.
-
-    Returns:
-      ``"warm-up"`` (uniform random actions, no update) before step ``warmup``, then
-      ``"learning"`` (a gradient update each step, several times slower).
-    """
-    return "learning" if step >= warmup else "warm-up"
-
-
-def eta_s(total: int, step: int, warmup: int, samples: Sequence[tuple[float, int]]) -> float:
-    """Seconds left of a run at ``step``: the steps left over the rate of ``samples`` (the
-    last ones of the current phase). NaN (shown as ``?``) while that rate is not yet the
-    one to go by: in a warm-up that learning follows (the learning steps set the pace,
-    and none has been timed), and before two samples of the phase.
-
-    Args:
-      total: the run's last step.
-      step: the current step.
-      warmup: the first learning step.
-      samples: ``(time, step)`` pairs of the current phase, oldest first.
-
-    Returns:
-      The estimated seconds to ``total``; 0 at the end; NaN when not known yet.
-    """
-    if step >= total:
-        return 0.0
-    if phase(step, warmup) == "warm-up" and warmup < total:
-        return math.nan
-    rate = window_rate(samples)
-    return (total - step) / rate if rate > 0 else math.nan
-
-
-@dataclass
-class _Progress:
-    """The progress of a run on stderr (or ``stream``): steps, the run's steps/s (the
-    figure of ``steps_per_s``, which the caller gives), the ETA and the last evaluation.
-
-    The ETA (``eta_s``) goes by the rate of the last ``window_s`` seconds of the current
-    phase: the fast random warm-up and the compile of the first update do not enter it,
-    and it shows ``?`` until learning steps have been timed.
-
-    On a terminal a progress bar (rich), redrawn at most every ``every_s`` seconds; anywhere
-    else (a log file, a pipe) one plain line per evaluation, never a carriage return.
-    ``tty=None`` asks the stream."""
-
-    total: int
-    warmup: int = 0
-    stream: object = None
-    every_s: float = 1.0
-    window_s: float = 30.0
-    last: float = -math.inf
-    last_eval: str = "-"
-    history: collections.deque = field(default_factory=collections.deque)
-    tty: bool | None = None
-    _bar: object = None
-    _phase: str | None = None
-
-    def __post_init__(self):
-        if self.tty is None:
-            isatty = getattr(self.out, "isatty", None)
-            self.tty = bool(isatty()) if callable(isatty) else False
-
-    @property
-    def out(self):
-        return self.stream or sys.stderr
-
-    def _sample(self, step: int, now: float) -> None:
-        current = phase(step, self.warmup)
-        if current != self._phase:  # a new phase: its rate is timed from here
-            self.history.clear()
-            self._phase = current
-        self.last = now
-        self.history.append((now, step))
-        while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
-            self.history.popleft()
-
-    def status(self, step: int, rate: float) -> str:
-        eta = eta_s(self.total, step, self.warmup, self.history)
-        return f"{rate:.0f} steps/s | ETA {_hms(eta)} | last eval {self.last_eval}"
-
-    def line(self, step: int, rate: float) -> str:
-        return f"step {step}/{self.total} | {self.status(step, rate)}"
-
-    def __call__(self, step: int, rate: float, force: bool = False) -> None:
-        """At ``step``, the run's steps/s ``rate`` so far."""
-        now = time.perf_counter()
-        new_phase = phase(step, self.warmup) != self._phase
-        if not (force or new_phase) and now - self.last < self.every_s:
-            return
-        self._sample(step, now)
-        if self.tty:
-            self._draw(step, rate)
-
-    def evaluated(self, step: int, rate: float, value: str) -> None:
-        """Record the evaluation at ``step``; off a terminal, print its line."""
-        self.last_eval = value
-        self._sample(step, time.perf_counter())
-        if self.tty:
-            self._draw(step, rate)
-        else:
-            print(self.line(step, rate), file=self.out, flush=True)
-
-    def _draw(self, step: int, rate: float) -> None:
-        if self._bar is None:
-            from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-            console = Console(file=self.out, force_terminal=True)
-            self._bar = Progress(
-                TextColumn("step"),
-                MofNCompleteColumn(),
-                BarColumn(),
-                TextColumn("{task.fields[status]}"),
-                console=console,
-                auto_refresh=False,
-            )
-            self._task = self._bar.add_task("train", total=self.total, status="")
-            self._bar.start()
-        self._bar.update(self._task, completed=step, status=self.status(step, rate))
-        self._bar.refresh()
-
-    def close(self, step: int, rate: float) -> None:
-        """The final state; on a terminal, leave the bar drawn and release the display."""
-        if self.tty:
-            self._sample(step, time.perf_counter())
-            self._draw(step, rate)
-            self._bar.stop()
-            self._bar = None
-
-
 _clock = time.perf_counter  # the clock of wall_s; tests replace it
 
 
@@ -483,7 +311,7 @@ class Trainer:
         )
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
         self._run_start = None  # when the run() in progress began (for wall_s)
-        self.progress = _Progress(cfg.steps, warmup=cfg.warmup) if progress else None
+        self.progress = RunProgress(cfg.steps, warmup=cfg.warmup) if progress else None
         self.seeds = [cfg.seed + i for i in range(cfg.seeds)]
         programs = _programs(cfg.agent_key(), self.spec.obs_dim, self.spec.act_dim, fast_compile())
         self.agent, self._act, self._steps, self._greedy, self._q_of_greedy, init = programs

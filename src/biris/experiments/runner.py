@@ -31,6 +31,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from biris._progress import draw_line, hms, is_terminal
 from biris._provenance import git_revision
 from biris.agents.checkpoint import CheckpointDir, check_root
 from biris.agents.checkpoint import join as join_location
@@ -43,13 +44,6 @@ from biris.experiments.sweep import Job, Sweep, check_resource
 
 BACKENDS = ("local", "ray")
 """Where ``run_sweep`` runs jobs: ``"local"`` (a process pool) or ``"ray"`` (a Ray task each)."""
-
-
-def _fmt_s(s: float) -> str:
-    if not math.isfinite(s):
-        return "?"
-    s = int(s)
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
 @dataclass
@@ -110,7 +104,7 @@ class SweepProgress:
         if not self.enabled:
             return
         now = time.perf_counter()
-        tty = getattr(self.out, "isatty", lambda: False)()
+        tty = is_terminal(self.out)
         if not force and now - self._last < (self.every_s if tty else 30.0):
             return
         self._last = now
@@ -118,13 +112,10 @@ class SweepProgress:
             self.refresh()
         line = (
             f"[{self.name}] {self.done}/{self.total} jobs done, {self.failed} failed | "
-            f"elapsed {_fmt_s(now - self.start)} | ETA {_fmt_s(self.eta())}"
+            f"elapsed {hms(now - self.start)} | ETA {hms(self.eta())}"
             + (f" | {self.message}" if self.message else "")
         )
-        if tty:
-            print("\r\033[K" + line, end="\n" if newline else "", file=self.out, flush=True)
-        else:
-            print(line, file=self.out, flush=True)
+        draw_line(self.out, line, tty=tty, end=newline)
 
     def job_progress(self, job_id: str, fraction: float, message: str) -> None:
         """A running job reports its progress.
