@@ -49,12 +49,12 @@ from biris.agents.envs import (
     supports_snapshot,
 )
 from biris.agents.factory import make_agent
+from biris.agents.logging import TensorBoardScalars
 from biris.agents.networks import uniform_log_density
 from biris.agents.policy import DEFAULT_ENV, Policy, PolicyEnv, env_label, factory_path
 from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
 from biris.diagnostics import (
-    SCALARS,
     evenly_spaced,
     mean_q,
     reuse_error_ci,
@@ -148,64 +148,6 @@ def _check_array(name: str, x, shape, dtype) -> None:
         )
 
 
-class _Scalars:
-    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed. At each
-    evaluation (``write``): the reuse error, its CI and parts under the names of
-    ``biris.diagnostics.SCALARS`` (``reuse/error``, ``reuse/ci_low``, ...: those of the SB3
-    callback), the test return also as ``eval/return_mean`` and ``eval/return_std``, and
-    ``perf/steps_per_s``. Every ``log_every`` steps (``write_train``): ``train/*`` (the last
-    update's losses, the BIRIS penalty, ...) and ``train/episode_return`` (the mean return
-    of the training episodes finished since the last such point)."""
-
-    def __init__(self, root: str | os.PathLike):
-        try:
-            from tensorboardX import SummaryWriter
-        except ImportError:
-            raise InputError(
-                "TensorBoard scalars need tensorboardX: python -m pip install -e '.[tensorboard]'"
-            ) from None
-        self.root = Path(root)
-        self._writer = SummaryWriter
-        self.writers: dict[int, object] = {}
-        self.returns_seen: list[int] | None = None  # training episodes already written
-
-    def _w(self, s: int):
-        if s not in self.writers:
-            self.writers[s] = self._writer(str(self.root / f"seed_{s}"))
-        return self.writers[s]
-
-    def write(self, seeds, step: int, ev: dict, steps_per_s: float) -> None:
-        tags = {field: name for name, field in SCALARS.items() if field != "return_mean"}
-        for i, s in enumerate(seeds):
-            w = self._w(s)
-            for name, values in ev.items():
-                w.add_scalar(tags.get(name, f"eval/{name}"), float(np.asarray(values)[i]), step)
-            w.add_scalar("reuse/test_return", float(np.asarray(ev["return_mean"])[i]), step)
-            w.add_scalar("perf/steps_per_s", steps_per_s, step)
-
-    def write_train(self, seeds, step: int, metrics: dict, train_returns: Sequence[list]) -> None:
-        if self.returns_seen is None:
-            self.returns_seen = [0] * len(seeds)
-        metrics = jax.device_get(metrics)
-        for i, s in enumerate(seeds):
-            w = self._w(s)
-            for name, values in metrics.items():
-                v = np.asarray(values)
-                if v.ndim >= 1 and v.shape[0] == len(seeds):
-                    w.add_scalar(f"train/{name}", float(np.mean(v[i])), step)
-            new = train_returns[i][self.returns_seen[i] :]
-            if new:
-                w.add_scalar("train/episode_return", float(np.mean(new)), step)
-            self.returns_seen[i] = len(train_returns[i])
-
-    def close(self) -> None:
-        """Write every pending event (tensorboardX's ``flush`` does not wait for its queue)
-        and close the writers; a later ``write`` opens new event files in the same folders."""
-        for w in self.writers.values():
-            w.close()
-        self.writers = {}
-
-
 _clock = time.perf_counter  # the clock of wall_s; tests replace it
 
 
@@ -295,8 +237,7 @@ class Trainer:
             )
         self.cfg = cfg = cfg.validate()
         self.log_every = check_int("log_every", log_every, minimum=1)
-        self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
-        self._tb_metrics: dict = {}  # the latest value of each metric (TD3: actor steps too)
+        self.tensorboard = None if tensorboard_dir is None else TensorBoardScalars(tensorboard_dir)
         self.make_env = functools.partial(build_env, cfg.env, env_fn, tuple(wrappers))
         self.envs = [self.make_env() for _ in range(cfg.seeds)]
         self.env_fn, self.wrappers = env_fn, tuple(wrappers)
@@ -684,8 +625,8 @@ class Trainer:
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
         start = self._run_start = _clock()
-        if self.tensorboard is not None and self.tensorboard.returns_seen is None:
-            self.tensorboard.returns_seen = [len(r) for r in self.train_returns]  # resumed
+        if self.tensorboard is not None:
+            self.tensorboard.begin(self.train_returns)
         try:
             while self.step < stop:
                 self._one_step()
@@ -706,13 +647,11 @@ class Trainer:
         if self.step >= c.warmup:
             self._learn()
             if self.tensorboard is not None:
-                self._tb_metrics.update(self.last_metrics)
+                self.tensorboard.update(self.last_metrics)
         if self.tensorboard is not None and (
             self.step % self.log_every == 0 or self.step == c.steps
         ):
-            self.tensorboard.write_train(
-                self.seeds, self.step, self._tb_metrics, self.train_returns
-            )
+            self.tensorboard.write_train(self.seeds, self.step, self.train_returns)
         if self.step % c.eval_every == 0 or self.step == c.steps:
             ev = self.evaluate()
             self.eval_steps.append(self.step)
