@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from biris.agents import NonFiniteLossError, Trainer, all_combinations, make_config, train
-from biris.agents.training import CHECKPOINT_FILE
+from biris.agents.checkpoint import CHECKPOINT_FILE
 from biris.diagnostics import SCALARS, ReuseErrorSignWarning
 
 TINY = dict(

@@ -10,11 +10,16 @@ written under a temporary name beside it, then renamed over the old one, so that
 
 ``pack``/``unpack`` turn a nested state (dicts, lists, scalars, numpy arrays) into the
 header and the arrays, and back.
+
+What a ``Trainer``'s checkpoint holds is ``TRAINER_ENTRIES``: ``trainer_state`` gathers
+it, ``trainer_config`` checks it and reads its config, and ``load_trainer_state`` checks
+every entry against the trainer built from that config before it takes any.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -27,6 +32,9 @@ import numpy as np
 
 from biris._atomic import write_atomically
 from biris._checks import check_version
+from biris._rng_state import rng_state, set_rng_state
+from biris.agents.config import ExperimentConfig
+from biris.agents.result import EVAL_FIELDS
 from biris.errors import InputError
 
 CHECKPOINT_FILE = "checkpoint.npz"
@@ -472,3 +480,225 @@ def probe_root(root: str, name: str = "checkpoint root") -> None:
         if made is not None:
             with contextlib.suppress(OSError, pyarrow.ArrowException):
                 fs.delete_dir(made)
+
+
+# ---- what a Trainer's checkpoint holds ---------------------------------------------------
+# JAX and the envs (gymnasium) are imported where a trainer is packed or restored, so
+# that reading this module needs neither.
+
+TRAINER_ENTRIES = {
+    "config": dict,
+    "state": list,
+    "keys": np.ndarray,
+    "envs": list,
+    "buffers": list,
+    "warmup_rngs": list,
+    "pending": list | None,
+    "obs": np.ndarray,
+    "episode_return": np.ndarray,
+    "stopped": np.ndarray,
+    "step": int,
+    "updates": int,
+    "wall_s": int | float,
+    "train_returns": list,
+    "eval_steps": list,
+    "curves": dict,
+    "diverged": list,
+}
+"""What a trainer's checkpoint holds (``trainer_state``), each entry's type."""
+
+
+def config_to_json(cfg: ExperimentConfig) -> dict:
+    """A config as the JSON of a checkpoint (``ExperimentConfig.from_dict`` reads it back).
+
+    Args:
+      cfg: the config.
+
+    Returns:
+      Its fields, ``hidden`` as a list.
+    """
+    return {**dataclasses.asdict(cfg), "hidden": list(cfg.hidden)}
+
+
+def trainer_state(trainer, wall_s: float) -> dict:
+    """A ``Trainer``'s checkpoint: its config, parameters, optimiser states, buffers, every
+    RNG, the envs' exact MuJoCo state, the curves, the divergences and ``wall_s``.
+
+    Args:
+      trainer: the ``biris.agents.training.Trainer``.
+      wall_s: the seconds of training so far.
+
+    Returns:
+      The entries of ``TRAINER_ENTRIES``, for ``CheckpointDir.save``.
+    """
+    import jax
+
+    from biris.agents.envs import snapshot, supports_snapshot
+
+    t = trainer
+    curves = {k: (np.stack(v) if v else np.zeros((0, t.cfg.seeds))) for k, v in t.curves.items()}
+    return {
+        "config": config_to_json(t.cfg),
+        "state": [np.asarray(x) for x in jax.tree.leaves(jax.device_get(t.state))],
+        "keys": np.asarray(jax.random.key_data(t.keys)),
+        # a task without a snapshot restarts its episode on resume (None here)
+        "envs": [snapshot(env) if supports_snapshot(env) else None for env in t.envs],
+        "buffers": [buf.state_dict() for buf in t.buffers],
+        "warmup_rngs": [rng_state(rng) for rng in t.warmup_rngs],
+        "pending": None if t.pending is None else [np.asarray(x) for x in t.pending],
+        "obs": np.asarray(t.obs),
+        "episode_return": np.asarray(t.episode_return, np.float64),
+        "stopped": np.asarray(t.stopped, np.bool_),
+        "step": t.step,
+        "updates": t.updates,
+        "wall_s": wall_s,
+        "train_returns": t.train_returns,
+        "eval_steps": [int(s) for s in t.eval_steps],
+        "curves": curves,
+        "diverged": t.diverged,
+    }
+
+
+def trainer_config(ck, where) -> ExperimentConfig:
+    """The config of a trainer's checkpoint, once its entries are checked: every one of
+    ``TRAINER_ENTRIES`` there, of its type, and no other; the per-seed ones one per seed.
+
+    Args:
+      ck: the checkpoint's state (``CheckpointDir.load``).
+      where: names the checkpoint in errors.
+
+    Returns:
+      The config.
+
+    Raises:
+      InputError: if the checkpoint is damaged.
+    """
+    if not isinstance(ck, dict):
+        raise InputError(f"{where} is a damaged checkpoint: its state is not a table")
+    missing = [k for k in TRAINER_ENTRIES if k not in ck]
+    if missing:
+        raise InputError(f"{where} is a damaged checkpoint: it lacks {', '.join(missing)}")
+    unknown = sorted(set(ck) - set(TRAINER_ENTRIES))
+    if unknown:
+        raise InputError(f"{where} is a damaged checkpoint: unknown entries {', '.join(unknown)}")
+    for key, kind in TRAINER_ENTRIES.items():
+        if not isinstance(ck[key], kind) or isinstance(ck[key], bool):  # no entry is a bool
+            raise InputError(
+                f"{where} is a damaged checkpoint: {key} is a {type(ck[key]).__name__}"
+            )
+    cfg = ExperimentConfig.from_dict(ck["config"], f"{where}: its config")
+    for name in ("keys", "obs", "episode_return", "stopped", "envs", "buffers"):
+        x = ck[name]
+        held = len(x) if isinstance(x, list) else (x.shape[:1] or (0,))[0]
+        if held != cfg.seeds:  # before the trainer of cfg.seeds seeds is built
+            raise InputError(
+                f"{where}: its config trains {cfg.seeds} seed(s), and its {name} holds "
+                f"{held}; it must hold one per seed"
+            )
+    return cfg
+
+
+def load_trainer_state(trainer, ck: dict, where) -> None:
+    """Put a checkpoint's state into a ``Trainer`` built from its config
+    (``trainer_config``): every entry is checked against the trainer's before any is taken.
+
+    Args:
+      trainer: the ``biris.agents.training.Trainer``, changed in place.
+      ck: the checkpoint's state.
+      where: names the checkpoint in errors.
+
+    Raises:
+      InputError: if an entry is damaged or does not fit the trainer.
+    """
+    try:
+        _load_trainer_state(trainer, ck)
+    except (KeyError, TypeError, IndexError) as err:
+        raise InputError(f"{where} is a damaged checkpoint ({type(err).__name__}: {err})") from None
+    except ValueError as err:
+        raise InputError(f"{where}: {err}") from None
+
+
+def _check_array(name: str, x, shape, dtype) -> None:
+    if not isinstance(x, np.ndarray) or x.shape != tuple(shape) or x.dtype != np.dtype(dtype):
+        got = f"{x.dtype}{list(x.shape)}" if isinstance(x, np.ndarray) else type(x).__name__
+        raise InputError(
+            f"{name} must be a {np.dtype(dtype)} array of shape {list(shape)}, got {got}"
+        )
+
+
+def _checked_entries(t, ck: dict) -> dict:
+    """The entries of ``ck`` that are not taken as they are, once each fits trainer ``t``."""
+    import jax
+
+    n = t.cfg.seeds
+    leaves, treedef = jax.tree.flatten(t.state)
+    saved = ck["state"]
+    if len(saved) != len(leaves):
+        raise InputError(f"its network state has {len(saved)} arrays, this config's {len(leaves)}")
+    for i, (x, ref) in enumerate(zip(saved, leaves)):
+        _check_array(f"network state array {i}", x, ref.shape, ref.dtype)
+    keys = jax.random.key_data(t.keys)
+    _check_array("keys", ck["keys"], keys.shape, keys.dtype)
+    _check_array("obs", ck["obs"], t.obs.shape, t.obs.dtype)
+    _check_array("episode_return", ck["episode_return"], (n,), np.float64)
+    _check_array("stopped", ck["stopped"], (n,), np.bool_)
+    for name in ("envs", "buffers", "warmup_rngs", "train_returns"):
+        if not isinstance(ck[name], list) or len(ck[name]) != n:
+            raise InputError(f"{name} must be a list of one per seed ({n})")
+    eval_steps = ck["eval_steps"]
+    if not (isinstance(eval_steps, list) and all(type(s) is int for s in eval_steps)):
+        raise InputError("eval_steps must be a list of steps")
+    curves = {}
+    for name in EVAL_FIELDS:
+        c = ck["curves"][name]
+        if not (isinstance(c, np.ndarray) and c.shape == (len(eval_steps), n)):
+            raise InputError(f"curve {name} must be an array of shape {(len(eval_steps), n)}")
+        curves[name] = list(c)
+    pending = ck["pending"]
+    if pending is not None:
+        _check_array("pending action", pending[0], (n, t.spec.act_dim), np.float32)
+        _check_array("pending log-density", pending[1], (n,), np.float32)
+        pending = (pending[0], pending[1])
+    for name in ("step", "updates"):
+        if type(ck[name]) is not int or ck[name] < 0:
+            raise InputError(f"{name} must be an integer >= 0")
+    if not (isinstance(ck["diverged"], list) and all(isinstance(d, dict) for d in ck["diverged"])):
+        raise InputError("diverged must be a list of records")
+    wall_s = ck["wall_s"]
+    if not (isinstance(wall_s, int | float) and math.isfinite(wall_s) and wall_s >= 0):
+        raise InputError(f"wall_s must be a time >= 0, got {wall_s!r}")
+    return {"treedef": treedef, "eval_steps": eval_steps, "curves": curves, "pending": pending}
+
+
+def _load_trainer_state(t, ck: dict) -> None:
+    import jax
+    import jax.numpy as jnp
+
+    from biris.agents.envs import restore, supports_snapshot
+
+    checked = _checked_entries(t, ck)
+    # every check passed: take the state
+    t.state = jax.tree.unflatten(checked["treedef"], [jnp.asarray(x) for x in ck["state"]])
+    t.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
+    restarted = []
+    for i, (env, snap) in enumerate(zip(t.envs, ck["envs"])):
+        if snap is None:  # no simulator state: this seed's episode starts afresh
+            seed = int(np.random.SeedSequence([t.seeds[i], 3, ck["step"]]).generate_state(1)[0])
+            restarted.append((i, env.reset(seed=seed)[0]))
+        elif not supports_snapshot(env):
+            raise InputError("it holds a MuJoCo state, and this task has none")
+        else:
+            restore(env, snap)
+    for buf, state in zip(t.buffers, ck["buffers"]):
+        buf.load_state_dict(state)
+    for i, (rng, state) in enumerate(zip(t.warmup_rngs, ck["warmup_rngs"])):
+        set_rng_state(rng, state, f"warm-up generator {i}")
+    t.obs = ck["obs"]
+    t.episode_return = ck["episode_return"]
+    for i, obs in restarted:
+        t.obs[i], t.episode_return[i] = obs, 0.0
+    t.stopped = ck["stopped"]
+    t.step, t.updates, t.wall_s = ck["step"], ck["updates"], float(ck["wall_s"])
+    t.train_returns = [[float(r) for r in rs] for rs in ck["train_returns"]]
+    t.eval_steps, t.curves, t.pending = checked["eval_steps"], checked["curves"], checked["pending"]
+    t.diverged = list(ck["diverged"])

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import os
 import time
 from collections.abc import Sequence
@@ -36,18 +35,16 @@ import numpy as np
 from biris._checks import check_int
 from biris._progress import RunProgress, steps_per_s
 from biris._provenance import git_revision
-from biris._rng_state import rng_state, set_rng_state
-from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
+from biris.agents.checkpoint import (
+    CheckpointDir,
+    is_uri,
+    load_trainer_state,
+    trainer_config,
+    trainer_state,
+)
 from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig, check_config
-from biris.agents.envs import (
-    TaskSpec,
-    build_env,
-    env_spec,
-    restore,
-    snapshot,
-    supports_snapshot,
-)
+from biris.agents.envs import TaskSpec, build_env, env_spec
 from biris.agents.factory import make_agent
 from biris.agents.logging import TensorBoardScalars
 from biris.agents.networks import uniform_log_density
@@ -95,57 +92,6 @@ class NonFiniteLossError(FloatingPointError):
             "update": self.update,
             "last_eval": eval_steps[-1] if len(eval_steps) else None,
         }
-
-
-def _config_to_json(cfg: ExperimentConfig) -> dict:
-    return {**dataclasses.asdict(cfg), "hidden": list(cfg.hidden)}
-
-
-_CHECKPOINT_KEYS = {
-    "config": dict,
-    "state": list,
-    "keys": np.ndarray,
-    "envs": list,
-    "buffers": list,
-    "warmup_rngs": list,
-    "pending": list | None,
-    "obs": np.ndarray,
-    "episode_return": np.ndarray,
-    "stopped": np.ndarray,
-    "step": int,
-    "updates": int,
-    "wall_s": int | float,
-    "train_returns": list,
-    "eval_steps": list,
-    "curves": dict,
-    "diverged": list,
-}
-"""What a checkpoint holds (``save_checkpoint``), each entry's type."""
-
-
-def _check_checkpoint(ck, where) -> None:
-    """Every entry of ``_CHECKPOINT_KEYS`` there, of its type, and no other."""
-    if not isinstance(ck, dict):
-        raise InputError(f"{where} is a damaged checkpoint: its state is not a table")
-    missing = [k for k in _CHECKPOINT_KEYS if k not in ck]
-    if missing:
-        raise InputError(f"{where} is a damaged checkpoint: it lacks {', '.join(missing)}")
-    unknown = sorted(set(ck) - set(_CHECKPOINT_KEYS))
-    if unknown:
-        raise InputError(f"{where} is a damaged checkpoint: unknown entries {', '.join(unknown)}")
-    for key, kind in _CHECKPOINT_KEYS.items():
-        if not isinstance(ck[key], kind) or isinstance(ck[key], bool):  # no entry is a bool
-            raise InputError(
-                f"{where} is a damaged checkpoint: {key} is a {type(ck[key]).__name__}"
-            )
-
-
-def _check_array(name: str, x, shape, dtype) -> None:
-    if not isinstance(x, np.ndarray) or x.shape != tuple(shape) or x.dtype != np.dtype(dtype):
-        got = f"{x.dtype}{list(x.shape)}" if isinstance(x, np.ndarray) else type(x).__name__
-        raise InputError(
-            f"{name} must be a {np.dtype(dtype)} array of shape {list(shape)}, got {got}"
-        )
 
 
 _clock = time.perf_counter  # the clock of wall_s; tests replace it
@@ -328,16 +274,7 @@ class Trainer:
         """
         where = CheckpointDir(checkpoint_dir)
         ck = where.load()
-        _check_checkpoint(ck, where)
-        cfg = ExperimentConfig.from_dict(ck["config"], f"{where}: its config")
-        for name in ("keys", "obs", "episode_return", "stopped", "envs", "buffers"):
-            x = ck[name]
-            held = len(x) if isinstance(x, list) else (x.shape[:1] or (0,))[0]
-            if held != cfg.seeds:  # before the trainer of cfg.seeds seeds is built
-                raise InputError(
-                    f"{where}: its config trains {cfg.seeds} seed(s), and its {name} holds "
-                    f"{held}; it must hold one per seed"
-                )
+        cfg = trainer_config(ck, where)
         self = cls(
             cfg,
             env_fn=env_fn,
@@ -346,85 +283,8 @@ class Trainer:
             progress=progress,
             tensorboard_dir=tensorboard_dir,
         )
-        try:
-            self._load_state(ck)
-        except (KeyError, TypeError, IndexError) as err:
-            raise InputError(
-                f"{where} is a damaged checkpoint ({type(err).__name__}: {err})"
-            ) from None
-        except ValueError as err:
-            raise InputError(f"{where}: {err}") from None
+        load_trainer_state(self, ck, where)
         return self
-
-    def _load_state(self, ck: dict) -> None:
-        n = self.cfg.seeds
-        leaves, treedef = jax.tree.flatten(self.state)
-        saved = ck["state"]
-        if len(saved) != len(leaves):
-            raise InputError(
-                f"its network state has {len(saved)} arrays, this config's {len(leaves)}"
-            )
-        for i, (x, ref) in enumerate(zip(saved, leaves)):
-            _check_array(f"network state array {i}", x, ref.shape, ref.dtype)
-        keys = jax.random.key_data(self.keys)
-        _check_array("keys", ck["keys"], keys.shape, keys.dtype)
-        _check_array("obs", ck["obs"], self.obs.shape, self.obs.dtype)
-        _check_array("episode_return", ck["episode_return"], (n,), np.float64)
-        _check_array("stopped", ck["stopped"], (n,), np.bool_)
-        for name in ("envs", "buffers", "warmup_rngs", "train_returns"):
-            if not isinstance(ck[name], list) or len(ck[name]) != n:
-                raise InputError(f"{name} must be a list of one per seed ({n})")
-        eval_steps = ck["eval_steps"]
-        if not (isinstance(eval_steps, list) and all(type(t) is int for t in eval_steps)):
-            raise InputError("eval_steps must be a list of steps")
-        curves = {}
-        for name in EVAL_FIELDS:
-            c = ck["curves"][name]
-            if not (isinstance(c, np.ndarray) and c.shape == (len(eval_steps), n)):
-                raise InputError(f"curve {name} must be an array of shape {(len(eval_steps), n)}")
-            curves[name] = list(c)
-        pending = ck["pending"]
-        if pending is not None:
-            _check_array("pending action", pending[0], (n, self.spec.act_dim), np.float32)
-            _check_array("pending log-density", pending[1], (n,), np.float32)
-            pending = (pending[0], pending[1])
-        for name in ("step", "updates"):
-            if type(ck[name]) is not int or ck[name] < 0:
-                raise InputError(f"{name} must be an integer >= 0")
-        if not (
-            isinstance(ck["diverged"], list) and all(isinstance(d, dict) for d in ck["diverged"])
-        ):
-            raise InputError("diverged must be a list of records")
-        wall_s = ck["wall_s"]
-        if not (isinstance(wall_s, int | float) and math.isfinite(wall_s) and wall_s >= 0):
-            raise InputError(f"wall_s must be a time >= 0, got {wall_s!r}")
-        # every check passed: take the state
-        self.state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in saved])
-        self.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
-        restarted = []
-        for i, (env, snap) in enumerate(zip(self.envs, ck["envs"])):
-            if snap is None:  # no simulator state: this seed's episode starts afresh
-                seed = int(
-                    np.random.SeedSequence([self.seeds[i], 3, ck["step"]]).generate_state(1)[0]
-                )
-                restarted.append((i, env.reset(seed=seed)[0]))
-            elif not supports_snapshot(env):
-                raise InputError("it holds a MuJoCo state, and this task has none")
-            else:
-                restore(env, snap)
-        for buf, state in zip(self.buffers, ck["buffers"]):
-            buf.load_state_dict(state)
-        for i, (rng, state) in enumerate(zip(self.warmup_rngs, ck["warmup_rngs"])):
-            set_rng_state(rng, state, f"warm-up generator {i}")
-        self.obs = ck["obs"]
-        self.episode_return = ck["episode_return"]
-        for i, obs in restarted:
-            self.obs[i], self.episode_return[i] = obs, 0.0
-        self.stopped = ck["stopped"]
-        self.step, self.updates, self.wall_s = ck["step"], ck["updates"], float(wall_s)
-        self.train_returns = [[float(r) for r in rs] for rs in ck["train_returns"]]
-        self.eval_steps, self.curves, self.pending = eval_steps, curves, pending
-        self.diverged = list(ck["diverged"])
 
     def save_checkpoint(self) -> Path | str:
         """Write the checkpoint (atomically: a reader sees this one or the one before).
@@ -437,29 +297,7 @@ class Trainer:
         wall_s = self.wall_s
         if self._run_start is not None:  # inside run(): the time of this run so far too
             wall_s += _clock() - self._run_start
-        curves = {
-            k: (np.stack(v) if v else np.zeros((0, self.cfg.seeds))) for k, v in self.curves.items()
-        }
-        ck = {
-            "config": _config_to_json(self.cfg),
-            "state": [np.asarray(x) for x in jax.tree.leaves(jax.device_get(self.state))],
-            "keys": np.asarray(jax.random.key_data(self.keys)),
-            # a task without a snapshot restarts its episode on resume (None here)
-            "envs": [snapshot(env) if supports_snapshot(env) else None for env in self.envs],
-            "buffers": [buf.state_dict() for buf in self.buffers],
-            "warmup_rngs": [rng_state(rng) for rng in self.warmup_rngs],
-            "pending": None if self.pending is None else [np.asarray(x) for x in self.pending],
-            "obs": np.asarray(self.obs),
-            "episode_return": np.asarray(self.episode_return, np.float64),
-            "stopped": np.asarray(self.stopped, np.bool_),
-            "step": self.step,
-            "updates": self.updates,
-            "wall_s": wall_s,
-            "train_returns": self.train_returns,
-            "eval_steps": [int(t) for t in self.eval_steps],
-            "curves": curves,
-            "diverged": self.diverged,
-        }
+        ck = trainer_state(self, wall_s)
         self._checkpoints.save(ck)
         return self._checkpoints.file
 
