@@ -1,4 +1,5 @@
-"""What SAC and TD3 share: the batch a learner sees and the agent interface."""
+"""What SAC and TD3 share: the batch a learner sees, the agent interface and the
+gradient step of one loss."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
+import optax
 
 
 class Batch(NamedTuple):
@@ -70,3 +72,29 @@ def jit(fn, **kwargs):
     if fast_compile():
         kwargs["compiler_options"] = {"xla_backend_optimization_level": 0}
     return jax.jit(fn, **kwargs)
+
+
+def gradient_update_fn(loss_fn, optimizer: optax.GradientTransformation, *, has_aux=False):
+    """One gradient step of ``loss_fn`` on its first argument, as Brax's.
+
+    The returned ``update(params, *args, optimizer_state)`` computes the loss and its
+    gradient at ``params``, turns the gradient into updates with ``optimizer`` and applies
+    them.
+
+    Args:
+      loss_fn: ``loss_fn(params, *args) -> loss`` (``(loss, aux)`` with ``has_aux``).
+      optimizer: the optax optimiser of ``params``.
+      has_aux: whether ``loss_fn`` returns ``(loss, aux)``.
+
+    Returns:
+      ``update(params, *args, optimizer_state) -> (value, params, optimizer_state)``,
+      ``value`` what ``loss_fn`` returned at the old ``params``.
+    """
+    loss_and_grad = jax.value_and_grad(loss_fn, has_aux=has_aux)
+
+    def update(params, *args, optimizer_state):
+        value, grads = loss_and_grad(params, *args)
+        updates, optimizer_state = optimizer.update(grads, optimizer_state)
+        return value, optax.apply_updates(params, updates), optimizer_state
+
+    return update

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from biris.agents.common import Agent, Batch
+from biris.agents.common import Agent, Batch, gradient_update_fn
 from biris.agents.config import NO_BIRIS, BirisSettings, ExperimentConfig
 from biris.agents.networks import (
     Critic,
@@ -158,6 +158,9 @@ def make_sac(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
     actor_tx = optax.adam(cfg.actor_lr)
     critic_tx = optax.adam(cfg.critic_lr)
     alpha_tx = optax.adam(cfg.alpha_lr)
+    update_critic = gradient_update_fn(critic_loss, critic_tx, has_aux=True)
+    update_actor = gradient_update_fn(actor_loss, actor_tx, has_aux=True)
+    update_alpha = gradient_update_fn(alpha_loss, alpha_tx)
 
     def init(key) -> SACState:
         k_actor, k_critic = jax.random.split(key)
@@ -177,23 +180,23 @@ def make_sac(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
 
     def update(state: SACState, batch: Batch, key, actor_step: bool = True):
         k_critic, k_actor = jax.random.split(key)
-        grads, m_critic = jax.grad(critic_loss, has_aux=True)(
-            state.critic, state.target_critic, state.actor, state.log_alpha, batch, k_critic
+        (_, m_critic), critic, critic_opt = update_critic(
+            state.critic,
+            state.target_critic,
+            state.actor,
+            state.log_alpha,
+            batch,
+            k_critic,
+            optimizer_state=state.critic_opt,
         )
-        updates, critic_opt = critic_tx.update(grads, state.critic_opt)
-        critic = optax.apply_updates(state.critic, updates)
-
-        grads, m_actor = jax.grad(actor_loss, has_aux=True)(
-            state.actor, critic, state.log_alpha, batch, k_actor
+        (_, m_actor), actor, actor_opt = update_actor(
+            state.actor, critic, state.log_alpha, batch, k_actor, optimizer_state=state.actor_opt
         )
-        updates, actor_opt = actor_tx.update(grads, state.actor_opt)
-        actor = optax.apply_updates(state.actor, updates)
-
         log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
         if cfg.auto_entropy:
-            g = jax.grad(alpha_loss)(log_alpha, m_actor["logp"])
-            updates, alpha_opt = alpha_tx.update(g, alpha_opt)
-            log_alpha = optax.apply_updates(log_alpha, updates)
+            _, log_alpha, alpha_opt = update_alpha(
+                log_alpha, m_actor["logp"], optimizer_state=alpha_opt
+            )
 
         state = state.replace(
             actor=actor,

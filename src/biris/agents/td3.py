@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from biris.agents.common import Agent, Batch
+from biris.agents.common import Agent, Batch, gradient_update_fn
 from biris.agents.config import NO_BIRIS, BirisSettings, ExperimentConfig
 from biris.agents.networks import (
     Critic,
@@ -126,6 +126,8 @@ def make_td3(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
     )
     actor_tx = optax.adam(cfg.actor_lr)
     critic_tx = optax.adam(cfg.critic_lr)
+    update_critic = gradient_update_fn(critic_loss, critic_tx, has_aux=True)
+    update_actor = gradient_update_fn(actor_loss, actor_tx, has_aux=True)
 
     def init(key) -> TD3State:
         k_actor, k_critic = jax.random.split(key)
@@ -142,17 +144,20 @@ def make_td3(cfg: ExperimentConfig, obs_dim: int, act_dim: int) -> Agent:
         )
 
     def update(state: TD3State, batch: Batch, key, actor_step: bool = True):
-        grads, metrics = jax.grad(critic_loss, has_aux=True)(
-            state.critic, state.target_critic, state.target_actor, batch, key
+        (_, metrics), critic, critic_opt = update_critic(
+            state.critic,
+            state.target_critic,
+            state.target_actor,
+            batch,
+            key,
+            optimizer_state=state.critic_opt,
         )
-        updates, critic_opt = critic_tx.update(grads, state.critic_opt)
-        critic = optax.apply_updates(state.critic, updates)
         state = state.replace(critic=critic, critic_opt=critic_opt)
         if not actor_step:
             return state, metrics
-        grads, m_actor = jax.grad(actor_loss, has_aux=True)(state.actor, critic, batch)
-        updates, actor_opt = actor_tx.update(grads, state.actor_opt)
-        actor = optax.apply_updates(state.actor, updates)
+        (_, m_actor), actor, actor_opt = update_actor(
+            state.actor, critic, batch, optimizer_state=state.actor_opt
+        )
         state = state.replace(
             actor=actor,
             actor_opt=actor_opt,
