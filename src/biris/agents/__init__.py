@@ -39,6 +39,7 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
         "result": ["EVAL_FIELDS", "RunResult", "SeedResult", "diverged_records", "diverged_text"],
         "saved_policy": ["load_policy", "save_policy"],
         "factory": ["make_agent"],
-        "training": ["NonFiniteLossError", "Trainer", "train"],
+        "divergence": ["NonFiniteLossError"],
+        "training": ["Trainer", "train"],
     },
 )

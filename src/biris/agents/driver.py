@@ -18,8 +18,9 @@ import numpy as np
 
 from biris.agents.checkpoint import CheckpointDir
 from biris.agents.config import ExperimentConfig, check_config
+from biris.agents.divergence import NonFiniteLossError
 from biris.agents.result import RunResult
-from biris.agents.training import NonFiniteLossError, Trainer
+from biris.agents.training import Trainer
 from biris.errors import InputError
 
 Progress = Callable[[float, str], None]  # (fraction done, message)

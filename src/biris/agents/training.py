@@ -44,6 +44,7 @@ from biris.agents.checkpoint import (
 )
 from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig, check_config
+from biris.agents.divergence import stop_non_finite
 from biris.agents.envs import TaskSpec, build_env, env_spec
 from biris.agents.factory import make_agent
 from biris.agents.logging import TensorBoardScalars
@@ -60,39 +61,6 @@ from biris.diagnostics import (
     warn_if_signs_differ,
 )
 from biris.errors import InputError
-
-
-class NonFiniteLossError(FloatingPointError):
-    """A loss became NaN or infinite; the message names the seed and the step, and so do
-    the attributes ``seed``, ``loss`` (its name), ``value``, ``step`` and ``update``. A
-    trainer of several seeds stops that seed there and trains the others on; it raises
-    this once no seed is left, with the evaluations done before in ``Trainer.result()``."""
-
-    def __init__(self, message: str, *, seed=None, loss=None, value=None, step=None, update=None):
-        super().__init__(message)
-        self.seed, self.loss, self.value, self.step, self.update = seed, loss, value, step, update
-
-    def record(self, eval_steps: Sequence[int]) -> dict:
-        """What a seed that stopped here records.
-
-        An entry of ``RunResult.diverged`` and of a sweep job's ``info["diverged"]``.
-
-        Args:
-          eval_steps: the steps of the evaluations it made before.
-
-        Returns:
-          ``{"seed", "seeds", "loss", "value", "step", "update", "last_eval"}``.
-        """
-        return {
-            "seed": self.seed,
-            "seeds": [self.seed],
-            "loss": self.loss,
-            "value": str(self.value),
-            "step": self.step,
-            "update": self.update,
-            "last_eval": eval_steps[-1] if len(eval_steps) else None,
-        }
-
 
 _clock = time.perf_counter  # the clock of wall_s; tests replace it
 
@@ -350,33 +318,22 @@ class Trainer:
         self.pending = (action, logp)
         self.last_metrics = metrics  # device arrays, (n_seeds, ...) each
         self.updates += 1
-        losses = [name for name in ("critic_loss", "actor_loss") if name in metrics]
-        for name, values in zip(losses, jax.device_get([metrics[n] for n in losses])):
-            for i in np.flatnonzero(~np.isfinite(values) & ~self.stopped):
-                self._non_finite(name, i, values[i])
+        names = [name for name in ("critic_loss", "actor_loss") if name in metrics]
+        stop_non_finite(
+            dict(zip(names, jax.device_get([metrics[n] for n in names]))),
+            self.stopped,
+            self.diverged,
+            seeds=self.seeds,
+            step=self.step,
+            updates=self.updates,
+            eval_steps=self.eval_steps,
+            checkpoint=self._checkpoints,
+        )
         if c.replay == "per":
             td = np.asarray(metrics["td_error"])
             for i, (buf, (_, idx, _), td_i) in enumerate(zip(self.buffers, samples, td)):
                 if not self.stopped[i]:
                     buf.update_priorities(idx, td_i)
-
-    def _non_finite(self, name, i, value):
-        """Stop seed ``i`` (its entry in ``diverged``); raise once every seed has stopped."""
-        ck = self._checkpoints
-        where = f"last good checkpoint: {ck}" if ck is not None and ck.exists() else "no checkpoint"
-        err = NonFiniteLossError(
-            f"seed {self.seeds[i]}: {name} became {value} at step {self.step} "
-            f"(update {self.updates}); {where}",
-            seed=int(self.seeds[i]),
-            loss=name,
-            value=float(value),
-            step=int(self.step),
-            update=int(self.updates),
-        )
-        self.stopped[i] = True
-        self.diverged.append(err.record(self.eval_steps))
-        if self.stopped.all():
-            raise err
 
     def evaluate(self) -> dict[str, np.ndarray]:
         """Deterministic test episodes and the reuse error (Sec. 4.3), one value per seed.
