@@ -342,14 +342,14 @@ def test_a_seed_warns_once_when_its_two_reuse_errors_disagree_in_sign():
 
     trainer = Trainer(make_config("sac", "uniform", 0.0, seeds=2, **TINY))
     with pytest.warns(ReuseErrorSignWarning, match=r"seed 1, step 0: reuse error -3 .* 2 over"):
-        trainer._warn_on_sign(
-            {"reuse_error": np.array([1.0, -3.0]), "reuse_error_init": [2.0, 2.0]}
+        trainer.evaluator.warn_on_sign(
+            {"reuse_error": np.array([1.0, -3.0]), "reuse_error_init": [2.0, 2.0]}, trainer.step
         )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        trainer._warn_on_sign(
-            {"reuse_error": np.array([1.0, -3.0]), "reuse_error_init": [2.0, 2.0]}
+        trainer.evaluator.warn_on_sign(
+            {"reuse_error": np.array([1.0, -3.0]), "reuse_error_init": [2.0, 2.0]}, trainer.step
         )
-        trainer._warn_on_sign(
-            {"reuse_error": np.array([np.nan, 1.0]), "reuse_error_init": [2.0, 2.0]}
+        trainer.evaluator.warn_on_sign(
+            {"reuse_error": np.array([np.nan, 1.0]), "reuse_error_init": [2.0, 2.0]}, trainer.step
         )

@@ -46,20 +46,14 @@ from biris.agents.common import Batch, fast_compile, jit
 from biris.agents.config import ExperimentConfig, check_config
 from biris.agents.divergence import stop_non_finite
 from biris.agents.envs import TaskSpec, build_env, env_spec
+from biris.agents.evaluation import Evaluator
 from biris.agents.factory import make_agent
 from biris.agents.logging import TensorBoardScalars
 from biris.agents.networks import uniform_log_density
 from biris.agents.policy import DEFAULT_ENV, Policy, PolicyEnv, env_label, factory_path
 from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
-from biris.diagnostics import (
-    evenly_spaced,
-    mean_q,
-    reuse_error_ci,
-    reuse_error_parts,
-    rollout,
-    warn_if_signs_differ,
-)
+from biris.diagnostics import mean_q
 from biris.errors import InputError
 
 _clock = time.perf_counter  # the clock of wall_s; tests replace it
@@ -169,7 +163,17 @@ class Trainer:
         self.progress = RunProgress(cfg.steps, warmup=cfg.warmup) if progress else None
         self.seeds = [cfg.seed + i for i in range(cfg.seeds)]
         programs = _programs(cfg.agent_key(), self.spec.obs_dim, self.spec.act_dim, fast_compile())
-        self.agent, self._act, self._steps, self._greedy, self._q_of_greedy, init = programs
+        self.agent, self._act, self._steps, self._greedy, q_of_greedy, init = programs
+        self.evaluator = Evaluator(
+            cfg,
+            self.seeds,
+            self.agent,
+            self.make_env,
+            self.spec.to_env,
+            self._greedy,
+            q_of_greedy,
+            ci=self.tensorboard is not None,  # the CI of reuse_error: its reuse/ci_* scalars
+        )
 
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, self.seeds)])
         self.obs = self.obs.astype(np.float32)
@@ -339,70 +343,11 @@ class Trainer:
         """Deterministic test episodes and the reuse error (Sec. 4.3), one value per seed.
 
         Returns:
-          ``{field: one value per seed}`` for each of ``EVAL_FIELDS``.
+          ``{field: one value per seed}`` for each of ``EVAL_FIELDS`` (with TensorBoard,
+          also the CI of ``reuse_error``).
         """
-        c = self.cfg
-        n, e = c.seeds, c.eval_episodes
-        if not hasattr(self, "_eval_envs"):
-            self._eval_envs = [[self.make_env() for _ in range(e)] for _ in range(n)]
-        k = len(self.eval_steps)
-        envs = [env for row in self._eval_envs for env in row]
-        seeds = [
-            int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
-            for s in self.seeds
-            for j in range(e)
-        ]
-
-        def greedy(obs):  # all seeds' test episodes, (n * e, obs_dim), in one vmapped call
-            actions = self._greedy(self.state, jnp.asarray(obs.reshape(n, e, -1)))
-            return np.asarray(actions).reshape(n * e, -1)
-
-        active = ~self.stopped.repeat(e)  # a stopped seed has no evaluation
-        runs = rollout(
-            greedy, envs, gamma=c.gamma, seeds=seeds, to_env=self.spec.to_env, active=active
-        )
-        ret = runs.returns.reshape(n, e)
-        init_obs = runs.initial_obs.reshape(n, e, -1)
-        idx = evenly_spaced(len(self.buffers[0]), c.reuse_states)
-        buffer_obs = np.stack([buf.obs[idx] for buf in self.buffers])
-        q_buffer = np.asarray(self._q_of_greedy(self.state, jnp.asarray(buffer_obs)))
-        q_init = np.asarray(self._q_of_greedy(self.state, jnp.asarray(init_obs)))
-        out = {
-            "return_mean": ret.mean(axis=1),
-            "return_std": ret.std(axis=1),
-            **reuse_error_parts(q_buffer, q_init, runs.discounted_returns.reshape(n, e)),
-        }
-        if self.tensorboard is not None:  # the CI of reuse_error, for its reuse/ci_* scalars
-            out.update(self._reuse_ci(buffer_obs, runs.discounted_returns.reshape(n, e)))
-        if self.stopped.any():
-            out = {k: np.where(self.stopped, np.nan, v) for k, v in out.items()}
-        self._warn_on_sign(out)
-        return out
-
-    def _reuse_ci(self, buffer_obs, discounted_returns) -> dict[str, np.ndarray]:
-        """Per seed, the bootstrap CI of ``reuse_error`` (``diagnostics.reuse_error_ci``:
-        buffer states and test episodes resampled), NaN with fewer than 2 test episodes."""
-        if not hasattr(self, "_q_states"):
-            agent = self.agent
-            self._q_states = jit(jax.vmap(lambda st, o: agent.q_value(st, o, agent.greedy(st, o))))
-        q = np.asarray(self._q_states(self.state, jnp.asarray(buffer_obs)), np.float64)
-        ci = np.full((len(self.seeds), 2), np.nan)
-        for i, s in enumerate(self.seeds):
-            if discounted_returns.shape[1] >= 2 and not self.stopped[i]:
-                ci[i] = reuse_error_ci(q[i], discounted_returns[i], seed=s)
-        return {"ci_low": ci[:, 0], "ci_high": ci[:, 1]}
-
-    def _warn_on_sign(self, ev: dict) -> None:
-        """``ReuseErrorSignWarning`` the first time a seed's two reuse errors disagree in sign."""
-        if not hasattr(self, "_sign_warned"):
-            self._sign_warned: set[int] = set()
-        for i, s in enumerate(self.seeds):
-            if s not in self._sign_warned and warn_if_signs_differ(
-                float(ev["reuse_error"][i]),
-                float(ev["reuse_error_init"][i]),
-                f"seed {s}, step {self.step}",
-            ):
-                self._sign_warned.add(s)
+        index = len(self.eval_steps)
+        return self.evaluator(self.state, self.buffers, self.stopped, index, self.step)
 
     def run(self, until: int | None = None) -> RunResult:
         """Train to ``cfg.steps``, or stop after step ``until``.
