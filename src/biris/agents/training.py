@@ -42,17 +42,22 @@ from biris.agents.checkpoint import (
     trainer_config,
     trainer_state,
 )
-from biris.agents.common import Batch, fast_compile, jit
+from biris.agents.common import fast_compile, jit
 from biris.agents.config import ExperimentConfig, check_config
 from biris.agents.divergence import stop_non_finite
 from biris.agents.envs import TaskSpec, build_env, env_spec
 from biris.agents.evaluation import Evaluator
 from biris.agents.factory import make_agent
 from biris.agents.logging import TensorBoardScalars
-from biris.agents.networks import uniform_log_density
 from biris.agents.policy import DEFAULT_ENV, Policy, PolicyEnv, env_label, factory_path
 from biris.agents.result import EVAL_FIELDS, RunResult
-from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
+from biris.agents.stepping import (
+    make_buffer,
+    sample_batch,
+    step_envs,
+    update_priorities,
+    warmup_actions,
+)
 from biris.diagnostics import mean_q
 from biris.errors import InputError
 
@@ -177,7 +182,9 @@ class Trainer:
 
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, self.seeds)])
         self.obs = self.obs.astype(np.float32)
-        self.buffers = [self._make_buffer(np.random.default_rng([s, 0])) for s in self.seeds]
+        self.buffers = [
+            make_buffer(cfg, self.spec, np.random.default_rng([s, 0])) for s in self.seeds
+        ]
         self.warmup_rngs = [np.random.default_rng([s, 1]) for s in self.seeds]
         keys = jax.vmap(jax.random.split)(jnp.stack([jax.random.key(s) for s in self.seeds]))
         # copies: online and target networks start equal but must not share buffers (donation)
@@ -196,22 +203,6 @@ class Trainer:
         # or evaluations), each with its entry in ``diverged``; the other seeds train on
         self.stopped = np.zeros(cfg.seeds, bool)
         self.diverged: list[dict] = []
-
-    # ---- construction ------------------------------------------------------------------
-
-    def _make_buffer(self, rng):
-        c, s = self.cfg, self.spec
-        if c.replay == "per":
-            return PrioritizedReplayBuffer(
-                c.buffer_size,
-                s.obs_dim,
-                s.act_dim,
-                rng,
-                alpha=c.per_alpha,
-                beta=c.per_beta,
-                eps=c.per_eps,
-            )
-        return ReplayBuffer(c.buffer_size, s.obs_dim, s.act_dim, rng)
 
     # ---- checkpoints -------------------------------------------------------------------
 
@@ -276,10 +267,8 @@ class Trainer:
     # ---- the loop ----------------------------------------------------------------------
 
     def _behaviour_actions(self):
-        c = self.cfg
-        if self.step < c.warmup:
-            a = np.stack([r.uniform(-1.0, 1.0, self.spec.act_dim) for r in self.warmup_rngs])
-            return a.astype(np.float32), np.full(c.seeds, uniform_log_density(self.spec.act_dim))
+        if self.step < self.cfg.warmup:
+            return warmup_actions(self.warmup_rngs, self.spec.act_dim)
         if self.pending is None:
             action, logp, self.keys = self._act(self.state, self.obs, self.keys)
             self.pending = (action, logp)
@@ -287,34 +276,8 @@ class Trainer:
         self.pending = None
         return action, logp
 
-    def _env_step(self, action, logp):
-        next_obs = np.empty_like(self.obs)
-        for i, (env, buf) in enumerate(zip(self.envs, self.buffers)):
-            if self.stopped[i]:  # its actions come from NaN weights: its env stays put
-                next_obs[i] = self.obs[i]
-                continue
-            o2, r, term, trunc, _ = env.step(self.spec.to_env(action[i]))
-            buf.add(self.obs[i], action[i], r, o2, float(term), logp[i])
-            self.episode_return[i] += r
-            if term or trunc:
-                self.train_returns[i].append(float(self.episode_return[i]))
-                self.episode_return[i] = 0.0
-                o2, _ = env.reset()
-            next_obs[i] = o2
-        self.obs = next_obs
-
     def _learn(self):
-        c = self.cfg
-        if c.replay == "per":
-            beta = c.per_beta + (c.per_beta_final - c.per_beta) * min(1.0, self.step / c.steps)
-            for buf in self.buffers:
-                buf.beta = beta
-        samples = [buf.sample(c.batch_size) for buf in self.buffers]
-        # numpy arrays straight into the compiled step: jit's own transfer is the cheapest
-        batch = Batch(
-            *(np.stack([s[0][k] for s in samples]) for k in range(6)),
-            weight=np.stack([s[2] for s in samples]),
-        )
+        batch, samples = sample_batch(self.buffers, self.cfg, self.step)
         actor_step = self.agent.is_actor_step(self.updates)
         self.state, self.keys, action, logp, metrics = self._steps[actor_step](
             self.state, batch, self.obs, self.keys
@@ -333,11 +296,8 @@ class Trainer:
             eval_steps=self.eval_steps,
             checkpoint=self._checkpoints,
         )
-        if c.replay == "per":
-            td = np.asarray(metrics["td_error"])
-            for i, (buf, (_, idx, _), td_i) in enumerate(zip(self.buffers, samples, td)):
-                if not self.stopped[i]:
-                    buf.update_priorities(idx, td_i)
+        if self.cfg.replay == "per":
+            update_priorities(self.buffers, samples, metrics["td_error"], self.stopped)
 
     def evaluate(self) -> dict[str, np.ndarray]:
         """Deterministic test episodes and the reuse error (Sec. 4.3), one value per seed.
@@ -382,7 +342,17 @@ class Trainer:
     def _one_step(self) -> None:
         c = self.cfg
         action, logp = self._behaviour_actions()
-        self._env_step(action, logp)
+        self.obs = step_envs(
+            self.envs,
+            self.buffers,
+            self.obs,
+            action,
+            logp,
+            stopped=self.stopped,
+            episode_return=self.episode_return,
+            train_returns=self.train_returns,
+            to_env=self.spec.to_env,
+        )
         self.step += 1
         if self.step >= c.warmup:
             self._learn()
