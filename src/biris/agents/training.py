@@ -2,16 +2,19 @@
 
 Per environment step (after the random warm-up), one compiled call does the gradient
 update *and* picks the next behaviour action with the updated actor, so the host loop is
-``env.step -> buffer.add -> buffer.sample -> step_fn -> update_priorities``. Each seed owns
-its environment, buffer (with its own ``np.random.Generator``), warm-up generator and JAX
-key, so a seed trained alone or in a batch follows the same course (the update is always
-vmapped, also for one seed); the numbers agree to float rounding, not bit for bit, since XLA
-may order a reduction differently for another batch size.
+``env.step -> buffer.add -> buffer.sample -> step_fn -> update_priorities``
+(``biris.agents.stepping``). Each seed owns its environment, buffer (with its own
+``np.random.Generator``), warm-up generator and JAX key, so a seed trained alone or in a
+batch follows the same course (the update is always vmapped, also for one seed); the
+numbers agree to float rounding, not bit for bit, since XLA may order a reduction
+differently for another batch size.
 
 Every ``eval_every`` steps: ``eval_episodes`` deterministic test episodes per seed, and
-the actor-critic reuse error of Sec. 4.3: mean ``Q(s, pi(s))`` over buffer states minus the
-discounted Monte-Carlo return of the test episodes (``reuse_error``), and the same with
-``Q`` at the test episodes' initial states (``reuse_error_init``).
+the actor-critic reuse error of Sec. 4.3 (``biris.agents.evaluation``): mean
+``Q(s, pi(s))`` over buffer states minus the discounted Monte-Carlo return of the test
+episodes (``reuse_error``), and the same with ``Q`` at the test episodes' initial states
+(``reuse_error_init``). A seed whose loss becomes NaN or infinite stops there
+(``biris.agents.divergence``).
 
 Checkpoints hold parameters, optimiser states, buffers, every RNG, the environments'
 exact MuJoCo state, the curves and the wall time so far, as arrays and JSON in one
@@ -99,6 +102,46 @@ def _programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: boo
     )
 
 
+def _checked_arguments(checkpoint_dir, progress, wrappers):
+    """``checkpoint_dir`` as the trainer keeps it (a URI, a ``Path`` or None), once the
+    arguments of ``Trainer`` that its config does not check are checked."""
+    if checkpoint_dir is not None and not isinstance(checkpoint_dir, str | os.PathLike):
+        raise InputError(
+            "checkpoint_dir must be a folder path or a URI (str or os.PathLike), got "
+            f"{type(checkpoint_dir).__name__}"
+        )
+    if not isinstance(progress, bool):
+        raise InputError(f"progress must be True or False, got {progress!r}")
+    if callable(wrappers) or not isinstance(wrappers, Sequence):
+        raise InputError(f"wrappers must be a sequence of callables env -> env, got {wrappers!r}")
+    if checkpoint_dir is None or is_uri(checkpoint_dir):
+        return checkpoint_dir
+    return Path(checkpoint_dir)
+
+
+def _initial_learner(init, seeds: Sequence[int]):
+    """Each seed's initial learner state (stacked) and JAX key, both from ``key(seed)``."""
+    keys = jax.vmap(jax.random.split)(jnp.stack([jax.random.key(s) for s in seeds]))
+    # copies: online and target networks start equal but must not share buffers (donation)
+    return jax.tree.map(jnp.copy, init(keys[:, 0])), keys[:, 1]
+
+
+def _policy_env(cfg: ExperimentConfig, spec: TaskSpec, env_fn, wrappers) -> PolicyEnv:
+    """The env a trained policy records: the task id, or ``env_fn``'s dotted path where
+    another process can import it (no wrappers: they are not recorded)."""
+    made_by = None if wrappers else (env_fn and factory_path(env_fn))
+    registered = env_fn is None and not wrappers
+    return PolicyEnv(
+        name=cfg.env,
+        id=cfg.env if registered else None,
+        factory=made_by,
+        obs_dim=spec.obs_dim,
+        act_dim=spec.act_dim,
+        action_low=tuple(float(x) for x in spec.low),
+        action_high=tuple(float(x) for x in spec.high),
+    )
+
+
 class Trainer:
     """Trains ``cfg.seeds`` seeds of one config; ``run()`` returns the ``RunResult``.
 
@@ -137,17 +180,7 @@ class Trainer:
         log_every: int = 1000,
     ):
         check_config("cfg", cfg)
-        if checkpoint_dir is not None and not isinstance(checkpoint_dir, str | os.PathLike):
-            raise InputError(
-                "checkpoint_dir must be a folder path or a URI (str or os.PathLike), got "
-                f"{type(checkpoint_dir).__name__}"
-            )
-        if not isinstance(progress, bool):
-            raise InputError(f"progress must be True or False, got {progress!r}")
-        if callable(wrappers) or not isinstance(wrappers, Sequence):
-            raise InputError(
-                f"wrappers must be a sequence of callables env -> env, got {wrappers!r}"
-            )
+        checked_dir = _checked_arguments(checkpoint_dir, progress, wrappers)
         self.cfg = cfg = cfg.validate()
         self.log_every = check_int("log_every", log_every, minimum=1)
         self.tensorboard = None if tensorboard_dir is None else TensorBoardScalars(tensorboard_dir)
@@ -158,11 +191,7 @@ class Trainer:
             self.cfg = cfg = dataclasses.replace(cfg, env=env_label(self.envs[0]))
         self.spec: TaskSpec = env_spec(self.envs[0], cfg.env)
         cfg.check_memory(self.spec.obs_dim, self.spec.act_dim)  # before any allocation
-        self.checkpoint_dir = (
-            checkpoint_dir
-            if checkpoint_dir is None or is_uri(checkpoint_dir)
-            else Path(checkpoint_dir)
-        )
+        self.checkpoint_dir = checked_dir
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
         self._run_start = None  # when the run() in progress began (for wall_s)
         self.progress = RunProgress(cfg.steps, warmup=cfg.warmup) if progress else None
@@ -186,10 +215,7 @@ class Trainer:
             make_buffer(cfg, self.spec, np.random.default_rng([s, 0])) for s in self.seeds
         ]
         self.warmup_rngs = [np.random.default_rng([s, 1]) for s in self.seeds]
-        keys = jax.vmap(jax.random.split)(jnp.stack([jax.random.key(s) for s in self.seeds]))
-        # copies: online and target networks start equal but must not share buffers (donation)
-        self.state = jax.tree.map(jnp.copy, init(keys[:, 0]))
-        self.keys = keys[:, 1]
+        self.state, self.keys = _initial_learner(init, self.seeds)
         self.step = 0
         self.updates = 0
         self.pending = None  # (action, behavior_logp) chosen by the last compiled step
@@ -257,11 +283,7 @@ class Trainer:
         """
         if self.checkpoint_dir is None:
             raise ValueError("no checkpoint_dir was given")
-        wall_s = self.wall_s
-        if self._run_start is not None:  # inside run(): the time of this run so far too
-            wall_s += _clock() - self._run_start
-        ck = trainer_state(self, wall_s)
-        self._checkpoints.save(ck)
+        self._checkpoints.save(trainer_state(self, self._wall_s_now()))
         return self._checkpoints.file
 
     # ---- the loop ----------------------------------------------------------------------
@@ -358,30 +380,36 @@ class Trainer:
             self._learn()
             if self.tensorboard is not None:
                 self.tensorboard.update(self.last_metrics)
-        if self.tensorboard is not None and (
-            self.step % self.log_every == 0 or self.step == c.steps
-        ):
+        last = self.step == c.steps
+        if self.tensorboard is not None and (self.step % self.log_every == 0 or last):
             self.tensorboard.write_train(self.seeds, self.step, self.train_returns)
-        if self.step % c.eval_every == 0 or self.step == c.steps:
-            ev = self.evaluate()
-            self.eval_steps.append(self.step)
-            for name in EVAL_FIELDS:
-                self.curves[name].append(ev[name])
-            if self.progress is not None:
-                last = f"{np.nanmean(ev['return_mean']):.1f}"
-                self.progress.evaluated(self.step, self.steps_per_s(), last)
-            if self.tensorboard is not None:
-                self.tensorboard.write(self.seeds, self.step, ev, self.steps_per_s())
-            if self.checkpoint_dir is not None and c.checkpoint_every is None:
+        if self.step % c.eval_every == 0 or last:
+            self._record_evaluation()
+        if self.checkpoint_dir is not None and c.checkpoint_every:
+            if self.step % c.checkpoint_every == 0:
                 self.save_checkpoint()
-        if (
-            self.checkpoint_dir is not None
-            and c.checkpoint_every
-            and self.step % c.checkpoint_every == 0
-        ):
-            self.save_checkpoint()
         if self.progress is not None:
             self.progress(self.step, self.steps_per_s())
+
+    def _record_evaluation(self) -> None:
+        ev = self.evaluate()
+        self.eval_steps.append(self.step)
+        for name in EVAL_FIELDS:
+            self.curves[name].append(ev[name])
+        if self.progress is not None:
+            last = f"{np.nanmean(ev['return_mean']):.1f}"
+            self.progress.evaluated(self.step, self.steps_per_s(), last)
+        if self.tensorboard is not None:
+            self.tensorboard.write(self.seeds, self.step, ev, self.steps_per_s())
+        if self.checkpoint_dir is not None and self.cfg.checkpoint_every is None:
+            self.save_checkpoint()
+
+    def _wall_s_now(self) -> float:
+        """The wall time of training so far, the ``run()`` in progress included."""
+        wall_s = self.wall_s
+        if self._run_start is not None:
+            wall_s += _clock() - self._run_start
+        return wall_s
 
     def steps_per_s(self) -> float:
         """The run's speed so far (the function ``steps_per_s``), this ``run()`` included.
@@ -389,10 +417,7 @@ class Trainer:
         Returns:
           Each seed's steps over the wall time of training, per second.
         """
-        wall_s = self.wall_s
-        if self._run_start is not None:
-            wall_s += _clock() - self._run_start
-        return steps_per_s(self.step, wall_s)
+        return steps_per_s(self.step, self._wall_s_now())
 
     def policy(self, seed: int | None = None) -> Policy:
         """The trained actors as a ``Policy`` (a copy: training on changes it no more).
@@ -405,17 +430,7 @@ class Trainer:
           The ``Policy``; it records the env: the task id, or with ``env_fn`` its dotted
           path where another process can import it (no wrappers: they are not recorded).
         """
-        made_by = None if self.wrappers else (self.env_fn and factory_path(self.env_fn))
-        registered = self.env_fn is None and not self.wrappers
-        env = PolicyEnv(
-            name=self.cfg.env,
-            id=self.cfg.env if registered else None,
-            factory=made_by,
-            obs_dim=self.spec.obs_dim,
-            act_dim=self.spec.act_dim,
-            action_low=tuple(float(x) for x in self.spec.low),
-            action_high=tuple(float(x) for x in self.spec.high),
-        )
+        env = _policy_env(self.cfg, self.spec, self.env_fn, self.wrappers)
         policy = Policy(self.cfg, self.seeds, self.state.actor, env=env)
         return policy if seed is None else policy.for_seed(seed)
 
