@@ -23,11 +23,7 @@ from biris._checks import check_int
 from biris.agents.config import ExperimentConfig
 
 # the env's record and how to make the env again (also what the Trainer takes from here)
-from biris.agents.env_source import DEFAULT_ENV as DEFAULT_ENV
-from biris.agents.env_source import PolicyEnv as PolicyEnv
-from biris.agents.env_source import env_label as env_label
-from biris.agents.env_source import factory_path as factory_path
-from biris.agents.env_source import make_env_from as make_env_from
+from biris.agents.env_source import PolicyEnv, env_label, make_env_from
 from biris.errors import InputError
 
 

@@ -2,16 +2,19 @@
 
 Per environment step (after the random warm-up), one compiled call does the gradient
 update *and* picks the next behaviour action with the updated actor, so the host loop is
-``env.step -> buffer.add -> buffer.sample -> step_fn -> update_priorities``. Each seed owns
-its environment, buffer (with its own ``np.random.Generator``), warm-up generator and JAX
-key, so a seed trained alone or in a batch follows the same course (the update is always
-vmapped, also for one seed); the numbers agree to float rounding, not bit for bit, since XLA
-may order a reduction differently for another batch size.
+``env.step -> buffer.add -> buffer.sample -> step_fn -> update_priorities``
+(``biris.agents.stepping``). Each seed owns its environment, buffer (with its own
+``np.random.Generator``), warm-up generator and JAX key, so a seed trained alone or in a
+batch follows the same course (the update is always vmapped, also for one seed); the
+numbers agree to float rounding, not bit for bit, since XLA may order a reduction
+differently for another batch size.
 
 Every ``eval_every`` steps: ``eval_episodes`` deterministic test episodes per seed, and
-the actor-critic reuse error of Sec. 4.3: mean ``Q(s, pi(s))`` over buffer states minus the
-discounted Monte-Carlo return of the test episodes (``reuse_error``), and the same with
-``Q`` at the test episodes' initial states (``reuse_error_init``).
+the actor-critic reuse error of Sec. 4.3 (``biris.agents.evaluation``): mean
+``Q(s, pi(s))`` over buffer states minus the discounted Monte-Carlo return of the test
+episodes (``reuse_error``), and the same with ``Q`` at the test episodes' initial states
+(``reuse_error_init``). A seed whose loss becomes NaN or infinite stops there
+(``biris.agents.divergence``).
 
 Checkpoints hold parameters, optimiser states, buffers, every RNG, the environments'
 exact MuJoCo state, the curves and the wall time so far, as arrays and JSON in one
@@ -21,15 +24,11 @@ resuming continues bit for bit.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import functools
-import math
 import os
-import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -37,346 +36,34 @@ import jax.numpy as jnp
 import numpy as np
 
 from biris._checks import check_int
+from biris._progress import RunProgress, steps_per_s
 from biris._provenance import git_revision
-from biris._rng_state import rng_state, set_rng_state
-from biris.agents.checkpoint import CHECKPOINT_FILE, CheckpointDir, is_uri  # noqa: F401
-from biris.agents.common import Batch, fast_compile, jit
+from biris.agents.checkpoint import (
+    CheckpointDir,
+    is_uri,
+    load_trainer_state,
+    trainer_config,
+    trainer_state,
+)
+from biris.agents.common import fast_compile, jit
 from biris.agents.config import ExperimentConfig, check_config
-from biris.agents.envs import (
-    TaskSpec,
-    build_env,
-    env_spec,
-    restore,
-    snapshot,
-    supports_snapshot,
-)
+from biris.agents.divergence import stop_non_finite
+from biris.agents.env_source import DEFAULT_ENV, PolicyEnv, env_label, factory_path
+from biris.agents.envs import TaskSpec, build_env, env_spec
+from biris.agents.evaluation import Evaluator
 from biris.agents.factory import make_agent
-from biris.agents.networks import uniform_log_density
-from biris.agents.policy import DEFAULT_ENV, Policy, PolicyEnv, env_label, factory_path
+from biris.agents.logging import TensorBoardScalars
+from biris.agents.policy import Policy
 from biris.agents.result import EVAL_FIELDS, RunResult
-from biris.buffers import PrioritizedReplayBuffer, ReplayBuffer
-from biris.diagnostics import (
-    SCALARS,
-    evenly_spaced,
-    mean_q,
-    reuse_error_ci,
-    reuse_error_parts,
-    warn_if_signs_differ,
+from biris.agents.stepping import (
+    make_buffer,
+    sample_batch,
+    step_envs,
+    update_priorities,
+    warmup_actions,
 )
+from biris.diagnostics import mean_q
 from biris.errors import InputError
-from biris.rollouts import rollout
-
-
-class NonFiniteLossError(FloatingPointError):
-    """A loss became NaN or infinite; the message names the seed and the step, and so do
-    the attributes ``seed``, ``loss`` (its name), ``value``, ``step`` and ``update``. A
-    trainer of several seeds stops that seed there and trains the others on; it raises
-    this once no seed is left, with the evaluations done before in ``Trainer.result()``."""
-
-    def __init__(self, message: str, *, seed=None, loss=None, value=None, step=None, update=None):
-        super().__init__(message)
-        self.seed, self.loss, self.value, self.step, self.update = seed, loss, value, step, update
-
-    def record(self, eval_steps: Sequence[int]) -> dict:
-        """What a seed that stopped here records.
-
-        An entry of ``RunResult.diverged`` and of a sweep job's ``info["diverged"]``.
-
-        Args:
-          eval_steps: the steps of the evaluations it made before.
-
-        Returns:
-          ``{"seed", "seeds", "loss", "value", "step", "update", "last_eval"}``.
-        """
-        return {
-            "seed": self.seed,
-            "seeds": [self.seed],
-            "loss": self.loss,
-            "value": str(self.value),
-            "step": self.step,
-            "update": self.update,
-            "last_eval": eval_steps[-1] if len(eval_steps) else None,
-        }
-
-
-def _config_to_json(cfg: ExperimentConfig) -> dict:
-    return {**dataclasses.asdict(cfg), "hidden": list(cfg.hidden)}
-
-
-_CHECKPOINT_KEYS = {
-    "config": dict,
-    "state": list,
-    "keys": np.ndarray,
-    "envs": list,
-    "buffers": list,
-    "warmup_rngs": list,
-    "pending": list | None,
-    "obs": np.ndarray,
-    "episode_return": np.ndarray,
-    "stopped": np.ndarray,
-    "step": int,
-    "updates": int,
-    "wall_s": int | float,
-    "train_returns": list,
-    "eval_steps": list,
-    "curves": dict,
-    "diverged": list,
-}
-"""What a checkpoint holds (``save_checkpoint``), each entry's type."""
-
-
-def _check_checkpoint(ck, where) -> None:
-    """Every entry of ``_CHECKPOINT_KEYS`` there, of its type, and no other."""
-    if not isinstance(ck, dict):
-        raise InputError(f"{where} is a damaged checkpoint: its state is not a table")
-    missing = [k for k in _CHECKPOINT_KEYS if k not in ck]
-    if missing:
-        raise InputError(f"{where} is a damaged checkpoint: it lacks {', '.join(missing)}")
-    unknown = sorted(set(ck) - set(_CHECKPOINT_KEYS))
-    if unknown:
-        raise InputError(f"{where} is a damaged checkpoint: unknown entries {', '.join(unknown)}")
-    for key, kind in _CHECKPOINT_KEYS.items():
-        if not isinstance(ck[key], kind) or isinstance(ck[key], bool):  # no entry is a bool
-            raise InputError(
-                f"{where} is a damaged checkpoint: {key} is a {type(ck[key]).__name__}"
-            )
-
-
-def _check_array(name: str, x, shape, dtype) -> None:
-    if not isinstance(x, np.ndarray) or x.shape != tuple(shape) or x.dtype != np.dtype(dtype):
-        got = f"{x.dtype}{list(x.shape)}" if isinstance(x, np.ndarray) else type(x).__name__
-        raise InputError(
-            f"{name} must be a {np.dtype(dtype)} array of shape {list(shape)}, got {got}"
-        )
-
-
-class _Scalars:
-    """TensorBoard scalars, one writer (run folder ``seed_<s>``) per seed. At each
-    evaluation (``write``): the reuse error, its CI and parts under the names of
-    ``biris.diagnostics.SCALARS`` (``reuse/error``, ``reuse/ci_low``, ...: those of the SB3
-    callback), the test return also as ``eval/return_mean`` and ``eval/return_std``, and
-    ``perf/steps_per_s``. Every ``log_every`` steps (``write_train``): ``train/*`` (the last
-    update's losses, the BIRIS penalty, ...) and ``train/episode_return`` (the mean return
-    of the training episodes finished since the last such point)."""
-
-    def __init__(self, root: str | os.PathLike):
-        try:
-            from tensorboardX import SummaryWriter
-        except ImportError:
-            raise InputError(
-                "TensorBoard scalars need tensorboardX: python -m pip install -e '.[tensorboard]'"
-            ) from None
-        self.root = Path(root)
-        self._writer = SummaryWriter
-        self.writers: dict[int, object] = {}
-        self.returns_seen: list[int] | None = None  # training episodes already written
-
-    def _w(self, s: int):
-        if s not in self.writers:
-            self.writers[s] = self._writer(str(self.root / f"seed_{s}"))
-        return self.writers[s]
-
-    def write(self, seeds, step: int, ev: dict, steps_per_s: float) -> None:
-        tags = {field: name for name, field in SCALARS.items() if field != "return_mean"}
-        for i, s in enumerate(seeds):
-            w = self._w(s)
-            for name, values in ev.items():
-                w.add_scalar(tags.get(name, f"eval/{name}"), float(np.asarray(values)[i]), step)
-            w.add_scalar("reuse/test_return", float(np.asarray(ev["return_mean"])[i]), step)
-            w.add_scalar("perf/steps_per_s", steps_per_s, step)
-
-    def write_train(self, seeds, step: int, metrics: dict, train_returns: Sequence[list]) -> None:
-        if self.returns_seen is None:
-            self.returns_seen = [0] * len(seeds)
-        metrics = jax.device_get(metrics)
-        for i, s in enumerate(seeds):
-            w = self._w(s)
-            for name, values in metrics.items():
-                v = np.asarray(values)
-                if v.ndim >= 1 and v.shape[0] == len(seeds):
-                    w.add_scalar(f"train/{name}", float(np.mean(v[i])), step)
-            new = train_returns[i][self.returns_seen[i] :]
-            if new:
-                w.add_scalar("train/episode_return", float(np.mean(new)), step)
-            self.returns_seen[i] = len(train_returns[i])
-
-    def close(self) -> None:
-        """Write every pending event (tensorboardX's ``flush`` does not wait for its queue)
-        and close the writers; a later ``write`` opens new event files in the same folders."""
-        for w in self.writers.values():
-            w.close()
-        self.writers = {}
-
-
-def _hms(seconds: float) -> str:
-    return "?" if not math.isfinite(seconds) else time.strftime("%H:%M:%S", time.gmtime(seconds))
-
-
-def steps_per_s(step: int, wall_s: float) -> float:
-    """The speed of a run: environment steps of each seed per second of training.
-
-    Warm-up, updates and evaluations are included. ``RunResult.steps_per_s``, the progress
-    display and TensorBoard's ``perf/steps_per_s`` all show this figure.
-
-    Args:
-      step: the steps of each seed so far.
-      wall_s: the seconds of training so far.
-
-    Returns:
-      ``step / wall_s``; 0 before any time has passed.
-    """
-    return step / wall_s if wall_s > 0 else 0.0
-
-
-def window_rate(samples: Sequence[tuple[float, int]]) -> float:
-    """Steps per second from the first to the last of ``samples``.
-
-    Args:
-      samples: ``(time, step)`` pairs, oldest first.
-
-    Returns:
-      The rate; NaN with fewer than two samples, or no time between them.
-    """
-    if len(samples) < 2 or samples[-1][0] <= samples[0][0]:
-        return math.nan
-    (t0, step0), (t1, step1) = samples[0], samples[-1]
-    return (step1 - step0) / (t1 - t0)
-
-
-def phase(step: int, warmup: int) -> str:
-    """The phase of a run at ``step``.
-
-    Args:
-      step: the steps of each seed so far.
-      warmup: the random warm-up's steps.
-
-    Returns:
-      ``"warm-up"`` (uniform random actions, no update) before step ``warmup``, then
-      ``"learning"`` (a gradient update each step, several times slower).
-    """
-    return "learning" if step >= warmup else "warm-up"
-
-
-def eta_s(total: int, step: int, warmup: int, samples: Sequence[tuple[float, int]]) -> float:
-    """Seconds left of a run at ``step``: the steps left over the rate of ``samples`` (the
-    last ones of the current phase). NaN (shown as ``?``) while that rate is not yet the
-    one to go by: in a warm-up that learning follows (the learning steps set the pace,
-    and none has been timed), and before two samples of the phase.
-
-    Args:
-      total: the run's last step.
-      step: the current step.
-      warmup: the first learning step.
-      samples: ``(time, step)`` pairs of the current phase, oldest first.
-
-    Returns:
-      The estimated seconds to ``total``; 0 at the end; NaN when not known yet.
-    """
-    if step >= total:
-        return 0.0
-    if phase(step, warmup) == "warm-up" and warmup < total:
-        return math.nan
-    rate = window_rate(samples)
-    return (total - step) / rate if rate > 0 else math.nan
-
-
-@dataclass
-class _Progress:
-    """The progress of a run on stderr (or ``stream``): steps, the run's steps/s (the
-    figure of ``steps_per_s``, which the caller gives), the ETA and the last evaluation.
-
-    The ETA (``eta_s``) goes by the rate of the last ``window_s`` seconds of the current
-    phase: the fast random warm-up and the compile of the first update do not enter it,
-    and it shows ``?`` until learning steps have been timed.
-
-    On a terminal a progress bar (rich), redrawn at most every ``every_s`` seconds; anywhere
-    else (a log file, a pipe) one plain line per evaluation, never a carriage return.
-    ``tty=None`` asks the stream."""
-
-    total: int
-    warmup: int = 0
-    stream: object = None
-    every_s: float = 1.0
-    window_s: float = 30.0
-    last: float = -math.inf
-    last_eval: str = "-"
-    history: collections.deque = field(default_factory=collections.deque)
-    tty: bool | None = None
-    _bar: object = None
-    _phase: str | None = None
-
-    def __post_init__(self):
-        if self.tty is None:
-            isatty = getattr(self.out, "isatty", None)
-            self.tty = bool(isatty()) if callable(isatty) else False
-
-    @property
-    def out(self):
-        return self.stream or sys.stderr
-
-    def _sample(self, step: int, now: float) -> None:
-        current = phase(step, self.warmup)
-        if current != self._phase:  # a new phase: its rate is timed from here
-            self.history.clear()
-            self._phase = current
-        self.last = now
-        self.history.append((now, step))
-        while len(self.history) > 2 and now - self.history[1][0] >= self.window_s:
-            self.history.popleft()
-
-    def status(self, step: int, rate: float) -> str:
-        eta = eta_s(self.total, step, self.warmup, self.history)
-        return f"{rate:.0f} steps/s | ETA {_hms(eta)} | last eval {self.last_eval}"
-
-    def line(self, step: int, rate: float) -> str:
-        return f"step {step}/{self.total} | {self.status(step, rate)}"
-
-    def __call__(self, step: int, rate: float, force: bool = False) -> None:
-        """At ``step``, the run's steps/s ``rate`` so far."""
-        now = time.perf_counter()
-        new_phase = phase(step, self.warmup) != self._phase
-        if not (force or new_phase) and now - self.last < self.every_s:
-            return
-        self._sample(step, now)
-        if self.tty:
-            self._draw(step, rate)
-
-    def evaluated(self, step: int, rate: float, value: str) -> None:
-        """Record the evaluation at ``step``; off a terminal, print its line."""
-        self.last_eval = value
-        self._sample(step, time.perf_counter())
-        if self.tty:
-            self._draw(step, rate)
-        else:
-            print(self.line(step, rate), file=self.out, flush=True)
-
-    def _draw(self, step: int, rate: float) -> None:
-        if self._bar is None:
-            from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-            console = Console(file=self.out, force_terminal=True)
-            self._bar = Progress(
-                TextColumn("step"),
-                MofNCompleteColumn(),
-                BarColumn(),
-                TextColumn("{task.fields[status]}"),
-                console=console,
-                auto_refresh=False,
-            )
-            self._task = self._bar.add_task("train", total=self.total, status="")
-            self._bar.start()
-        self._bar.update(self._task, completed=step, status=self.status(step, rate))
-        self._bar.refresh()
-
-    def close(self, step: int, rate: float) -> None:
-        """The final state; on a terminal, leave the bar drawn and release the display."""
-        if self.tty:
-            self._sample(step, time.perf_counter())
-            self._draw(step, rate)
-            self._bar.stop()
-            self._bar = None
-
 
 _clock = time.perf_counter  # the clock of wall_s; tests replace it
 
@@ -413,6 +100,46 @@ def _programs(agent_cfg: ExperimentConfig, obs_dim: int, act_dim: int, fast: boo
         jit(jax.vmap(agent.greedy)),
         jit(jax.vmap(q_of_greedy)),
         jit(jax.vmap(agent.init)),
+    )
+
+
+def _checked_arguments(checkpoint_dir, progress, wrappers):
+    """``checkpoint_dir`` as the trainer keeps it (a URI, a ``Path`` or None), once the
+    arguments of ``Trainer`` that its config does not check are checked."""
+    if checkpoint_dir is not None and not isinstance(checkpoint_dir, str | os.PathLike):
+        raise InputError(
+            "checkpoint_dir must be a folder path or a URI (str or os.PathLike), got "
+            f"{type(checkpoint_dir).__name__}"
+        )
+    if not isinstance(progress, bool):
+        raise InputError(f"progress must be True or False, got {progress!r}")
+    if callable(wrappers) or not isinstance(wrappers, Sequence):
+        raise InputError(f"wrappers must be a sequence of callables env -> env, got {wrappers!r}")
+    if checkpoint_dir is None or is_uri(checkpoint_dir):
+        return checkpoint_dir
+    return Path(checkpoint_dir)
+
+
+def _initial_learner(init, seeds: Sequence[int]):
+    """Each seed's initial learner state (stacked) and JAX key, both from ``key(seed)``."""
+    keys = jax.vmap(jax.random.split)(jnp.stack([jax.random.key(s) for s in seeds]))
+    # copies: online and target networks start equal but must not share buffers (donation)
+    return jax.tree.map(jnp.copy, init(keys[:, 0])), keys[:, 1]
+
+
+def _policy_env(cfg: ExperimentConfig, spec: TaskSpec, env_fn, wrappers) -> PolicyEnv:
+    """The env a trained policy records: the task id, or ``env_fn``'s dotted path where
+    another process can import it (no wrappers: they are not recorded)."""
+    made_by = None if wrappers else (env_fn and factory_path(env_fn))
+    registered = env_fn is None and not wrappers
+    return PolicyEnv(
+        name=cfg.env,
+        id=cfg.env if registered else None,
+        factory=made_by,
+        obs_dim=spec.obs_dim,
+        act_dim=spec.act_dim,
+        action_low=tuple(float(x) for x in spec.low),
+        action_high=tuple(float(x) for x in spec.high),
     )
 
 
@@ -454,21 +181,10 @@ class Trainer:
         log_every: int = 1000,
     ):
         check_config("cfg", cfg)
-        if checkpoint_dir is not None and not isinstance(checkpoint_dir, str | os.PathLike):
-            raise InputError(
-                "checkpoint_dir must be a folder path or a URI (str or os.PathLike), got "
-                f"{type(checkpoint_dir).__name__}"
-            )
-        if not isinstance(progress, bool):
-            raise InputError(f"progress must be True or False, got {progress!r}")
-        if callable(wrappers) or not isinstance(wrappers, Sequence):
-            raise InputError(
-                f"wrappers must be a sequence of callables env -> env, got {wrappers!r}"
-            )
+        checked_dir = _checked_arguments(checkpoint_dir, progress, wrappers)
         self.cfg = cfg
         self.log_every = check_int("log_every", log_every, minimum=1)
-        self.tensorboard = None if tensorboard_dir is None else _Scalars(tensorboard_dir)
-        self._tb_metrics: dict = {}  # the latest value of each metric (TD3: actor steps too)
+        self.tensorboard = None if tensorboard_dir is None else TensorBoardScalars(tensorboard_dir)
         self.make_env = functools.partial(build_env, cfg.env, env_fn, tuple(wrappers))
         self.envs = [self.make_env() for _ in range(cfg.seeds)]
         self.env_fn, self.wrappers = env_fn, tuple(wrappers)
@@ -476,26 +192,31 @@ class Trainer:
             self.cfg = cfg = dataclasses.replace(cfg, env=env_label(self.envs[0]))
         self.spec: TaskSpec = env_spec(self.envs[0], cfg.env)
         cfg.check_memory(self.spec.obs_dim, self.spec.act_dim)  # before any allocation
-        self.checkpoint_dir = (
-            checkpoint_dir
-            if checkpoint_dir is None or is_uri(checkpoint_dir)
-            else Path(checkpoint_dir)
-        )
+        self.checkpoint_dir = checked_dir
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
         self._run_start = None  # when the run() in progress began (for wall_s)
-        self.progress = _Progress(cfg.steps, warmup=cfg.warmup) if progress else None
+        self.progress = RunProgress(cfg.steps, warmup=cfg.warmup) if progress else None
         self.seeds = [cfg.seed + i for i in range(cfg.seeds)]
         programs = _programs(cfg.agent_key(), self.spec.obs_dim, self.spec.act_dim, fast_compile())
-        self.agent, self._act, self._steps, self._greedy, self._q_of_greedy, init = programs
+        self.agent, self._act, self._steps, self._greedy, q_of_greedy, init = programs
+        self.evaluator = Evaluator(
+            cfg,
+            self.seeds,
+            self.agent,
+            self.make_env,
+            self.spec.to_env,
+            self._greedy,
+            q_of_greedy,
+            ci=self.tensorboard is not None,  # the CI of reuse_error: its reuse/ci_* scalars
+        )
 
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, self.seeds)])
         self.obs = self.obs.astype(np.float32)
-        self.buffers = [self._make_buffer(np.random.default_rng([s, 0])) for s in self.seeds]
+        self.buffers = [
+            make_buffer(cfg, self.spec, np.random.default_rng([s, 0])) for s in self.seeds
+        ]
         self.warmup_rngs = [np.random.default_rng([s, 1]) for s in self.seeds]
-        keys = jax.vmap(jax.random.split)(jnp.stack([jax.random.key(s) for s in self.seeds]))
-        # copies: online and target networks start equal but must not share buffers (donation)
-        self.state = jax.tree.map(jnp.copy, init(keys[:, 0]))
-        self.keys = keys[:, 1]
+        self.state, self.keys = _initial_learner(init, self.seeds)
         self.step = 0
         self.updates = 0
         self.pending = None  # (action, behavior_logp) chosen by the last compiled step
@@ -509,22 +230,6 @@ class Trainer:
         # or evaluations), each with its entry in ``diverged``; the other seeds train on
         self.stopped = np.zeros(cfg.seeds, bool)
         self.diverged: list[dict] = []
-
-    # ---- construction ------------------------------------------------------------------
-
-    def _make_buffer(self, rng):
-        c, s = self.cfg, self.spec
-        if c.replay == "per":
-            return PrioritizedReplayBuffer(
-                c.buffer_size,
-                s.obs_dim,
-                s.act_dim,
-                rng,
-                alpha=c.per_alpha,
-                beta=c.per_beta,
-                eps=c.per_eps,
-            )
-        return ReplayBuffer(c.buffer_size, s.obs_dim, s.act_dim, rng)
 
     # ---- checkpoints -------------------------------------------------------------------
 
@@ -559,16 +264,7 @@ class Trainer:
         """
         where = CheckpointDir(checkpoint_dir)
         ck = where.load()
-        _check_checkpoint(ck, where)
-        cfg = ExperimentConfig.from_dict(ck["config"], f"{where}: its config")
-        for name in ("keys", "obs", "episode_return", "stopped", "envs", "buffers"):
-            x = ck[name]
-            held = len(x) if isinstance(x, list) else (x.shape[:1] or (0,))[0]
-            if held != cfg.seeds:  # before the trainer of cfg.seeds seeds is built
-                raise InputError(
-                    f"{where}: its config trains {cfg.seeds} seed(s), and its {name} holds "
-                    f"{held}; it must hold one per seed"
-                )
+        cfg = trainer_config(ck, where)
         self = cls(
             cfg,
             env_fn=env_fn,
@@ -577,85 +273,8 @@ class Trainer:
             progress=progress,
             tensorboard_dir=tensorboard_dir,
         )
-        try:
-            self._load_state(ck)
-        except (KeyError, TypeError, IndexError) as err:
-            raise InputError(
-                f"{where} is a damaged checkpoint ({type(err).__name__}: {err})"
-            ) from None
-        except ValueError as err:
-            raise InputError(f"{where}: {err}") from None
+        load_trainer_state(self, ck, where)
         return self
-
-    def _load_state(self, ck: dict) -> None:
-        n = self.cfg.seeds
-        leaves, treedef = jax.tree.flatten(self.state)
-        saved = ck["state"]
-        if len(saved) != len(leaves):
-            raise InputError(
-                f"its network state has {len(saved)} arrays, this config's {len(leaves)}"
-            )
-        for i, (x, ref) in enumerate(zip(saved, leaves)):
-            _check_array(f"network state array {i}", x, ref.shape, ref.dtype)
-        keys = jax.random.key_data(self.keys)
-        _check_array("keys", ck["keys"], keys.shape, keys.dtype)
-        _check_array("obs", ck["obs"], self.obs.shape, self.obs.dtype)
-        _check_array("episode_return", ck["episode_return"], (n,), np.float64)
-        _check_array("stopped", ck["stopped"], (n,), np.bool_)
-        for name in ("envs", "buffers", "warmup_rngs", "train_returns"):
-            if not isinstance(ck[name], list) or len(ck[name]) != n:
-                raise InputError(f"{name} must be a list of one per seed ({n})")
-        eval_steps = ck["eval_steps"]
-        if not (isinstance(eval_steps, list) and all(type(t) is int for t in eval_steps)):
-            raise InputError("eval_steps must be a list of steps")
-        curves = {}
-        for name in EVAL_FIELDS:
-            c = ck["curves"][name]
-            if not (isinstance(c, np.ndarray) and c.shape == (len(eval_steps), n)):
-                raise InputError(f"curve {name} must be an array of shape {(len(eval_steps), n)}")
-            curves[name] = list(c)
-        pending = ck["pending"]
-        if pending is not None:
-            _check_array("pending action", pending[0], (n, self.spec.act_dim), np.float32)
-            _check_array("pending log-density", pending[1], (n,), np.float32)
-            pending = (pending[0], pending[1])
-        for name in ("step", "updates"):
-            if type(ck[name]) is not int or ck[name] < 0:
-                raise InputError(f"{name} must be an integer >= 0")
-        if not (
-            isinstance(ck["diverged"], list) and all(isinstance(d, dict) for d in ck["diverged"])
-        ):
-            raise InputError("diverged must be a list of records")
-        wall_s = ck["wall_s"]
-        if not (isinstance(wall_s, int | float) and math.isfinite(wall_s) and wall_s >= 0):
-            raise InputError(f"wall_s must be a time >= 0, got {wall_s!r}")
-        # every check passed: take the state
-        self.state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in saved])
-        self.keys = jax.random.wrap_key_data(jnp.asarray(ck["keys"]))
-        restarted = []
-        for i, (env, snap) in enumerate(zip(self.envs, ck["envs"])):
-            if snap is None:  # no simulator state: this seed's episode starts afresh
-                seed = int(
-                    np.random.SeedSequence([self.seeds[i], 3, ck["step"]]).generate_state(1)[0]
-                )
-                restarted.append((i, env.reset(seed=seed)[0]))
-            elif not supports_snapshot(env):
-                raise InputError("it holds a MuJoCo state, and this task has none")
-            else:
-                restore(env, snap)
-        for buf, state in zip(self.buffers, ck["buffers"]):
-            buf.load_state_dict(state)
-        for i, (rng, state) in enumerate(zip(self.warmup_rngs, ck["warmup_rngs"])):
-            set_rng_state(rng, state, f"warm-up generator {i}")
-        self.obs = ck["obs"]
-        self.episode_return = ck["episode_return"]
-        for i, obs in restarted:
-            self.obs[i], self.episode_return[i] = obs, 0.0
-        self.stopped = ck["stopped"]
-        self.step, self.updates, self.wall_s = ck["step"], ck["updates"], float(wall_s)
-        self.train_returns = [[float(r) for r in rs] for rs in ck["train_returns"]]
-        self.eval_steps, self.curves, self.pending = eval_steps, curves, pending
-        self.diverged = list(ck["diverged"])
 
     def save_checkpoint(self) -> Path | str:
         """Write the checkpoint (atomically: a reader sees this one or the one before).
@@ -665,42 +284,14 @@ class Trainer:
         """
         if self.checkpoint_dir is None:
             raise ValueError("no checkpoint_dir was given")
-        wall_s = self.wall_s
-        if self._run_start is not None:  # inside run(): the time of this run so far too
-            wall_s += _clock() - self._run_start
-        curves = {
-            k: (np.stack(v) if v else np.zeros((0, self.cfg.seeds))) for k, v in self.curves.items()
-        }
-        ck = {
-            "config": _config_to_json(self.cfg),
-            "state": [np.asarray(x) for x in jax.tree.leaves(jax.device_get(self.state))],
-            "keys": np.asarray(jax.random.key_data(self.keys)),
-            # a task without a snapshot restarts its episode on resume (None here)
-            "envs": [snapshot(env) if supports_snapshot(env) else None for env in self.envs],
-            "buffers": [buf.state_dict() for buf in self.buffers],
-            "warmup_rngs": [rng_state(rng) for rng in self.warmup_rngs],
-            "pending": None if self.pending is None else [np.asarray(x) for x in self.pending],
-            "obs": np.asarray(self.obs),
-            "episode_return": np.asarray(self.episode_return, np.float64),
-            "stopped": np.asarray(self.stopped, np.bool_),
-            "step": self.step,
-            "updates": self.updates,
-            "wall_s": wall_s,
-            "train_returns": self.train_returns,
-            "eval_steps": [int(t) for t in self.eval_steps],
-            "curves": curves,
-            "diverged": self.diverged,
-        }
-        self._checkpoints.save(ck)
+        self._checkpoints.save(trainer_state(self, self._wall_s_now()))
         return self._checkpoints.file
 
     # ---- the loop ----------------------------------------------------------------------
 
     def _behaviour_actions(self):
-        c = self.cfg
-        if self.step < c.warmup:
-            a = np.stack([r.uniform(-1.0, 1.0, self.spec.act_dim) for r in self.warmup_rngs])
-            return a.astype(np.float32), np.full(c.seeds, uniform_log_density(self.spec.act_dim))
+        if self.step < self.cfg.warmup:
+            return warmup_actions(self.warmup_rngs, self.spec.act_dim)
         if self.pending is None:
             action, logp, self.keys = self._act(self.state, self.obs, self.keys)
             self.pending = (action, logp)
@@ -708,34 +299,8 @@ class Trainer:
         self.pending = None
         return action, logp
 
-    def _env_step(self, action, logp):
-        next_obs = np.empty_like(self.obs)
-        for i, (env, buf) in enumerate(zip(self.envs, self.buffers)):
-            if self.stopped[i]:  # its actions come from NaN weights: its env stays put
-                next_obs[i] = self.obs[i]
-                continue
-            o2, r, term, trunc, _ = env.step(self.spec.to_env(action[i]))
-            buf.add(self.obs[i], action[i], r, o2, float(term), logp[i])
-            self.episode_return[i] += r
-            if term or trunc:
-                self.train_returns[i].append(float(self.episode_return[i]))
-                self.episode_return[i] = 0.0
-                o2, _ = env.reset()
-            next_obs[i] = o2
-        self.obs = next_obs
-
     def _learn(self):
-        c = self.cfg
-        if c.replay == "per":
-            beta = c.per_beta + (c.per_beta_final - c.per_beta) * min(1.0, self.step / c.steps)
-            for buf in self.buffers:
-                buf.beta = beta
-        samples = [buf.sample(c.batch_size) for buf in self.buffers]
-        # numpy arrays straight into the compiled step: jit's own transfer is the cheapest
-        batch = Batch(
-            *(np.stack([s[0][k] for s in samples]) for k in range(6)),
-            weight=np.stack([s[2] for s in samples]),
-        )
+        batch, samples = sample_batch(self.buffers, self.cfg, self.step)
         actor_step = self.agent.is_actor_step(self.updates)
         self.state, self.keys, action, logp, metrics = self._steps[actor_step](
             self.state, batch, self.obs, self.keys
@@ -743,102 +308,29 @@ class Trainer:
         self.pending = (action, logp)
         self.last_metrics = metrics  # device arrays, (n_seeds, ...) each
         self.updates += 1
-        losses = [name for name in ("critic_loss", "actor_loss") if name in metrics]
-        for name, values in zip(losses, jax.device_get([metrics[n] for n in losses])):
-            for i in np.flatnonzero(~np.isfinite(values) & ~self.stopped):
-                self._non_finite(name, i, values[i])
-        if c.replay == "per":
-            td = np.asarray(metrics["td_error"])
-            for i, (buf, (_, idx, _), td_i) in enumerate(zip(self.buffers, samples, td)):
-                if not self.stopped[i]:
-                    buf.update_priorities(idx, td_i)
-
-    def _non_finite(self, name, i, value):
-        """Stop seed ``i`` (its entry in ``diverged``); raise once every seed has stopped."""
-        ck = self._checkpoints
-        where = f"last good checkpoint: {ck}" if ck is not None and ck.exists() else "no checkpoint"
-        err = NonFiniteLossError(
-            f"seed {self.seeds[i]}: {name} became {value} at step {self.step} "
-            f"(update {self.updates}); {where}",
-            seed=int(self.seeds[i]),
-            loss=name,
-            value=float(value),
-            step=int(self.step),
-            update=int(self.updates),
+        names = [name for name in ("critic_loss", "actor_loss") if name in metrics]
+        stop_non_finite(
+            dict(zip(names, jax.device_get([metrics[n] for n in names]))),
+            self.stopped,
+            self.diverged,
+            seeds=self.seeds,
+            step=self.step,
+            updates=self.updates,
+            eval_steps=self.eval_steps,
+            checkpoint=self._checkpoints,
         )
-        self.stopped[i] = True
-        self.diverged.append(err.record(self.eval_steps))
-        if self.stopped.all():
-            raise err
+        if self.cfg.replay == "per":
+            update_priorities(self.buffers, samples, metrics["td_error"], self.stopped)
 
     def evaluate(self) -> dict[str, np.ndarray]:
         """Deterministic test episodes and the reuse error (Sec. 4.3), one value per seed.
 
         Returns:
-          ``{field: one value per seed}`` for each of ``EVAL_FIELDS``.
+          ``{field: one value per seed}`` for each of ``EVAL_FIELDS`` (with TensorBoard,
+          also the CI of ``reuse_error``).
         """
-        c = self.cfg
-        n, e = c.seeds, c.eval_episodes
-        if not hasattr(self, "_eval_envs"):
-            self._eval_envs = [[self.make_env() for _ in range(e)] for _ in range(n)]
-        k = len(self.eval_steps)
-        envs = [env for row in self._eval_envs for env in row]
-        seeds = [
-            int(np.random.SeedSequence([s, 2, k, j]).generate_state(1)[0])
-            for s in self.seeds
-            for j in range(e)
-        ]
-
-        def greedy(obs):  # all seeds' test episodes, (n * e, obs_dim), in one vmapped call
-            actions = self._greedy(self.state, jnp.asarray(obs.reshape(n, e, -1)))
-            return np.asarray(actions).reshape(n * e, -1)
-
-        active = ~self.stopped.repeat(e)  # a stopped seed has no evaluation
-        runs = rollout(
-            greedy, envs, gamma=c.gamma, seeds=seeds, to_env=self.spec.to_env, active=active
-        )
-        ret = runs.returns.reshape(n, e)
-        init_obs = runs.initial_obs.reshape(n, e, -1)
-        idx = evenly_spaced(len(self.buffers[0]), c.reuse_states)
-        buffer_obs = np.stack([buf.obs[idx] for buf in self.buffers])
-        q_buffer = np.asarray(self._q_of_greedy(self.state, jnp.asarray(buffer_obs)))
-        q_init = np.asarray(self._q_of_greedy(self.state, jnp.asarray(init_obs)))
-        out = {
-            "return_mean": ret.mean(axis=1),
-            "return_std": ret.std(axis=1),
-            **reuse_error_parts(q_buffer, q_init, runs.discounted_returns.reshape(n, e)),
-        }
-        if self.tensorboard is not None:  # the CI of reuse_error, for its reuse/ci_* scalars
-            out.update(self._reuse_ci(buffer_obs, runs.discounted_returns.reshape(n, e)))
-        if self.stopped.any():
-            out = {k: np.where(self.stopped, np.nan, v) for k, v in out.items()}
-        self._warn_on_sign(out)
-        return out
-
-    def _reuse_ci(self, buffer_obs, discounted_returns) -> dict[str, np.ndarray]:
-        """Per seed, the bootstrap CI of ``reuse_error`` (``diagnostics.reuse_error_ci``:
-        buffer states and test episodes resampled), NaN with fewer than 2 test episodes."""
-        if not hasattr(self, "_q_states"):
-            agent = self.agent
-            self._q_states = jit(jax.vmap(lambda st, o: agent.q_value(st, o, agent.greedy(st, o))))
-        q = np.asarray(self._q_states(self.state, jnp.asarray(buffer_obs)), np.float64)
-        ci = np.full((len(self.seeds), 2), np.nan)
-        for i, s in enumerate(self.seeds):
-            if discounted_returns.shape[1] >= 2 and not self.stopped[i]:
-                ci[i] = reuse_error_ci(q[i], discounted_returns[i], seed=s)
-        return {"ci_low": ci[:, 0], "ci_high": ci[:, 1]}
-
-    def _warn_on_sign(self, ev: dict) -> None:
-        """``ReuseErrorSignWarning`` the first time a seed's two reuse errors disagree in sign."""
-        if not hasattr(self, "_sign_warned"):
-            self._sign_warned: set[int] = set()
-        for i, s in enumerate(self.seeds):
-            if s not in self._sign_warned and warn_if_signs_differ(
-                float(ev["reuse_error"][i]),
-                float(ev["reuse_error_init"][i]),
-                f"seed {s}, step {self.step}",
-            ):
-                self._sign_warned.add(s)
+        index = len(self.eval_steps)
+        return self.evaluator(self.state, self.buffers, self.stopped, index, self.step)
 
     def run(self, until: int | None = None) -> RunResult:
         """Train to ``cfg.steps``, or stop after step ``until``.
@@ -856,8 +348,8 @@ class Trainer:
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
         start = self._run_start = _clock()
-        if self.tensorboard is not None and self.tensorboard.returns_seen is None:
-            self.tensorboard.returns_seen = [len(r) for r in self.train_returns]  # resumed
+        if self.tensorboard is not None:
+            self.tensorboard.begin(self.train_returns)
         try:
             while self.step < stop:
                 self._one_step()
@@ -873,38 +365,52 @@ class Trainer:
     def _one_step(self) -> None:
         c = self.cfg
         action, logp = self._behaviour_actions()
-        self._env_step(action, logp)
+        self.obs = step_envs(
+            self.envs,
+            self.buffers,
+            self.obs,
+            action,
+            logp,
+            stopped=self.stopped,
+            episode_return=self.episode_return,
+            train_returns=self.train_returns,
+            to_env=self.spec.to_env,
+        )
         self.step += 1
         if self.step >= c.warmup:
             self._learn()
             if self.tensorboard is not None:
-                self._tb_metrics.update(self.last_metrics)
-        if self.tensorboard is not None and (
-            self.step % self.log_every == 0 or self.step == c.steps
-        ):
-            self.tensorboard.write_train(
-                self.seeds, self.step, self._tb_metrics, self.train_returns
-            )
-        if self.step % c.eval_every == 0 or self.step == c.steps:
-            ev = self.evaluate()
-            self.eval_steps.append(self.step)
-            for name in EVAL_FIELDS:
-                self.curves[name].append(ev[name])
-            if self.progress is not None:
-                last = f"{np.nanmean(ev['return_mean']):.1f}"
-                self.progress.evaluated(self.step, self.steps_per_s(), last)
-            if self.tensorboard is not None:
-                self.tensorboard.write(self.seeds, self.step, ev, self.steps_per_s())
-            if self.checkpoint_dir is not None and c.checkpoint_every is None:
+                self.tensorboard.update(self.last_metrics)
+        last = self.step == c.steps
+        if self.tensorboard is not None and (self.step % self.log_every == 0 or last):
+            self.tensorboard.write_train(self.seeds, self.step, self.train_returns)
+        if self.step % c.eval_every == 0 or last:
+            self._record_evaluation()
+        if self.checkpoint_dir is not None and c.checkpoint_every:
+            if self.step % c.checkpoint_every == 0:
                 self.save_checkpoint()
-        if (
-            self.checkpoint_dir is not None
-            and c.checkpoint_every
-            and self.step % c.checkpoint_every == 0
-        ):
-            self.save_checkpoint()
         if self.progress is not None:
             self.progress(self.step, self.steps_per_s())
+
+    def _record_evaluation(self) -> None:
+        ev = self.evaluate()
+        self.eval_steps.append(self.step)
+        for name in EVAL_FIELDS:
+            self.curves[name].append(ev[name])
+        if self.progress is not None:
+            last = f"{np.nanmean(ev['return_mean']):.1f}"
+            self.progress.evaluated(self.step, self.steps_per_s(), last)
+        if self.tensorboard is not None:
+            self.tensorboard.write(self.seeds, self.step, ev, self.steps_per_s())
+        if self.checkpoint_dir is not None and self.cfg.checkpoint_every is None:
+            self.save_checkpoint()
+
+    def _wall_s_now(self) -> float:
+        """The wall time of training so far, the ``run()`` in progress included."""
+        wall_s = self.wall_s
+        if self._run_start is not None:
+            wall_s += _clock() - self._run_start
+        return wall_s
 
     def steps_per_s(self) -> float:
         """The run's speed so far (the function ``steps_per_s``), this ``run()`` included.
@@ -912,10 +418,7 @@ class Trainer:
         Returns:
           Each seed's steps over the wall time of training, per second.
         """
-        wall_s = self.wall_s
-        if self._run_start is not None:
-            wall_s += _clock() - self._run_start
-        return steps_per_s(self.step, wall_s)
+        return steps_per_s(self.step, self._wall_s_now())
 
     def policy(self, seed: int | None = None) -> Policy:
         """The trained actors as a ``Policy`` (a copy: training on changes it no more).
@@ -928,17 +431,7 @@ class Trainer:
           The ``Policy``; it records the env: the task id, or with ``env_fn`` its dotted
           path where another process can import it (no wrappers: they are not recorded).
         """
-        made_by = None if self.wrappers else (self.env_fn and factory_path(self.env_fn))
-        registered = self.env_fn is None and not self.wrappers
-        env = PolicyEnv(
-            name=self.cfg.env,
-            id=self.cfg.env if registered else None,
-            factory=made_by,
-            obs_dim=self.spec.obs_dim,
-            act_dim=self.spec.act_dim,
-            action_low=tuple(float(x) for x in self.spec.low),
-            action_high=tuple(float(x) for x in self.spec.high),
-        )
+        env = _policy_env(self.cfg, self.spec, self.env_fn, self.wrappers)
         policy = Policy(self.cfg, self.seeds, self.state.actor, env=env)
         return policy if seed is None else policy.for_seed(seed)
 
