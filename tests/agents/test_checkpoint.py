@@ -10,8 +10,8 @@ import shutil
 import numpy as np
 import pytest
 
-from biris.agents import Trainer, make_config, training
-from biris.agents import checkpoint as ckpt
+from biris.agents import Trainer, checkpoint, make_config, training
+from biris.agents import npz_format as ckpt
 from biris.agents.checkpoint import CHECKPOINT_FILE
 from biris.agents.config import PAPER_TASKS
 from biris.agents.envs import make_env, restore, snapshot
@@ -205,7 +205,7 @@ def test_writes_are_atomic(copy, monkeypatch):
         f.write(b"PK\x03\x04 half a checkpoint")
         raise OSError("disk full")
 
-    monkeypatch.setattr(ckpt, "write", fail_half_way)
+    monkeypatch.setattr(checkpoint, "write", fail_half_way)  # as CheckpointDir.save calls it
     with pytest.raises(OSError, match="disk full"):
         trainer.save_checkpoint()
     assert (copy / CHECKPOINT_FILE).read_bytes() == before
