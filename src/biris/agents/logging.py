@@ -105,3 +105,79 @@ class TensorBoardScalars:
         for w in self.writers.values():
             w.close()
         self.writers = {}
+
+
+class RunReports:
+    """What a run reports as it goes, each part optional: the progress line
+    (``biris._progress.RunProgress``) and the TensorBoard scalars (``TensorBoardScalars``,
+    the training ones every ``log_every`` steps).
+
+    Args:
+      progress: the progress line, or None.
+      tensorboard: the TensorBoard writer, or None.
+      log_every: steps between two points of the training scalars.
+    """
+
+    def __init__(self, progress, tensorboard: TensorBoardScalars | None, log_every: int):
+        self.progress, self.tensorboard, self.log_every = progress, tensorboard, log_every
+
+    def begin(self, train_returns: Sequence[list]) -> None:
+        """A ``run()`` starts (TensorBoard: the training episodes already written).
+
+        Args:
+          train_returns: each seed's training-episode returns so far.
+        """
+        if self.tensorboard is not None:
+            self.tensorboard.begin(train_returns)
+
+    def stepped(self, step: int, last: bool, seeds, train_returns, metrics=None) -> None:
+        """After an env step (and the update it made, if any).
+
+        Args:
+          step: the step just taken.
+          last: whether it is the run's last step.
+          seeds: the run's seeds.
+          train_returns: each seed's training-episode returns so far.
+          metrics: the update's metrics, None when no update was made.
+        """
+        if self.tensorboard is not None:
+            if metrics is not None:
+                self.tensorboard.update(metrics)
+            if step % self.log_every == 0 or last:
+                self.tensorboard.write_train(seeds, step, train_returns)
+
+    def after_step(self, step: int, rate) -> None:
+        """The progress line after a step (and its evaluation or checkpoint, if any).
+
+        Args:
+          step: the step just taken.
+          rate: ``() -> `` the run's steps/s so far (read only where shown).
+        """
+        if self.progress is not None:
+            self.progress(step, rate())
+
+    def evaluated(self, step: int, ev: dict, seeds, rate) -> None:
+        """After an evaluation.
+
+        Args:
+          step: the step it was made at.
+          ev: its fields, one value per seed.
+          seeds: the run's seeds.
+          rate: ``() -> `` the run's steps/s so far (read only where shown).
+        """
+        if self.progress is not None:
+            self.progress.evaluated(step, rate(), f"{np.nanmean(ev['return_mean']):.1f}")
+        if self.tensorboard is not None:
+            self.tensorboard.write(seeds, step, ev, rate())
+
+    def close(self, step: int, rate) -> None:
+        """A ``run()`` ends (or stops on an error).
+
+        Args:
+          step: the step it reached.
+          rate: ``() -> `` the run's steps/s (read only where shown).
+        """
+        if self.progress is not None:
+            self.progress.close(step, rate())
+        if self.tensorboard is not None:
+            self.tensorboard.close()

@@ -20,6 +20,28 @@ Checkpoints hold parameters, optimiser states, buffers, every RNG, the environme
 exact MuJoCo state, the curves and the wall time so far, as arrays and JSON in one
 ``checkpoint.npz`` (``biris.agents.checkpoint``: nothing in it can run code when read);
 resuming continues bit for bit.
+
+A ``Trainer``'s options:
+
+- ``checkpoint_dir``: where ``checkpoint.npz`` is written (every ``checkpoint_every``
+  steps, else at each evaluation), a local folder or a pyarrow/fsspec URI such as
+  ``s3://bucket/ckpt/run1``; ``Trainer.resume(dir)`` continues from it.
+- ``progress=True``: the progress on stderr (steps, steps/s, ETA, last evaluation): a bar
+  on a terminal, one line per evaluation elsewhere.
+- ``tensorboard_dir``: TensorBoard scalars there (one run folder per seed, needs
+  ``tensorboardX``): the evaluation fields and steps/s at each evaluation, and every
+  ``log_every`` steps the last update's losses and BIRIS penalty and the mean return of
+  the training episodes finished since.
+- ``env_fn``: a factory of one's own (``() -> gymnasium.Env``) instead of the registered
+  task ``cfg.env``, which then only names the run; left at its default, the run is named
+  after its env (``env.spec.id``, else the env's class). ``wrappers``: callables ``env ->
+  env`` applied in order to every training and test env (e.g. gymnasium's wrappers). The
+  env needs a 1-D Box observation space and a bounded 1-D Box action space.
+
+Resuming is exact for MuJoCo tasks (their simulator state is in the checkpoint). For any
+other task the checkpoint holds the learner, the buffers, every RNG and the curves
+exactly, and each seed's current training episode starts afresh (a reset drawn from the
+seed and the step); pass the same ``env_fn`` and ``wrappers`` to ``resume``.
 """
 
 from __future__ import annotations
@@ -52,7 +74,7 @@ from biris.agents.env_source import DEFAULT_ENV, PolicyEnv, env_label, factory_p
 from biris.agents.envs import TaskSpec, build_env, env_spec
 from biris.agents.evaluation import Evaluator
 from biris.agents.factory import make_agent
-from biris.agents.logging import TensorBoardScalars
+from biris.agents.logging import RunReports, TensorBoardScalars
 from biris.agents.policy import Policy
 from biris.agents.result import EVAL_FIELDS, RunResult
 from biris.agents.stepping import (
@@ -146,27 +168,9 @@ def _policy_env(cfg: ExperimentConfig, spec: TaskSpec, env_fn, wrappers) -> Poli
 class Trainer:
     """Trains ``cfg.seeds`` seeds of one config; ``run()`` returns the ``RunResult``.
 
-    ``checkpoint_dir``: where ``checkpoint.npz`` is written (every ``checkpoint_every``
-    steps, else at each evaluation), a local folder or a pyarrow/fsspec URI such as
-    ``s3://bucket/ckpt/run1``; ``Trainer.resume(dir)`` continues from it.
-    ``progress=True`` shows the progress on stderr (steps, steps/s, ETA, last evaluation): a
-    bar on a terminal, one line per evaluation elsewhere. ``tensorboard_dir``: write
-    TensorBoard scalars there (one run folder per seed, needs ``tensorboardX``): the
-    evaluation fields and steps/s at each evaluation, and every ``log_every`` steps (an
-    attribute too) the last update's losses and BIRIS penalty and the mean return of the
-    training episodes finished since.
-
-    ``env_fn``: a factory of one's own (``() -> gymnasium.Env``) instead of the registered
-    task ``cfg.env``, which then only names the run; left at its default, the run is named
-    after its env (``env.spec.id``, else the env's class). ``wrappers``: callables ``env ->
-    env`` applied in order to every training and test env (e.g. gymnasium's wrappers). The
-    env needs a 1-D Box observation space and a bounded 1-D Box action space.
+    The options (``checkpoint_dir``, ``progress``, ``tensorboard_dir``, ``log_every``,
+    ``env_fn``, ``wrappers``) and what resuming restores are in the module's docstring;
     ``policy()`` gives the trained actors as a ``Policy`` (act, save, evaluate).
-
-    Resuming is exact for MuJoCo tasks (their simulator state is in the checkpoint). For
-    any other task the checkpoint holds the learner, the buffers, every RNG and the curves
-    exactly, and each seed's current training episode starts afresh (a reset drawn from
-    the seed and the step); pass the same ``env_fn`` and ``wrappers`` to ``resume``.
     """
 
     def __init__(
@@ -183,8 +187,7 @@ class Trainer:
         check_config("cfg", cfg)
         checked_dir = _checked_arguments(checkpoint_dir, progress, wrappers)
         self.cfg = cfg
-        self.log_every = check_int("log_every", log_every, minimum=1)
-        self.tensorboard = None if tensorboard_dir is None else TensorBoardScalars(tensorboard_dir)
+        tensorboard = None if tensorboard_dir is None else TensorBoardScalars(tensorboard_dir)
         self.make_env = functools.partial(build_env, cfg.env, env_fn, tuple(wrappers))
         self.envs = [self.make_env() for _ in range(cfg.seeds)]
         self.env_fn, self.wrappers = env_fn, tuple(wrappers)
@@ -195,7 +198,11 @@ class Trainer:
         self.checkpoint_dir = checked_dir
         self._checkpoints = None if checkpoint_dir is None else CheckpointDir(checkpoint_dir)
         self._run_start = None  # when the run() in progress began (for wall_s)
-        self.progress = RunProgress(cfg.steps, warmup=cfg.warmup) if progress else None
+        self.reports = RunReports(
+            RunProgress(cfg.steps, warmup=cfg.warmup) if progress else None,
+            tensorboard,
+            check_int("log_every", log_every, minimum=1),
+        )
         self.seeds = [cfg.seed + i for i in range(cfg.seeds)]
         programs = _programs(cfg.agent_key(), self.spec.obs_dim, self.spec.act_dim, fast_compile())
         self.agent, self._act, self._steps, self._greedy, q_of_greedy, init = programs
@@ -207,7 +214,7 @@ class Trainer:
             self.spec.to_env,
             self._greedy,
             q_of_greedy,
-            ci=self.tensorboard is not None,  # the CI of reuse_error: its reuse/ci_* scalars
+            ci=tensorboard is not None,  # the CI of reuse_error: its reuse/ci_* scalars
         )
 
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, self.seeds)])
@@ -348,18 +355,14 @@ class Trainer:
         c = self.cfg
         stop = c.steps if until is None else min(until, c.steps)
         start = self._run_start = _clock()
-        if self.tensorboard is not None:
-            self.tensorboard.begin(self.train_returns)
+        self.reports.begin(self.train_returns)
         try:
             while self.step < stop:
                 self._one_step()
         finally:  # a NaN loss too: result() has the right wall time
             self.wall_s += _clock() - start
             self._run_start = None
-            if self.progress is not None:
-                self.progress.close(self.step, self.steps_per_s())
-            if self.tensorboard is not None:
-                self.tensorboard.close()
+            self.reports.close(self.step, self.steps_per_s)
         return self.result()
 
     def _one_step(self) -> None:
@@ -377,31 +380,25 @@ class Trainer:
             to_env=self.spec.to_env,
         )
         self.step += 1
-        if self.step >= c.warmup:
+        learns = self.step >= c.warmup
+        if learns:
             self._learn()
-            if self.tensorboard is not None:
-                self.tensorboard.update(self.last_metrics)
         last = self.step == c.steps
-        if self.tensorboard is not None and (self.step % self.log_every == 0 or last):
-            self.tensorboard.write_train(self.seeds, self.step, self.train_returns)
+        metrics = self.last_metrics if learns else None
+        self.reports.stepped(self.step, last, self.seeds, self.train_returns, metrics)
         if self.step % c.eval_every == 0 or last:
             self._record_evaluation()
         if self.checkpoint_dir is not None and c.checkpoint_every:
             if self.step % c.checkpoint_every == 0:
                 self.save_checkpoint()
-        if self.progress is not None:
-            self.progress(self.step, self.steps_per_s())
+        self.reports.after_step(self.step, self.steps_per_s)
 
     def _record_evaluation(self) -> None:
         ev = self.evaluate()
         self.eval_steps.append(self.step)
         for name in EVAL_FIELDS:
             self.curves[name].append(ev[name])
-        if self.progress is not None:
-            last = f"{np.nanmean(ev['return_mean']):.1f}"
-            self.progress.evaluated(self.step, self.steps_per_s(), last)
-        if self.tensorboard is not None:
-            self.tensorboard.write(self.seeds, self.step, ev, self.steps_per_s())
+        self.reports.evaluated(self.step, ev, self.seeds, self.steps_per_s)
         if self.checkpoint_dir is not None and self.cfg.checkpoint_every is None:
             self.save_checkpoint()
 
