@@ -15,7 +15,7 @@ import numpy as np
 from biris.agents.config import ExperimentConfig
 from biris.agents.result import EVAL_FIELDS, diverged_text
 from biris.errors import InputError
-from biris.experiments.kinds import JobResult, Kind
+from biris.experiments.kinds import JobResult, Kind, RateBasis
 
 
 class MujocoKind(Kind):
@@ -108,6 +108,19 @@ class MujocoKind(Kind):
           Whether ``checkpoint_every`` is set.
         """
         return bool(params.get("checkpoint_every"))
+
+    def rate_basis(self, params: dict) -> RateBasis:
+        """A run's time is its steps over the steps/s of done runs with the same widths and
+        batch size (of the same task, where any is done).
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          The ``RateBasis``.
+        """
+        like = (tuple(params.get("hidden") or ()), params.get("batch_size"))
+        return RateBasis(params.get("steps", 0), like, params.get("env"))
 
     def params_of(self, cfg) -> dict:
         """A config's parameters as a job holds them (normalised; seeds apart).

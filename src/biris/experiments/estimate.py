@@ -1,8 +1,8 @@
 """How long a sweep's jobs take, from what finished jobs of the same kind measured.
 
-A MuJoCo job's time is its ``steps`` over the median ``steps_per_s`` that done jobs with
-the same task, label (algorithm x replay x BIRIS and its notes), seed-group size, network
-widths and batch size recorded (the whole run: warm-up and evaluations included); failing
+A job of a kind with a ``rate_basis`` (MuJoCo) takes its ``steps`` over the median
+``steps_per_s`` that done jobs with the same task, label (algorithm x replay x BIRIS and
+its notes), seed-group size, network widths and batch size recorded (the whole run: warm-up and evaluations included); failing
 that, over the jobs of the same label on other tasks. Any other kind's is the median
 ``wall_s`` of done jobs of the same kind, label and seed-group size. The measurements come
 from the store the sweep writes to and from the committed export ``docs/results/store``
@@ -18,7 +18,7 @@ import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
-from biris.experiments.kinds import current_name
+from biris.experiments.kinds import RateBasis, current_name, get_kind
 
 COMMITTED = Path(__file__).resolve().parents[3] / "docs" / "results" / "store"
 """The committed results store (a CSV export), whose done jobs time the estimates too."""
@@ -103,10 +103,6 @@ def measurements(store: Path | None = None, committed: Path | None = COMMITTED) 
     return out
 
 
-def _shape(params: dict) -> tuple:
-    return (tuple(params.get("hidden") or ()), params.get("batch_size"))
-
-
 @dataclass(frozen=True)
 class Estimate:
     """A job's estimated seconds (None when nothing measured fits) and what the figure rests on."""
@@ -119,8 +115,9 @@ class Estimate:
 def estimate(job, measured: list[Measured]) -> Estimate:
     """One ``Job``'s time, and what it rests on.
 
-    The median wall time of done jobs of the same kind, label and seed-group size (for
-    mujoco jobs, also the widths and batch size, scaled by the steps).
+    The median wall time of done jobs of the same kind, label and seed-group size; for a
+    kind with a ``rate_basis`` (mujoco), the job's steps over the median steps/s of those
+    whose basis is alike (the widths and batch size), of near ones (the task) where any.
 
     Args:
       job: the ``Job``.
@@ -130,28 +127,9 @@ def estimate(job, measured: list[Measured]) -> Estimate:
       The ``Estimate``.
     """
     n = len(job.seeds)
-    if job.kind == "mujoco":
-        like = [
-            m
-            for m in measured
-            if m.kind == "mujoco"
-            and m.label == job.label
-            and m.n_seeds == n
-            and _shape(m.params) == _shape(job.params)
-            and isinstance(m.info.get("steps_per_s"), int | float)
-            and m.info["steps_per_s"] > 0
-        ]
-        same_task = [m for m in like if m.params.get("env") == job.params.get("env")]
-        pool = same_task or like
-        if not pool:
-            return Estimate(None, "no measurement")
-        rate = statistics.median(m.info["steps_per_s"] for m in pool)
-        where = "" if same_task else " on other tasks"
-        return Estimate(
-            job.params["steps"] / rate,
-            f"{rate:.0f} steps/s, {len(pool)} jobs{where}",
-            tuple(sorted({m.source for m in pool})),
-        )
+    basis = get_kind(job.kind).rate_basis(job.params)
+    if basis is not None:
+        return _from_rate(job, basis, measured)
     like = [
         m
         for m in measured
@@ -164,6 +142,32 @@ def estimate(job, measured: list[Measured]) -> Estimate:
         return Estimate(None, "no measurement")
     wall = statistics.median(m.info["wall_s"] for m in like)
     return Estimate(wall, f"wall time of {len(like)} jobs", tuple(sorted({m.source for m in like})))
+
+
+def _from_rate(job, basis: RateBasis, measured: list[Measured]) -> Estimate:
+    """A job's steps over the median steps/s of like done jobs (near ones, where any)."""
+    kind = get_kind(job.kind)
+    like = [
+        m
+        for m in measured
+        if m.kind == job.kind
+        and m.label == job.label
+        and m.n_seeds == len(job.seeds)
+        and kind.rate_basis(m.params).like == basis.like
+        and isinstance(m.info.get("steps_per_s"), int | float)
+        and m.info["steps_per_s"] > 0
+    ]
+    near = [m for m in like if kind.rate_basis(m.params).near == basis.near]
+    pool = near or like
+    if not pool:
+        return Estimate(None, "no measurement")
+    rate = statistics.median(m.info["steps_per_s"] for m in pool)
+    where = "" if near else " on other tasks"
+    return Estimate(
+        basis.steps / rate,
+        f"{rate:.0f} steps/s, {len(pool)} jobs{where}",
+        tuple(sorted({m.source for m in pool})),
+    )
 
 
 def hours(seconds: float | None) -> str:

@@ -30,6 +30,7 @@ import importlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -73,7 +74,8 @@ class Kind:
       (or None) is where it may keep a checkpoint;
     - optionally ``default_workers`` (jobs a local sweep runs at once unless told: None
       for one per core, 1 for jobs that use every core already),
-      ``keeps_checkpoint(params)`` (whether a job is given a checkpoint folder) and
+      ``keeps_checkpoint(params)`` (whether a job is given a checkpoint folder),
+      ``rate_basis(params)`` (how ``--dry-run`` scales a measured speed to a job) and
       ``hashed_name`` (the name that enters job ids, where not the one the sweep gives:
       a kind renamed, or moved to another module, names its former name there, and its
       stored jobs keep their ids).
@@ -143,6 +145,19 @@ class Kind:
         """
         return False
 
+    def rate_basis(self, params: dict) -> RateBasis | None:
+        """How a job's time follows from measured speeds (default: None, the median wall
+        time of done jobs of the same label and seed-group size).
+
+        Args:
+          params: the job's normalised parameters.
+
+        Returns:
+          A ``RateBasis`` for a job that runs a count of steps at a speed that carries over
+          from like jobs, or None.
+        """
+        return None
+
     def run(self, params: dict, seeds: tuple[int, ...], context: JobContext) -> JobResult:
         """Run one job: its metrics and curves.
 
@@ -158,6 +173,21 @@ class Kind:
           The ``JobResult``.
         """
         raise NotImplementedError
+
+
+class RateBasis(NamedTuple):
+    """How ``biris sweep --dry-run`` estimates a job of a kind that runs steps at a speed.
+
+    Attributes:
+      steps: the steps the job runs (its time: steps over the measured steps/s).
+      like: what must match for a done job's steps/s to carry over (e.g. network widths).
+      near: what makes a done job nearer (e.g. its task): the speeds of those alone are
+        taken where any is done.
+    """
+
+    steps: float
+    like: tuple
+    near: object = None
 
 
 @dataclass
