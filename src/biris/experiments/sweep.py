@@ -41,7 +41,17 @@ from biris._checks import check_fits, check_real
 from biris.errors import InputError
 from biris.experiments.kinds import Kind, get_kind
 
-LAYOUTS = ("table1", "tradeoff", "grad-steps", "table2", "ablation", "curves", "plain")
+LAYOUTS = (
+    "table1",
+    "tradeoff",
+    "remedies",
+    "alpha-fit",
+    "grad-steps",
+    "table2",
+    "ablation",
+    "curves",
+    "plain",
+)
 """The report layouts a sweep may ask for (``layout = ...``), one report section each."""
 RUN_KEYS = ("checkpoint_root", "cpus_per_job", "gpus_per_job")
 """Where and with what a sweep runs, not what its jobs compute (no part of a job's id);
