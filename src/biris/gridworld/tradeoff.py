@@ -7,6 +7,10 @@ remedies without BIRIS, fewer gradient steps and a smaller learning rate. A BIRI
 *beats* the simple remedies when, at the same true improvement (linear interpolation
 along the remedies' curve), its relative reuse bias is smaller in absolute value, by a
 paired bootstrap over the seeds that every recipe shares (``paired_verdicts``).
+``matched_verdicts`` makes the same comparison against each other registered family of
+a sweep's ``remedies`` (PPO's clip, a KL penalty, truncated weights, sample splitting,
+...), one curve per family, and ``frontier_points`` gives every recipe's figures with
+their CIs from the same resamples.
 """
 
 from __future__ import annotations
@@ -44,10 +48,111 @@ def _interp_columns(x: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray
 
 VERDICTS = ("BIRIS lower", "remedies lower", "no clear difference", "outside the remedies' range")
 """The four verdicts of ``paired_verdicts``."""
+FAMILY_VERDICTS = ("BIRIS lower", "other lower", "no clear difference", "outside the range")
+"""The four verdicts of ``matched_verdicts``: BIRIS's |bias| lower, the other family's
+lower, neither by the bootstrap, or the BIRIS point outside the family's range."""
 
 
 def _is_remedy(method) -> bool:
     return "BIRIS" not in method.name or method.alpha == 0.0
+
+
+def family_of(method) -> str:
+    """The trade-off family of a recipe.
+
+    Args:
+      method: a ``biris.gridworld.cell.Method`` of ``sweep_methods``.
+
+    Returns:
+      "base" (plain PG at the base lr and steps), "BIRIS (alpha)" (alpha > 0), "fewer
+      steps", "smaller lr", or, for a recipe of another registered family, its name
+      (``"ppo-clip"``, ``"kl"``, ...).
+    """
+    if method.family != "biris":
+        return method.family
+    if "BIRIS" in method.name:
+        return "base" if method.alpha == 0.0 else "BIRIS (alpha)"
+    return _family(method.name)
+
+
+def resampled_figures(cell, rng, reps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every recipe's relative reuse bias and true improvement on the cell's seeds and on
+    ``reps`` resamples of them, one resample serving every recipe (they share the seeds).
+
+    Args:
+      cell: a ``CellResult``.
+      rng: a numpy ``Generator``; one draw of ``(reps, n_seeds)`` indices is taken.
+      reps: bootstrap resamples.
+
+    Returns:
+      ``(rel, impr)``, each ``(methods, 1 + reps)``: column 0 on the seeds themselves,
+      then one column per resample; a relative bias that is not finite is NaN.
+    """
+    n = len(cell.seeds)
+    idx = np.concatenate([np.arange(n)[None], rng.integers(0, n, (reps, n))])
+    mean_j = cell.j[:, idx].mean(axis=-1)  # (methods, 1 + reps); column 0: the sample
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        rel = (cell.j_hat[:, idx].mean(axis=-1) - mean_j) / mean_j
+    rel = np.where(np.isfinite(rel), rel, np.nan)
+    impr = mean_j - cell.j_behavior[idx].mean(axis=-1)[None]
+    return rel, impr
+
+
+def _against_curve(rel, impr, i, curve, need: float, q: float, words) -> tuple:
+    """Point ``i`` against the curve of the recipes ``curve`` at its improvement: the
+    curve's bias there, d = |bias(i)| - |bias(curve)|, d's CI and the verdict."""
+    ref = _interp_columns(impr[i], impr[curve], rel[curve])
+    d = np.abs(rel[i]) - np.abs(ref)
+    boot = d[1:]
+    if np.isnan(d[0]):
+        return ref, d, math.nan, math.nan, words[3]
+    lo, hi = (
+        np.nanpercentile(boot, [q, 100 - q]) if np.isfinite(boot).any() else (math.nan, math.nan)
+    )
+    if np.mean(boot < 0) >= need:
+        verdict = words[0]
+    elif np.mean(boot > 0) >= need:
+        verdict = words[1]
+    else:
+        verdict = words[2]
+    return ref, d, lo, hi, verdict
+
+
+def _verdict_rows(cells, curves, name, words, reps, confidence, seed) -> list[dict]:
+    """Every BIRIS point (alpha > 0) against each curve of ``curves`` (name -> which
+    recipes), one resample of the seeds per cell serving them all."""
+    rng = np.random.default_rng(seed)
+    need = (1 + confidence) / 2
+    q = 100 * (1 - confidence) / 2
+    out = []
+    for cell in cells:
+        rel, impr = resampled_figures(cell, rng, reps)
+        for est in dict.fromkeys(mt.estimator for mt in cell.methods):
+            mine = [i for i, mt in enumerate(cell.methods) if mt.estimator == est]
+            points = [i for i in mine if not _is_remedy(cell.methods[i])]
+            for family, member in curves.items():
+                curve = [i for i in mine if member(cell.methods[i])]
+                if not curve:
+                    continue
+                for i in points:
+                    ref, d, lo, hi, verdict = _against_curve(rel, impr, i, curve, need, q, words)
+                    row = {"task": TASK_LABELS.get(cell.task, cell.task), "estimator": est}
+                    if name != "remedies":
+                        row["family"] = family
+                    out.append(
+                        row
+                        | {
+                            "alpha": cell.methods[i].alpha,
+                            "improvement": float(impr[i, 0]),
+                            "rel. bias (BIRIS)": float(rel[i, 0]),
+                            f"rel. bias ({name}, same improvement)": float(ref[0]),
+                            f"|BIRIS| - |{name}|": float(d[0]),
+                            "ci_low": float(lo),
+                            "ci_high": float(hi),
+                            "verdict": verdict,
+                        }
+                    )
+    return out
 
 
 def paired_verdicts(
@@ -74,63 +179,92 @@ def paired_verdicts(
     Returns:
       One dict per BIRIS point: task, estimator, alpha, its figures and the verdict.
     """
+    curves = {"remedies": _is_remedy}
+    return _verdict_rows(cells, curves, "remedies", VERDICTS, reps, confidence, seed)
+
+
+def matched_verdicts(
+    cells, *, reps: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> list[dict]:
+    """Each BIRIS point (alpha > 0) against each other family's curve at the same true
+    improvement, by ``paired_verdicts``'s paired bootstrap over the seeds.
+
+    A family's curve runs through its recipes and the base recipe (plain PG at the base
+    lr and steps, the point every family reaches as its coefficient loosens), linearly
+    between them: a family of one recipe (sample splitting) is the line from it to the
+    base, the figures of a recipe that picks one of the two at random. The verdicts are
+    ``FAMILY_VERDICTS``, with the rule of ``paired_verdicts``.
+
+    Args:
+      cells: the ``CellResult`` of each task, with ``sweep_methods`` recipes.
+      reps: bootstrap resamples.
+      confidence: the level, in (0, 1).
+      seed: seed of the bootstrap (the resamples are ``frontier_points``'s at that seed).
+
+    Returns:
+      One dict per (BIRIS point, family): task, estimator, family, alpha, the figures and
+      the verdict.
+    """
+    names = [family_of(mt) for c in cells for mt in c.methods]
+    others = [f for f in dict.fromkeys(names) if f not in ("base", "BIRIS (alpha)")]
+    curves = {f: (lambda mt, f=f: family_of(mt) in (f, "base")) for f in others}
+    return _verdict_rows(cells, curves, "family", FAMILY_VERDICTS, reps, confidence, seed)
+
+
+def frontier_points(
+    cells, *, reps: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> list[dict]:
+    """Every recipe's relative reuse bias and true improvement with percentile-bootstrap
+    CIs over the seeds, and its improvement against the base recipe's, paired.
+
+    Args:
+      cells: the ``CellResult`` of each task, with ``sweep_methods`` recipes.
+      reps: bootstrap resamples (the resamples of ``matched_verdicts`` at the same seed).
+      confidence: the level, in (0, 1).
+      seed: seed of the bootstrap.
+
+    Returns:
+      One dict per (task, recipe): task, estimator, family, method, coefficient, the
+      relative bias, the improvement and the improvement less the base's, each with its
+      CI (``_lo``, ``_hi``).
+    """
     rng = np.random.default_rng(seed)
-    need = (1 + confidence) / 2
     q = 100 * (1 - confidence) / 2
     out = []
     for cell in cells:
-        n = len(cell.seeds)
-        idx = np.concatenate([np.arange(n)[None], rng.integers(0, n, (reps, n))])
-        mean_j = cell.j[:, idx].mean(axis=-1)  # (methods, 1 + reps); column 0: the sample
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            rel = (cell.j_hat[:, idx].mean(axis=-1) - mean_j) / mean_j
-        rel = np.where(np.isfinite(rel), rel, np.nan)
-        impr = mean_j - cell.j_behavior[idx].mean(axis=-1)[None]
-        for est in dict.fromkeys(mt.estimator for mt in cell.methods):
-            mine = [i for i, mt in enumerate(cell.methods) if mt.estimator == est]
-            remedies = [i for i in mine if _is_remedy(cell.methods[i])]
-            for i in mine:
-                if i in remedies:
-                    continue
-                ref = _interp_columns(impr[i], impr[remedies], rel[remedies])
-                d = np.abs(rel[i]) - np.abs(ref)
-                boot = d[1:]
-                if np.isnan(d[0]):
-                    verdict, lo, hi = VERDICTS[3], math.nan, math.nan
-                else:
-                    lo, hi = (
-                        np.nanpercentile(boot, [q, 100 - q])
-                        if np.isfinite(boot).any()
-                        else (math.nan, math.nan)
-                    )
-                    if np.mean(boot < 0) >= need:
-                        verdict = VERDICTS[0]
-                    elif np.mean(boot > 0) >= need:
-                        verdict = VERDICTS[1]
-                    else:
-                        verdict = VERDICTS[2]
-                out.append(
-                    {
-                        "task": TASK_LABELS.get(cell.task, cell.task),
-                        "estimator": est,
-                        "alpha": cell.methods[i].alpha,
-                        "improvement": float(impr[i, 0]),
-                        "rel. bias (BIRIS)": float(rel[i, 0]),
-                        "rel. bias (remedies, same improvement)": float(ref[0]),
-                        "|BIRIS| - |remedies|": float(d[0]),
-                        "ci_low": float(lo),
-                        "ci_high": float(hi),
-                        "verdict": verdict,
-                    }
+        rel, impr = resampled_figures(cell, rng, reps)
+        for i, mt in enumerate(cell.methods):
+            base = next(
+                k
+                for k, b in enumerate(cell.methods)
+                if b.estimator == mt.estimator and family_of(b) == "base"
+            )
+            row = {
+                "task": TASK_LABELS.get(cell.task, cell.task),
+                "estimator": mt.estimator,
+                "family": family_of(mt),
+                "method": mt.name,
+                "coef": mt.coef,
+            }
+            gain = impr[i] - impr[base]
+            for key, v in (("rel_bias", rel[i]), ("improvement", impr[i]), ("vs_base", gain)):
+                boot = v[1:]
+                lo, hi = (
+                    np.nanpercentile(boot, [q, 100 - q])
+                    if np.isfinite(boot).any()
+                    else (math.nan, math.nan)
                 )
+                row |= {key: float(v[0]), f"{key}_lo": float(lo), f"{key}_hi": float(hi)}
+            out.append(row)
     return out
 
 
 def tradeoff_rows(cells) -> list[dict]:
     """``summarise`` rows of the cells, each labelled with its family.
 
-    The families are base, BIRIS (alpha), fewer steps and smaller lr; point figures only
-    (their CIs are NaN; the verdicts' CIs come from ``paired_verdicts``).
+    The families are base, BIRIS (alpha), fewer steps and smaller lr (``family_of``), and
+    the name of any other registered family; point figures only (their CIs are NaN; the
+    verdicts' CIs come from ``paired_verdicts``).
 
     Args:
       cells: the ``CellResult`` of each task.
@@ -138,10 +272,10 @@ def tradeoff_rows(cells) -> list[dict]:
     Returns:
       The rows, with a ``family`` field.
     """
-    rows = [r for c in cells for r in summarise(c, confidence=None)]
-    for r in rows:
-        base = "BIRIS" in r["method"] and r["alpha"] == 0.0  # the base recipe
-        r["family"] = "base" if base else _family(r["method"])
+    rows = []
+    for c in cells:
+        for r, mt in zip(summarise(c, confidence=None), c.methods):
+            rows.append(r | {"family": family_of(mt)})
     return rows
 
 

@@ -1,0 +1,119 @@
+"""The remedies and alpha-fit layouts and the claims C12-C14 on hand-made cells: every
+figure is set per seed, so each verdict is known before it is computed."""
+
+import math
+
+import numpy as np
+import pytest
+
+from biris.gridworld.cell import CellResult, Method
+from biris.gridworld.tradeoff import frontier_points, matched_verdicts
+from biris.report.layout import SweepInfo
+from biris.report.layouts.remedies import RemediesData, RemediesLayout, _at_alpha, _counts
+
+
+def cell(task, points, n=40, noise=0.05, seed=0, m=30):
+    """A CellResult: points maps (name, family, coef, estimator) to (improvement,
+    relative bias); per seed J(pi_hat) = 0.1 and J = 0.1 + improvement, with J_hat
+    carrying the bias times (1 + noise * a seed's normal draw, centred: the figure over all
+    seeds is the one given)."""
+    rng = np.random.default_rng(seed)
+    methods = tuple(Method(name, est, coef, 1e-4, 20, fam) for name, fam, coef, est in points)
+    j = np.array([np.full(n, 0.1 + imp) for imp, _ in points.values()])
+    z = rng.standard_normal((len(methods), n))
+    wobble = 1 + noise * (z - z.mean(axis=1, keepdims=True))
+    j_hat = j * (1 + np.array([b for _, b in points.values()])[:, None] * wobble)
+    zeros = np.zeros_like(j)
+    return CellResult(
+        task=task,
+        m=m,
+        seeds=tuple(range(n)),
+        methods=methods,
+        delta=0.05,
+        j=j,
+        j_hat=j_hat,
+        j_hat_is=j_hat,
+        j_hat_wis=j_hat,
+        p_goal=zeros,
+        eps1=zeros,
+        eps2=zeros,
+        ess=zeros + m,
+        j_behavior=np.full(n, 0.1),
+        buffer_return=np.full(n, 0.1),
+    )
+
+
+def remedies_cell(split_bias=0.0, kl=(0.02, 0.02)):
+    """BIRIS at alpha 0.1 (improvement 0.02, bias 0.1) and 3 (0.001, -0.03); PPO's clip
+    above it at 0.02 (its line from 0.01 to the base reads 0.3 there); the KL penalty
+    below it (0.02 at 0.02); sample splitting with no improvement cost hidden."""
+    return cell(
+        "MiniGrid-Empty-5x5-v0",
+        {
+            ("IS+BIRIS a=0", "biris", 0.0, "is"): (0.03, 0.4),
+            ("IS+BIRIS a=0.1", "biris", 0.1, "is"): (0.02, 0.1),
+            ("IS+BIRIS a=3", "biris", 3.0, "is"): (0.001, -0.03),
+            ("IS steps=1", "biris", 0.0, "is"): (0.01, 0.2),
+            ("IS+PPO-clip eps=0.2", "ppo-clip", 0.2, "is"): (0.01, 0.2),
+            ("IS+KL b=1", "kl", 1.0, "is"): kl,
+            ("IS split", "split", 0.0, "is"): (0.005, split_bias),
+        },
+    )
+
+
+def remedies_data(c, name="rem") -> RemediesData:
+    verdicts = matched_verdicts([c], reps=300)
+    counts = _counts(verdicts)
+    return RemediesData(
+        SweepInfo(name, {}, {"done": 1}, 300),
+        m=30,
+        seeds=len(c.seeds),
+        lr=1e-4,
+        steps=20,
+        tasks=("5x5",),
+        points=tuple(frontier_points([c], reps=300)),
+        verdicts=tuple(verdicts),
+        counts=counts,
+        at_alpha=_at_alpha(verdicts, [x.family for x in counts]),
+    )
+
+
+def test_each_family_has_its_own_frontier_through_the_base():
+    got = {(r["family"], r["alpha"]): r for r in matched_verdicts([remedies_cell()], reps=300)}
+    assert {f for f, _ in got} == {"fewer steps", "ppo-clip", "kl", "split"}
+    ppo = got[("ppo-clip", 0.1)]
+    assert ppo["rel. bias (family, same improvement)"] == pytest.approx(0.3, abs=0.01)
+    assert ppo["|BIRIS| - |family|"] == pytest.approx(-0.2, abs=0.01)
+    assert ppo["ci_low"] < -0.2 < ppo["ci_high"] < 0 and ppo["verdict"] == "BIRIS lower"
+    assert got[("kl", 0.1)]["verdict"] == "other lower"
+    # split: the line from (0.005, 0) to the base (0.03, 0.4) reads 0.24 at 0.02
+    assert got[("split", 0.1)]["rel. bias (family, same improvement)"] == pytest.approx(0.24, 0.05)
+    assert got[("ppo-clip", 3.0)]["verdict"] == "outside the range"
+    assert math.isnan(got[("ppo-clip", 3.0)]["ci_low"])
+
+
+def test_frontier_points_give_cis_and_the_cost_against_the_base():
+    pts = {r["method"]: r for r in frontier_points([remedies_cell()], reps=300)}
+    split = pts["IS split"]
+    assert split["family"] == "split" and split["rel_bias_lo"] == split["rel_bias_hi"] == 0.0
+    assert split["vs_base"] == pytest.approx(-0.025) and split["vs_base_hi"] < 0
+    biris = pts["IS+BIRIS a=0.1"]
+    assert biris["rel_bias_lo"] < 0.1 < biris["rel_bias_hi"]
+    assert pts["IS+BIRIS a=0"]["family"] == "base" and pts["IS steps=1"]["family"] == "fewer steps"
+
+
+def test_the_remedies_section_renders_its_tables_and_frontiers(tmp_path):
+    data = remedies_data(remedies_cell())
+    (row,) = data.at_alpha
+    assert row["BIRIS a=0.1"] == pytest.approx(0.1, abs=0.01)
+    assert row["ppo-clip"] == pytest.approx(0.3, abs=0.01) and row["kl"] == pytest.approx(0.02)
+    assert data.count("ppo-clip").wins == 1 and data.count("ppo-clip").outside == 1
+    assert data.count("truncated") is None
+    blocks = RemediesLayout().render(data, tmp_path)
+    assert (tmp_path / "rem_frontiers.png").stat().st_size > 0
+    tables = [b.rows for b in blocks if hasattr(b, "rows")]
+    families = {r["family"]: r for r in tables[0]}
+    assert families["ppo-clip"]["recipes"] == "eps in 0.2"
+    assert families["fewer steps"]["recipes"] == "steps=1"
+    assert {r["family"] for r in tables[1]} == {"fewer steps", "ppo-clip", "kl", "split"}
+    assert set(data.summary()["remedies"]) >= {"counts", "verdicts", "points", "at_alpha_rows"}
