@@ -6,8 +6,10 @@ import math
 import numpy as np
 import pytest
 
+import biris.report.claims  # noqa: F401  (the built-in claims, C12-C14 among them)
 from biris.gridworld.cell import CellResult, Method
 from biris.gridworld.tradeoff import frontier_points, matched_verdicts
+from biris.report.claim import claims_table, judge_claims
 from biris.report.layout import SweepInfo
 from biris.report.layouts.remedies import RemediesData, RemediesLayout, _at_alpha, _counts
 
@@ -78,6 +80,10 @@ def remedies_data(c, name="rem") -> RemediesData:
     )
 
 
+def verdicts(*sections):
+    return {r["claim"].split()[0]: r for r in claims_table(judge_claims(sections))}
+
+
 def test_each_family_has_its_own_frontier_through_the_base():
     got = {(r["family"], r["alpha"]): r for r in matched_verdicts([remedies_cell()], reps=300)}
     assert {f for f, _ in got} == {"fewer steps", "ppo-clip", "kl", "split"}
@@ -117,3 +123,19 @@ def test_the_remedies_section_renders_its_tables_and_frontiers(tmp_path):
     assert families["fewer steps"]["recipes"] == "steps=1"
     assert {r["family"] for r in tables[1]} == {"fewer steps", "ppo-clip", "kl", "split"}
     assert set(data.summary()["remedies"]) >= {"counts", "verdicts", "points", "at_alpha_rows"}
+
+
+def test_claims_c12_to_c14_and_their_marks():
+    v = verdicts(remedies_data(remedies_cell()))
+    ours = [k for k, r in v.items() if "(ours, not the paper's)" in r["claim"]]
+    assert ours == ["C12", "C13", "C14"] and "C1" not in v  # no Table 1 sweep: no row
+    assert v["C12"]["verdict"] == "reproduced"  # BIRIS lower in its one comparable point
+    assert v["C12"]["evidence"].startswith("of 1 BIRIS points inside the PPO clip's range")
+    assert v["C13"]["verdict"] == "not reproduced"  # the KL penalty lower
+    assert v["C14"]["verdict"] == "reproduced"  # bias CI at 0, improvement 0.025 lower
+    assert "bias CI holds 0 in 1/1" in v["C14"]["evidence"]
+    biased = verdicts(remedies_data(remedies_cell(split_bias=0.3)))
+    assert biased["C14"]["verdict"] == "not reproduced"
+    # a KL frontier wholly above BIRIS's improvements: nothing to compare with
+    above = verdicts(remedies_data(remedies_cell(kl=(0.04, 0.5))))
+    assert above["C13"]["verdict"].startswith("not testable at this budget")
