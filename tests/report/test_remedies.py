@@ -7,11 +7,15 @@ import numpy as np
 import pytest
 
 import biris.report.claims  # noqa: F401  (the built-in claims, C12-C14 among them)
+from biris.gridworld.alpha_fit import FLOOR, _loss, fit_alpha
 from biris.gridworld.cell import CellResult, Method
 from biris.gridworld.tradeoff import frontier_points, matched_verdicts
+from biris.published import PAPER_TABLE1
 from biris.report.claim import claims_table, judge_claims
 from biris.report.layout import SweepInfo
+from biris.report.layouts.alpha_fit import AlphaFitData, AlphaFitLayout, _improvement
 from biris.report.layouts.remedies import RemediesData, RemediesLayout, _at_alpha, _counts
+from biris.report.layouts.table1 import MethodCell, Table1Data
 
 
 def cell(task, points, n=40, noise=0.05, seed=0, m=30):
@@ -139,3 +143,83 @@ def test_claims_c12_to_c14_and_their_marks():
     # a KL frontier wholly above BIRIS's improvements: nothing to compare with
     above = verdicts(remedies_data(remedies_cell(kl=(0.04, 0.5))))
     assert above["C13"]["verdict"].startswith("not testable at this budget")
+
+
+def fit_cells(want, n=60, noise=0.02):
+    """Two tasks x m = 30 of IS and WIS BIRIS at alpha 0, 0.1, 0.2, 0.4 whose relative
+    bias is the paper's figure times ``want(task)(alpha)``."""
+    cells = []
+    for k, task in enumerate(("MiniGrid-Empty-5x5-v0", "MiniGrid-Empty-8x8-v0")):
+        pts = {}
+        for est in ("is", "wis"):
+            p = PAPER_TABLE1[(task, 30, f"PG+{est.upper()}+BIRIS")]
+            for a in (0.0, 0.1, 0.2, 0.4):
+                key = (f"{est.upper()}+BIRIS a={a:g}", "biris", a, est)
+                pts[key] = (0.02 * (1 - a), 5 * p if a == 0 else p * want(k)(a))
+        cells.append(cell(task, pts, n=n, noise=noise, seed=k))
+    return cells
+
+
+def test_the_fit_finds_the_alpha_where_ours_are_the_papers():
+    fit = fit_alpha(fit_cells(lambda k: lambda a: 0.2 / a), reps=300)
+    f = fit["fits"]["all"]
+    assert f["alpha"] == pytest.approx(0.2, rel=1e-9) and f["alpha_lo"] <= 0.2 <= f["alpha_hi"]
+    assert f["figures"] == 4 and f["inside"] == 4 and f["inside_at_smallest"] == 0
+    assert f["loss"] == pytest.approx(0.0, abs=1e-9) and not f["at_edge"]
+    assert fit["fits"]["is"]["figures"] == 2
+    row = fit["figures"][0]
+    assert row["improvement_all"] == pytest.approx(0.016)
+    assert row["improvement_alpha0"] == pytest.approx(0.02)
+    # a figure at or below 0 counts as FLOOR
+    assert _loss(np.array([[-0.5]]), np.array([0.1]))[0] == pytest.approx(
+        math.log(FLOOR / 0.1) ** 2
+    )
+
+
+def alpha_fit_data(cells) -> AlphaFitData:
+    fit = fit_alpha(cells, reps=300)
+    return AlphaFitData(
+        SweepInfo("fit", {}, {"done": 1}, 300),
+        seeds=len(cells[0].seeds),
+        cells=len(cells),
+        alphas=tuple(fit["alphas"]),
+        fits=fit["fits"],
+        figures=tuple(fit["figures"]),
+        grid=tuple(fit["grid"]),
+        curve=fit["curve"],
+        improvement=_improvement(fit["figures"]),
+    )
+
+
+def table1_section():
+    rows = []
+    for task in ("5x5", "8x8"):
+        for me, rel in (("PG+IS", 1.0), ("PG+WIS", 0.8), ("PG+IS+BIRIS", 0.5)):
+            rows.append(
+                MethodCell(task, 30, me, 50, rel, rel - 0.1, rel + 0.1, 0.2, 1, 2, 0.01, 1, 0.05)
+            )
+        rows.append(
+            MethodCell(task, 30, "PG+WIS+BIRIS", 50, 0.4, 0.3, 0.5, 0.2, 1, 2, 0.01, 1, 0.05)
+        )
+    return Table1Data(SweepInfo("t1", {}, {"done": 1}, 10), results=tuple(rows))
+
+
+def test_c5_tells_what_the_fit_shows_only_with_an_alpha_fit_sweep(tmp_path):
+    t1 = table1_section()
+    plain = verdicts(t1)["C5"]["details"]
+    assert plain == "No tradeoff sweep in the store (fewer or smaller steps)"
+    fits = alpha_fit_data(fit_cells(lambda k: lambda a: 0.2 / a))
+    one = verdicts(t1, fits)["C5"]["details"]
+    assert one.startswith(plain + ". One alpha reproduces the size")
+    assert "alpha = 0.200" in one and "inside our 95% CI in 4/4 (0 at alpha 0.1)" in one
+    # half the figures want alpha 0.1, half 0.4: the best fit, 0.2, misses every one
+    split = alpha_fit_data(fit_cells(lambda k: (lambda a: a / 0.1) if k else (lambda a: 0.4 / a)))
+    assert not split.reproduces_size()
+    none = verdicts(t1, split)["C5"]["details"]
+    assert "No single alpha in [0.1, 0.4] reproduces the size" in none
+    assert verdicts(t1, split)["C5"]["verdict"] == verdicts(t1)["C5"]["verdict"]
+    blocks = AlphaFitLayout().render(fits, tmp_path)
+    assert (tmp_path / "fit_alpha_fit.png").stat().st_size > 0
+    assert "**A fit made after seeing the results**" in blocks[0].text
+    assert set(fits.summary()["alpha_fit"]) >= {"fits", "figures", "curve", "floor"}
+    assert AlphaFitData(SweepInfo("fit", {}, {}, 10)).summary() == {}

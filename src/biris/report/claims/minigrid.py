@@ -6,6 +6,7 @@ import math
 
 from biris._format import count
 from biris.report.claim import Claim, Verdict, register_claim
+from biris.report.layouts.alpha_fit import AlphaFitData
 from biris.report.layouts.table1 import Table1Data
 from biris.report.layouts.tradeoff import TradeoffData
 
@@ -124,7 +125,8 @@ def _c4_wis_smaller(t1: Table1Data, _sections) -> Verdict | None:
 
 def _c5_costs(t1: Table1Data, sections) -> tuple[str, str]:
     """C5's evidence on the cost: the mean true improvements, then (the details) rliable's
-    odds and the trade-off."""
+    odds, the trade-off and, where the store holds an alpha-fit sweep, what one alpha
+    fitted to the paper's BIRIS figures gives."""
     cells = _cells(t1)
     mean = {}
     for me in (*_BASES, "PG+IS+BIRIS", "PG+WIS+BIRIS"):
@@ -145,6 +147,9 @@ def _c5_costs(t1: Table1Data, sections) -> tuple[str, str]:
         if tr
         else "No tradeoff sweep in the store (fewer or smaller steps)"
     )
+    fit = next((d for d in sections.of(AlphaFitData) if d.fits), None)
+    if fit:  # the alpha fitted to the paper's BIRIS figures, after seeing the results
+        trade += ". " + fit.c5_sentence()
     return (
         f"mean true improvement PG+IS {mean['PG+IS']:.4f} -> +BIRIS {mean['PG+IS+BIRIS']:.4f}, "
         f"PG+WIS {mean['PG+WIS']:.4f} -> +BIRIS {mean['PG+WIS+BIRIS']:.4f}",
