@@ -95,6 +95,7 @@ def test_each_family_has_its_own_frontier_through_the_base():
     assert ppo["rel. bias (family, same improvement)"] == pytest.approx(0.3, abs=0.01)
     assert ppo["|BIRIS| - |family|"] == pytest.approx(-0.2, abs=0.01)
     assert ppo["ci_low"] < -0.2 < ppo["ci_high"] < 0 and ppo["verdict"] == "BIRIS lower"
+    assert ppo["in range"] == 1.0 and got[("ppo-clip", 3.0)]["in range"] == 0.0
     assert got[("kl", 0.1)]["verdict"] == "other lower"
     # split: the line from (0.005, 0) to the base (0.03, 0.4) reads 0.24 at 0.02
     assert got[("split", 0.1)]["rel. bias (family, same improvement)"] == pytest.approx(0.24, 0.05)

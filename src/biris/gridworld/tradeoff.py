@@ -139,19 +139,19 @@ def _verdict_rows(cells, curves, name, words, reps, confidence, seed) -> list[di
                     row = {"task": TASK_LABELS.get(cell.task, cell.task), "estimator": est}
                     if name != "remedies":
                         row["family"] = family
-                    out.append(
-                        row
-                        | {
-                            "alpha": cell.methods[i].alpha,
-                            "improvement": float(impr[i, 0]),
-                            "rel. bias (BIRIS)": float(rel[i, 0]),
-                            f"rel. bias ({name}, same improvement)": float(ref[0]),
-                            f"|BIRIS| - |{name}|": float(d[0]),
-                            "ci_low": float(lo),
-                            "ci_high": float(hi),
-                            "verdict": verdict,
-                        }
-                    )
+                    row |= {
+                        "alpha": cell.methods[i].alpha,
+                        "improvement": float(impr[i, 0]),
+                        "rel. bias (BIRIS)": float(rel[i, 0]),
+                        f"rel. bias ({name}, same improvement)": float(ref[0]),
+                        f"|BIRIS| - |{name}|": float(d[0]),
+                        "ci_low": float(lo),
+                        "ci_high": float(hi),
+                        "verdict": verdict,
+                    }
+                    if name != "remedies":  # resamples that count for either side
+                        row["in range"] = float(np.mean(np.isfinite(d[1:])))
+                    out.append(row)
     return out
 
 
@@ -193,7 +193,10 @@ def matched_verdicts(
     lr and steps, the point every family reaches as its coefficient loosens), linearly
     between them: a family of one recipe (sample splitting) is the line from it to the
     base, the figures of a recipe that picks one of the two at random. The verdicts are
-    ``FAMILY_VERDICTS``, with the rule of ``paired_verdicts``.
+    ``FAMILY_VERDICTS``, with the rule of ``paired_verdicts``: a resample in which the
+    point falls outside the family's range counts for neither side, so a verdict needs
+    the point inside the range in most resamples too (``in range``: their share), while
+    the CI of d is that of the resamples inside it.
 
     Args:
       cells: the ``CellResult`` of each task, with ``sweep_methods`` recipes.
@@ -202,8 +205,8 @@ def matched_verdicts(
       seed: seed of the bootstrap (the resamples are ``frontier_points``'s at that seed).
 
     Returns:
-      One dict per (BIRIS point, family): task, estimator, family, alpha, the figures and
-      the verdict.
+      One dict per (BIRIS point, family): task, estimator, family, alpha, the figures, the
+      verdict and the share of resamples inside the family's range.
     """
     names = [family_of(mt) for c in cells for mt in c.methods]
     others = [f for f in dict.fromkeys(names) if f not in ("base", "BIRIS (alpha)")]

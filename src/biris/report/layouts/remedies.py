@@ -350,7 +350,13 @@ class RemediesLayout(Layout):
                 "Relative reuse bias against true improvement, every family through the "
                 "base recipe, 95% CIs on both axes (top: IS, bottom: WIS).",
             ),
-            Para("The comparable points (inside the family's range of true improvement):"),
+            Para(
+                "The comparable points (inside the family's range of true improvement). A "
+                "verdict needs 97.5% of all resamples on one side, and a resample in which "
+                "the point falls outside the family's range counts for neither; in range is "
+                "the share inside it, and the CI of d is over those: a point near an end of "
+                "the range can have a CI clear of 0 and no clear difference."
+            ),
             Table(_shown_verdicts(data.verdicts)),
             Para(
                 "Every recipe with 95% percentile-bootstrap CIs over the seeds (improvement "
