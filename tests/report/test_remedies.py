@@ -12,6 +12,7 @@ from biris.gridworld.cell import CellResult, Method
 from biris.gridworld.tradeoff import frontier_points, matched_verdicts
 from biris.published import PAPER_TABLE1
 from biris.report.claim import claims_table, judge_claims
+from biris.report.document import to_markdown
 from biris.report.layout import SweepInfo
 from biris.report.layouts.alpha_fit import AlphaFitData, AlphaFitLayout, _improvement
 from biris.report.layouts.remedies import RemediesData, RemediesLayout, _at_alpha, _counts
@@ -122,6 +123,7 @@ def test_the_remedies_section_renders_its_tables_and_frontiers(tmp_path):
     assert data.count("truncated") is None
     blocks = RemediesLayout().render(data, tmp_path)
     assert (tmp_path / "rem_frontiers.png").stat().st_size > 0
+    assert "| task | estimator | family | alpha |" in to_markdown(blocks, tmp_path)
     tables = [b.rows for b in blocks if hasattr(b, "rows")]
     families = {r["family"]: r for r in tables[0]}
     assert families["ppo-clip"]["recipes"] == "eps in 0.2"
@@ -221,6 +223,8 @@ def test_c5_tells_what_the_fit_shows_only_with_an_alpha_fit_sweep(tmp_path):
     assert verdicts(t1, split)["C5"]["verdict"] == verdicts(t1)["C5"]["verdict"]
     blocks = AlphaFitLayout().render(fits, tmp_path)
     assert (tmp_path / "fit_alpha_fit.png").stat().st_size > 0
-    assert "**A fit made after seeing the results**" in blocks[0].text
+    md = to_markdown(blocks, tmp_path)
+    assert md.startswith("**A fit made after seeing the results**")
+    assert "| m | method | 5x5 | 8x8 |" in md and "**0.19 (0.19)**" in md
     assert set(fits.summary()["alpha_fit"]) >= {"fits", "figures", "curve", "floor"}
     assert AlphaFitData(SweepInfo("fit", {}, {}, 10)).summary() == {}

@@ -190,7 +190,7 @@ def _details(data: AlphaFitData) -> list[dict]:
             "paper": r["paper"],
             f"ours at {a0:g} [CI]": _ci(r, "smallest"),
             f"ours at {fit:.3f} [CI]": _ci(r, "all"),
-            f"ours at the {r['estimator'].upper()} fit [CI]": _ci(r, r["estimator"]),
+            "ours at its estimator's fit [CI]": _ci(r, r["estimator"]),
             "improvement at 0": r["improvement_alpha0"],
             f"at {a0:g}": r["improvement_smallest"],
             f"at {fit:.3f}": r["improvement_all"],
