@@ -213,13 +213,16 @@ def test_c5_tells_what_the_fit_shows_only_with_an_alpha_fit_sweep(tmp_path):
     assert plain == "No tradeoff sweep in the store (fewer or smaller steps)"
     fits = alpha_fit_data(fit_cells(lambda k: lambda a: 0.2 / a))
     one = verdicts(t1, fits)["C5"]["details"]
-    assert one.startswith(plain + ". One alpha reproduces the size")
-    assert "alpha = 0.200" in one and "inside our 95% CI in 4/4 (0 at alpha 0.1)" in one
+    assert one.startswith(plain + ". One alpha gives the size of the paper's reduction by C5's")
+    assert (
+        "alpha = 0.200" in one
+        and "inside our 95% CI in 4/4 (0 at alpha 0.1 by the same bootstrap)" in one
+    )
     # half the figures want alpha 0.1, half 0.4: the best fit, 0.2, misses every one
     split = alpha_fit_data(fit_cells(lambda k: (lambda a: a / 0.1) if k else (lambda a: 0.4 / a)))
     assert not split.reproduces_size()
     none = verdicts(t1, split)["C5"]["details"]
-    assert "No single alpha in [0.1, 0.4] reproduces the size" in none
+    assert "No single alpha in [0.1, 0.4] gives the size" in none
     assert verdicts(t1, split)["C5"]["verdict"] == verdicts(t1)["C5"]["verdict"]
     blocks = AlphaFitLayout().render(fits, tmp_path)
     assert (tmp_path / "fit_alpha_fit.png").stat().st_size > 0

@@ -85,17 +85,18 @@ class AlphaFitData(SectionData):
         )
         inside = (
             f"the paper's BIRIS figure lies inside our 95% CI in {f['inside']}/{f['figures']} "
-            f"({f['inside_at_smallest']} at alpha {a0:g})"
+            f"({f['inside_at_smallest']} at alpha {a0:g} by the same bootstrap)"
         )
+        rule = "C5's rule for the size (the paper's figure inside our CI in at least half)"
         if self.reproduces_size():
             return (
-                f"One alpha reproduces the size of the paper's reduction: at {where} "
+                f"One alpha gives the size of the paper's reduction by {rule}: at {where} "
                 f"{inside}, at a mean true improvement of {cost}"
             )
         return (
-            f"No single alpha in [{self.alphas[0]:g}, {self.alphas[-1]:g}] reproduces the size "
-            f"of the paper's reduction: at the best fit in log ratio, {where}, {inside}; mean "
-            f"true improvement there {cost}"
+            f"No single alpha in [{self.alphas[0]:g}, {self.alphas[-1]:g}] gives the size of "
+            f"the paper's reduction by {rule}: at the best fit in log ratio, {where}, "
+            f"{inside}; mean true improvement there {cost}"
         )
 
     def summary(self) -> dict:
@@ -303,6 +304,12 @@ class AlphaFitLayout(Layout):
                 + "."
             ),
             Table(_fits_table(data), digits=3),
+            Para(
+                "The counts inside our CI come from this bootstrap (joint over the cells); "
+                "at 0.1 they can differ by one or two from the Table 1 section's, whose CIs "
+                "are each cell's own (9999 resamples). The fitted alpha is chosen on the "
+                "same seeds whose CIs it is judged by."
+            ),
             Para(
                 f"Table 1's BIRIS rows at alpha = {f['alpha']:.3f}, ours (paper); in bold "
                 "where the paper's figure lies inside our 95% CI:"
