@@ -1,6 +1,6 @@
 """Claims of ours, not the paper's: C12-C14, judged on a remedies sweep's section.
 
-The rules, stated before the sweep was run:
+The rules, stated before any result of the sweep was seen:
 
 - **C12, C13** (BIRIS against PPO's clip, against a KL penalty). Each BIRIS point (alpha
   > 0, per task and estimator) is compared with the family's frontier at the point's
