@@ -224,7 +224,7 @@ def fit_plot(data: AlphaFitData, path) -> None:
         ys = [max(r[f"ours_{c}"], FLOOR) / r["paper"] for c in cols]
         ax.plot(xs, ys, "o-", color="C0" if r["estimator"] == "is" else "C1", alpha=0.5, ms=3)
     ax.axhline(1.0, color="grey", linewidth=0.6)
-    ax.set_xscale("log")
+    ax.set_xticks(xs, [f"{x:.3g}" for x in xs])
     ax.set_yscale("log")
     ax.set_xlabel("BIRIS alpha (0.1 and the overall fit)", fontsize=8)
     ax.set_ylabel("ours / paper (blue IS, orange WIS)", fontsize=8)
