@@ -2,8 +2,9 @@
 
 A job of a kind with a ``rate_basis`` (MuJoCo) takes its ``steps`` over the median
 ``steps_per_s`` that done jobs with the same task, label (algorithm x replay x BIRIS and
-its notes), seed-group size, network widths and batch size recorded (the whole run: warm-up and evaluations included); failing
-that, over the jobs of the same label on other tasks. Any other kind's is the median
+its notes), seed-group size, network widths and batch size recorded (the whole run:
+warm-up and evaluations included); failing that, over the jobs of the same label on
+other tasks. Any other kind's is the median
 ``wall_s`` of done jobs of the same kind, label and seed-group size. The measurements come
 from the store the sweep writes to and from the committed export ``docs/results/store``
 (a 2-core CPU, no GPU, two jobs running at a time; see docs/results.md), when present.
