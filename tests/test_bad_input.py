@@ -2536,7 +2536,12 @@ def test_every_path_option_of_a_command_is_in_its_preflight():
 
     from biris.agents.config import ExperimentConfig
     from biris.cli import mujoco, theory
-    from biris.cli.minigrid import GradStepsCommand, Table1Command, TradeoffCommand
+    from biris.cli.minigrid import (
+        GradStepsCommand,
+        RemediesCommand,
+        Table1Command,
+        TradeoffCommand,
+    )
 
     budget = mujoco.Budget()
     commands = [
@@ -2546,6 +2551,7 @@ def test_every_path_option_of_a_command_is_in_its_preflight():
         mujoco.AblateAlpha(budget=budget),
         Table1Command(),
         TradeoffCommand(),
+        RemediesCommand(),
         GradStepsCommand(),
         theory.StabilityCommand(),
     ]

@@ -163,6 +163,7 @@ def _registered(monkeypatch, tmp_path, argv):
     [
         (["table1"], "table1"),
         (["tradeoff"], "tradeoff"),
+        (["remedies"], "remedies"),
         (["grad-steps"], "grad_steps"),
         (["table2"], "table2"),
         (["ablate", "clip"], "ablate_clip"),
@@ -197,6 +198,13 @@ def test_a_command_at_its_defaults_registers_its_shipped_sweep(monkeypatch, tmp_
                 "m=[30]",
                 "seeds=20",
             ],
+        ),
+        (
+            ["remedies", "--tasks", "MiniGrid-Empty-5x5-v0", "--seeds", "4"]
+            + ["--remedies", "ppo-clip:0.2", "split", "--alphas", "0.1"],
+            "remedies",
+            ['task=["MiniGrid-Empty-5x5-v0"]', "seeds=4", 'remedies=["ppo-clip:0.2", "split"]']
+            + ["alphas=[0.1]"],
         ),
         (
             ["grad-steps", "--checkpoints", "100", "20", "20", "--seeds", "2"],

@@ -43,7 +43,7 @@ from biris.cli.experiments import (
     StatusCommand,
     SweepCommand,
 )
-from biris.cli.minigrid import GradStepsCommand, Table1Command, TradeoffCommand
+from biris.cli.minigrid import GradStepsCommand, RemediesCommand, Table1Command, TradeoffCommand
 from biris.cli.mujoco import Ablate, Evaluate, Table2, Train
 from biris.cli.theory import Bound, Theory
 from biris.errors import InputError
@@ -51,6 +51,7 @@ from biris.errors import InputError
 Command = (
     Annotated[Table1Command, tyro.conf.subcommand("table1")]
     | Annotated[TradeoffCommand, tyro.conf.subcommand("tradeoff")]
+    | Annotated[RemediesCommand, tyro.conf.subcommand("remedies")]
     | Annotated[GradStepsCommand, tyro.conf.subcommand("grad-steps")]
     | Annotated[Theory, tyro.conf.subcommand("theory")]
     | Annotated[Bound, tyro.conf.subcommand("bound")]

@@ -186,6 +186,70 @@ class TradeoffCommand(_Run):
 
 
 @dataclass
+class RemediesCommand(_Run):
+    """Remedies for the reuse bias beside BIRIS at matched true improvement (exact J)."""
+
+    tasks: tuple[str, ...] | None = None
+    """MiniGrid task ids (default: the paper's six Empty tasks)."""
+    m: int = 30
+    """Replay buffer size."""
+    seeds: int = 200
+    """Runs per point (paired: every recipe of a task shares the seeds' networks and
+    buffers); run in groups of 50, the jobs of the shipped sweep."""
+    first_seed: int = 0
+    """Seeds are first_seed ... first_seed + seeds - 1."""
+    remedies: tuple[str, ...] = (
+        "ppo-clip:0.1",
+        "ppo-clip:0.2",
+        "ppo-clip:0.3",
+        "kl:0.01",
+        "kl:0.1",
+        "kl:1",
+        "kl:10",
+        "truncated:1",
+        "truncated:2",
+        "truncated:5",
+        "split",
+        "cross-fit",
+    )
+    """The remedies as method specs family[:coef] of the registered families (PPO's clip
+    at eps, a KL penalty at beta, truncated weights at c, sample splitting, cross-fitting)."""
+    alphas: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
+    """BIRIS weights (at the base lr and steps)."""
+    step_counts: tuple[int, ...] = (1, 2, 5, 10)
+    """Fewer gradient steps, without BIRIS (at the base lr)."""
+    lrs: tuple[float, ...] = (1e-5, 2e-5, 5e-5)
+    """Smaller learning rates, without BIRIS (at the base steps)."""
+    lr: float = 1e-4
+    """Base Adam learning rate."""
+    steps: int = 20
+    """Base number of gradient steps."""
+    init: Literal["torch", "flax"] = "torch"
+    """CNN initialisation."""
+    layout_seed: int | None = None
+    """Use the one layout and start of reset(seed=layout_seed), as in biris table1."""
+    out: Path = Path("out/remedies")
+    """Output folder: report.md, report.html, summary.json, remedies.csv, figures/."""
+
+    def run(self) -> str:
+        sets = []
+        if self.tasks is not None:
+            sets.append(format_override("task", listed("--tasks", self.tasks)))
+        sets += _seeds(self.first_seed, self.seeds, self.seeds != RemediesCommand.seeds, minimum=2)
+        keys = ("m", "remedies", "alphas", "step_counts", "lrs", "lr", "steps")
+        sets += flag_overrides(self, (*keys, "init", "layout_seed"))
+        return _finish(
+            "remedies",
+            sets,
+            "biris remedies",
+            self.out,
+            self,
+            "remedies.csv",
+            lambda data: data.get("remedies", {}).get("verdicts", []),
+        )
+
+
+@dataclass
 class GradStepsCommand(_Run):
     """Beyond the paper: reuse bias as the policy leaves pi_hat, over 20 ... 2000 steps."""
 
