@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 from biris._checks import check_fits, check_int
 from biris.cli._pipeline import (
@@ -141,6 +141,19 @@ class Table1Command(_Run):
 class TradeoffCommand(_Run):
     """Reuse bias against true improvement: BIRIS over alpha vs fewer or smaller steps."""
 
+    # the shipped sweep it runs (also its report section and CSV) and the flags it applies
+    SWEEP: ClassVar[str] = "tradeoff"
+    KEYS: ClassVar[tuple[str, ...]] = (
+        "m",
+        "alphas",
+        "step_counts",
+        "lrs",
+        "lr",
+        "steps",
+        "init",
+        "layout_seed",
+    )
+
     tasks: tuple[str, ...] | None = None
     """MiniGrid task ids (default: the paper's six Empty tasks)."""
     m: int = 30
@@ -172,32 +185,24 @@ class TradeoffCommand(_Run):
         if self.tasks is not None:
             sets.append(format_override("task", listed("--tasks", self.tasks)))
         sets += _seeds(self.first_seed, self.seeds, self.seeds != TradeoffCommand.seeds, minimum=2)
-        keys = ("m", "alphas", "step_counts", "lrs", "lr", "steps", "init", "layout_seed")
-        sets += flag_overrides(self, keys)
+        sets += flag_overrides(self, self.KEYS)
         return _finish(
-            "tradeoff",
+            self.SWEEP,
             sets,
-            "biris tradeoff",
+            f"biris {self.SWEEP}",
             self.out,
             self,
-            "tradeoff.csv",
-            lambda data: data.get("tradeoff", {}).get("verdicts", []),
+            f"{self.SWEEP}.csv",
+            lambda data: data.get(self.SWEEP, {}).get("verdicts", []),
         )
 
 
 @dataclass
-class RemediesCommand(_Run):
+class RemediesCommand(TradeoffCommand):
     """Remedies for the reuse bias beside BIRIS at matched true improvement (exact J)."""
 
-    tasks: tuple[str, ...] | None = None
-    """MiniGrid task ids (default: the paper's six Empty tasks)."""
-    m: int = 30
-    """Replay buffer size."""
-    seeds: int = 200
-    """Runs per point (paired: every recipe of a task shares the seeds' networks and
-    buffers); run in groups of 50, the jobs of the shipped sweep."""
-    first_seed: int = 0
-    """Seeds are first_seed ... first_seed + seeds - 1."""
+    SWEEP: ClassVar[str] = "remedies"
+    KEYS: ClassVar[tuple[str, ...]] = ("m", "remedies", *TradeoffCommand.KEYS[1:])
     remedies: tuple[str, ...] = (
         "ppo-clip:0.1",
         "ppo-clip:0.2",
@@ -214,39 +219,8 @@ class RemediesCommand(_Run):
     )
     """The remedies as method specs family[:coef] of the registered families (PPO's clip
     at eps, a KL penalty at beta, truncated weights at c, sample splitting, cross-fitting)."""
-    alphas: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
-    """BIRIS weights (at the base lr and steps)."""
-    step_counts: tuple[int, ...] = (1, 2, 5, 10)
-    """Fewer gradient steps, without BIRIS (at the base lr)."""
-    lrs: tuple[float, ...] = (1e-5, 2e-5, 5e-5)
-    """Smaller learning rates, without BIRIS (at the base steps)."""
-    lr: float = 1e-4
-    """Base Adam learning rate."""
-    steps: int = 20
-    """Base number of gradient steps."""
-    init: Literal["torch", "flax"] = "torch"
-    """CNN initialisation."""
-    layout_seed: int | None = None
-    """Use the one layout and start of reset(seed=layout_seed), as in biris table1."""
     out: Path = Path("out/remedies")
     """Output folder: report.md, report.html, summary.json, remedies.csv, figures/."""
-
-    def run(self) -> str:
-        sets = []
-        if self.tasks is not None:
-            sets.append(format_override("task", listed("--tasks", self.tasks)))
-        sets += _seeds(self.first_seed, self.seeds, self.seeds != RemediesCommand.seeds, minimum=2)
-        keys = ("m", "remedies", "alphas", "step_counts", "lrs", "lr", "steps")
-        sets += flag_overrides(self, (*keys, "init", "layout_seed"))
-        return _finish(
-            "remedies",
-            sets,
-            "biris remedies",
-            self.out,
-            self,
-            "remedies.csv",
-            lambda data: data.get("remedies", {}).get("verdicts", []),
-        )
 
 
 @dataclass
