@@ -14,7 +14,7 @@ from biris.published import PAPER_TABLE1
 from biris.report.claim import claims_table, judge_claims
 from biris.report.document import to_markdown
 from biris.report.layout import SweepInfo
-from biris.report.layouts.alpha_fit import AlphaFitData, AlphaFitLayout, _improvement
+from biris.report.layouts.alpha_fit import AlphaFitData, AlphaFitLayout, fitted_data
 from biris.report.layouts.remedies import RemediesData, RemediesLayout, _at_alpha, _counts
 from biris.report.layouts.table1 import MethodCell, Table1Data
 
@@ -180,18 +180,7 @@ def test_the_fit_finds_the_alpha_where_ours_are_the_papers():
 
 
 def alpha_fit_data(cells) -> AlphaFitData:
-    fit = fit_alpha(cells, reps=300)
-    return AlphaFitData(
-        SweepInfo("fit", {}, {"done": 1}, 300),
-        seeds=len(cells[0].seeds),
-        cells=len(cells),
-        alphas=tuple(fit["alphas"]),
-        fits=fit["fits"],
-        figures=tuple(fit["figures"]),
-        grid=tuple(fit["grid"]),
-        curve=fit["curve"],
-        improvement=_improvement(fit["figures"]),
-    )
+    return fitted_data(SweepInfo("fit", {}, {"done": 1}, 300), cells)
 
 
 def table1_section():

@@ -234,6 +234,31 @@ def fit_plot(data: AlphaFitData, path) -> None:
     save_png(fig, path)
 
 
+def fitted_data(sweep: SweepInfo, cells) -> AlphaFitData:
+    """The section's data of the alpha fitted to ``cells`` (``fit_alpha``, ``sweep.reps``
+    resamples).
+
+    Args:
+      sweep: the sweep.
+      cells: its (task, m) cells, every one done.
+
+    Returns:
+      The ``AlphaFitData``.
+    """
+    fit = fit_alpha(cells, reps=sweep.reps)
+    return AlphaFitData(
+        sweep,
+        seeds=len(cells[0].seeds),
+        cells=len(cells),
+        alphas=tuple(fit["alphas"]),
+        fits=fit["fits"],
+        figures=tuple(fit["figures"]),
+        grid=tuple(fit["grid"]),
+        curve=fit["curve"],
+        improvement=_improvement(fit["figures"]),
+    )
+
+
 class AlphaFitLayout(Layout):
     """The alpha that fits the paper's BIRIS columns (``layout = "alpha-fit"``)."""
 
@@ -253,18 +278,7 @@ class AlphaFitLayout(Layout):
         cells = table1_cells(store, jobs)
         if not cells or any(j["status"] != "done" for j in jobs):
             return AlphaFitData(sweep)
-        fit = fit_alpha(cells, reps=sweep.reps)
-        return AlphaFitData(
-            sweep,
-            seeds=len(cells[0].seeds),
-            cells=len(cells),
-            alphas=tuple(fit["alphas"]),
-            fits=fit["fits"],
-            figures=tuple(fit["figures"]),
-            grid=tuple(fit["grid"]),
-            curve=fit["curve"],
-            improvement=_improvement(fit["figures"]),
-        )
+        return fitted_data(sweep, cells)
 
     def render(self, data: AlphaFitData, figs: Path) -> list[Block]:
         """The fits, the BIRIS columns at the overall fit, every figure, the plot.
