@@ -128,9 +128,10 @@ def estimate(job, measured: list[Measured]) -> Estimate:
       The ``Estimate``.
     """
     n = len(job.seeds)
-    basis = get_kind(job.kind).rate_basis(job.params)
+    kind = get_kind(job.kind)
+    basis = kind.rate_basis(job.params)
     if basis is not None:
-        return _from_rate(job, basis, measured)
+        return _from_rate(job, kind, basis, measured)
     like = [
         m
         for m in measured
@@ -145,21 +146,20 @@ def estimate(job, measured: list[Measured]) -> Estimate:
     return Estimate(wall, f"wall time of {len(like)} jobs", tuple(sorted({m.source for m in like})))
 
 
-def _from_rate(job, basis: RateBasis, measured: list[Measured]) -> Estimate:
+def _from_rate(job, kind, basis: RateBasis, measured: list[Measured]) -> Estimate:
     """A job's steps over the median steps/s of like done jobs (near ones, where any)."""
-    kind = get_kind(job.kind)
-    like = [
-        m
+    same = [
+        (m, kind.rate_basis(m.params))
         for m in measured
         if m.kind == job.kind
         and m.label == job.label
         and m.n_seeds == len(job.seeds)
-        and kind.rate_basis(m.params).like == basis.like
         and isinstance(m.info.get("steps_per_s"), int | float)
         and m.info["steps_per_s"] > 0
     ]
-    near = [m for m in like if kind.rate_basis(m.params).near == basis.near]
-    pool = near or like
+    alike = [(m, b) for m, b in same if b.like == basis.like]
+    near = [m for m, b in alike if b.near == basis.near]
+    pool = near or [m for m, _ in alike]
     if not pool:
         return Estimate(None, "no measurement")
     rate = statistics.median(m.info["steps_per_s"] for m in pool)
